@@ -1,0 +1,127 @@
+"""sampi: fly scenario files against a simulated PX4-like quadrotor and judge them.
+
+A thin typer layer over the harness: parse, call, print, exit with the verdict.
+Exit codes: 0 every gate passed, 1 a gate failed, 2 invalid input, 130 interrupted (logs kept).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="Hardware-in-the-loop test harness and flight-ops CLI for agile quadrotor flight (SA-MPPI).",
+)
+console = Console(stderr=True)
+out = Console()
+
+EXIT_PASS, EXIT_FAIL, EXIT_INVALID, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+def _fail_input(messages: list[str]) -> None:
+    for m in messages:
+        console.print(f"[red]error:[/] {m}", highlight=False, soft_wrap=True)
+    raise typer.Exit(EXIT_INVALID)
+
+
+@app.command()
+def run(
+    scenario: Annotated[Path, typer.Argument(help="scenario YAML file")],
+    out_dir: Annotated[
+        Path | None, typer.Option("--out", help="output folder (default reports/runs/<scenario>-<time>)")
+    ] = None,
+    controller: Annotated[str | None, typer.Option(help="override the scenario's controller type")] = None,
+    seed: Annotated[int | None, typer.Option(help="override the scenario's seed")] = None,
+    duration: Annotated[float | None, typer.Option(help="override duration_s")] = None,
+    device: Annotated[str, typer.Option(help="cpu or cuda:0 (for the Warp controllers)")] = "cpu",
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar")] = False,
+) -> None:
+    """Fly SCENARIO in simulated time, write the logs and report, exit with the verdict."""
+    from harness.scenario import ScenarioError, load_scenario
+
+    if not (device == "cpu" or device.startswith("cuda")):
+        _fail_input([f"--device: must be cpu or cuda[:N] (got {device!r})"])
+    try:
+        loaded = load_scenario(scenario)
+        scn = loaded.scenario.with_overrides(controller=controller, seed=seed, duration_s=duration)
+    except ScenarioError as e:
+        _fail_input(e.messages)
+    loaded = loaded.model_copy(update={"scenario": scn})
+
+    from harness.gates import judge
+    from harness.metrics import compute_metrics
+    from harness.record import summary_dict, write_all
+    from harness.runner import ExitStatus, run_scenario
+
+    if out_dir is None:
+        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+        out_dir = Path("reports/runs") / f"{scn.name}-{stamp}"
+
+    progress = Progress(
+        TextColumn(f"[bold]{scn.name}[/] {scn.controller.type}"),
+        BarColumn(),
+        TextColumn("{task.completed:.1f}/{task.total:.1f} s sim"),
+        TimeRemainingColumn(),
+        console=console,
+        disable=quiet,
+    )
+    with progress:
+        task = progress.add_task("fly", total=scn.duration_s)
+        log = run_scenario(loaded, device=device, on_progress=lambda t: progress.update(task, completed=t))
+    metrics = compute_metrics(log)
+    verdict = judge(metrics, scn.gates)
+    summary = summary_dict(
+        log, metrics, verdict, scn.duration_s, extra={"scenario_file": str(scenario), "device": device}
+    )
+    write_all(out_dir, log, summary)
+
+    table = Table(title=f"{scn.name}: {'PASS' if verdict.passed else 'FAIL'}", show_header=True)
+    for col in ("gate", "value", "limit", "result"):
+        table.add_column(col)
+    for g in verdict.gates:
+        value = f"{g.value:.4f}" if isinstance(g.value, float) else str(g.value)
+        table.add_row(g.name, value, str(g.limit), "[green]pass[/]" if g.passed else "[red]FAIL[/]")
+    out.print(table)
+    out.print(
+        f"{summary['exit_message']}; MAE {metrics.mae_m:.4f} m, RMSE {metrics.rmse_m:.4f} m, "
+        f"step median {metrics.step_ms['median']:.3f} ms",
+        highlight=False,
+    )
+    out.print(f"wrote {out_dir}/", highlight=False)
+    if log.exit_status is ExitStatus.CONTROLLER_ERROR:
+        console.print(f"[red]controller error:[/] {log.error}", highlight=False)
+    if log.exit_status is ExitStatus.INTERRUPTED:
+        raise typer.Exit(EXIT_INTERRUPTED)
+    raise typer.Exit(verdict.exit_code)
+
+
+@app.command()
+def validate(scenarios: Annotated[list[Path], typer.Argument(help="scenario YAML files")]) -> None:
+    """Check scenario files without running them (exit 2 if any is invalid)."""
+    from harness.scenario import ScenarioError, load_scenario
+
+    bad = False
+    for path in scenarios:
+        try:
+            loaded = load_scenario(path)
+        except ScenarioError as e:
+            bad = True
+            for m in e.messages:
+                console.print(f"[red]error:[/] {m}", highlight=False, soft_wrap=True)
+            continue
+        s = loaded.scenario
+        out.print(f"ok  {path}: {s.name}, {s.trajectory.type}, {s.controller.type}, {s.duration_s} s", highlight=False)
+    raise typer.Exit(EXIT_INVALID if bad else EXIT_PASS)
+
+
+if __name__ == "__main__":
+    app()

@@ -1,0 +1,209 @@
+"""Disturbances: each a small class returning a body-frame wrench for (t_s, state).
+
+Every disturbance has a pydantic config (the scenario's `disturbances[]` entries, told apart by
+`type`) and is built with the vehicle parameters and its own seeded random generator, so that a
+scenario's seed fixes every random draw.
+
+- `wind`: constant wind. The plant's drag acts on the ground velocity, so wind adds the
+  difference the air-relative drag makes: f_B = D R^T v_wind_W (D = diag(drag)).
+- `fan_gust`: a fan at pos_w_m blowing along dir_w with outlet speed outlet_speed_mps. The air
+  speed at a point with axial distance s and off-axis angle theta is
+  outlet_speed * min(1, core_length_m / s) * exp(-(theta / spread_rad)^2 / 2), zero behind the
+  fan, and the force follows as for wind. It blows during the `on_s` intervals of its schedule.
+- `body_force`: an unmodeled constant force (and torque) in the body frame; the paper's
+  composite case is a force along body z.
+- `actuator_noise`: zero-mean Gaussian noise on each motor's thrust, mapped to a wrench through
+  the quad-X allocation.
+- `process_noise`: zero-mean Gaussian force and torque, drawn every plant step.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from harness.interfaces import BodyWrench, Disturbance
+from harness.model import POS, QUAT, Array, VehicleParams, allocation_matrix, quat_to_rot
+
+Vec3 = tuple[float, float, float]
+
+
+class _Config(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    start_s: float = Field(0.0, ge=0, description="the disturbance acts from this time on")
+
+
+class WindConfig(_Config):
+    type: Literal["wind"]
+    vel_w_mps: Vec3 = Field(description="wind velocity, world ENU")
+
+
+class FanGustConfig(_Config):
+    type: Literal["fan_gust"]
+    pos_w_m: Vec3
+    dir_w: Vec3 = Field(description="blowing direction (normalized on load)")
+    outlet_speed_mps: float = Field(4.1, ge=0)
+    core_length_m: float = Field(0.5, gt=0, description="distance over which the jet keeps its outlet speed")
+    spread_rad: float = Field(0.35, gt=0, description="off-axis angle scale of the jet")
+    on_s: list[tuple[float, float]] = Field(
+        default_factory=lambda: [(0.0, float("inf"))], description="[start, end] intervals when the fan blows"
+    )
+
+    @field_validator("dir_w")
+    @classmethod
+    def _nonzero(cls, v: Vec3) -> Vec3:
+        if np.linalg.norm(v) < 1e-9:
+            raise ValueError("dir_w must not be the zero vector")
+        return v
+
+    @field_validator("on_s")
+    @classmethod
+    def _ordered(cls, v: list[tuple[float, float]]) -> list[tuple[float, float]]:
+        for a, b in v:
+            if not b > a:
+                raise ValueError(f"interval [{a}, {b}] must have end > start")
+        return v
+
+
+class BodyForceConfig(_Config):
+    type: Literal["body_force"]
+    force_b_n: Vec3 = (0.0, 0.0, 0.0)
+    torque_b_nm: Vec3 = (0.0, 0.0, 0.0)
+
+
+class ActuatorNoiseConfig(_Config):
+    type: Literal["actuator_noise"]
+    std_n: float = Field(0.05, ge=0, description="std of each motor's thrust noise, N")
+
+
+class ProcessNoiseConfig(_Config):
+    type: Literal["process_noise"]
+    force_std_n: float = Field(0.02, ge=0)
+    torque_std_nm: float = Field(2e-4, ge=0)
+
+
+DisturbanceConfig = Annotated[
+    WindConfig | FanGustConfig | BodyForceConfig | ActuatorNoiseConfig | ProcessNoiseConfig,
+    Field(discriminator="type"),
+]
+
+
+class Wind:
+    def __init__(self, cfg: WindConfig, params: VehicleParams) -> None:
+        self.start_s = cfg.start_s
+        self.vel_w_mps = np.asarray(cfg.vel_w_mps, dtype=float)
+        self.drag = params.drag
+
+    def wrench(self, t_s: float, state: Array) -> BodyWrench:
+        if t_s < self.start_s:
+            return BodyWrench()
+        r = quat_to_rot(state[QUAT])
+        return BodyWrench(force_b_n=self.drag * (r.T @ self.vel_w_mps))
+
+
+class FanGust:
+    def __init__(self, cfg: FanGustConfig, params: VehicleParams) -> None:
+        self.cfg = cfg
+        self.pos_w_m = np.asarray(cfg.pos_w_m, dtype=float)
+        d = np.asarray(cfg.dir_w, dtype=float)
+        self.dir_w = d / np.linalg.norm(d)
+        self.drag = params.drag
+
+    def blowing(self, t_s: float) -> bool:
+        return t_s >= self.cfg.start_s and any(a <= t_s < b for a, b in self.cfg.on_s)
+
+    def air_speed_mps(self, pos_w_m: Array) -> float:
+        """Jet speed at a point (0 behind the fan)."""
+        rel = pos_w_m - self.pos_w_m
+        s = float(rel @ self.dir_w)
+        if s <= 0.0:
+            return 0.0
+        radial = float(np.linalg.norm(rel - s * self.dir_w))
+        theta = np.arctan2(radial, s)
+        axial = min(1.0, self.cfg.core_length_m / s)
+        return float(self.cfg.outlet_speed_mps * axial * np.exp(-0.5 * (theta / self.cfg.spread_rad) ** 2))
+
+    def wrench(self, t_s: float, state: Array) -> BodyWrench:
+        if not self.blowing(t_s):
+            return BodyWrench()
+        wind_w = self.air_speed_mps(state[POS]) * self.dir_w
+        r = quat_to_rot(state[QUAT])
+        return BodyWrench(force_b_n=self.drag * (r.T @ wind_w))
+
+
+class BodyForce:
+    def __init__(self, cfg: BodyForceConfig) -> None:
+        self.start_s = cfg.start_s
+        self.force = np.asarray(cfg.force_b_n, dtype=float)
+        self.torque = np.asarray(cfg.torque_b_nm, dtype=float)
+
+    def wrench(self, t_s: float, state: Array) -> BodyWrench:
+        if t_s < self.start_s:
+            return BodyWrench()
+        return BodyWrench(self.force.copy(), self.torque.copy())
+
+
+class ActuatorNoise:
+    def __init__(self, cfg: ActuatorNoiseConfig, params: VehicleParams, rng: np.random.Generator) -> None:
+        self.start_s = cfg.start_s
+        self.std_n = cfg.std_n
+        self.alloc = allocation_matrix(params)
+        self.rng = rng
+
+    def wrench(self, t_s: float, state: Array) -> BodyWrench:
+        noise = self.alloc @ self.rng.normal(0.0, self.std_n, 4)
+        if t_s < self.start_s:
+            return BodyWrench()
+        return BodyWrench(np.array([0.0, 0.0, noise[0]]), noise[1:].copy())
+
+
+class ProcessNoise:
+    def __init__(self, cfg: ProcessNoiseConfig, rng: np.random.Generator) -> None:
+        self.start_s = cfg.start_s
+        self.cfg = cfg
+        self.rng = rng
+
+    def wrench(self, t_s: float, state: Array) -> BodyWrench:
+        f = self.rng.normal(0.0, self.cfg.force_std_n, 3)
+        tau = self.rng.normal(0.0, self.cfg.torque_std_nm, 3)
+        if t_s < self.start_s:
+            return BodyWrench()
+        return BodyWrench(f, tau)
+
+
+class Combined:
+    """The sum of several disturbances."""
+
+    def __init__(self, parts: list[Disturbance]) -> None:
+        self.parts = parts
+
+    def wrench(self, t_s: float, state: Array) -> BodyWrench:
+        total = BodyWrench()
+        for part in self.parts:
+            w = part.wrench(t_s, state)
+            total.force_b_n = total.force_b_n + w.force_b_n
+            total.torque_b_nm = total.torque_b_nm + w.torque_b_nm
+        return total
+
+
+def make_disturbance(cfg: BaseModel, params: VehicleParams, rng: np.random.Generator) -> Disturbance:
+    if isinstance(cfg, WindConfig):
+        return Wind(cfg, params)
+    if isinstance(cfg, FanGustConfig):
+        return FanGust(cfg, params)
+    if isinstance(cfg, BodyForceConfig):
+        return BodyForce(cfg)
+    if isinstance(cfg, ActuatorNoiseConfig):
+        return ActuatorNoise(cfg, params, rng)
+    if isinstance(cfg, ProcessNoiseConfig):
+        return ProcessNoise(cfg, rng)
+    raise TypeError(f"unknown disturbance config {cfg!r}")
+
+
+def make_disturbances(cfgs: list[BaseModel], params: VehicleParams, seed: int) -> Combined:
+    """Build every disturbance, each with its own generator spawned from the scenario seed."""
+    seeds = np.random.SeedSequence(seed).spawn(len(cfgs))
+    return Combined([make_disturbance(c, params, np.random.default_rng(s)) for c, s in zip(cfgs, seeds, strict=True)])

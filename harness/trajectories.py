@@ -1,0 +1,176 @@
+"""Reference trajectories with analytic position, velocity and acceleration (world ENU, metres).
+
+Every moving shape is a planar curve c(s) at a fixed altitude, flown in phase time s(t). The
+phase time ramps the speed up smoothly from rest over `ramp_s` so that a flight starts in hover
+with zero reference velocity and acceleration:
+
+    u = t / ramp_s,  s'(t) = 3u^2 - 2u^3 (u < 1), 1 after;   s(t) = ramp_s (u^3 - u^4 / 2) (u < 1),
+    s(t) = t - ramp_s / 2 after.
+    p = c(s),  v = c'(s) s',  a = c''(s) s'^2 + c'(s) s''.
+
+With w = 2 pi / period_s and centre (cx, cy):
+
+- hover:       c = (x, y) fixed.
+- circle:      c(s) = centre + R (cos ws, sin ws).
+- lemniscate:  (of Gerono) c(s) = centre + A (sin ws, sin ws cos ws).
+- star:        a five-pointed hypotrochoid with rolling radius r = size / (4 + k) and pen
+               distance d = k r (0 < k < 1; k -> 1 sharpens the points into cusps):
+               c(s) = centre + (4r cos ws + d cos 4ws, 4r sin ws - d sin 4ws).
+               Its five tips (radius size_m) are where the speed drops to 4 w r (1 - k) and the
+               curvature peaks: the aggressive case.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from harness.interfaces import RefWindow, Trajectory
+from harness.model import Array
+
+
+class _Config(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    altitude_m: float = Field(1.0, gt=0)
+    center_m: tuple[float, float] = (0.0, 0.0)
+    yaw_rad: float = 0.0
+
+
+class _Moving(_Config):
+    period_s: float = Field(6.0, gt=0)
+    ramp_s: float = Field(1.0, ge=0, description="speed ramp-up from rest at the start")
+
+
+class HoverConfig(_Config):
+    type: Literal["hover"]
+
+
+class CircleConfig(_Moving):
+    type: Literal["circle"]
+    radius_m: float = Field(1.0, gt=0)
+
+
+class LemniscateConfig(_Moving):
+    type: Literal["lemniscate"]
+    size_m: float = Field(1.5, gt=0, description="half-width A of the figure eight")
+
+
+class StarConfig(_Moving):
+    type: Literal["star"]
+    size_m: float = Field(1.5, gt=0, description="radius of the five tips")
+    sharpness: float = Field(0.6, gt=0, lt=1, description="k = d / r of the hypotrochoid")
+
+
+TrajectoryConfig = Annotated[HoverConfig | CircleConfig | LemniscateConfig | StarConfig, Field(discriminator="type")]
+
+
+def phase_time(t_s: float, ramp_s: float) -> tuple[float, float, float]:
+    """(s, s', s'') of the smooth speed ramp (see the module docstring)."""
+    if t_s <= 0.0:
+        return t_s, 0.0 if ramp_s > 0 else 1.0, 0.0
+    if ramp_s <= 0.0 or t_s >= ramp_s:
+        return t_s - 0.5 * ramp_s, 1.0, 0.0
+    u = t_s / ramp_s
+    return ramp_s * (u**3 - 0.5 * u**4), 3 * u**2 - 2 * u**3, (6 * u - 6 * u**2) / ramp_s
+
+
+class _Planar:
+    """A planar curve c(s) and its derivatives, flown at a fixed altitude in phase time."""
+
+    def __init__(self, cfg: _Config, ramp_s: float) -> None:
+        self.cx, self.cy = cfg.center_m
+        self.altitude_m = cfg.altitude_m
+        self.yaw = cfg.yaw_rad
+        self.ramp_s = ramp_s
+
+    def curve(self, s: float) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
+        """c(s), c'(s), c''(s) relative to the centre."""
+        raise NotImplementedError
+
+    def pos_vel_acc(self, t_s: float) -> tuple[Array, Array, Array]:
+        s, sd, sdd = phase_time(t_s, self.ramp_s)
+        (x, y), (dx, dy), (ddx, ddy) = self.curve(s)
+        pos = np.array([self.cx + x, self.cy + y, self.altitude_m])
+        vel = np.array([dx * sd, dy * sd, 0.0])
+        acc = np.array([ddx * sd * sd + dx * sdd, ddy * sd * sd + dy * sdd, 0.0])
+        return pos, vel, acc
+
+    def yaw_rad(self, t_s: float) -> float:
+        return self.yaw
+
+
+class Hover(_Planar):
+    def curve(self, s: float) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
+        return (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)
+
+
+class Circle(_Planar):
+    def __init__(self, cfg: CircleConfig) -> None:
+        super().__init__(cfg, cfg.ramp_s)
+        self.r = cfg.radius_m
+        self.w = 2 * math.pi / cfg.period_s
+
+    def curve(self, s: float) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
+        r, w = self.r, self.w
+        c, sn = math.cos(w * s), math.sin(w * s)
+        return (r * c, r * sn), (-r * w * sn, r * w * c), (-r * w * w * c, -r * w * w * sn)
+
+
+class Lemniscate(_Planar):
+    def __init__(self, cfg: LemniscateConfig) -> None:
+        super().__init__(cfg, cfg.ramp_s)
+        self.a = cfg.size_m
+        self.w = 2 * math.pi / cfg.period_s
+
+    def curve(self, s: float) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
+        a, w = self.a, self.w
+        sn, c = math.sin(w * s), math.cos(w * s)
+        s2, c2 = math.sin(2 * w * s), math.cos(2 * w * s)
+        # y = A sin cos = (A/2) sin 2ws
+        return (a * sn, 0.5 * a * s2), (a * w * c, a * w * c2), (-a * w * w * sn, -2 * a * w * w * s2)
+
+
+class Star(_Planar):
+    def __init__(self, cfg: StarConfig) -> None:
+        super().__init__(cfg, cfg.ramp_s)
+        self.r = cfg.size_m / (4.0 + cfg.sharpness)
+        self.d = cfg.sharpness * self.r
+        self.w = 2 * math.pi / cfg.period_s
+
+    def curve(self, s: float) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
+        r, d, w = self.r, self.d, self.w
+        c1, s1 = math.cos(w * s), math.sin(w * s)
+        c4, s4 = math.cos(4 * w * s), math.sin(4 * w * s)
+        pos = (4 * r * c1 + d * c4, 4 * r * s1 - d * s4)
+        vel = (-4 * r * w * s1 - 4 * d * w * s4, 4 * r * w * c1 - 4 * d * w * c4)
+        acc = (-4 * r * w * w * c1 - 16 * d * w * w * c4, -4 * r * w * w * s1 + 16 * d * w * w * s4)
+        return pos, vel, acc
+
+
+def make_trajectory(cfg: BaseModel) -> Trajectory:
+    if isinstance(cfg, HoverConfig):
+        return Hover(cfg, 0.0)
+    if isinstance(cfg, CircleConfig):
+        return Circle(cfg)
+    if isinstance(cfg, LemniscateConfig):
+        return Lemniscate(cfg)
+    if isinstance(cfg, StarConfig):
+        return Star(cfg)
+    raise TypeError(f"unknown trajectory config {cfg!r}")
+
+
+def ref_window(traj: Trajectory, t_s: float, steps: int, dt_s: float) -> RefWindow:
+    """The reference at t_s and `steps` points after it, dt_s apart. Shapes (N+1, 3)."""
+    ts = t_s + dt_s * np.arange(steps + 1, dtype=np.float64)
+    pva = [traj.pos_vel_acc(float(t)) for t in ts]
+    return RefWindow(
+        t_s=ts,
+        pos_w_m=np.array([p for p, _, _ in pva]),
+        vel_w_mps=np.array([v for _, v, _ in pva]),
+        acc_w_mps2=np.array([a for _, _, a in pva]),
+        yaw_rad=np.array([traj.yaw_rad(float(t)) for t in ts]),
+    )

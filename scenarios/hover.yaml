@@ -1,0 +1,12 @@
+name: hover
+description: Hold a point at 1 m with light actuator and process noise.
+duration_s: 5.0
+seed: 1
+vehicle: table1
+trajectory: {type: hover, altitude_m: 1.0}
+disturbances:
+  - {type: actuator_noise, std_n: 0.05}
+  - {type: process_noise, force_std_n: 0.02, torque_std_nm: 2.0e-4}
+controller: {type: px4_pid}
+rates: {plant_hz: 1000, control_hz: 100}
+gates: {mae_m_max: 0.05, rmse_m_max: 0.06, crash: must_not}
