@@ -96,10 +96,9 @@ class VehicleParams(BaseModel):
         """Inverse of the thrust map: the normalized command t in [0, 1] for a motor thrust."""
         c2, c1, c0 = self.thrust_map
         thrust = np.clip(np.asarray(thrust_n, dtype=float), self.motor_thrust_min_n, self.motor_thrust_max_n)
-        if abs(c2) < 1e-12:
-            t = (thrust - c0) / c1
-        else:
-            t = (-c1 + np.sqrt(np.maximum(c1 * c1 - 4 * c2 * (c0 - thrust), 0.0))) / (2 * c2)
+        # the cancellation-free root of c2 t^2 + c1 t + (c0 - T) = 0
+        disc = np.sqrt(np.maximum(c1 * c1 + 4 * c2 * (thrust - c0), 0.0))
+        t = 2 * (thrust - c0) / (c1 + disc)
         return np.clip(t, 0.0, 1.0)
 
 

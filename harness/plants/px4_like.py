@@ -20,17 +20,17 @@ class RateGains(BaseModel):
     """Body-rate PID, PX4 structure (P on error, I with a clamp, D on the measured rate, FF).
 
     Gains are angular accelerations per rate error so that they scale with the inertia:
-    tau = J (P e + I int(e) - D d(omega)/dt + FF omega_sp). The defaults give about 20 rad/s
-    of roll/pitch rate bandwidth against the 33 ms motors.
+    tau = J (P e + I int(e) - D d(omega)/dt + FF omega_sp). The defaults reach 90% of a roll-rate
+    step in about 0.1 s with under 10% overshoot against the 33 ms motors (tests/test_plant.py).
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    p: tuple[float, float, float] = (20.0, 20.0, 10.0)
-    i: tuple[float, float, float] = (10.0, 10.0, 5.0)
-    d: tuple[float, float, float] = (0.25, 0.25, 0.0)
+    p: tuple[float, float, float] = (25.0, 25.0, 10.0)
+    i: tuple[float, float, float] = (25.0, 25.0, 10.0)
+    d: tuple[float, float, float] = (0.4, 0.4, 0.0)
     ff: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    i_limit: tuple[float, float, float] = (3.0, 3.0, 3.0)  # clamp on I * int(e), rad/s^2
+    i_limit: tuple[float, float, float] = (30.0, 30.0, 15.0)  # clamp on I * int(e), rad/s^2
 
 
 class PX4LikeConfig(BaseModel):

@@ -1,0 +1,102 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydantic import TypeAdapter, ValidationError
+
+from harness.disturbances import (
+    BodyForce,
+    BodyForceConfig,
+    DisturbanceConfig,
+    FanGust,
+    FanGustConfig,
+    Wind,
+    WindConfig,
+    make_disturbances,
+)
+from harness.model import VehicleParams, hover_state
+
+ADAPTER: TypeAdapter[object] = TypeAdapter(DisturbanceConfig)
+
+
+def test_wind_force_has_the_drag_sign_and_magnitude(params: VehicleParams) -> None:
+    wind = Wind(WindConfig(type="wind", vel_w_mps=(3.0, 0.0, 0.0)), params)
+    level = hover_state(np.zeros(3))
+    assert np.allclose(wind.wrench(0.0, level).force_b_n, [0.3, 0.0, 0.0])
+    yawed = hover_state(np.zeros(3), yaw_rad=np.pi / 2)  # body x along world y: world +x is body -y
+    assert np.allclose(wind.wrench(0.0, yawed).force_b_n, [0.0, -0.3, 0.0], atol=1e-12)
+
+
+def test_wind_waits_for_its_start_time(params: VehicleParams) -> None:
+    wind = Wind(WindConfig(type="wind", vel_w_mps=(3.0, 0.0, 0.0), start_s=2.0), params)
+    x = hover_state(np.zeros(3))
+    assert np.allclose(wind.wrench(1.9, x).force_b_n, 0.0)
+    assert np.allclose(wind.wrench(2.0, x).force_b_n, [0.3, 0, 0])
+
+
+def _fan(params: VehicleParams, **kw: object) -> FanGust:
+    cfg = FanGustConfig.model_validate({"type": "fan_gust", "pos_w_m": (0, 0, 1), "dir_w": (0, 2, 0), **kw})
+    return FanGust(cfg, params)
+
+
+def test_fan_decays_with_distance_and_angle(params: VehicleParams) -> None:
+    fan = _fan(params, outlet_speed_mps=4.1, core_length_m=0.5)
+    on_axis = [fan.air_speed_mps(np.array([0.0, s, 1.0])) for s in (0.25, 0.5, 1.0, 2.0, 4.0)]
+    assert on_axis[0] == pytest.approx(4.1) and on_axis[1] == pytest.approx(4.1)
+    assert on_axis[1] > on_axis[2] > on_axis[3] > on_axis[4] > 0
+    assert on_axis[2] == pytest.approx(4.1 * 0.5)
+    assert fan.air_speed_mps(np.array([0.5, 1.0, 1.0])) < on_axis[2]  # off axis
+    assert fan.air_speed_mps(np.array([0.0, -1.0, 1.0])) == 0.0  # behind the fan
+
+
+def test_fan_blows_on_its_schedule_and_pushes_downstream(params: VehicleParams) -> None:
+    fan = _fan(params, on_s=[(1.0, 2.0), (3.0, 4.0)])
+    x = hover_state(np.array([0.0, 1.0, 1.0]))
+    assert np.allclose(fan.wrench(0.5, x).force_b_n, 0.0)
+    f = fan.wrench(1.5, x).force_b_n
+    assert f[1] > 0 and abs(f[0]) < 1e-12
+    assert np.allclose(fan.wrench(2.5, x).force_b_n, 0.0)
+    assert fan.wrench(3.5, x).force_b_n[1] > 0
+
+
+def test_body_force_is_constant_in_the_body_frame() -> None:
+    d = BodyForce(BodyForceConfig(type="body_force", force_b_n=(0.0, 0.0, -1.5)))
+    tilted = hover_state(np.zeros(3))
+    tilted[6:10] = [np.cos(0.3), np.sin(0.3), 0, 0]
+    assert np.allclose(d.wrench(3.0, tilted).force_b_n, [0, 0, -1.5])
+
+
+def test_noise_is_seeded(params: VehicleParams) -> None:
+    cfgs = [
+        ADAPTER.validate_python({"type": "actuator_noise", "std_n": 0.1}),
+        ADAPTER.validate_python({"type": "process_noise"}),
+    ]
+    x = hover_state(np.zeros(3))
+    a = [make_disturbances(cfgs, params, seed=3).wrench(0.0, x).force_b_n for _ in range(2)]
+    b = make_disturbances(cfgs, params, seed=4).wrench(0.0, x).force_b_n
+    assert np.array_equal(a[0], a[1])
+    assert not np.array_equal(a[0], b)
+
+
+def test_actuator_noise_has_the_motor_statistics(params: VehicleParams) -> None:
+    cfg = ADAPTER.validate_python({"type": "actuator_noise", "std_n": 0.1})
+    d = make_disturbances([cfg], params, seed=0)
+    x = hover_state(np.zeros(3))
+    fz = np.array([d.wrench(0.0, x).force_b_n[2] for _ in range(4000)])
+    assert abs(fz.mean()) < 0.02
+    assert fz.std() == pytest.approx(0.2, rel=0.05)  # sum of four motors: 2 x 0.1
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"type": "fan_gust", "pos_w_m": (0, 0, 0), "dir_w": (0, 0, 0)},
+        {"type": "fan_gust", "pos_w_m": (0, 0, 0), "dir_w": (1, 0, 0), "on_s": [(2.0, 1.0)]},
+        {"type": "actuator_noise", "std_n": -1},
+        {"type": "wind", "vel_w_mps": (1, 0)},
+        {"type": "gale"},
+    ],
+)
+def test_bad_disturbances_are_rejected(bad: dict[str, object]) -> None:
+    with pytest.raises(ValidationError):
+        ADAPTER.validate_python(bad)

@@ -1,0 +1,88 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from harness.scenario import ScenarioError, load_scenario
+
+BAD = Path(__file__).resolve().parent.parent / "fixtures" / "scenarios" / "bad"
+
+# file -> (line, field, words of the reason)
+EXPECTED = {
+    "syntax.yaml": (4, "YAML syntax error", ""),
+    "unknown_key.yaml": (6, "trajectory.speed", "unknown field"),
+    "wrong_type.yaml": (2, "duration_s", "valid number"),
+    "negative_duration.yaml": (2, "duration_s", "greater than 0"),
+    "unknown_trajectory.yaml": (3, "trajectory", "'spiral' is not known"),
+    "unknown_controller.yaml": (4, "controller", "'magic' is not known"),
+    "bad_disturbance.yaml": (9, "disturbances[1].outlet_speed_mps", "greater than or equal to 0"),
+    "unknown_vehicle.yaml": (3, "vehicle", "no vehicle file"),
+}
+
+
+def test_every_shipped_scenario_validates(root: Path) -> None:
+    files = sorted((root / "scenarios").glob("*.yaml"))
+    assert files
+    for f in files:
+        loaded = load_scenario(f)
+        assert loaded.scenario.name
+        assert loaded.vehicle.mass_kg > 0
+
+
+def test_every_bad_fixture_is_covered() -> None:
+    assert {p.name for p in BAD.glob("*.yaml")} == set(EXPECTED)
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED))
+def test_bad_input_names_file_line_and_field(name: str) -> None:
+    line, field, words = EXPECTED[name]
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(BAD / name)
+    msg = info.value.messages[0]
+    assert msg.startswith(f"{BAD / name}:{line}: {field}"), msg
+    assert words in msg
+
+
+def test_missing_file_is_a_scenario_error(tmp_path: Path) -> None:
+    with pytest.raises(ScenarioError, match="cannot read"):
+        load_scenario(tmp_path / "nope.yaml")
+
+
+def test_a_list_is_not_a_scenario(tmp_path: Path) -> None:
+    f = tmp_path / "list.yaml"
+    f.write_text("- 1\n- 2\n")
+    with pytest.raises(ScenarioError, match=":1: the file must hold a mapping"):
+        load_scenario(f)
+
+
+@settings(max_examples=40, deadline=None)
+@given(duration=st.floats(allow_nan=False, allow_infinity=False), pad=st.integers(0, 5))
+def test_duration_is_checked_and_located(tmp_path_factory: pytest.TempPathFactory, duration: float, pad: int) -> None:
+    f = tmp_path_factory.mktemp("s") / "s.yaml"
+    f.write_text("name: prop\n" + "# comment\n" * pad + f"duration_s: {duration!r}\ntrajectory: {{type: hover}}\n")
+    if 0 < duration <= 3600:
+        assert load_scenario(f).scenario.duration_s == duration
+    else:
+        with pytest.raises(ScenarioError) as info:
+            load_scenario(f)
+        assert info.value.messages[0].startswith(f"{f}:{2 + pad}: duration_s:")
+
+
+def test_overrides_are_validated(root: Path) -> None:
+    loaded = load_scenario(root / "scenarios" / "hover.yaml")
+    s = loaded.scenario.with_overrides(seed=9, duration_s=0.5)
+    assert (s.seed, s.duration_s) == (9, 0.5)
+    with pytest.raises(ScenarioError, match="--controller"):
+        loaded.scenario.with_overrides(controller="nope")
+    with pytest.raises(ScenarioError, match="--duration"):
+        loaded.scenario.with_overrides(duration_s=-1)
+
+
+def test_rates_must_divide(tmp_path: Path) -> None:
+    f = tmp_path / "r.yaml"
+    f.write_text("name: r\nduration_s: 1\ntrajectory: {type: hover}\nrates: {plant_hz: 1000, control_hz: 300}\n")
+    with pytest.raises(ScenarioError, match=":4: rates: .*multiple"):
+        load_scenario(f)
