@@ -84,5 +84,5 @@ def test_overrides_are_validated(root: Path) -> None:
 def test_rates_must_divide(tmp_path: Path) -> None:
     f = tmp_path / "r.yaml"
     f.write_text("name: r\nduration_s: 1\ntrajectory: {type: hover}\nrates: {plant_hz: 1000, control_hz: 300}\n")
-    with pytest.raises(ScenarioError, match=":4: rates: .*multiple"):
+    with pytest.raises(ScenarioError, match=r":4: rates: .*multiple"):
         load_scenario(f)

@@ -24,7 +24,7 @@ CONFIGS = [
 def test_derivatives_match_finite_differences(cfg: dict[str, object], t: float) -> None:
     traj = make_trajectory(ADAPTER.validate_python(cfg))  # type: ignore[arg-type]
     h = 1e-5
-    p0, v0, a0 = traj.pos_vel_acc(t)
+    _, v0, a0 = traj.pos_vel_acc(t)
     pp, vp, _ = traj.pos_vel_acc(t + h)
     pm, vm, _ = traj.pos_vel_acc(t - h)
     assert np.allclose((pp - pm) / (2 * h), v0, atol=1e-5)
