@@ -14,7 +14,7 @@ from pydantic import Field
 
 from controller.base import ControllerConfigBase
 from harness.interfaces import CTBR, Command, RefWindow
-from harness.model import POS, QUAT, VEL, Array, VehicleParams, quat_mul, quat_to_rot
+from harness.model import POS, QUAT, VEL, Array, VehicleParams, attitude_from_acc, quat_mul, quat_to_rot
 
 
 class PX4PIDConfig(ControllerConfigBase):
@@ -84,18 +84,12 @@ class PX4PID:
         fxy = np.linalg.norm(f[:2])
         if fxy > max_xy:
             f[:2] *= max_xy / fxy
-        z_des = f / np.linalg.norm(f)
 
         r = quat_to_rot(state[QUAT])
         thrust = self.params.mass_kg * float(f @ r[:, 2])
         thrust = float(np.clip(thrust, 0.0, 0.95 * self.params.collective_max_n))
 
-        yaw = float(ref.yaw_rad[0])
-        x_c = np.array([np.cos(yaw), np.sin(yaw), 0.0])
-        y_des = np.cross(z_des, x_c)
-        y_des /= np.linalg.norm(y_des)
-        x_des = np.cross(y_des, z_des)
-        q_des = _quat_from_axes(x_des, y_des, z_des)
+        q_des = attitude_from_acc(f - np.array([0.0, 0.0, g]), float(ref.yaw_rad[0]), g)
 
         q = state[QUAT]
         q_err = quat_mul(np.array([q[0], -q[1], -q[2], -q[3]]), q_des)
@@ -104,9 +98,3 @@ class PX4PID:
         rate_sp = 2.0 * np.asarray(c.att_p) * q_err[1:]
         rate_sp = np.clip(rate_sp, -np.asarray(c.rate_max_radps), np.asarray(c.rate_max_radps))
         return CTBR(thrust_n=thrust, rate_b_radps=rate_sp)
-
-
-def _quat_from_axes(x: Array, y: Array, z: Array) -> Array:
-    from harness.model import quat_from_rot
-
-    return quat_from_rot(np.column_stack([x, y, z]))

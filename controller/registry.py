@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from controller import px4_pid
+from controller import mppi, px4_pid
 from controller.base import ControllerConfigBase
 from harness.interfaces import Controller
 from harness.model import VehicleParams
@@ -33,8 +33,16 @@ def _px4_pid(cfg: ControllerConfigBase, ctx: BuildContext) -> Controller:
     return px4_pid.PX4PID(cfg, ctx.params, ctx.control_dt_s)
 
 
+def _mppi(cfg: ControllerConfigBase, ctx: BuildContext) -> Controller:
+    assert isinstance(cfg, mppi.MPPIConfig | mppi.L1MPPIConfig | mppi.SAMPPIConfig)
+    return mppi.MPPIController(cfg, ctx.params, ctx.control_dt_s, ctx.device, ctx.seed)
+
+
 REGISTRY: dict[str, ControllerEntry] = {
     "px4_pid": ControllerEntry(px4_pid.PX4PIDConfig, _px4_pid),
+    "mppi": ControllerEntry(mppi.MPPIConfig, _mppi),
+    "l1_mppi": ControllerEntry(mppi.L1MPPIConfig, _mppi),
+    "sa_mppi": ControllerEntry(mppi.SAMPPIConfig, _mppi),
 }
 
 

@@ -1,0 +1,93 @@
+"""L1 disturbance observer (paper IV-A; structure of L1Quad): estimates the body-frame force and
+torque disturbance sigma_hat = [delta_f (3), delta_tau (3)] from the measured state and the
+applied input.
+
+State predictor on v and omega (Hurwitz A_v, A_omega), with the model of harness.model::
+
+    v_hat'     = g + R (f_T e3 - D R^T v) / m + sigma_v + A_v (v_hat - v)
+    omega_hat' = J^-1 (tau - omega x J omega) + sigma_omega + A_omega (omega_hat - omega)
+
+Piecewise-constant adaptation at the sampling time T: with x~ = x_hat - x and a scalar A = a,
+sigma = -Phi^-1 e^{aT} x~, Phi = (e^{aT} - 1) / a, i.e. sigma = -a e^{aT} / (e^{aT} - 1) x~.
+sigma_v (world acceleration) -> delta_f = m R^T sigma_v; sigma_omega -> delta_tau = J sigma_omega.
+Both then pass a first-order low-pass filter (cut-offs force_cutoff_hz, torque_cutoff_hz).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from harness.model import QUAT, RATE, VEL, Array, VehicleParams, quat_to_rot
+
+
+class L1Config(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    a_v: float = Field(-5.0, lt=0, description="predictor pole on v, 1/s")
+    a_omega: float = Field(-10.0, lt=0, description="predictor pole on omega, 1/s")
+    force_cutoff_hz: float = Field(3.0, gt=0)
+    torque_cutoff_hz: float = Field(3.0, gt=0)
+    estimate_torque: bool = True
+
+
+class L1Observer:
+    """Call `update(state, thrust_n, torque_b_nm)` once per sample with the input applied over
+    the interval that just ended; `sigma_hat` (6,) is the filtered estimate."""
+
+    def __init__(self, params: VehicleParams, cfg: L1Config, dt_s: float) -> None:
+        self.params = params
+        self.cfg = cfg
+        self.dt_s = dt_s
+        self.gain_v = _adaptation_gain(cfg.a_v, dt_s)
+        self.gain_w = _adaptation_gain(cfg.a_omega, dt_s)
+        self.alpha_f = 1.0 - math.exp(-2 * math.pi * cfg.force_cutoff_hz * dt_s)
+        self.alpha_t = 1.0 - math.exp(-2 * math.pi * cfg.torque_cutoff_hz * dt_s)
+        self.sigma_hat = np.zeros(6)
+        self._v_hat = np.zeros(3)
+        self._w_hat = np.zeros(3)
+        self._sigma_v = np.zeros(3)
+        self._sigma_w = np.zeros(3)
+        self._prev: Array | None = None
+
+    def reset(self, state: Array) -> None:
+        self._v_hat = state[VEL].copy()
+        self._w_hat = state[RATE].copy()
+        self._sigma_v = np.zeros(3)
+        self._sigma_w = np.zeros(3)
+        self.sigma_hat = np.zeros(6)
+        self._prev = state.copy()
+
+    def update(self, state: Array, thrust_n: float, torque_b_nm: Array) -> Array:
+        """Advance the predictor over the last interval, adapt, filter; returns sigma_hat (6,)."""
+        if self._prev is None:
+            self.reset(state)
+            return self.sigma_hat
+        p = self.params
+        prev = self._prev
+        dt = self.dt_s
+        r = quat_to_rot(prev[QUAT])
+        v, w = prev[VEL], prev[RATE]
+        j = p.inertia
+        f_b = np.array([0.0, 0.0, thrust_n]) - p.drag * (r.T @ v)
+        acc = r @ f_b / p.mass_kg - np.array([0.0, 0.0, p.gravity_mps2])
+        w_dot = (np.asarray(torque_b_nm) - np.cross(w, j * w)) / j
+        self._v_hat = self._v_hat + dt * (acc + self._sigma_v + self.cfg.a_v * (self._v_hat - v))
+        self._w_hat = self._w_hat + dt * (w_dot + self._sigma_w + self.cfg.a_omega * (self._w_hat - w))
+
+        self._sigma_v = -self.gain_v * (self._v_hat - state[VEL])
+        self._sigma_w = -self.gain_w * (self._w_hat - state[RATE])
+        r_now = quat_to_rot(state[QUAT])
+        force_b = p.mass_kg * (r_now.T @ self._sigma_v)
+        torque_b = j * self._sigma_w if self.cfg.estimate_torque else np.zeros(3)
+        self.sigma_hat[:3] += self.alpha_f * (force_b - self.sigma_hat[:3])
+        self.sigma_hat[3:] += self.alpha_t * (torque_b - self.sigma_hat[3:])
+        self._prev = state.copy()
+        return self.sigma_hat
+
+
+def _adaptation_gain(a: float, dt_s: float) -> float:
+    e = math.exp(a * dt_s)
+    return a * e / (e - 1.0)

@@ -1,0 +1,167 @@
+"""The Warp MPPI family: `mppi`, `l1_mppi` and `sa_mppi` are one engine, configured.
+
+| type     | K    | L  | observer | guidance | gamma |
+|----------|------|----|----------|----------|-------|
+| mppi     | 5000 | 1  | no       | no       | 0     |
+| l1_mppi  | 5000 | 1  | yes      | no       | 0     |
+| sa_mppi  | 100  | 20 | yes      | yes*     | > 0   |
+
+(*) until the NMPC guidance lands, sa_mppi samples around the nominal only, and its summary says
+so. Ablations are scenario overrides: `guidance: off`, `gamma: 0`.
+
+This module imports without Warp; `MPPIEngine` (which needs it) is in controller.mppi_engine.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import ConfigDict, Field
+
+from controller.base import ControllerConfigBase
+from controller.l1_observer import L1Config, L1Observer
+from harness.interfaces import CTBR, Command, RefWindow, Wrench
+from harness.model import NX, Array, VehicleParams, attitude_from_acc
+
+Vec3 = tuple[float, float, float]
+Vec4 = tuple[float, float, float, float]
+
+GUIDANCE_PENDING = "NMPC guidance is not implemented yet: sa_mppi samples around its nominal only"
+
+
+class _MPPIConfig(ControllerConfigBase):
+    """Shared fields; the paper's defaults (V-A-2) unless noted."""
+
+    samples: int = Field(5000, ge=2, le=1_000_000, description="K")
+    rollouts: int = Field(1, ge=1, le=1000, description="L, nested rollouts per sample")
+    horizon_steps: int = Field(10, ge=1, le=100, description="N")
+    horizon_s: float = Field(1.0, gt=0)
+    substeps: int = Field(1, ge=1, le=20, description="integration substeps per horizon step")
+    lambda_: float = Field(1e-4, gt=0, alias="lambda", description="temperature")
+    gamma: float = Field(0.0, ge=0, description="sensitivity weight, Eq. (13)")
+    # Sigma_w over [dfz, dtx, dty, dtz, dfx, dfy] (variances), paper V-A-2, read in acceleration
+    # units as L1Quad's sigma: (m/s^2)^2 for forces / m, (rad/s^2)^2 for torques / J. Read as
+    # N^2 and (N m)^2 the torque part is a 0.1 N m std (40 rad/s^2 here) and every rollout tumbles.
+    sigma_w: tuple[float, float, float, float, float, float] = (0.1, 0.01, 0.01, 0.01, 0.1, 0.1)
+    sigma_u: Vec4 = Field((1.0, 0.5, 0.5, 0.2), description="input noise std [N, rad/s, rad/s, rad/s]")
+    noise_corr: float = Field(0.0, ge=0, lt=1, description="AR(1) correlation of the input noise along the horizon")
+    rate_limit_radps: Vec3 = (4.0, 4.0, 2.0)
+    rate_gain: Vec3 = Field((25.0, 25.0, 10.0), description="K_w of the rollout's rate-loop model, 1/s")
+    q_pos: Vec3 = (20.0, 20.0, 40.0)
+    q_vel: Vec3 = (2.0, 2.0, 2.0)
+    q_att: float = 5.0
+    q_rate: Vec3 = (0.05, 0.05, 0.05)
+    r: Vec4 = (0.01, 0.05, 0.05, 0.05)
+    terminal: float = Field(2.0, ge=0, description="P = (1 + terminal) Q on the last state")
+    observer: bool = False
+    l1: L1Config = Field(default_factory=L1Config)
+    guidance: Literal["on", "off"] = "off"
+    output: Literal["ctbr", "wrench"] = "ctbr"
+    rate_lpf_hz: float | None = Field(30.0, gt=0, description="first-order low-pass on rate commands (V-D)")
+
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+
+
+class MPPIConfig(_MPPIConfig):
+    type: Literal["mppi"] = "mppi"
+
+
+class L1MPPIConfig(_MPPIConfig):
+    type: Literal["l1_mppi"] = "l1_mppi"
+    observer: bool = True
+
+
+class SAMPPIConfig(_MPPIConfig):
+    type: Literal["sa_mppi"] = "sa_mppi"
+    samples: int = Field(100, ge=2, le=1_000_000)
+    rollouts: int = Field(20, ge=1, le=1000)
+    observer: bool = True
+    guidance: Literal["on", "off"] = "on"
+    gamma: float = Field(1.0, ge=0)
+
+
+AnyMPPIConfig = MPPIConfig | L1MPPIConfig | SAMPPIConfig
+
+
+def reference_states(ref: RefWindow, gravity_mps2: float) -> Array:
+    """(N+1, nx) reference states: position, velocity, the flatness attitude from the
+    reference acceleration and yaw, zero body rates."""
+    out = np.zeros((len(ref.t_s), NX))
+    out[:, 0:3] = ref.pos_w_m
+    out[:, 3:6] = ref.vel_w_mps
+    out[:, 6:10] = attitude_from_acc(ref.acc_w_mps2, ref.yaw_rad, gravity_mps2)
+    return out
+
+
+class MPPIController:
+    """Controller protocol around MPPIEngine: the observer, the reference states and the outputs."""
+
+    def __init__(self, cfg: AnyMPPIConfig, params: VehicleParams, control_dt_s: float, device: str, seed: int) -> None:
+        from controller.mppi_engine import MPPIEngine
+
+        self.cfg = cfg
+        self.name: str = cfg.type
+        self.params = params
+        self.ref_steps = cfg.horizon_steps
+        self.ref_dt_s = cfg.horizon_s / cfg.horizon_steps
+        self.device = device
+        self.engine = MPPIEngine.from_config(cfg, params, device, seed, control_dt_s)
+        self.observer = L1Observer(params, cfg.l1, control_dt_s) if cfg.observer else None
+        self.alpha_rate = 1.0 if cfg.rate_lpf_hz is None else 1.0 - np.exp(-2 * np.pi * cfg.rate_lpf_hz * control_dt_s)
+        self._rate_f = np.zeros(3)
+        self._last_u = np.array([params.hover_thrust_n, 0.0, 0.0, 0.0])
+        self._sigma = np.zeros(6)
+        self._min_cost = 0.0
+        self._rate_gain = np.asarray(cfg.rate_gain)
+        self._last_tau = np.zeros(3)
+
+    @property
+    def guidance_active(self) -> bool:
+        return False
+
+    def info(self) -> dict[str, object]:
+        info: dict[str, object] = {
+            "K": self.cfg.samples,
+            "L": self.cfg.rollouts,
+            "N": self.cfg.horizon_steps,
+            "lambda": self.cfg.lambda_,
+            "gamma": self.cfg.gamma,
+            "observer": self.cfg.observer,
+            "output": self.cfg.output,
+            "device": self.device,
+            "guidance": {"requested": self.cfg.guidance, "active": self.guidance_active},
+        }
+        if self.cfg.guidance == "on" and not self.guidance_active:
+            info["guidance"] = {"requested": "on", "active": False, "note": GUIDANCE_PENDING}
+        return info
+
+    def reset(self, t_s: float, state: Array) -> None:
+        self.engine.reset()
+        if self.observer is not None:
+            self.observer.reset(state)
+        self._rate_f = state[10:13].copy()
+        self._last_u = np.array([self.params.hover_thrust_n, 0.0, 0.0, 0.0])
+        self._last_tau = np.zeros(3)
+
+    def telemetry(self) -> dict[str, float]:
+        names = ("sigma_fx_n", "sigma_fy_n", "sigma_fz_n", "sigma_tx_nm", "sigma_ty_nm", "sigma_tz_nm")
+        out = {n: float(v) for n, v in zip(names, self._sigma, strict=True)}
+        out["min_cost"] = self._min_cost
+        return out
+
+    def update(self, t_s: float, state: Array, ref: RefWindow) -> Command:
+        if self.observer is not None:
+            self._sigma = self.observer.update(state, float(self._last_u[0]), self._last_tau)
+        out = self.engine.step(state, reference_states(ref, self.params.gravity_mps2), self._sigma, None)
+        u = out[:4].astype(float)
+        self._last_u = u
+        self._min_cost = float(out[7])
+        # the torque of the rollout's rate loop for the first input: the wrench output, and the
+        # input the observer is told was applied
+        tau = self.params.inertia * self._rate_gain * (u[1:] - state[10:13])
+        self._last_tau = tau
+        if self.cfg.output == "wrench":
+            return Wrench(float(u[0]), tau)
+        self._rate_f = self._rate_f + self.alpha_rate * (u[1:] - self._rate_f)
+        return CTBR(float(u[0]), self._rate_f.copy())

@@ -1,0 +1,289 @@
+"""MPPIEngine: every buffer allocated once; one step is a fixed sequence of kernel launches,
+captured once and replayed: a CUDA graph on CUDA, Warp's CPU capture (replayed in C++, which
+removes the Python launch overhead: 1.2 ms -> 0.5 ms a step for K=100, L=20) on the CPU.
+Per step the host writes the state, the reference, sigma_hat and the guidance into staging
+buffers and reads 8 floats back.
+
+Shapes: samples (K, N) vec4, costs (K*L,), mean/var/total/weights (K,), nominal/ustar (N,) vec4,
+ref (N+1, nx), states (N+1, nx) of the optimal sequence's rollout.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+import warp as wp
+
+from controller import mppi_kernels as mk
+from harness.model import NX, Array, VehicleParams
+
+if TYPE_CHECKING:
+    from controller.mppi import AnyMPPIConfig
+
+CHUNK = 64  # samples per thread in the weighted sum
+
+
+class MPPIEngine:
+    def __init__(
+        self,
+        samples: int,
+        rollouts: int,
+        horizon_steps: int,
+        model: mk.Model,
+        cost: mk.Cost,
+        sampling: mk.Sampling,
+        lam: float,
+        gamma: float,
+        seed: int,
+        device: str = "cpu",
+        shift: float = 1.0,
+    ) -> None:
+        self.K, self.L, self.N = samples, rollouts, horizon_steps
+        self.device = wp.get_device(device)
+        self.model, self.cost, self.sampling = model, cost, sampling
+        self.lam, self.gamma = float(lam), float(gamma)
+        self.shift = float(min(max(shift, 0.0), 1.0))
+        self.seed0 = int(seed)
+        d = self.device
+        K, L, N = self.K, self.L, self.N
+        u_ref = np.array(cost.u_ref, dtype=np.float32)
+        self._u_ref = u_ref
+        # device buffers
+        self.x0 = wp.zeros(NX, dtype=float, device=d)
+        self.ref = wp.zeros((N + 1, NX), dtype=float, device=d)
+        self.sigma_hat = wp.zeros(6, dtype=float, device=d)
+        self.aux = wp.zeros(N, dtype=wp.vec4, device=d)
+        self.use_aux = wp.zeros(1, dtype=int, device=d)
+        self.seed: wp.array = wp.array([self.seed0], dtype=int, device=d)
+        self.nominal: wp.array = wp.array(np.tile(u_ref, (N, 1)), dtype=wp.vec4, device=d)
+        self.samples = wp.zeros((K, N), dtype=wp.vec4, device=d)
+        self.costs = wp.zeros(K * L, dtype=float, device=d)
+        self.w_f = wp.zeros((L, N), dtype=wp.vec3, device=d)
+        self.w_t = wp.zeros((L, N), dtype=wp.vec3, device=d)
+        self.mean = wp.zeros(K, dtype=float, device=d)
+        self.var = wp.zeros(K, dtype=float, device=d)
+        self.total = wp.zeros(K, dtype=float, device=d)
+        self.weights = wp.zeros(K, dtype=float, device=d)
+        self.min_cost = wp.zeros(1, dtype=float, device=d)
+        self.wsum = wp.zeros(1, dtype=float, device=d)
+        self.usum = wp.zeros(N, dtype=wp.vec4, device=d)
+        self.ustar = wp.zeros(N, dtype=wp.vec4, device=d)
+        self.states = wp.zeros((N + 1, NX), dtype=float, device=d)
+        self.out = wp.zeros(8, dtype=float, device=d)
+        self.chunks = math.ceil(K / CHUNK)
+        # host staging: pinned host buffers on CUDA; on the CPU the device buffers themselves
+        if d.is_cuda:
+            self.h_x0 = wp.zeros(NX, dtype=float, device="cpu", pinned=True)
+            self.h_ref = wp.zeros((N + 1, NX), dtype=float, device="cpu", pinned=True)
+            self.h_sigma = wp.zeros(6, dtype=float, device="cpu", pinned=True)
+            self.h_aux = wp.zeros(N, dtype=wp.vec4, device="cpu", pinned=True)
+            self.h_use_aux = wp.zeros(1, dtype=int, device="cpu", pinned=True)
+            self.h_out = wp.zeros(8, dtype=float, device="cpu", pinned=True)
+        else:
+            self.h_x0, self.h_ref, self.h_sigma = self.x0, self.ref, self.sigma_hat
+            self.h_aux, self.h_use_aux, self.h_out = self.aux, self.use_aux, self.out
+        self._x0_np = self.h_x0.numpy()
+        self._ref_np = self.h_ref.numpy()
+        self._sigma_np = self.h_sigma.numpy()
+        self._aux_np = self.h_aux.numpy()
+        self._use_aux_np = self.h_use_aux.numpy()
+        self._out_np = self.h_out.numpy()
+        self.graph: wp.Graph | None = None
+        self._steps = 0
+        self.use_graph = True  # CUDA graph on CUDA; Warp's CPU capture (replayed in C++) on the CPU
+
+    @classmethod
+    def from_config(
+        cls, cfg: AnyMPPIConfig, params: VehicleParams, device: str, seed: int, control_dt_s: float | None = None
+    ) -> MPPIEngine:
+        """control_dt_s: the control period, which sets how far the nominal shifts each step
+        (default: one horizon step, as in Eq. 7)."""
+        dt = cfg.horizon_s / cfg.horizon_steps
+        model = mk.Model()
+        model.mass = params.mass_kg
+        model.inv_mass = 1.0 / params.mass_kg
+        model.inertia = wp.vec3(*params.inertia_kgm2)
+        model.inv_inertia = wp.vec3(*(1.0 / params.inertia))
+        model.drag = wp.vec3(*params.drag_n_per_mps)
+        model.gravity = params.gravity_mps2
+        model.dt = dt
+        model.substeps = cfg.substeps
+        model.inv_inertia_gain = wp.vec3(*(1.0 / (params.inertia * np.asarray(cfg.rate_gain))))
+        model.rate_decay = wp.vec3(*np.exp(-np.asarray(cfg.rate_gain) * dt / cfg.substeps))
+        cost = mk.Cost()
+        cost.q_pos = wp.vec3(*cfg.q_pos)
+        cost.q_vel = wp.vec3(*cfg.q_vel)
+        cost.q_att = cfg.q_att
+        cost.q_rate = wp.vec3(*cfg.q_rate)
+        cost.r = wp.vec4(*cfg.r)
+        cost.terminal = cfg.terminal
+        cost.u_ref = wp.vec4(params.hover_thrust_n, 0.0, 0.0, 0.0)
+        smp = mk.Sampling()
+        smp.sigma = wp.vec4(*cfg.sigma_u)
+        rl = cfg.rate_limit_radps
+        smp.lo = wp.vec4(0.0, -rl[0], -rl[1], -rl[2])
+        smp.hi = wp.vec4(params.collective_max_n, rl[0], rl[1], rl[2])
+        # Sigma_w is over the disturbance accelerations (L1Quad's sigma units): m/s^2 for the
+        # forces, rad/s^2 for the torques; the rollouts add it as a force (N) and torque (N m).
+        dfz, dtx, dty, dtz, dfx, dfy = (math.sqrt(v) for v in cfg.sigma_w)
+        jx, jy, jz = params.inertia_kgm2
+        smp.w_std_f = wp.vec3(dfx * params.mass_kg, dfy * params.mass_kg, dfz * params.mass_kg)
+        smp.w_std_t = wp.vec3(dtx * jx, dty * jy, dtz * jz)
+        smp.noise_on = 1 if cfg.rollouts > 1 else 0
+        smp.corr = cfg.noise_corr
+        shift = (control_dt_s or dt) / dt
+        return cls(
+            cfg.samples, cfg.rollouts, cfg.horizon_steps, model, cost, smp, cfg.lambda_, cfg.gamma, seed, device, shift
+        )
+
+    # --- the step -----------------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Nominal back to hover and the seed back to its start: a reset engine repeats itself."""
+        self.nominal.assign(np.tile(self._u_ref, (self.N, 1)))
+        self.seed.assign(np.array([self.seed0], dtype=np.int32))
+        self._use_aux_np[0] = 0
+
+    def _launch_all(self) -> None:
+        d = self.device
+        K, L, N = self.K, self.L, self.N
+        if d.is_cuda:
+            wp.copy(self.x0, self.h_x0)
+            wp.copy(self.ref, self.h_ref)
+            wp.copy(self.sigma_hat, self.h_sigma)
+            wp.copy(self.aux, self.h_aux)
+            wp.copy(self.use_aux, self.h_use_aux)
+        wp.launch(
+            mk.sample_kernel,
+            dim=K,
+            inputs=[self.nominal, self.aux, self.use_aux, self.seed, self.sampling, L],
+            outputs=[self.samples],
+            device=d,
+        )
+        if self.sampling.noise_on:
+            wp.launch(
+                mk.disturbance_kernel,
+                dim=(L, N),
+                inputs=[self.seed, self.sampling],
+                outputs=[self.w_f, self.w_t],
+                device=d,
+            )
+        self._launch_rollouts(0, K * L)
+        self._launch_weights(stats=True)
+        wp.launch(
+            mk.weighted_sum_kernel,
+            dim=(self.chunks, N),
+            inputs=[self.weights, self.samples, CHUNK],
+            outputs=[self.usum],
+            device=d,
+        )
+        wp.launch(
+            mk.finalize_kernel,
+            dim=N,
+            inputs=[self.wsum, self.usum, self.cost, self.shift],
+            outputs=[self.ustar, self.nominal],
+            device=d,
+        )
+        wp.launch(
+            mk.nominal_rollout_kernel,
+            dim=1,
+            inputs=[self.x0, self.ustar, self.sigma_hat, self.min_cost, self.model],
+            outputs=[self.out, self.states],
+            device=d,
+        )
+        wp.launch(mk.advance_seed_kernel, dim=1, inputs=[], outputs=[self.seed], device=d)
+        if d.is_cuda:
+            wp.copy(self.h_out, self.out)
+
+    def _launch_rollouts(self, offset: int, count: int) -> None:
+        """Rollouts [offset, offset + count) of the K*L."""
+        wp.launch(
+            mk.rollout_kernel,
+            dim=count,
+            inputs=[
+                self.x0, self.ref, self.samples, self.sigma_hat, self.w_f, self.w_t,
+                self.model, self.cost, self.sampling, self.L, offset,
+            ],
+            outputs=[self.costs],
+            device=self.device,
+        )  # fmt: skip
+
+    def _launch_weights(self, stats: bool) -> None:
+        d = self.device
+        if stats:
+            wp.launch(
+                mk.stats_kernel,
+                dim=self.K,
+                inputs=[self.costs, self.L, self.gamma],
+                outputs=[self.mean, self.var, self.total],
+                device=d,
+            )
+        wp.launch(mk.reset_kernel, dim=self.N, inputs=[], outputs=[self.min_cost, self.wsum, self.usum], device=d)
+        wp.launch(mk.min_kernel, dim=self.K, inputs=[self.total], outputs=[self.min_cost], device=d)
+        wp.launch(
+            mk.weights_kernel,
+            dim=self.K,
+            inputs=[self.total, self.min_cost, self.lam],
+            outputs=[self.weights, self.wsum],
+            device=d,
+        )
+
+    def step(self, x0: Array, ref: Array, sigma_hat: Array, aux: Array | None) -> Array:
+        """One MPPI step. x0 (nx,), ref (N+1, nx), sigma_hat (6,), aux (N, nu) or None.
+        Returns (8,): [f_T, tau (3), omega_cmd (3), min J_total]."""
+        self._x0_np[:] = x0
+        self._ref_np[:] = ref
+        self._sigma_np[:] = sigma_hat
+        if aux is None:
+            self._use_aux_np[0] = 0
+        else:
+            self._aux_np[:] = aux
+            self._use_aux_np[0] = 1
+        if self.use_graph:
+            if self.graph is None and self._steps > 0:  # the first step loads the modules
+                with wp.ScopedCapture(device=self.device) as capture:
+                    self._launch_all()
+                self.graph = capture.graph
+            if self.graph is not None:
+                wp.capture_launch(self.graph)
+            else:
+                self._launch_all()
+            if self.device.is_cuda:
+                wp.synchronize_device(self.device)
+        else:
+            self._launch_all()
+        self._steps += 1
+        return self._out_np.copy()
+
+    # --- for tests and diagnostics (not on the control path) ------------------------------------
+
+    def weights_of(self, total_costs: Array) -> Array:
+        """Normalized Eq. (6) weights (K,) for given J_total (K,)."""
+        self.total.assign(np.asarray(total_costs, dtype=np.float32))
+        self._launch_weights(stats=False)
+        wp.launch(
+            mk.normalize_weights_kernel, dim=self.K, inputs=[self.wsum], outputs=[self.weights], device=self.device
+        )
+        return self.weights.numpy().astype(float)
+
+    def stats_of(self, costs: Array) -> tuple[Array, Array, Array]:
+        """Eq. (12)-(13) for given J^{k,l} (K*L,): mean, variance, total, each (K,)."""
+        self.costs.assign(np.asarray(costs, dtype=np.float32))
+        wp.launch(
+            mk.stats_kernel,
+            dim=self.K,
+            inputs=[self.costs, self.L, self.gamma],
+            outputs=[self.mean, self.var, self.total],
+            device=self.device,
+        )
+        return self.mean.numpy().astype(float), self.var.numpy().astype(float), self.total.numpy().astype(float)
+
+    def optimal_states(self) -> Array:
+        """(N+1, nx) rollout of the last optimal sequence."""
+        return self.states.numpy().astype(float)
+
+    def optimal_sequence(self) -> Array:
+        """(N, nu) the last U*."""
+        return self.ustar.numpy().astype(float)
