@@ -9,8 +9,10 @@ State predictor on v and omega (Hurwitz A_v, A_omega), with the model of harness
 
 Piecewise-constant adaptation at the sampling time T: with x~ = x_hat - x and a scalar A = a,
 sigma = -Phi^-1 e^{aT} x~, Phi = (e^{aT} - 1) / a, i.e. sigma = -a e^{aT} / (e^{aT} - 1) x~.
-sigma_v (world acceleration) -> delta_f = m R^T sigma_v; sigma_omega -> delta_tau = J sigma_omega.
-Both then pass a first-order low-pass filter (cut-offs force_cutoff_hz, torque_cutoff_hz).
+That law settles at e^{aT} times the true sigma (x~ -> -Phi sigma), so the estimate reported is
+the predictor's balance sigma_hat + a x~, which is unbiased; then, in body units,
+delta_f = m R^T sigma_v and delta_tau = J sigma_omega, each through a first-order low-pass filter
+(cut-offs force_cutoff_hz, torque_cutoff_hz).
 """
 
 from __future__ import annotations
@@ -77,11 +79,15 @@ class L1Observer:
         self._v_hat = self._v_hat + dt * (acc + self._sigma_v + self.cfg.a_v * (self._v_hat - v))
         self._w_hat = self._w_hat + dt * (w_dot + self._sigma_w + self.cfg.a_omega * (self._w_hat - w))
 
-        self._sigma_v = -self.gain_v * (self._v_hat - state[VEL])
-        self._sigma_w = -self.gain_w * (self._w_hat - state[RATE])
+        err_v = self._v_hat - state[VEL]
+        err_w = self._w_hat - state[RATE]
+        self._sigma_v = -self.gain_v * err_v
+        self._sigma_w = -self.gain_w * err_w
+        # The piecewise-constant law settles at e^{aT} sigma with x~ = -Phi sigma; the balance of
+        # the predictor, sigma = sigma_hat + A x~, is the unbiased estimate reported.
         r_now = quat_to_rot(state[QUAT])
-        force_b = p.mass_kg * (r_now.T @ self._sigma_v)
-        torque_b = j * self._sigma_w if self.cfg.estimate_torque else np.zeros(3)
+        force_b = p.mass_kg * (r_now.T @ (self._sigma_v + self.cfg.a_v * err_v))
+        torque_b = j * (self._sigma_w + self.cfg.a_omega * err_w) if self.cfg.estimate_torque else np.zeros(3)
         self.sigma_hat[:3] += self.alpha_f * (force_b - self.sigma_hat[:3])
         self.sigma_hat[3:] += self.alpha_t * (torque_b - self.sigma_hat[3:])
         self._prev = state.copy()

@@ -78,7 +78,9 @@ class SAMPPIConfig(_MPPIConfig):
     rollouts: int = Field(20, ge=1, le=1000)
     observer: bool = True
     guidance: Literal["on", "off"] = "on"
-    gamma: float = Field(1.0, ge=0)
+    gamma: float = Field(
+        0.02, ge=0, description="sensitivity weight; scaled to this cost (gamma = 1 made hover 5x worse)"
+    )
 
 
 AnyMPPIConfig = MPPIConfig | L1MPPIConfig | SAMPPIConfig

@@ -67,20 +67,22 @@ def step_model(
 ):
     """One step of Eq. (8) with drag, the input u = [f_T, omega_cmd] passing through the rate loop
     tau_B = J K_w (omega_cmd - omega_B). omega is integrated exactly for the step (a linear ODE
-    once the gyroscopic and disturbance terms are frozen), then v, p (trapezoid), and q by a
-    first-order step with the new omega, renormalized. q is Warp's (x, y, z, w) quaternion."""
+    once the gyroscopic and disturbance terms are frozen), q by a step with the mean omega,
+    renormalized, then v with the thrust rotated by the mid-step attitude, and p by the
+    trapezoid rule. q is Warp's (x, y, z, w) quaternion."""
     jw = wp.cw_mul(m.inertia, w)
     w_cmd = wp.vec3(u[1], u[2], u[3])
     # omega' = K (omega_cmd - omega) + J^-1 (dtau - omega x J omega) = K (omega_ss - omega)
     w_ss = w_cmd + wp.cw_mul(m.inv_inertia_gain, dtau - wp.cross(w, jw))
     w_new = w_ss + wp.cw_mul(w - w_ss, m.rate_decay)
-    v_b = wp.quat_rotate_inv(q, v)
-    f_b = wp.vec3(0.0, 0.0, u[0]) + df - wp.cw_mul(m.drag, v_b)
-    a = wp.quat_rotate(q, f_b) * m.inv_mass - wp.vec3(0.0, 0.0, m.gravity)
-    v_new = v + h * a
-    p_new = p + (0.5 * h) * (v + v_new)
     hw = (0.25 * h) * (w + w_new)
     q_new = wp.normalize(q + q * wp.quat(hw[0], hw[1], hw[2], 0.0))
+    q_mid = wp.normalize(q + q_new)  # the attitude at mid-step carries the thrust
+    v_b = wp.quat_rotate_inv(q_mid, v)
+    f_b = wp.vec3(0.0, 0.0, u[0]) + df - wp.cw_mul(m.drag, v_b)
+    a = wp.quat_rotate(q_mid, f_b) * m.inv_mass - wp.vec3(0.0, 0.0, m.gravity)
+    v_new = v + h * a
+    p_new = p + (0.5 * h) * (v + v_new)
     return p_new, v_new, q_new, w_new
 
 

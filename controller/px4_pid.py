@@ -57,6 +57,9 @@ class PX4PID:
     def telemetry(self) -> dict[str, float]:
         return {}
 
+    def info(self) -> dict[str, object]:
+        return {"output": "ctbr"}
+
     def update(self, t_s: float, state: Array, ref: RefWindow) -> Command:
         c = self.cfg
         g = self.params.gravity_mps2

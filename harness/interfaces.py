@@ -94,7 +94,8 @@ class Controller(Protocol):
     """Maps the measured state and the reference to a command, once per control period.
 
     `ref_steps` and `ref_dt_s` say which reference window the controller wants (N future points
-    spaced ref_dt_s apart). `telemetry()` returns named scalars to record (may be empty).
+    spaced ref_dt_s apart). `telemetry()` returns named scalars to record (may be empty);
+    `info()` what summary.json should say about the controller's configuration.
     """
 
     name: str
@@ -106,3 +107,5 @@ class Controller(Protocol):
     def update(self, t_s: float, state: Array, ref: RefWindow) -> Command: ...
 
     def telemetry(self) -> dict[str, float]: ...
+
+    def info(self) -> dict[str, object]: ...

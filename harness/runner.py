@@ -79,6 +79,7 @@ class FlightLog:
     motor_thrusts_n: Array
     step_ms: Array
     telemetry: dict[str, Array] = field(default_factory=dict)
+    controller_info: dict[str, object] = field(default_factory=dict)
     exit_status: ExitStatus = ExitStatus.COMPLETE
     exit_t_s: float = 0.0
     error: str = ""
@@ -188,6 +189,7 @@ def run_scenario(
         motor_thrusts_n=motors[:n],
         step_ms=step_ms[:n],
         telemetry={name: v[:n] for name, v in telemetry.items()},
+        controller_info=ctrl.info(),
         exit_status=status,
         exit_t_s=n * control_dt,
         error=error,

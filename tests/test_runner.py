@@ -61,6 +61,9 @@ class _InterruptAt:
     def telemetry(self) -> dict[str, float]:
         return {"t_seen_s": 0.0}
 
+    def info(self) -> dict[str, object]:
+        return {}
+
     def update(self, t_s: float, state: Array, ref: RefWindow) -> Command:
         if t_s >= self.t_s:
             raise self.exc("stop")

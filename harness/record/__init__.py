@@ -36,6 +36,7 @@ def summary_dict(
     out: dict[str, Any] = {
         "scenario": log.scenario,
         "controller": log.controller,
+        "controller_info": log.controller_info,
         "plant": log.plant,
         "seed": log.seed,
         "duration_s": duration_s,
