@@ -123,5 +123,58 @@ def validate(scenarios: Annotated[list[Path], typer.Argument(help="scenario YAML
     raise typer.Exit(EXIT_INVALID if bad else EXIT_PASS)
 
 
+bench_app = typer.Typer(no_args_is_help=True, help="Benchmarks: timings are measured here, never in tests.")
+app.add_typer(bench_app, name="bench")
+
+
+@bench_app.command("controllers")
+def bench_controllers(
+    device: Annotated[str, typer.Option(help="cpu or cuda:0")] = "cpu",
+    controller: Annotated[list[str] | None, typer.Option(help="controller types (default: all)")] = None,
+    steps: Annotated[int, typer.Option(min=10, help="timed steps per controller")] = 300,
+    json_out: Annotated[Path | None, typer.Option("--json", help="also write the results as JSON")] = None,
+    check: Annotated[bool, typer.Option(help="on CUDA: also compare one engine step with the CPU's")] = False,
+) -> None:
+    """Time each controller's step after a warm-up: median, p99 and max in ms, with K, L, N and
+    memory."""
+    import json
+    import os
+
+    from controller.registry import REGISTRY
+    from harness import bench
+
+    if not (device == "cpu" or device.startswith("cuda")):
+        _fail_input([f"--device: must be cpu or cuda[:N] (got {device!r})"])
+    names = tuple(controller) if controller else bench.DEFAULT_CONTROLLERS
+    unknown = [n for n in names if n not in REGISTRY]
+    if unknown:
+        _fail_input([f"--controller: unknown {', '.join(unknown)} (known: {', '.join(REGISTRY)})"])
+    rows = bench.bench_controllers(device=device, names=names, steps=steps)
+    table = Table(title=f"controller step, {device}, {os.cpu_count()} CPUs, {bench.machine()}")
+    for col in ("controller", "device", "K", "L", "N", "median ms", "p99 ms", "max ms", "buffers MiB", "peak RSS MiB"):
+        table.add_column(col)
+    for r in rows:
+        table.add_row(
+            r.controller, r.device, str(r.K or "-"), str(r.L or "-"), str(r.N or "-"),
+            f"{r.median_ms:.3f}", f"{r.p99_ms:.3f}", f"{r.max_ms:.3f}",
+            "-" if r.buffers_mib is None else f"{r.buffers_mib:.2f}", f"{r.peak_rss_mib:.0f}",
+        )  # fmt: skip
+    out.print(table)
+    result: dict[str, object] = {
+        "command": f"sampi bench controllers --device {device} --steps {steps}",
+        "date": _dt.datetime.now().isoformat(timespec="seconds"),
+        "machine": bench.machine(),
+        "cpus": os.cpu_count(),
+        "results": bench.as_dicts(rows),
+    }
+    if check and device.startswith("cuda"):
+        diff = bench.check_devices(cuda=device)
+        out.print(f"cpu vs {device}, sa_mppi, 5 steps, same seed: {diff}", highlight=False)
+        result["cpu_vs_cuda"] = diff
+    if json_out is not None:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        json_out.write_text(json.dumps(result, indent=2) + "\n")
+
+
 if __name__ == "__main__":
     app()

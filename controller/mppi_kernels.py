@@ -23,6 +23,7 @@ from __future__ import annotations
 import warp as wp
 
 wp.config.quiet = True
+wp.set_module_options({"enable_backward": False})
 
 
 @wp.struct

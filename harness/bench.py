@@ -1,0 +1,139 @@
+"""Benchmarks (timings live here, never in tests).
+
+`bench_controllers` times each controller's whole control step, `update()` as the runner calls
+it (the observer, the reference states, the engine step with its host transfers), after a
+warm-up, on a moving circle reference from a perturbed state. `check_devices` compares one
+engine step on the CPU and on CUDA from the same seed.
+"""
+
+from __future__ import annotations
+
+import platform
+import resource
+import time
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from controller.registry import REGISTRY, BuildContext
+from harness.model import VehicleParams, hover_state, load_vehicle
+from harness.trajectories import CircleConfig, make_trajectory, ref_window
+
+DEFAULT_CONTROLLERS = ("px4_pid", "mppi", "l1_mppi", "sa_mppi")
+
+
+@dataclass(frozen=True)
+class StepTiming:
+    controller: str
+    device: str
+    K: int | None
+    L: int | None
+    N: int | None
+    steps: int
+    median_ms: float
+    p99_ms: float
+    max_ms: float
+    mean_ms: float
+    buffers_mib: float | None  # the engine's device buffers
+    peak_rss_mib: float  # the whole process, after this controller ran
+    gpu_mempool_high_mib: float | None
+
+
+def _buffers_mib(ctrl: Any) -> float | None:
+    engine = getattr(ctrl, "engine", None)
+    if engine is None:
+        return None
+    import warp as wp
+
+    total = sum(v.capacity for v in vars(engine).values() if isinstance(v, wp.array) and v.device == engine.device)
+    return total / 2**20
+
+
+def _gpu_high_mib(device: str) -> float | None:
+    if not device.startswith("cuda"):
+        return None
+    import warp as wp
+
+    return float(wp.get_mempool_used_mem_high(device)) / 2**20
+
+
+def bench_controllers(
+    device: str = "cpu",
+    names: tuple[str, ...] = DEFAULT_CONTROLLERS,
+    steps: int = 300,
+    warmup: int = 30,
+    params: VehicleParams | None = None,
+    seed: int = 0,
+) -> list[StepTiming]:
+    params = params or load_vehicle("table1")
+    traj = make_trajectory(CircleConfig(type="circle", radius_m=1.0, period_s=5.0, ramp_s=0.0))
+    out: list[StepTiming] = []
+    for name in names:
+        entry = REGISTRY[name]
+        cfg = entry.config.model_validate({"type": name})
+        ctrl = entry.build(cfg, BuildContext(params=params, control_dt_s=0.01, device=device, seed=seed))
+        pos0, _, _ = traj.pos_vel_acc(0.0)
+        x = hover_state(pos0 + np.array([0.05, -0.05, 0.02]))
+        ctrl.reset(0.0, x)
+        times = []
+        for k in range(warmup + steps):
+            t = 0.01 * k
+            ref = ref_window(traj, t, ctrl.ref_steps, ctrl.ref_dt_s)
+            t0 = time.perf_counter()
+            ctrl.update(t, x, ref)
+            dt = time.perf_counter() - t0
+            if k >= warmup:
+                times.append(dt * 1e3)
+        ms = np.asarray(times)
+        info = ctrl.info()
+        out.append(
+            StepTiming(
+                controller=name,
+                device=device if name != "px4_pid" else "cpu",
+                K=info.get("K"),  # type: ignore[arg-type]
+                L=info.get("L"),  # type: ignore[arg-type]
+                N=info.get("N"),  # type: ignore[arg-type]
+                steps=steps,
+                median_ms=float(np.median(ms)),
+                p99_ms=float(np.percentile(ms, 99)),
+                max_ms=float(ms.max()),
+                mean_ms=float(ms.mean()),
+                buffers_mib=_buffers_mib(ctrl),
+                peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                gpu_mempool_high_mib=_gpu_high_mib(device),
+            )
+        )
+    return out
+
+
+def check_devices(name: str = "sa_mppi", cuda: str = "cuda:0", steps: int = 5, seed: int = 0) -> dict[str, float]:
+    """Run `steps` engine steps on the CPU and on CUDA from the same seed and state; returns
+    the largest differences of the samples, the rollout costs and the command."""
+    from controller.mppi_engine import MPPIEngine
+
+    params = load_vehicle("table1")
+    entry = REGISTRY[name]
+    cfg = entry.config.model_validate({"type": name})
+    engines = [MPPIEngine.from_config(cfg, params, d, seed, 0.01) for d in ("cpu", cuda)]  # type: ignore[arg-type]
+    x = hover_state(np.array([0.05, -0.05, 1.02]))
+    ref = np.tile(hover_state(np.array([0.0, 0.0, 1.0])), (cfg.horizon_steps + 1, 1))  # type: ignore[attr-defined]
+    diff = {"samples": 0.0, "costs_rel": 0.0, "command": 0.0, "same_argmin_steps": 0.0}
+    for _ in range(steps):
+        outs = [e.step(x, ref, np.zeros(6), None) for e in engines]
+        s = [e.samples.numpy() for e in engines]
+        c = [e.costs.numpy() for e in engines]
+        diff["samples"] = max(diff["samples"], float(np.abs(s[0] - s[1]).max()))
+        diff["costs_rel"] = max(diff["costs_rel"], float((np.abs(c[0] - c[1]) / (np.abs(c[0]) + 1e-6)).max()))
+        diff["command"] = max(diff["command"], float(np.abs(outs[0][:7] - outs[1][:7]).max()))
+        w = [e.weights.numpy() for e in engines]
+        diff["same_argmin_steps"] += float(int(np.argmax(w[0]) == np.argmax(w[1])))
+    return diff
+
+
+def machine() -> str:
+    return f"{platform.node()} {platform.machine()} {platform.processor() or ''}".strip()
+
+
+def as_dicts(rows: list[StepTiming]) -> list[dict[str, Any]]:
+    return [asdict(r) for r in rows]
