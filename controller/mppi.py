@@ -6,8 +6,8 @@
 | l1_mppi  | 5000 | 1  | yes      | no       | 0     |
 | sa_mppi  | 100  | 20 | yes      | yes*     | > 0   |
 
-(*) until the NMPC guidance lands, sa_mppi samples around the nominal only, and its summary says
-so. Ablations are scenario overrides: `guidance: off`, `gamma: 0`.
+(*) the CasADi NMPC of controller.guidance, in simtime (deterministic) or realtime (its own
+process) mode. Ablations are scenario overrides: `guidance: off`, `gamma: 0`.
 
 This module imports without Warp; `MPPIEngine` (which needs it) is in controller.mppi_engine.
 """
@@ -20,14 +20,13 @@ import numpy as np
 from pydantic import ConfigDict, Field
 
 from controller.base import ControllerConfigBase
+from controller.guidance import GuidanceConfig, make_guidance
 from controller.l1_observer import L1Config, L1Observer
 from harness.interfaces import CTBR, Command, RefWindow, Wrench
 from harness.model import NX, Array, VehicleParams, attitude_from_acc
 
 Vec3 = tuple[float, float, float]
 Vec4 = tuple[float, float, float, float]
-
-GUIDANCE_PENDING = "NMPC guidance is not implemented yet: sa_mppi samples around its nominal only"
 
 
 class _MPPIConfig(ControllerConfigBase):
@@ -57,6 +56,7 @@ class _MPPIConfig(ControllerConfigBase):
     observer: bool = False
     l1: L1Config = Field(default_factory=L1Config)
     guidance: Literal["on", "off"] = "off"
+    nmpc_guidance: GuidanceConfig = Field(default_factory=GuidanceConfig)
     output: Literal["ctbr", "wrench"] = "ctbr"
     rate_lpf_hz: float | None = Field(30.0, gt=0, description="first-order low-pass on rate commands (V-D)")
 
@@ -97,7 +97,16 @@ def reference_states(ref: RefWindow, gravity_mps2: float) -> Array:
 
 
 class MPPIController:
-    """Controller protocol around MPPIEngine: the observer, the reference states and the outputs."""
+    """Controller protocol around MPPIEngine: the observer, the reference states, the guidance
+    and the outputs."""
+
+    def _resample(self, t_rel: Array, ref_states: Array) -> Array:
+        """Reference states at the NMPC's step from the window at the MPPI's step."""
+        if len(t_rel) == len(self._nmpc_t) and np.allclose(t_rel, self._nmpc_t):
+            return ref_states
+        out = np.column_stack([np.interp(self._nmpc_t, t_rel, ref_states[:, c]) for c in range(NX)])
+        out[:, 6:10] /= np.linalg.norm(out[:, 6:10], axis=1, keepdims=True)
+        return out
 
     def __init__(self, cfg: AnyMPPIConfig, params: VehicleParams, control_dt_s: float, device: str, seed: int) -> None:
         from controller.mppi_engine import MPPIEngine
@@ -105,8 +114,13 @@ class MPPIController:
         self.cfg = cfg
         self.name: str = cfg.type
         self.params = params
-        self.ref_steps = cfg.horizon_steps
         self.ref_dt_s = cfg.horizon_s / cfg.horizon_steps
+        self.guidance = make_guidance(cfg.nmpc_guidance, params) if cfg.guidance == "on" else None
+        self.realtime = self.guidance is not None and cfg.nmpc_guidance.mode == "realtime"
+        nm = cfg.nmpc_guidance.nmpc
+        self._nmpc_t = np.arange(nm.horizon_steps + 1) * (nm.horizon_s / nm.horizon_steps)
+        guidance_steps = int(np.ceil(nm.horizon_s / self.ref_dt_s - 1e-9)) if self.guidance else 0
+        self.ref_steps = max(cfg.horizon_steps, guidance_steps)
         self.device = device
         self.engine = MPPIEngine.from_config(cfg, params, device, seed, control_dt_s)
         self.observer = L1Observer(params, cfg.l1, control_dt_s) if cfg.observer else None
@@ -120,7 +134,7 @@ class MPPIController:
 
     @property
     def guidance_active(self) -> bool:
-        return False
+        return self.guidance is not None
 
     def info(self) -> dict[str, object]:
         info: dict[str, object] = {
@@ -134,12 +148,18 @@ class MPPIController:
             "device": self.device,
             "guidance": {"requested": self.cfg.guidance, "active": self.guidance_active},
         }
-        if self.cfg.guidance == "on" and not self.guidance_active:
-            info["guidance"] = {"requested": "on", "active": False, "note": GUIDANCE_PENDING}
+        if self.guidance is not None:
+            info["guidance"] = {"requested": "on", "active": True, **self.guidance.stats.summary()}
         return info
+
+    def close(self) -> None:
+        if self.guidance is not None:
+            self.guidance.close()
 
     def reset(self, t_s: float, state: Array) -> None:
         self.engine.reset()
+        if self.guidance is not None:
+            self.guidance.reset()
         if self.observer is not None:
             self.observer.reset(state)
         self._rate_f = state[10:13].copy()
@@ -155,7 +175,12 @@ class MPPIController:
     def update(self, t_s: float, state: Array, ref: RefWindow) -> Command:
         if self.observer is not None:
             self._sigma = self.observer.update(state, float(self._last_u[0]), self._last_tau)
-        out = self.engine.step(state, reference_states(ref, self.params.gravity_mps2), self._sigma, None)
+        ref_states = reference_states(ref, self.params.gravity_mps2)
+        aux = None
+        if self.guidance is not None:
+            self.guidance.post(t_s, state, self._resample(ref.t_s - t_s, ref_states), self._sigma)
+            aux = self.guidance.latest(t_s, self.cfg.horizon_steps, self.ref_dt_s)
+        out = self.engine.step(state, ref_states[: self.cfg.horizon_steps + 1], self._sigma, aux)
         u = out[:4].astype(float)
         self._last_u = u
         self._min_cost = float(out[7])

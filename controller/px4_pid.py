@@ -40,6 +40,7 @@ class PX4PID:
 
     name = "px4_pid"
     ref_steps = 0
+    realtime = False
 
     def __init__(self, cfg: PX4PIDConfig, params: VehicleParams, control_dt_s: float) -> None:
         self.cfg = cfg
@@ -59,6 +60,9 @@ class PX4PID:
 
     def info(self) -> dict[str, object]:
         return {"output": "ctbr"}
+
+    def close(self) -> None:
+        pass
 
     def update(self, t_s: float, state: Array, ref: RefWindow) -> Command:
         c = self.cfg

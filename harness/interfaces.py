@@ -95,12 +95,15 @@ class Controller(Protocol):
 
     `ref_steps` and `ref_dt_s` say which reference window the controller wants (N future points
     spaced ref_dt_s apart). `telemetry()` returns named scalars to record (may be empty);
-    `info()` what summary.json should say about the controller's configuration.
+    `info()` what summary.json should say about the controller's configuration. A controller
+    with `realtime` set needs simulated time paced to the wall clock (its guidance runs on it);
+    `close()` releases what it holds (processes, shared memory).
     """
 
     name: str
     ref_steps: int
     ref_dt_s: float
+    realtime: bool
 
     def reset(self, t_s: float, state: Array) -> None: ...
 
@@ -109,3 +112,5 @@ class Controller(Protocol):
     def telemetry(self) -> dict[str, float]: ...
 
     def info(self) -> dict[str, object]: ...
+
+    def close(self) -> None: ...

@@ -134,9 +134,12 @@ def run_scenario(
     status = ExitStatus.COMPLETE
     error = ""
     k = 0
+    wall0 = time.monotonic()
     try:
         for k in range(n_ticks):
             t = k * control_dt
+            if ctrl.realtime:  # pace simulated time to the wall clock for realtime guidance
+                time.sleep(max(0.0, wall0 + t - time.monotonic()))
             x = plant.state
             ref = ref_window(traj, t, ctrl.ref_steps, ctrl.ref_dt_s)
             crash = check_crash(x, ref.pos_w_m[0], scn.limits)
@@ -172,6 +175,9 @@ def run_scenario(
     except Exception as e:  # the log so far is kept and written; the error is reported
         status = ExitStatus.CONTROLLER_ERROR
         error = f"{type(e).__name__}: {e}"
+    finally:
+        info = ctrl.info()
+        ctrl.close()
     n = k
     return FlightLog(
         scenario=scn.name,
@@ -189,7 +195,7 @@ def run_scenario(
         motor_thrusts_n=motors[:n],
         step_ms=step_ms[:n],
         telemetry={name: v[:n] for name, v in telemetry.items()},
-        controller_info=ctrl.info(),
+        controller_info=info,
         exit_status=status,
         exit_t_s=n * control_dt,
         error=error,

@@ -51,6 +51,7 @@ class _InterruptAt:
     name = "interrupt"
     ref_steps = 0
     ref_dt_s = 0.01
+    realtime = False
 
     def __init__(self, t_s: float, exc: type[BaseException]) -> None:
         self.t_s, self.exc = t_s, exc
@@ -63,6 +64,9 @@ class _InterruptAt:
 
     def info(self) -> dict[str, object]:
         return {}
+
+    def close(self) -> None:
+        pass
 
     def update(self, t_s: float, state: Array, ref: RefWindow) -> Command:
         if t_s >= self.t_s:

@@ -1,0 +1,341 @@
+"""Asynchronous NMPC guidance (paper IV-B): U_aux for the informed sampling of Eq. (9).
+
+Two modes, chosen in the scenario (`nmpc_guidance.mode`):
+
+- `simtime` (deterministic, for CI): the NMPC is solved in this process in lockstep with the
+  simulated clock at `rate_hz`, and each result becomes available `latency_s` of simulated time
+  after the state it was solved from. Runs with one seed are identical.
+- `realtime`: the NMPC runs in its own OS process at `rate_hz` on the wall clock. The control
+  loop posts its latest (t, state, reference, sigma_hat) into a shared-memory slot and takes the
+  latest published plan from another; it never waits on the process. A process that dies is
+  restarted; one that stops beating for `hang_timeout_s` is killed and restarted; a failed solve
+  is counted and its result ignored.
+
+Either way the control loop takes the latest plan, shifted by its age (t - t_solve), and ignores
+one older than `max_age_s` (then it samples around its nominal only).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import time
+from dataclasses import dataclass, field
+from multiprocessing import shared_memory
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from controller.nmpc import NMPCConfig, make_nmpc
+from harness.model import NU, NX, Array, VehicleParams
+
+MAX_EVENTS = 50
+
+
+class GuidanceConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    mode: Literal["simtime", "realtime"] = "simtime"
+    rate_hz: float = Field(25.0, ge=1.0, le=200.0, description="NMPC solves a second (paper: 20 to 50 Hz)")
+    latency_s: float = Field(0.01, ge=0.0, description="simtime: when a solve's result becomes available")
+    max_age_s: float = Field(0.3, gt=0.0, description="older plans are ignored")
+    hang_timeout_s: float = Field(1.0, gt=0.0, description="realtime: no heartbeat this long -> restart")
+    startup_grace_s: float = Field(15.0, gt=0.0, description="realtime: time a new process has to beat")
+    nmpc: NMPCConfig = Field(default_factory=NMPCConfig)
+
+
+@dataclass
+class GuidanceStats:
+    mode: str
+    rate_hz: float
+    solve_ms: list[float] = field(default_factory=list)
+    age_ms: list[float] = field(default_factory=list)
+    solves: int = 0
+    failures: int = 0
+    restarts: int = 0
+    used: int = 0
+    stale: int = 0
+    events: list[dict[str, Any]] = field(default_factory=list)
+
+    def event(self, t_s: float, kind: str, detail: str = "") -> None:
+        if len(self.events) < MAX_EVENTS:
+            self.events.append({"t_s": round(t_s, 4), "event": kind, "detail": detail})
+
+    def summary(self) -> dict[str, Any]:
+        def pct(v: list[float], q: float) -> float | None:
+            return float(np.percentile(v, q)) if v else None
+
+        return {
+            "mode": self.mode,
+            "rate_hz": self.rate_hz,
+            "solves": self.solves,
+            "solve_ms": {"median": pct(self.solve_ms, 50), "p99": pct(self.solve_ms, 99)},
+            "age_ms": {"median": pct(self.age_ms, 50)},
+            "used_steps": self.used,
+            "stale_steps": self.stale,
+            "failures": self.failures,
+            "restarts": self.restarts,
+            "events": self.events,
+        }
+
+
+@dataclass(frozen=True)
+class Plan:
+    """An NMPC solution: inputs u (N_aux, nu) from t_s on, dt_s apart."""
+
+    t_s: float
+    u: Array
+    dt_s: float
+
+
+def shift_plan(plan: Plan, t_s: float, steps: int, dt_s: float) -> Array:
+    """The plan's inputs at t_s + j dt_s, j < steps (linear interpolation, held past its end)."""
+    idx = (t_s - plan.t_s + dt_s * np.arange(steps)) / plan.dt_s
+    grid = np.arange(len(plan.u))
+    return np.column_stack([np.interp(idx, grid, plan.u[:, c]) for c in range(plan.u.shape[1])])
+
+
+def _use(
+    plan: Plan | None, t_s: float, steps: int, dt_s: float, max_age_s: float, stats: GuidanceStats
+) -> Array | None:
+    if plan is None:
+        return None
+    age = t_s - plan.t_s
+    if age > max_age_s or age < -1e-9:
+        stats.stale += 1
+        return None
+    stats.used += 1
+    stats.age_ms.append(age * 1e3)
+    return shift_plan(plan, t_s, steps, dt_s)
+
+
+class SimtimeGuidance:
+    """The NMPC in lockstep with simulated time (deterministic)."""
+
+    def __init__(self, cfg: GuidanceConfig, params: VehicleParams) -> None:
+        self.cfg = cfg
+        self.nmpc = make_nmpc(cfg.nmpc, params)
+        self.period_s = 1.0 / cfg.rate_hz
+        self.stats = GuidanceStats("simtime", cfg.rate_hz)
+        self._next_t = 0.0
+        self._pending: tuple[float, Plan] | None = None
+        self._plan: Plan | None = None
+
+    def reset(self) -> None:
+        self.nmpc.reset()
+        self._next_t = 0.0
+        self._pending = None
+        self._plan = None
+
+    def post(self, t_s: float, state: Array, ref: Array, sigma_hat: Array) -> None:
+        if t_s + 1e-9 < self._next_t:
+            return
+        while self._next_t <= t_s + 1e-9:
+            self._next_t += self.period_s
+        sol = self.nmpc.solve(state, ref, sigma_hat)
+        self.stats.solves += 1
+        self.stats.solve_ms.append(sol.solve_ms)
+        if not sol.ok:
+            self.stats.failures += 1
+            self.stats.event(t_s, "failed_solve", sol.status)
+            return
+        self._pending = (t_s + self.cfg.latency_s, Plan(t_s, sol.u, self.nmpc.dt_s))
+
+    def latest(self, t_s: float, steps: int, dt_s: float) -> Array | None:
+        if self._pending is not None and t_s + 1e-9 >= self._pending[0]:
+            self._plan = self._pending[1]
+            self._pending = None
+        return _use(self._plan, t_s, steps, dt_s, self.cfg.max_age_s, self.stats)
+
+    def close(self) -> None:
+        pass
+
+
+# --- realtime: a process and two shared-memory slots ---------------------------------------
+
+
+class SharedSlot:
+    """One writer, any readers: a counter and a float64 payload in shared memory, guarded by a
+    lock that readers only try (a busy slot is skipped, never waited on). Reads are never torn,
+    on any memory model (the lock orders the stores; a bare seqlock would not on aarch64).
+
+    Layout: [seq (int64), payload (n float64)]; seq counts completed writes.
+    """
+
+    def __init__(self, n: int, lock: Any, name: str | None = None) -> None:
+        self.n = n
+        self.lock = lock
+        self.shm = shared_memory.SharedMemory(name=name, create=name is None, size=8 * (n + 1))
+        self.name = self.shm.name
+        self._seq = np.ndarray((1,), dtype=np.int64, buffer=self.shm.buf, offset=0)
+        self._data = np.ndarray((n,), dtype=np.float64, buffer=self.shm.buf, offset=8)
+        if name is None:
+            self._seq[0] = 0
+
+    def write(self, values: Array) -> None:
+        with self.lock:
+            self._data[:] = values
+            self._seq[0] += 1
+
+    def try_read(self, out: Array, tries: int = 20) -> int | None:
+        """Copy the payload into out and return its seq, or None if the slot stayed busy."""
+        for _ in range(tries):
+            if self.lock.acquire(False):
+                try:
+                    out[:] = self._data
+                    return int(self._seq[0])
+                finally:
+                    self.lock.release()
+        return None
+
+    def close(self, unlink: bool = False) -> None:
+        del self._seq, self._data
+        self.shm.close()
+        if unlink:
+            self.shm.unlink()
+
+
+def _request_size(n_ref: int) -> int:
+    return 1 + NX + n_ref * NX + 6  # t_s, x0, ref, sigma
+
+
+def _result_size(n_aux: int) -> int:
+    return 5 + n_aux * NU  # t_solve_s, solve_ms, ok, failures, heartbeat wall time, u
+
+
+def guidance_worker(
+    cfg_json: str, params_json: str, req_name: str, res_name: str, req_lock: Any, res_lock: Any
+) -> None:
+    """The guidance process: solve the latest request at rate_hz on the wall clock, publish."""
+    cfg = GuidanceConfig.model_validate_json(cfg_json)
+    params = VehicleParams.model_validate_json(params_json)
+    nmpc = make_nmpc(cfg.nmpc, params)
+    n_ref, n_aux = cfg.nmpc.horizon_steps + 1, cfg.nmpc.horizon_steps
+    req = SharedSlot(_request_size(n_ref), req_lock, req_name)
+    res = SharedSlot(_result_size(n_aux), res_lock, res_name)
+    buf = np.zeros(req.n)
+    out = np.zeros(res.n)
+    last_seq, failures = 0, 0
+    period = 1.0 / cfg.rate_hz
+    next_t = time.monotonic()
+    while True:
+        seq = req.try_read(buf)
+        if seq is not None and seq > 0 and seq != last_seq:
+            last_seq = seq
+            x0 = buf[1 : 1 + NX]
+            ref = buf[1 + NX : 1 + NX + n_ref * NX].reshape(n_ref, NX)
+            sigma = buf[1 + NX + n_ref * NX :]
+            sol = nmpc.solve(x0, ref, sigma)
+            if not sol.ok:
+                failures += 1
+            out[0], out[1], out[2], out[3] = buf[0], sol.solve_ms, float(sol.ok), failures
+            if sol.ok:
+                out[5:] = sol.u.ravel()
+        out[4] = time.time()  # heartbeat
+        res.write(out)
+        next_t += period
+        time.sleep(max(0.0, next_t - time.monotonic()))
+
+
+class RealtimeGuidance:
+    """The NMPC in its own process. The control loop posts and takes; it never waits."""
+
+    def __init__(self, cfg: GuidanceConfig, params: VehicleParams) -> None:
+        self.cfg = cfg
+        self.params = params
+        self.n_ref = cfg.nmpc.horizon_steps + 1
+        self.n_aux = cfg.nmpc.horizon_steps
+        self.dt_aux = cfg.nmpc.horizon_s / cfg.nmpc.horizon_steps
+        self.stats = GuidanceStats("realtime", cfg.rate_hz)
+        self._ctx = mp.get_context("spawn")
+        self._req_lock = self._ctx.Lock()
+        self._res_lock = self._ctx.Lock()
+        self.req = SharedSlot(_request_size(self.n_ref), self._req_lock)
+        self.res = SharedSlot(_result_size(self.n_aux), self._res_lock)
+        self._req_buf = np.zeros(self.req.n)
+        self._res_buf = np.zeros(self.res.n)
+        self._last_res_seq = 0
+        self._last_failures = 0
+        self._seen_beat = 0.0
+        self._last_beat_wall = 0.0
+        self._plan: Plan | None = None
+        self.process: Any = None
+        self._start()
+
+    def _start(self) -> None:
+        self.process = self._ctx.Process(
+            target=guidance_worker,
+            args=(self.cfg.model_dump_json(), self.params.model_dump_json(), self.req.name, self.res.name,
+                  self._req_lock, self._res_lock),
+            daemon=True,
+            name="sampi-guidance",
+        )  # fmt: skip
+        self.process.start()
+        # a new process has startup_grace_s to beat for the first time
+        self._last_beat_wall = time.time() + self.cfg.startup_grace_s - self.cfg.hang_timeout_s
+        self._last_failures = 0
+
+    def reset(self) -> None:
+        self._plan = None
+
+    def _restart(self, t_s: float, kind: str, detail: str) -> None:
+        self.stats.event(t_s, kind, detail)
+        old_pid = self.process.pid
+        if self.process.is_alive():
+            self.process.kill()
+        self.process.join(timeout=2.0)
+        self.stats.restarts += 1
+        self._start()
+        self.stats.event(t_s, "restart", f"pid {old_pid} replaced by {self.process.pid}")
+
+    def _check_health(self, t_s: float) -> None:
+        if not self.process.is_alive():
+            self._restart(t_s, "crash", f"guidance process exited with code {self.process.exitcode}")
+            return
+        silent = time.time() - self._last_beat_wall
+        if silent > self.cfg.hang_timeout_s:
+            self._restart(t_s, "hang", f"no heartbeat for {silent:.2f} s")
+
+    def post(self, t_s: float, state: Array, ref: Array, sigma_hat: Array) -> None:
+        b = self._req_buf
+        b[0] = t_s
+        b[1 : 1 + NX] = state
+        b[1 + NX : 1 + NX + self.n_ref * NX] = ref[: self.n_ref].ravel()
+        b[1 + NX + self.n_ref * NX :] = sigma_hat
+        self.req.write(b)
+
+    def latest(self, t_s: float, steps: int, dt_s: float) -> Array | None:
+        r = self._res_buf
+        seq = self.res.try_read(r)
+        if seq is not None and seq != self._last_res_seq:
+            self._last_res_seq = seq
+            if r[4] > self._seen_beat:
+                self._seen_beat = float(r[4])
+                self._last_beat_wall = max(self._last_beat_wall, time.time())
+            failures = int(r[3])
+            if failures > self._last_failures:
+                self.stats.failures += failures - self._last_failures
+                self.stats.event(t_s, "failed_solve", f"{failures - self._last_failures} in the process")
+                self._last_failures = failures
+            plan_t = float(r[0])
+            if r[2] > 0.5 and (self._plan is None or plan_t > self._plan.t_s):
+                self.stats.solves += 1
+                self.stats.solve_ms.append(float(r[1]))
+                self._plan = Plan(plan_t, r[5:].reshape(self.n_aux, NU).copy(), self.dt_aux)
+        self._check_health(t_s)
+        return _use(self._plan, t_s, steps, dt_s, self.cfg.max_age_s, self.stats)
+
+    def close(self) -> None:
+        if self.process is not None:
+            if self.process.is_alive():
+                self.process.kill()
+            self.process.join(timeout=2.0)
+        self.req.close(unlink=True)
+        self.res.close(unlink=True)
+
+
+Guidance = SimtimeGuidance | RealtimeGuidance
+
+
+def make_guidance(cfg: GuidanceConfig, params: VehicleParams) -> Guidance:
+    return SimtimeGuidance(cfg, params) if cfg.mode == "simtime" else RealtimeGuidance(cfg, params)

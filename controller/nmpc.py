@@ -1,0 +1,413 @@
+"""Nonlinear MPC with CasADi (paper IV-B / V-A-2: the auxiliary controller, 2.0 s over 20 steps).
+
+Two solvers of one problem: `GaussNewtonNMPC` (default, "gn"): sequential quadratic programming
+with the Gauss-Newton Hessian, CasADi for the model and its Jacobians (one mapped call a
+linearization), the QP condensed onto the inputs and solved with bounds by a small active-set
+method; and `NLPNMPC` (fatrop, IPOPT, or CasADi's SQP), the whole NLP with the exact Hessian.
+
+The model is the one the MPPI rollouts use, re-expressed symbolically: Eq. (8) with Table I's drag,
+the disturbance sigma_hat (the L1 estimate, a parameter) and the input u = [f_T, omega_cmd]
+through the rate-loop model tau_B = J K_w (omega_cmd - omega_B); one RK4 step per horizon step.
+Multiple shooting, variables ordered x0, u0, x1, u1, ..., xN so that fatrop can detect the
+optimal-control structure; warm-started from the last solution, shifted.
+
+`solve` returns a Solution; a failed or non-finite solve returns ok=False and the caller keeps
+sampling around its own nominal.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from harness.model import NU, NX, Array, VehicleParams
+
+Vec3 = tuple[float, float, float]
+Vec4 = tuple[float, float, float, float]
+
+
+class NMPCConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    horizon_s: float = Field(2.0, gt=0)
+    horizon_steps: int = Field(20, ge=2, le=100)
+    solver: Literal["gn", "fatrop", "ipopt", "sqp"] = Field(
+        "gn", description="gn: Gauss-Newton SQP on the condensed QP (default); or a CasADi NLP solver"
+    )
+    max_iter: int = Field(30, ge=1, le=1000, description="NLP solvers' iteration limit")
+    gn_iterations: int = Field(
+        1, ge=1, le=20, description="Gauss-Newton iterations a solve (warm-started: 1 is a real-time iteration)"
+    )
+    q_pos: Vec3 = (20.0, 20.0, 40.0)
+    q_vel: Vec3 = (2.0, 2.0, 2.0)
+    q_att: float = 5.0
+    q_rate: Vec3 = (0.05, 0.05, 0.05)
+    r: Vec4 = (0.01, 0.05, 0.05, 0.05)
+    terminal: float = Field(2.0, ge=0)
+    rate_gain: Vec3 = (25.0, 25.0, 10.0)
+    rate_limit_radps: Vec3 = (4.0, 4.0, 2.0)
+
+
+@dataclass(frozen=True)
+class Solution:
+    """u (N, nu) inputs, x (N+1, nx) predicted states, solve wall time, success."""
+
+    u: Array
+    x: Array
+    solve_ms: float
+    ok: bool
+    status: str
+
+
+def _dynamics_expr(ca: object, params: VehicleParams, rate_gain: Vec3):  # type: ignore[no-untyped-def]
+    """CasADi function f(x, u, sigma) -> x_dot of the rollout model."""
+    import casadi as cs
+
+    x = cs.SX.sym("x", NX)
+    u = cs.SX.sym("u", NU)
+    sig = cs.SX.sym("sigma", 6)
+    v = x[3:6]
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    w = x[10:13]
+    r = cs.vertcat(
+        cs.horzcat(1 - 2 * (qy**2 + qz**2), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy)),
+        cs.horzcat(2 * (qx * qy + qw * qz), 1 - 2 * (qx**2 + qz**2), 2 * (qy * qz - qw * qx)),
+        cs.horzcat(2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx**2 + qy**2)),
+    )
+    drag = cs.DM(params.drag_n_per_mps)
+    f_b = cs.vertcat(0, 0, u[0]) + sig[0:3] - drag * (r.T @ v)
+    acc = r @ f_b / params.mass_kg - cs.vertcat(0, 0, params.gravity_mps2)
+    j = cs.DM(params.inertia_kgm2)
+    k = cs.DM(rate_gain)
+    w_dot = k * (u[1:4] - w) + (sig[3:6] - cs.cross(w, j * w)) / j
+    q_dot = 0.5 * cs.vertcat(
+        -qx * w[0] - qy * w[1] - qz * w[2],
+        qw * w[0] + qy * w[2] - qz * w[1],
+        qw * w[1] - qx * w[2] + qz * w[0],
+        qw * w[2] + qx * w[1] - qy * w[0],
+    )
+    xdot = cs.vertcat(v, acc, q_dot, w_dot)
+    return cs.Function("f", [x, u, sig], [xdot])
+
+
+def discrete_model(params: VehicleParams, cfg: NMPCConfig):  # type: ignore[no-untyped-def]
+    """CasADi function F(x, u, sigma) -> x after one horizon step (RK4, quaternion renormalized)."""
+    import casadi as cs
+
+    f = _dynamics_expr(cs, params, cfg.rate_gain)
+    dt = cfg.horizon_s / cfg.horizon_steps
+    x = cs.SX.sym("x", NX)
+    u = cs.SX.sym("u", NU)
+    sig = cs.SX.sym("sigma", 6)
+    k1 = f(x, u, sig)
+    k2 = f(x + 0.5 * dt * k1, u, sig)
+    k3 = f(x + 0.5 * dt * k2, u, sig)
+    k4 = f(x + dt * k3, u, sig)
+    xn = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    xn = cs.vertcat(xn[0:6], xn[6:10] / cs.norm_2(xn[6:10]), xn[10:13])
+    return cs.Function("F", [x, u, sig], [xn])
+
+
+class NLPNMPC:
+    """The NMPC as one CasADi NLP (fatrop, IPOPT or SQP with qrqp), exact Hessian. Robust but
+    slow here: 21-55 ms a solve (see BENCHMARKS.md); the fallback to the Gauss-Newton solver."""
+
+    def __init__(self, cfg: NMPCConfig, params: VehicleParams) -> None:
+        import casadi as cs
+
+        self.cfg = cfg
+        self.params = params
+        n = cfg.horizon_steps
+        self.N = n
+        self.dt_s = cfg.horizon_s / n
+        F = discrete_model(params, cfg)
+        u_hover = np.array([params.hover_thrust_n, 0.0, 0.0, 0.0])
+        self.u_hover = u_hover
+
+        xs = [cs.SX.sym(f"x{k}", NX) for k in range(n + 1)]
+        us = [cs.SX.sym(f"u{k}", NU) for k in range(n)]
+        p_x0 = cs.SX.sym("x_init", NX)
+        p_ref = cs.SX.sym("ref", NX, n + 1)
+        p_sig = cs.SX.sym("sigma", 6)
+        qp, qv, qw = cs.DM(cfg.q_pos), cs.DM(cfg.q_vel), cs.DM(cfg.q_rate)
+        rr = cs.DM(cfg.r)
+
+        def stage(x, ref, weight):  # type: ignore[no-untyped-def]
+            ep, ev, ew = x[0:3] - ref[0:3], x[3:6] - ref[3:6], x[10:13] - ref[10:13]
+            d = cs.dot(x[6:10], ref[6:10])
+            return weight * (cs.sum1(qp * ep**2) + cs.sum1(qv * ev**2) + cfg.q_att * (1 - d**2) + cs.sum1(qw * ew**2))
+
+        obj: Any = 0
+        g = [xs[0] - p_x0]
+        for k in range(n):
+            du = us[k] - u_hover
+            obj += cs.sum1(rr * du**2)
+            g.append(xs[k + 1] - F(xs[k], us[k], p_sig))
+            obj += stage(xs[k + 1], p_ref[:, k + 1], 1.0 + (cfg.terminal if k == n - 1 else 0.0))
+        w = []
+        for k in range(n):
+            w += [xs[k], us[k]]
+        w.append(xs[n])
+        self._w = cs.vertcat(*w)
+        nlp = {"x": self._w, "f": obj, "g": cs.vertcat(*g), "p": cs.vertcat(p_x0, cs.vec(p_ref), p_sig)}
+        self.ng = (n + 1) * NX
+        self.solver = self._make_solver(cs, nlp)
+        # bounds: inputs only
+        rl = np.asarray(cfg.rate_limit_radps)
+        u_lo = np.array([0.0, *(-rl)])
+        u_hi = np.array([params.collective_max_n, *rl])
+        lbx, ubx = [], []
+        for _k in range(n):
+            lbx += [np.full(NX, -np.inf), u_lo]
+            ubx += [np.full(NX, np.inf), u_hi]
+        lbx.append(np.full(NX, -np.inf))
+        ubx.append(np.full(NX, np.inf))
+        self.lbx, self.ubx = np.concatenate(lbx), np.concatenate(ubx)
+        self._guess: Array | None = None
+        self._lam_g: Array | None = None
+
+    def _make_solver(self, cs: Any, nlp: dict[str, Any]) -> Any:
+        import casadi
+
+        c = self.cfg
+        if c.solver == "fatrop":
+            opts: dict[str, Any] = {
+                "structure_detection": "auto",
+                "equality": [True] * self.ng,
+                "expand": True,
+                "print_time": False,
+                "fatrop": {"print_level": 0, "max_iter": c.max_iter, "tol": 1e-4, "mu_init": 1e-1},
+            }
+            return casadi.nlpsol("nmpc", "fatrop", nlp, opts)
+        if c.solver == "sqp":
+            opts = {
+                "qpsol": "qrqp",
+                "qpsol_options": {"print_iter": False, "print_header": False, "error_on_fail": False},
+                "print_header": False,
+                "print_iteration": False,
+                "print_status": False,
+                "print_time": False,
+                "max_iter": c.max_iter,
+                "error_on_fail": False,
+                "expand": True,
+            }
+            return casadi.nlpsol("nmpc", "sqpmethod", nlp, opts)
+        opts = {
+            "expand": True,
+            "print_time": False,
+            "ipopt": {"print_level": 0, "max_iter": c.max_iter, "warm_start_init_point": "yes", "tol": 1e-4},
+        }
+        return casadi.nlpsol("nmpc", "ipopt", nlp, opts)
+
+    def reset(self) -> None:
+        self._guess = None
+        self._lam_g = None
+
+    def _initial_guess(self, x0: Array) -> Array:
+        n = self.N
+        if self._guess is None:
+            parts = []
+            for _k in range(n):
+                parts += [x0, self.u_hover]
+            parts.append(x0)
+            return np.concatenate(parts)
+        # shift the last solution by one step
+        g = self._guess
+        stride = NX + NU
+        xs = [g[k * stride : k * stride + NX] for k in range(n)] + [g[n * stride :]]
+        us = [g[k * stride + NX : (k + 1) * stride] for k in range(n)]
+        xs = [x0, *xs[2:], xs[-1]]
+        us = [*us[1:], us[-1]]
+        parts = []
+        for k in range(n):
+            parts += [xs[k], us[k]]
+        parts.append(xs[n])
+        return np.concatenate(parts)
+
+    def solve(self, x0: Array, ref: Array, sigma_hat: Array, warm: bool = True) -> Solution:
+        """x0 (nx,), ref (N+1, nx), sigma_hat (6,)."""
+        n = self.N
+        p = np.concatenate([x0, ref.reshape(-1), sigma_hat])  # ref row k is column k of the ref parameter
+        guess = self._initial_guess(x0) if warm else self._initial_guess_cold(x0)
+        args: dict[str, object] = {"x0": guess, "p": p, "lbx": self.lbx, "ubx": self.ubx, "lbg": 0.0, "ubg": 0.0}
+        if warm and self._lam_g is not None and self.cfg.solver == "ipopt":
+            args["lam_g0"] = self._lam_g
+        t0 = time.perf_counter()
+        try:
+            res = self.solver(**args)
+            status = str(self.solver.stats().get("return_status", ""))
+            ok = bool(self.solver.stats().get("success", False))
+        except RuntimeError as e:  # a solver that throws is a failed solve, never a crash
+            return Solution(
+                np.tile(self.u_hover, (n, 1)), np.tile(x0, (n + 1, 1)), (time.perf_counter() - t0) * 1e3, False, str(e)
+            )
+        ms = (time.perf_counter() - t0) * 1e3
+        w = np.asarray(res["x"]).ravel()
+        if not np.all(np.isfinite(w)):
+            return Solution(np.tile(self.u_hover, (n, 1)), np.tile(x0, (n + 1, 1)), ms, False, "non-finite")
+        self._guess = w
+        self._lam_g = np.asarray(res["lam_g"]).ravel()
+        stride = NX + NU
+        u = np.array([w[k * stride + NX : (k + 1) * stride] for k in range(n)])
+        x = np.array([w[k * stride : k * stride + NX] for k in range(n)] + [w[n * stride :]])
+        return Solution(u, x, ms, ok, status)
+
+    def _initial_guess_cold(self, x0: Array) -> Array:
+        saved = self._guess
+        self._guess = None
+        try:
+            return self._initial_guess(x0)
+        finally:
+            self._guess = saved
+
+
+class GaussNewtonNMPC:
+    """Gauss-Newton SQP: linearize the rollout of the current inputs, condense the states out
+    (delta_X = G delta_U), and solve the box-constrained QP on the N nu inputs.
+
+    Cost residuals: Q^(1/2) (x_k - ref_k) for p, v, omega; sqrt(q_att) (q_k - s q_ref,k) for the
+    attitude (s = sign(q . q_ref); 1 - (q . q_ref)^2 ~ |q - s q_ref|^2 near the reference);
+    R^(1/2) (u_k - u_hover). The last state is weighted (1 + terminal) Q, as in the NLP.
+    """
+
+    def __init__(self, cfg: NMPCConfig, params: VehicleParams) -> None:
+        import casadi as cs
+
+        self.cfg = cfg
+        self.params = params
+        n = cfg.horizon_steps
+        self.N = n
+        self.dt_s = cfg.horizon_s / n
+        F = discrete_model(params, cfg)
+        x0 = cs.SX.sym("x0", NX)
+        us = cs.SX.sym("U", NU, n)
+        sig = cs.SX.sym("sigma", 6)
+        xs = F.mapaccum(n)(x0, us, cs.repmat(sig, 1, n))  # (nx, N): x_1..x_N
+        self._roll = cs.Function("rollout", [x0, us, sig], [xs]).expand()
+        # the rollout and each step's Jacobians A_k = dF/dx, B_k = dF/du at (x_k, u_k), one call
+        x = cs.SX.sym("x", NX)
+        u = cs.SX.sym("u", NU)
+        xn = F(x, u, sig)
+        fj = cs.Function("FJ", [x, u, sig], [cs.jacobian(xn, x), cs.jacobian(xn, u)])
+        a_all, b_all = fj.map(n)(cs.horzcat(x0, xs[:, : n - 1]), us, cs.repmat(sig, 1, n))
+        self._lin = cs.Function("linearize", [x0, us, sig], [xs, a_all, b_all]).expand()
+        self.u_hover = np.array([params.hover_thrust_n, 0.0, 0.0, 0.0])
+        rl = np.asarray(cfg.rate_limit_radps)
+        self.u_lo = np.tile([0.0, *(-rl)], n)
+        self.u_hi = np.tile([params.collective_max_n, *rl], n)
+        w_state = np.concatenate([cfg.q_pos, cfg.q_vel, np.full(4, cfg.q_att), cfg.q_rate])
+        self.w_state = np.tile(w_state, (n, 1))  # (N, nx) weights of x_1..x_N
+        self.w_state[-1] *= 1.0 + cfg.terminal
+        self.w_input = np.tile(np.asarray(cfg.r, dtype=float), n)  # (N nu,)
+        self._u: Array | None = None
+
+    def reset(self) -> None:
+        self._u = None
+
+    def _rollout(self, x0: Array, u: Array, sigma: Array) -> Array:
+        """States (N+1, nx) of the inputs u (N, nu)."""
+        xs = np.asarray(self._roll(x0, u.T, sigma))
+        return np.vstack([x0, xs.T])
+
+    def _rollout_jac(self, x0: Array, u: Array, sigma: Array) -> tuple[Array, Array]:
+        """States (N+1, nx) and G (N nx, N nu) = d(x_1..x_N) / d(u_0..u_{N-1}), condensed from
+        the per-step Jacobians."""
+        n = self.N
+        xs, a_all, b_all = self._lin(x0, u.T, sigma)
+        a = np.asarray(a_all).reshape(NX, n, NX).transpose(1, 0, 2)  # (N, nx, nx)
+        b = np.asarray(b_all).reshape(NX, n, NU).transpose(1, 0, 2)  # (N, nx, nu)
+        g = np.zeros((n, NX, n, NU))
+        for k in range(n):
+            if k > 0:
+                g[k, :, :k, :] = np.einsum("ij,jmn->imn", a[k], g[k - 1, :, :k, :])
+            g[k, :, k, :] = b[k]
+        return np.vstack([x0, np.asarray(xs).T]), g.reshape(n * NX, n * NU)
+
+    def _residual(self, xs: Array, ref: Array) -> Array:
+        """State residuals (N, nx) of x_1..x_N (attitude as q - s q_ref)."""
+        e = xs[1:] - ref[1:]
+        s = np.sign(np.sum(xs[1:, 6:10] * ref[1:, 6:10], axis=1))
+        s[s == 0] = 1.0
+        e[:, 6:10] = xs[1:, 6:10] - s[:, None] * ref[1:, 6:10]
+        return e
+
+    def _cost(self, xs: Array, u: Array, ref: Array) -> float:
+        e = self._residual(xs, ref)
+        du = (u - self.u_hover).ravel()
+        return float(np.sum(self.w_state * e * e) + np.sum(self.w_input * du * du))
+
+    def solve(self, x0: Array, ref: Array, sigma_hat: Array, warm: bool = True) -> Solution:
+        n = self.N
+        t0 = time.perf_counter()
+        u = np.vstack([self._u[1:], self._u[-1:]]) if warm and self._u is not None else np.tile(self.u_hover, (n, 1))
+        try:
+            xs, g_mat = self._rollout_jac(x0, u, sigma_hat)
+            cost = self._cost(xs, u, ref)
+            w = self.w_state.ravel()
+            for it in range(self.cfg.gn_iterations):
+                if it > 0:
+                    xs, g_mat = self._rollout_jac(x0, u, sigma_hat)
+                e = self._residual(xs, ref).ravel()
+                hess = g_mat.T @ (w[:, None] * g_mat) + np.diag(self.w_input)
+                grad = g_mat.T @ (w * e) + self.w_input * (u - self.u_hover).ravel()
+                step = _box_qp(hess, grad, self.u_lo - u.ravel(), self.u_hi - u.ravel())
+                # backtracking on the true cost of the rollout
+                alpha, accepted = 1.0, False
+                for _ls in range(4):
+                    u_try = u + alpha * step.reshape(n, NU)
+                    xs_try = self._rollout(x0, u_try, sigma_hat)
+                    c_try = self._cost(xs_try, u_try, ref)
+                    if np.isfinite(c_try) and c_try <= cost:
+                        u, xs, cost, accepted = u_try, xs_try, c_try, True
+                        break
+                    alpha *= 0.5
+                if not accepted:
+                    break
+        except (RuntimeError, np.linalg.LinAlgError) as exc:
+            return Solution(
+                np.tile(self.u_hover, (n, 1)),
+                np.tile(x0, (n + 1, 1)),
+                (time.perf_counter() - t0) * 1e3,
+                False,
+                str(exc),
+            )
+        ms = (time.perf_counter() - t0) * 1e3
+        if not (np.all(np.isfinite(u)) and np.all(np.isfinite(xs))):
+            self._u = None
+            return Solution(np.tile(self.u_hover, (n, 1)), np.tile(x0, (n + 1, 1)), ms, False, "non-finite")
+        self._u = u
+        return Solution(u.copy(), xs, ms, True, f"cost {cost:.4g}")
+
+
+def _box_qp(h: Array, g: Array, lo: Array, hi: Array, iters: int = 20) -> Array:
+    """min 0.5 d'Hd + g'd s.t. lo <= d <= hi, by a primal active-set method (H positive definite)."""
+    n = len(g)
+    d = np.clip(np.linalg.solve(h, -g), lo, hi)
+    for _ in range(iters):
+        grad = h @ d + g
+        at_lo = (d <= lo + 1e-12) & (grad > 0)
+        at_hi = (d >= hi - 1e-12) & (grad < 0)
+        free = ~(at_lo | at_hi)
+        if not free.any():
+            break
+        d_new = d.copy()
+        fixed = ~free
+        rhs = -g[free] - h[np.ix_(free, fixed)] @ d[fixed]
+        d_new[free] = np.linalg.solve(h[np.ix_(free, free)], rhs)
+        d_new = np.clip(d_new, lo, hi)
+        if np.allclose(d_new, d, atol=1e-9):
+            break
+        d = d_new
+    assert d.shape == (n,)
+    return d
+
+
+NMPC = GaussNewtonNMPC | NLPNMPC
+
+
+def make_nmpc(cfg: NMPCConfig, params: VehicleParams) -> GaussNewtonNMPC | NLPNMPC:
+    return GaussNewtonNMPC(cfg, params) if cfg.solver == "gn" else NLPNMPC(cfg, params)
