@@ -188,7 +188,8 @@ def test_closed_loop_within_the_slice_gates(
     assert info["device"] == "cpu"
     if controller == "sa_mppi":
         assert (info["K"], info["L"], info["N"]) == (100, 20, 10)
-        assert info["guidance"]["active"] is False and "not implemented" in info["guidance"]["note"]
+        g = info["guidance"]
+        assert g["active"] is True and g["mode"] == "simtime" and g["solves"] > 0 and g["failures"] == 0
     else:
         assert (info["K"], info["L"]) == (5000, 1)
 
