@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from controller import mppi, px4_pid
+from controller import l1_mpc, mppi, px4_pid
 from controller.base import ControllerConfigBase
 from harness.interfaces import Controller
 from harness.model import VehicleParams
@@ -38,11 +38,17 @@ def _mppi(cfg: ControllerConfigBase, ctx: BuildContext) -> Controller:
     return mppi.MPPIController(cfg, ctx.params, ctx.control_dt_s, ctx.device, ctx.seed)
 
 
+def _l1_mpc(cfg: ControllerConfigBase, ctx: BuildContext) -> Controller:
+    assert isinstance(cfg, l1_mpc.L1MPCConfig)
+    return l1_mpc.L1MPC(cfg, ctx.params, ctx.control_dt_s)
+
+
 REGISTRY: dict[str, ControllerEntry] = {
     "px4_pid": ControllerEntry(px4_pid.PX4PIDConfig, _px4_pid),
     "mppi": ControllerEntry(mppi.MPPIConfig, _mppi),
     "l1_mppi": ControllerEntry(mppi.L1MPPIConfig, _mppi),
     "sa_mppi": ControllerEntry(mppi.SAMPPIConfig, _mppi),
+    "l1_mpc": ControllerEntry(l1_mpc.L1MPCConfig, _l1_mpc),
 }
 
 

@@ -1,0 +1,87 @@
+"""`l1_mpc`: the paper's L1-MPC baseline, the CasADi NMPC with the L1 observer, solved directly
+at the control rate (every control step; in simulated time the solve never delays the flight,
+its wall time is recorded). Outputs the first input: collective thrust and body rates (CTBR)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import Field
+
+from controller.base import ControllerConfigBase
+from controller.l1_observer import L1Config, L1Observer
+from controller.mppi import reference_states
+from controller.nmpc import NMPCConfig, make_nmpc
+from harness.interfaces import CTBR, Command, RefWindow
+from harness.model import RATE, Array, VehicleParams
+
+
+class L1MPCConfig(ControllerConfigBase):
+    type: Literal["l1_mpc"] = "l1_mpc"
+    nmpc: NMPCConfig = Field(default_factory=NMPCConfig)
+    l1: L1Config = Field(default_factory=L1Config)
+    observer: bool = True
+    rate_lpf_hz: float | None = Field(30.0, gt=0)
+
+
+class L1MPC:
+    realtime = False
+
+    def __init__(self, cfg: L1MPCConfig, params: VehicleParams, control_dt_s: float) -> None:
+        self.cfg = cfg
+        self.name: str = cfg.type
+        self.params = params
+        self.nmpc = make_nmpc(cfg.nmpc, params)
+        self.ref_steps = cfg.nmpc.horizon_steps
+        self.ref_dt_s = cfg.nmpc.horizon_s / cfg.nmpc.horizon_steps
+        self.observer = L1Observer(params, cfg.l1, control_dt_s) if cfg.observer else None
+        self.alpha = 1.0 if cfg.rate_lpf_hz is None else 1.0 - np.exp(-2 * np.pi * cfg.rate_lpf_hz * control_dt_s)
+        self._gain = np.asarray(cfg.nmpc.rate_gain)
+        self._sigma = np.zeros(6)
+        self._last = (params.hover_thrust_n, np.zeros(3))
+        self._rate_f = np.zeros(3)
+        self._solve_ms: list[float] = []
+        self._failures = 0
+
+    def reset(self, t_s: float, state: Array) -> None:
+        self.nmpc.reset()
+        if self.observer is not None:
+            self.observer.reset(state)
+        self._rate_f = state[RATE].copy()
+        self._last = (self.params.hover_thrust_n, np.zeros(3))
+
+    def telemetry(self) -> dict[str, float]:
+        names = ("sigma_fx_n", "sigma_fy_n", "sigma_fz_n", "sigma_tx_nm", "sigma_ty_nm", "sigma_tz_nm")
+        return {n: float(v) for n, v in zip(names, self._sigma, strict=True)}
+
+    def info(self) -> dict[str, object]:
+        ms = self._solve_ms
+        return {
+            "N": self.cfg.nmpc.horizon_steps,
+            "horizon_s": self.cfg.nmpc.horizon_s,
+            "solver": self.cfg.nmpc.solver,
+            "observer": self.cfg.observer,
+            "solve_ms": {
+                "median": float(np.median(ms)) if ms else None,
+                "p99": float(np.percentile(ms, 99)) if ms else None,
+            },
+            "failures": self._failures,
+        }
+
+    def close(self) -> None:
+        pass
+
+    def update(self, t_s: float, state: Array, ref: RefWindow) -> Command:
+        if self.observer is not None:
+            self._sigma = self.observer.update(state, self._last[0], self._last[1])
+        sol = self.nmpc.solve(state, reference_states(ref, self.params.gravity_mps2), self._sigma)
+        self._solve_ms.append(sol.solve_ms)
+        if not sol.ok:  # keep flying the last command's thrust, level the rates
+            self._failures += 1
+            u = np.array([self._last[0], 0.0, 0.0, 0.0])
+        else:
+            u = sol.u[0]
+        self._last = (float(u[0]), self.params.inertia * self._gain * (u[1:] - state[RATE]))
+        self._rate_f = self._rate_f + self.alpha * (u[1:] - self._rate_f)
+        return CTBR(float(u[0]), self._rate_f.copy())
