@@ -176,5 +176,42 @@ def bench_controllers(
         json_out.write_text(json.dumps(result, indent=2) + "\n")
 
 
+@bench_app.command("guidance")
+def bench_guidance(
+    solver: Annotated[list[str] | None, typer.Option(help="gn, fatrop, ipopt, sqp (default: gn)")] = None,
+    solves: Annotated[int, typer.Option(min=10, help="timed solves per solver")] = 200,
+    json_out: Annotated[Path | None, typer.Option("--json", help="also write the results as JSON")] = None,
+) -> None:
+    """Time the NMPC guidance solve (2.0 s horizon, 20 steps): median and p99 in ms."""
+    import json
+    import os
+
+    from harness import bench
+
+    names = tuple(solver) if solver else ("gn",)
+    bad = [n for n in names if n not in ("gn", "fatrop", "ipopt", "sqp")]
+    if bad:
+        _fail_input([f"--solver: unknown {', '.join(bad)} (known: gn, fatrop, ipopt, sqp)"])
+    rows = bench.bench_guidance(names, solves)
+    table = Table(title=f"NMPC solve, {os.cpu_count()} CPUs, {bench.machine()}")
+    for col in ("solver", "solves", "median ms", "p99 ms", "max ms", "failures"):
+        table.add_column(col)
+    for r in rows:
+        table.add_row(
+            r.solver, str(r.solves), f"{r.median_ms:.2f}", f"{r.p99_ms:.2f}", f"{r.max_ms:.2f}", str(r.failures)
+        )
+    out.print(table)
+    if json_out is not None:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        payload = {
+            "command": f"sampi bench guidance --solves {solves} " + " ".join(f"--solver {n}" for n in names),
+            "date": _dt.datetime.now().isoformat(timespec="seconds"),
+            "machine": bench.machine(),
+            "cpus": os.cpu_count(),
+            "results": [r.__dict__ for r in rows],
+        }
+        json_out.write_text(json.dumps(payload, indent=2) + "\n")
+
+
 if __name__ == "__main__":
     app()

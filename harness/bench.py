@@ -137,3 +137,46 @@ def machine() -> str:
 
 def as_dicts(rows: list[StepTiming]) -> list[dict[str, Any]]:
     return [asdict(r) for r in rows]
+
+
+@dataclass(frozen=True)
+class SolveTiming:
+    solver: str
+    solves: int
+    median_ms: float
+    p99_ms: float
+    max_ms: float
+    failures: int
+
+
+def bench_guidance(solvers: tuple[str, ...] = ("gn",), solves: int = 200, warmup: int = 10) -> list[SolveTiming]:
+    """Time NMPC solves (2.0 s, 20 steps) warm-started along a circle, the state following the
+    NMPC's own prediction (closed loop on the model), as the guidance process solves them."""
+    from controller.mppi import reference_states
+    from controller.nmpc import NMPCConfig, make_nmpc
+
+    params = load_vehicle("table1")
+    traj = make_trajectory(CircleConfig(type="circle", radius_m=1.0, period_s=5.0, ramp_s=1.0))
+    out: list[SolveTiming] = []
+    for solver in solvers:
+        cfg = NMPCConfig(solver=solver)  # type: ignore[arg-type]
+        nmpc = make_nmpc(cfg, params)
+        x = hover_state(traj.pos_vel_acc(0.0)[0])
+        times, failures = [], 0
+        for k in range(warmup + solves):
+            t = 0.04 * k  # a 25 Hz guidance rate
+            ref = reference_states(
+                ref_window(traj, t, cfg.horizon_steps, cfg.horizon_s / cfg.horizon_steps), params.gravity_mps2
+            )
+            sol = nmpc.solve(x, ref, np.zeros(6))
+            failures += not sol.ok
+            if k >= warmup:
+                times.append(sol.solve_ms)
+            # advance 40 ms along the prediction (0.4 of the first 0.1 s step)
+            x = sol.x[0] + 0.4 * (sol.x[1] - sol.x[0])
+            x[6:10] /= np.linalg.norm(x[6:10])
+        ms = np.asarray(times)
+        out.append(
+            SolveTiming(solver, solves, float(np.median(ms)), float(np.percentile(ms, 99)), float(ms.max()), failures)
+        )
+    return out
