@@ -17,10 +17,15 @@ one older than `max_age_s` (then it samples around its nominal only).
 
 from __future__ import annotations
 
-import multiprocessing as mp
+import contextlib
+import fcntl
+import os
+import subprocess
+import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
-from multiprocessing import shared_memory
+from multiprocessing import resource_tracker, shared_memory
 from typing import Any, Literal
 
 import numpy as np
@@ -155,44 +160,65 @@ class SimtimeGuidance:
 
 
 class SharedSlot:
-    """One writer, any readers: a counter and a float64 payload in shared memory, guarded by a
-    lock that readers only try (a busy slot is skipped, never waited on). Reads are never torn,
-    on any memory model (the lock orders the stores; a bare seqlock would not on aarch64).
+    """One writer, any readers: a counter and a float64 payload in shared memory, guarded by an
+    flock on a lock file that readers only try (a busy slot is skipped, never waited on). Reads
+    are never torn, on any memory model (the lock orders the stores; a bare seqlock would not on
+    aarch64), and the kernel releases the lock of a process that dies holding it.
 
     Layout: [seq (int64), payload (n float64)]; seq counts completed writes.
     """
 
-    def __init__(self, n: int, lock: Any, name: str | None = None) -> None:
+    def __init__(self, n: int, name: str | None = None) -> None:
         self.n = n
-        self.lock = lock
         self.shm = shared_memory.SharedMemory(name=name, create=name is None, size=8 * (n + 1))
         self.name = self.shm.name
+        self.lock_path = os.path.join(tempfile.gettempdir(), f"{self.name.lstrip('/')}.lock")
+        self._fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o600)
         self._seq = np.ndarray((1,), dtype=np.int64, buffer=self.shm.buf, offset=0)
         self._data = np.ndarray((n,), dtype=np.float64, buffer=self.shm.buf, offset=8)
-        if name is None:
+        self._owner = name is None
+        if self._owner:
             self._seq[0] = 0
+        else:
+            # Python < 3.13 registers an attached segment with this process's resource tracker,
+            # which unlinks it when this process dies: the owner's slot would vanish with it.
+            with contextlib.suppress(Exception):
+                resource_tracker.unregister(self.shm._name, "shared_memory")  # type: ignore[attr-defined]
 
     def write(self, values: Array) -> None:
-        with self.lock:
+        fcntl.flock(self._fd, fcntl.LOCK_EX)
+        try:
             self._data[:] = values
             self._seq[0] += 1
+        finally:
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
 
     def try_read(self, out: Array, tries: int = 20) -> int | None:
         """Copy the payload into out and return its seq, or None if the slot stayed busy."""
         for _ in range(tries):
-            if self.lock.acquire(False):
-                try:
-                    out[:] = self._data
-                    return int(self._seq[0])
-                finally:
-                    self.lock.release()
+            try:
+                fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                continue
+            try:
+                out[:] = self._data
+                return int(self._seq[0])
+            finally:
+                fcntl.flock(self._fd, fcntl.LOCK_UN)
         return None
 
-    def close(self, unlink: bool = False) -> None:
+    def close(self) -> None:
+        if self._fd < 0:
+            return
         del self._seq, self._data
         self.shm.close()
-        if unlink:
-            self.shm.unlink()
+        os.close(self._fd)
+        self._fd = -1
+        if self._owner:
+            with contextlib.suppress(FileNotFoundError):
+                self.shm.unlink()
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(self.lock_path)
 
 
 def _request_size(n_ref: int) -> int:
@@ -203,16 +229,14 @@ def _result_size(n_aux: int) -> int:
     return 5 + n_aux * NU  # t_solve_s, solve_ms, ok, failures, heartbeat wall time, u
 
 
-def guidance_worker(
-    cfg_json: str, params_json: str, req_name: str, res_name: str, req_lock: Any, res_lock: Any
-) -> None:
+def guidance_worker(cfg_json: str, params_json: str, req_name: str, res_name: str) -> None:
     """The guidance process: solve the latest request at rate_hz on the wall clock, publish."""
     cfg = GuidanceConfig.model_validate_json(cfg_json)
     params = VehicleParams.model_validate_json(params_json)
     nmpc = make_nmpc(cfg.nmpc, params)
-    n_ref, n_aux = cfg.nmpc.horizon_steps + 1, cfg.nmpc.horizon_steps
-    req = SharedSlot(_request_size(n_ref), req_lock, req_name)
-    res = SharedSlot(_result_size(n_aux), res_lock, res_name)
+    n_ref = cfg.nmpc.horizon_steps + 1
+    req = SharedSlot(_request_size(n_ref), req_name)
+    res = SharedSlot(_result_size(cfg.nmpc.horizon_steps), res_name)
     buf = np.zeros(req.n)
     out = np.zeros(res.n)
     last_seq, failures = 0, 0
@@ -237,6 +261,15 @@ def guidance_worker(
         time.sleep(max(0.0, next_t - time.monotonic()))
 
 
+def _worker_env() -> dict[str, str]:
+    """The process's environment: one BLAS/OpenMP thread (two processes sharing two cores
+    oversubscribe them otherwise)."""
+    env = dict(os.environ)
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        env.setdefault(var, "1")
+    return env
+
+
 class RealtimeGuidance:
     """The NMPC in its own process. The control loop posts and takes; it never waits."""
 
@@ -247,30 +280,34 @@ class RealtimeGuidance:
         self.n_aux = cfg.nmpc.horizon_steps
         self.dt_aux = cfg.nmpc.horizon_s / cfg.nmpc.horizon_steps
         self.stats = GuidanceStats("realtime", cfg.rate_hz)
-        self._ctx = mp.get_context("spawn")
-        self._req_lock = self._ctx.Lock()
-        self._res_lock = self._ctx.Lock()
-        self.req = SharedSlot(_request_size(self.n_ref), self._req_lock)
-        self.res = SharedSlot(_result_size(self.n_aux), self._res_lock)
-        self._req_buf = np.zeros(self.req.n)
-        self._res_buf = np.zeros(self.res.n)
+        self._req_buf = np.zeros(_request_size(self.n_ref))
+        self._res_buf = np.zeros(_result_size(self.n_aux))
+        self.req: SharedSlot | None = None
+        self.res: SharedSlot | None = None
         self._last_res_seq = 0
         self._last_failures = 0
         self._seen_beat = 0.0
         self._last_beat_wall = 0.0
         self._plan: Plan | None = None
         self.process: Any = None
+        self._stderr: Any = None
         self._start()
 
     def _start(self) -> None:
-        self.process = self._ctx.Process(
-            target=guidance_worker,
-            args=(self.cfg.model_dump_json(), self.params.model_dump_json(), self.req.name, self.res.name,
-                  self._req_lock, self._res_lock),
-            daemon=True,
-            name="sampi-guidance",
+        """A new process with new slots and locks: a process killed while holding a lock would
+        otherwise leave it taken for good."""
+        self._close_slots()
+        self.req = SharedSlot(len(self._req_buf))
+        self.res = SharedSlot(len(self._res_buf))
+        self._last_res_seq = 0
+        self._stderr = tempfile.TemporaryFile()  # noqa: SIM115 - open for the process's lifetime
+        # a fresh interpreter (not fork: the parent may hold Warp and threads; not
+        # multiprocessing's spawn: it re-imports the caller's main module)
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "controller.guidance", self.cfg.model_dump_json(), self.params.model_dump_json(),
+             self.req.name, self.res.name],
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=self._stderr, env=_worker_env(),
         )  # fmt: skip
-        self.process.start()
         # a new process has startup_grace_s to beat for the first time
         self._last_beat_wall = time.time() + self.cfg.startup_grace_s - self.cfg.hang_timeout_s
         self._last_failures = 0
@@ -281,16 +318,18 @@ class RealtimeGuidance:
     def _restart(self, t_s: float, kind: str, detail: str) -> None:
         self.stats.event(t_s, kind, detail)
         old_pid = self.process.pid
-        if self.process.is_alive():
+        if self.process.poll() is None:
             self.process.kill()
-        self.process.join(timeout=2.0)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self.process.wait(timeout=2.0)
         self.stats.restarts += 1
         self._start()
         self.stats.event(t_s, "restart", f"pid {old_pid} replaced by {self.process.pid}")
 
     def _check_health(self, t_s: float) -> None:
-        if not self.process.is_alive():
-            self._restart(t_s, "crash", f"guidance process exited with code {self.process.exitcode}")
+        code = self.process.poll()
+        if code is not None:
+            self._restart(t_s, "crash", f"guidance process exited with code {code}{self._stderr_tail()}")
             return
         silent = time.time() - self._last_beat_wall
         if silent > self.cfg.hang_timeout_s:
@@ -302,16 +341,18 @@ class RealtimeGuidance:
         b[1 : 1 + NX] = state
         b[1 + NX : 1 + NX + self.n_ref * NX] = ref[: self.n_ref].ravel()
         b[1 + NX + self.n_ref * NX :] = sigma_hat
+        assert self.req is not None
         self.req.write(b)
 
     def latest(self, t_s: float, steps: int, dt_s: float) -> Array | None:
         r = self._res_buf
+        assert self.res is not None
         seq = self.res.try_read(r)
         if seq is not None and seq != self._last_res_seq:
             self._last_res_seq = seq
             if r[4] > self._seen_beat:
                 self._seen_beat = float(r[4])
-                self._last_beat_wall = max(self._last_beat_wall, time.time())
+                self._last_beat_wall = time.time()
             failures = int(r[3])
             if failures > self._last_failures:
                 self.stats.failures += failures - self._last_failures
@@ -325,13 +366,24 @@ class RealtimeGuidance:
         self._check_health(t_s)
         return _use(self._plan, t_s, steps, dt_s, self.cfg.max_age_s, self.stats)
 
+    def _stderr_tail(self) -> str:
+        self._stderr.seek(0)
+        lines = self._stderr.read().decode(errors="replace").strip().splitlines()
+        return f": {lines[-1][-200:]}" if lines else ""
+
+    def _close_slots(self) -> None:
+        for slot in (self.req, self.res):
+            if slot is not None:
+                slot.close()
+        self.req = self.res = None
+
     def close(self) -> None:
         if self.process is not None:
-            if self.process.is_alive():
+            if self.process.poll() is None:
                 self.process.kill()
-            self.process.join(timeout=2.0)
-        self.req.close(unlink=True)
-        self.res.close(unlink=True)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.process.wait(timeout=2.0)
+        self._close_slots()
 
 
 Guidance = SimtimeGuidance | RealtimeGuidance
@@ -339,3 +391,7 @@ Guidance = SimtimeGuidance | RealtimeGuidance
 
 def make_guidance(cfg: GuidanceConfig, params: VehicleParams) -> Guidance:
     return SimtimeGuidance(cfg, params) if cfg.mode == "simtime" else RealtimeGuidance(cfg, params)
+
+
+if __name__ == "__main__":  # the guidance process: python -m controller.guidance CFG PARAMS REQ RES
+    guidance_worker(*sys.argv[1:5])

@@ -7,7 +7,7 @@ method; and `NLPNMPC` (fatrop, IPOPT, or CasADi's SQP), the whole NLP with the e
 
 The model is the one the MPPI rollouts use, re-expressed symbolically: Eq. (8) with Table I's drag,
 the disturbance sigma_hat (the L1 estimate, a parameter) and the input u = [f_T, omega_cmd]
-through the rate-loop model tau_B = J K_w (omega_cmd - omega_B); one RK4 step per horizon step.
+through the rate-loop model tau_B = J K_w (omega_cmd - omega_B); see `discrete_model`.
 Multiple shooting, variables ordered x0, u0, x1, u1, ..., xN so that fatrop can detect the
 optimal-control structure; warm-started from the last solution, shifted.
 
@@ -63,52 +63,56 @@ class Solution:
     status: str
 
 
-def _dynamics_expr(ca: object, params: VehicleParams, rate_gain: Vec3):  # type: ignore[no-untyped-def]
-    """CasADi function f(x, u, sigma) -> x_dot of the rollout model."""
-    import casadi as cs
-
-    x = cs.SX.sym("x", NX)
-    u = cs.SX.sym("u", NU)
-    sig = cs.SX.sym("sigma", 6)
-    v = x[3:6]
-    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
-    w = x[10:13]
-    r = cs.vertcat(
-        cs.horzcat(1 - 2 * (qy**2 + qz**2), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy)),
-        cs.horzcat(2 * (qx * qy + qw * qz), 1 - 2 * (qx**2 + qz**2), 2 * (qy * qz - qw * qx)),
-        cs.horzcat(2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx**2 + qy**2)),
-    )
-    drag = cs.DM(params.drag_n_per_mps)
-    f_b = cs.vertcat(0, 0, u[0]) + sig[0:3] - drag * (r.T @ v)
-    acc = r @ f_b / params.mass_kg - cs.vertcat(0, 0, params.gravity_mps2)
-    j = cs.DM(params.inertia_kgm2)
-    k = cs.DM(rate_gain)
-    w_dot = k * (u[1:4] - w) + (sig[3:6] - cs.cross(w, j * w)) / j
-    q_dot = 0.5 * cs.vertcat(
-        -qx * w[0] - qy * w[1] - qz * w[2],
-        qw * w[0] + qy * w[2] - qz * w[1],
-        qw * w[1] - qx * w[2] + qz * w[0],
-        qw * w[2] + qx * w[1] - qy * w[0],
-    )
-    xdot = cs.vertcat(v, acc, q_dot, w_dot)
-    return cs.Function("f", [x, u, sig], [xdot])
-
-
 def discrete_model(params: VehicleParams, cfg: NMPCConfig):  # type: ignore[no-untyped-def]
-    """CasADi function F(x, u, sigma) -> x after one horizon step (RK4, quaternion renormalized)."""
+    """CasADi function F(x, u, sigma) -> x after one horizon step.
+
+    The body rates follow the rate-loop model exactly (a linear ODE once the gyroscopic and
+    disturbance torques are frozen over the step: omega(t) = omega_ss + (omega_0 - omega_ss)
+    e^{-K t}); position, velocity and attitude take one RK4 step driven by that omega(t); the
+    quaternion is renormalized. (Plain RK4 on K dt = 2.5 would amplify the rate error by 0.65
+    a step instead of e^{-2.5} = 0.08.)"""
     import casadi as cs
 
-    f = _dynamics_expr(cs, params, cfg.rate_gain)
     dt = cfg.horizon_s / cfg.horizon_steps
     x = cs.SX.sym("x", NX)
     u = cs.SX.sym("u", NU)
     sig = cs.SX.sym("sigma", 6)
-    k1 = f(x, u, sig)
-    k2 = f(x + 0.5 * dt * k1, u, sig)
-    k3 = f(x + 0.5 * dt * k2, u, sig)
-    k4 = f(x + dt * k3, u, sig)
-    xn = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    xn = cs.vertcat(xn[0:6], xn[6:10] / cs.norm_2(xn[6:10]), xn[10:13])
+    j = cs.DM(params.inertia_kgm2)
+    k = cs.DM(cfg.rate_gain)
+    drag = cs.DM(params.drag_n_per_mps)
+    w0 = x[10:13]
+    w_ss = u[1:4] + (sig[3:6] - cs.cross(w0, j * w0)) / (j * k)
+
+    def w_at(tau: float):  # type: ignore[no-untyped-def]
+        return w_ss + (w0 - w_ss) * cs.exp(-k * tau)
+
+    def f(y, w):  # type: ignore[no-untyped-def]
+        # y = [p, v, q]; the derivative with body rates w
+        v = y[3:6]
+        qw, qx, qy, qz = y[6], y[7], y[8], y[9]
+        r = cs.vertcat(
+            cs.horzcat(1 - 2 * (qy**2 + qz**2), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy)),
+            cs.horzcat(2 * (qx * qy + qw * qz), 1 - 2 * (qx**2 + qz**2), 2 * (qy * qz - qw * qx)),
+            cs.horzcat(2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx**2 + qy**2)),
+        )
+        f_b = cs.vertcat(0, 0, u[0]) + sig[0:3] - drag * (r.T @ v)
+        acc = r @ f_b / params.mass_kg - cs.vertcat(0, 0, params.gravity_mps2)
+        q_dot = 0.5 * cs.vertcat(
+            -qx * w[0] - qy * w[1] - qz * w[2],
+            qw * w[0] + qy * w[2] - qz * w[1],
+            qw * w[1] - qx * w[2] + qz * w[0],
+            qw * w[2] + qx * w[1] - qy * w[0],
+        )
+        return cs.vertcat(v, acc, q_dot)
+
+    y = x[0:10]
+    wm = w_at(0.5 * dt)
+    k1 = f(y, w0)
+    k2 = f(y + 0.5 * dt * k1, wm)
+    k3 = f(y + 0.5 * dt * k2, wm)
+    k4 = f(y + dt * k3, w_at(dt))
+    yn = y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    xn = cs.vertcat(yn[0:6], yn[6:10] / cs.norm_2(yn[6:10]), w_at(dt))
     return cs.Function("F", [x, u, sig], [xn])
 
 

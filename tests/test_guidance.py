@@ -1,0 +1,223 @@
+"""The CasADi NMPC, the guidance modes, the shared-memory exchange and its faults."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("casadi")
+
+import contextlib
+import itertools
+
+from controller.guidance import (
+    GuidanceConfig,
+    Plan,
+    SharedSlot,
+    SimtimeGuidance,
+    shift_plan,
+)
+from controller.mppi import reference_states
+from controller.nmpc import GaussNewtonNMPC, NMPCConfig, discrete_model, make_nmpc
+from harness.model import POS, RATE, VehicleParams, hover_state, rk4_step
+from harness.trajectories import CircleConfig, HoverConfig, make_trajectory, ref_window
+
+
+def _ref(traj_cfg: object, t: float, cfg: NMPCConfig, params: VehicleParams) -> np.ndarray:
+    traj = make_trajectory(traj_cfg)  # type: ignore[arg-type]
+    return reference_states(
+        ref_window(traj, t, cfg.horizon_steps, cfg.horizon_s / cfg.horizon_steps), params.gravity_mps2
+    )
+
+
+def test_nmpc_model_agrees_with_the_reference_model(params: VehicleParams) -> None:
+    cfg = NMPCConfig()
+    f = discrete_model(params, cfg)
+    x = hover_state(np.array([0.1, 0.2, 1.0]), yaw_rad=0.4)
+    x[3:6] = [0.4, -0.3, 0.1]
+    u = np.array([8.2, 0.5, -0.3, 0.2])
+    sigma = np.array([0.1, -0.05, -0.3, 1e-4, -1e-4, 0.0])
+    xn = np.asarray(f(x, u, sigma)).ravel()
+    ref = x.copy()
+    gain = np.asarray(cfg.rate_gain)
+    for _ in range(100):
+        tau = params.inertia * gain * (u[1:] - ref[RATE])
+        ref = rk4_step(ref, 0.001, u[0], tau, params, sigma[:3], sigma[3:])
+    assert np.abs(xn[POS] - ref[POS]).max() < 1e-3
+    assert np.abs(xn - ref).max() < 5e-3
+
+
+@pytest.mark.parametrize("solver", ["gn", "ipopt"])
+def test_nmpc_brings_an_offset_hover_back_and_its_cost_decreases(params: VehicleParams, solver: str) -> None:
+    cfg = NMPCConfig(solver=solver)  # type: ignore[arg-type]
+    nmpc = make_nmpc(cfg, params)
+    ref = _ref(HoverConfig(type="hover", altitude_m=1.0), 0.0, cfg, params)
+    x = hover_state(np.array([0.5, -0.4, 0.7]))
+    f = discrete_model(params, cfg)
+    errors = []
+    for _ in range(15):  # closed loop on the model, one 0.1 s step per solve
+        sol = nmpc.solve(x, ref, np.zeros(6))
+        assert sol.ok and sol.u.shape == (20, 4) and sol.x.shape == (21, 13)
+        assert np.all(sol.u[:, 0] >= 0) and np.all(sol.u[:, 0] <= params.collective_max_n + 1e-6)
+        x = np.asarray(f(x, sol.u[0], np.zeros(6))).ravel()
+        errors.append(np.linalg.norm(x[POS] - ref[0, POS]))
+    assert errors[-1] < 0.05 < errors[0]
+
+
+def test_gauss_newton_iterations_decrease_the_cost(params: VehicleParams) -> None:
+    ref = _ref(CircleConfig(type="circle", radius_m=1.0, period_s=5.0, ramp_s=0.0), 0.0, NMPCConfig(), params)
+    x = hover_state(ref[0, POS] + np.array([0.2, -0.1, 0.1]))
+    costs = []
+    for iters in (1, 2, 4, 8):
+        nmpc = GaussNewtonNMPC(NMPCConfig(gn_iterations=iters), params)
+        sol = nmpc.solve(x, ref, np.zeros(6), warm=False)
+        costs.append(float(sol.status.split()[-1]))
+    hover_cost = GaussNewtonNMPC(NMPCConfig(), params)._cost(
+        np.vstack([x, np.tile(x, (20, 1))]), np.tile([params.hover_thrust_n, 0, 0, 0], (20, 1)), ref
+    )
+    assert all(b <= a + 1e-9 for a, b in itertools.pairwise(costs))
+    assert costs[0] < hover_cost
+
+
+def test_nmpc_tracks_a_circle_in_closed_loop_on_the_model(params: VehicleParams) -> None:
+    cfg = NMPCConfig()
+    nmpc = make_nmpc(cfg, params)
+    circle = CircleConfig(type="circle", radius_m=1.0, period_s=5.0, ramp_s=1.0)
+    x = hover_state(np.array([1.0, 0.0, 1.0]))
+    f = discrete_model(params, cfg)
+    errs = []
+    for k in range(40):
+        ref = _ref(circle, 0.1 * k, cfg, params)
+        errs.append(np.linalg.norm(x[POS] - ref[0, POS]))
+        x = np.asarray(f(x, nmpc.solve(x, ref, np.zeros(6)).u[0], np.zeros(6))).ravel()
+    assert max(errs) < 0.1
+
+
+def test_shift_plan_by_age() -> None:
+    u = np.column_stack([np.arange(20.0), np.zeros(20), np.zeros(20), np.zeros(20)])
+    plan = Plan(t_s=1.0, u=u, dt_s=0.1)
+    shifted = shift_plan(plan, 1.25, 10, 0.1)
+    assert np.allclose(shifted[:, 0], 2.5 + np.arange(10))
+    assert np.allclose(shift_plan(plan, 3.5, 3, 0.1)[:, 0], 19.0)  # held past its end
+
+
+def test_simtime_guidance_rate_latency_and_staleness(params: VehicleParams) -> None:
+    cfg = GuidanceConfig(rate_hz=20.0, latency_s=0.02, max_age_s=0.3)
+    g = SimtimeGuidance(cfg, params)
+    ref = _ref(HoverConfig(type="hover"), 0.0, cfg.nmpc, params)
+    x = hover_state(np.array([0.0, 0.0, 1.0]))
+    got = []
+    for k in range(30):  # 0.3 s at 100 Hz
+        t = 0.01 * k
+        g.post(t, x, ref, np.zeros(6))
+        got.append(g.latest(t, 10, 0.1) is not None)
+    assert g.stats.solves == 6  # at 0.00, 0.05, ..., 0.25
+    assert got[:2] == [False, False] and all(got[2:])  # available 20 ms after the first solve
+    assert g.latest(1.0, 10, 0.1) is None  # older than max_age_s: ignored
+    assert g.stats.stale == 1
+
+
+def test_a_failed_solve_is_counted_and_ignored(params: VehicleParams) -> None:
+    g = SimtimeGuidance(GuidanceConfig(), params)
+    ref = _ref(HoverConfig(type="hover"), 0.0, g.cfg.nmpc, params)
+    bad = hover_state(np.array([0.0, 0.0, 1.0]))
+    bad[3] = np.nan
+    g.post(0.0, bad, ref, np.zeros(6))
+    assert g.stats.failures == 1 and g.latest(0.05, 10, 0.1) is None
+    assert g.stats.events[0]["event"] == "failed_solve"
+
+
+WRITER = """
+import sys, time
+import numpy as np
+from controller.guidance import SharedSlot
+slot = SharedSlot(int(sys.argv[2]), sys.argv[1])
+buf = np.zeros(slot.n)
+end = time.monotonic() + float(sys.argv[3])
+k = 0
+while time.monotonic() < end:
+    k += 1
+    buf[:] = k
+    slot.write(buf)
+slot.close()
+"""
+
+
+def test_shared_slot_never_delivers_a_torn_sequence() -> None:
+    n = 20000  # large enough that a copy takes a while
+    slot = SharedSlot(n)
+    proc = subprocess.Popen([sys.executable, "-c", WRITER, slot.name, str(n), "2.0"])
+    out = np.zeros(n)
+    reads, last_seq, deadline = 0, 0, time.monotonic() + 10.0
+    try:
+        while time.monotonic() < deadline and (proc.poll() is None or reads == 0):
+            seq = slot.try_read(out)
+            if seq is None or seq == 0:
+                continue
+            assert np.all(out == out[0]), "torn read"
+            assert seq >= last_seq and out[0] == seq  # the payload is the write it claims to be
+            last_seq = seq
+            reads += 1
+    finally:
+        proc.wait(timeout=10)
+        slot.close()
+    assert proc.returncode == 0
+    assert reads > 100 and last_seq > 100
+
+
+def _realtime_run(root: Path, fault: str) -> FlightLog:
+    from controller.registry import REGISTRY, BuildContext
+    from harness.runner import ExitStatus, run_scenario
+    from harness.scenario import load_scenario
+
+    loaded = load_scenario(root / "scenarios" / "circle_nominal.yaml")
+    loaded = loaded.model_copy(update={"scenario": loaded.scenario.with_overrides(duration_s=6.0)})
+    cfg = REGISTRY["sa_mppi"].config.model_validate(
+        {"type": "sa_mppi", "nmpc_guidance": {"mode": "realtime", "rate_hz": 25, "hang_timeout_s": 0.5}}
+    )
+    ctrl = REGISTRY["sa_mppi"].build(cfg, BuildContext(loaded.vehicle, 0.01, "cpu", 0))
+    pid = ctrl.guidance.process.pid  # type: ignore[attr-defined]
+
+    def inject() -> None:
+        # wait until the process has published (startup), then strike
+        deadline = time.monotonic() + 20
+        while ctrl.guidance.stats.solves < 5 and time.monotonic() < deadline:  # type: ignore[attr-defined]
+            time.sleep(0.05)
+        os.kill(pid, signal.SIGKILL if fault == "crash" else signal.SIGSTOP)
+        struck.append(time.monotonic())
+
+    struck: list[float] = []
+    threading.Thread(target=inject, daemon=True).start()
+    log = run_scenario(loaded, controller=ctrl)
+    if fault == "hang":
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+    assert log.exit_status is ExitStatus.COMPLETE
+    assert len(log.t_s) == 600 and struck, "the fault was never injected"
+    return log
+
+
+@pytest.mark.parametrize("fault", ["crash", "hang"])
+def test_a_guidance_process_fault_never_stops_the_flight(root: Path, fault: str) -> None:
+    from harness.gates import judge
+    from harness.metrics import compute_metrics
+    from harness.record import summary_dict
+    from harness.scenario import Gates
+
+    log = _realtime_run(root, fault)
+    metrics = compute_metrics(log)
+    summary = summary_dict(log, metrics, judge(metrics, Gates()), 6.0)
+    g = summary["controller_info"]["guidance"]
+    assert g["mode"] == "realtime" and g["restarts"] >= 1
+    kinds = [e["event"] for e in g["events"]]
+    assert fault in kinds and "restart" in kinds
+    assert g["solves"] > 5 and g["solve_ms"]["median"] is not None and g["age_ms"]["median"] is not None
+    assert not summary["crashed"]
