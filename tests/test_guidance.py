@@ -28,6 +28,7 @@ from controller.guidance import (
 from controller.mppi import reference_states
 from controller.nmpc import GaussNewtonNMPC, NMPCConfig, discrete_model, make_nmpc
 from harness.model import POS, RATE, VehicleParams, hover_state, rk4_step
+from harness.runner import FlightLog
 from harness.trajectories import CircleConfig, HoverConfig, make_trajectory, ref_window
 
 
