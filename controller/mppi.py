@@ -17,7 +17,7 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from pydantic import ConfigDict, Field
+from pydantic import ConfigDict, Field, field_validator
 
 from controller.base import ControllerConfigBase
 from controller.guidance import GuidanceConfig, make_guidance
@@ -61,6 +61,12 @@ class _MPPIConfig(ControllerConfigBase):
     rate_lpf_hz: float | None = Field(30.0, gt=0, description="first-order low-pass on rate commands (V-D)")
 
     model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+
+    @field_validator("guidance", mode="before")
+    @classmethod
+    def _yaml_on_off(cls, v: object) -> object:
+        """YAML 1.1 reads a bare on/off as a boolean."""
+        return {True: "on", False: "off"}.get(v, v) if isinstance(v, bool) else v
 
 
 class MPPIConfig(_MPPIConfig):

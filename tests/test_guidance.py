@@ -222,3 +222,48 @@ def test_a_guidance_process_fault_never_stops_the_flight(root: Path, fault: str)
     assert fault in kinds and "restart" in kinds
     assert g["solves"] > 5 and g["solve_ms"]["median"] is not None and g["age_ms"]["median"] is not None
     assert not summary["crashed"]
+
+
+def _cli_run(root: Path, out: Path, *args: str) -> dict[str, object]:
+    import json
+
+    from typer.testing import CliRunner
+
+    from cli import app
+
+    result = CliRunner().invoke(app, ["run", *args, "--out", str(out), "-q"])
+    assert result.exit_code in (0, 1), result.output
+    return json.loads((out / "summary.json").read_text())
+
+
+def test_simtime_runs_with_one_seed_are_identical(root: Path, tmp_path: Path) -> None:
+    scn = str(root / "scenarios" / "circle_wind.yaml")
+    for name in ("a", "b"):
+        _cli_run(root, tmp_path / name, scn, "--controller", "sa_mppi", "--duration", "2")
+    a = (tmp_path / "a" / "trajectory.csv").read_bytes()
+    assert a == (tmp_path / "b" / "trajectory.csv").read_bytes()
+    _cli_run(root, tmp_path / "c", scn, "--controller", "sa_mppi", "--duration", "2", "--seed", "8")
+    assert a != (tmp_path / "c" / "trajectory.csv").read_bytes()
+
+
+def test_guidance_off_from_yaml(tmp_path: Path) -> None:
+    from harness.scenario import load_scenario
+
+    f = tmp_path / "s.yaml"
+    f.write_text("name: s\nduration_s: 1\ntrajectory: {type: star}\ncontroller: {type: sa_mppi, guidance: off}\n")
+    assert load_scenario(f).scenario.controller.guidance == "off"  # type: ignore[attr-defined]
+
+
+def test_sa_mppi_with_guidance_beats_it_without_on_the_star(root: Path, tmp_path: Path) -> None:
+    """Paper Fig. 6: the ablation of the asynchronous guidance."""
+    on = tmp_path / "on.yaml"
+    off = tmp_path / "off.yaml"
+    base = (root / "scenarios" / "star_nominal.yaml").read_text()
+    on.write_text(base.replace("controller: {type: px4_pid}", "controller: {type: sa_mppi}"))
+    off.write_text(base.replace("controller: {type: px4_pid}", "controller: {type: sa_mppi, guidance: off}"))
+    s_on = _cli_run(root, tmp_path / "r_on", str(on))
+    s_off = _cli_run(root, tmp_path / "r_off", str(off))
+    assert s_on["controller_info"]["guidance"]["active"] is True  # type: ignore[index]
+    assert s_off["controller_info"]["guidance"]["active"] is False  # type: ignore[index]
+    assert not s_on["crashed"]
+    assert s_on["mae_m"] < 0.7 * s_off["mae_m"], (s_on["mae_m"], s_off["mae_m"])  # type: ignore[operator]
