@@ -41,7 +41,7 @@ class GuidanceConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     mode: Literal["simtime", "realtime"] = "simtime"
-    rate_hz: float = Field(25.0, ge=1.0, le=200.0, description="NMPC solves a second (paper: 20 to 50 Hz)")
+    rate_hz: float = Field(50.0, ge=1.0, le=200.0, description="NMPC solves a second (paper: 20 to 50 Hz)")
     latency_s: float = Field(0.01, ge=0.0, description="simtime: when a solve's result becomes available")
     max_age_s: float = Field(0.3, gt=0.0, description="older plans are ignored")
     hang_timeout_s: float = Field(1.0, gt=0.0, description="realtime: no heartbeat this long -> restart")

@@ -216,7 +216,8 @@ def test_a_guidance_process_fault_never_stops_the_flight(root: Path, fault: str)
     log = _realtime_run(root, fault)
     metrics = compute_metrics(log)
     summary = summary_dict(log, metrics, judge(metrics, Gates()), 6.0)
-    g = summary["controller_info"]["guidance"]
+    g = summary["guidance"]
+    assert set(g) >= {"rate_hz", "solve_ms", "age_ms", "failures", "restarts"}
     assert g["mode"] == "realtime" and g["restarts"] >= 1
     kinds = [e["event"] for e in g["events"]]
     assert fault in kinds and "restart" in kinds

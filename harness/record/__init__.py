@@ -54,6 +54,9 @@ def summary_dict(
         "gates": verdict.as_list(),
         "passed": verdict.passed,
     }
+    guidance = log.controller_info.get("guidance")
+    if isinstance(guidance, dict) and guidance.get("active"):
+        out["guidance"] = guidance  # rate_hz, solve_ms, age_ms, failures, restarts, events
     if extra:
         out.update(extra)
     return _finite_or_none(out)
