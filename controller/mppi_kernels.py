@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import warp as wp
 
-wp.config.quiet = True
+wp.config.log_level = wp.LOG_ERROR  # no init banner, module-load lines or the no-CUDA warning on CPU hosts
 wp.set_module_options({"enable_backward": False})
 
 
