@@ -133,7 +133,9 @@ def bench_controllers(
     controller: Annotated[list[str] | None, typer.Option(help="controller types (default: all)")] = None,
     steps: Annotated[int, typer.Option(min=10, help="timed steps per controller")] = 300,
     json_out: Annotated[Path | None, typer.Option("--json", help="also write the results as JSON")] = None,
-    check: Annotated[bool, typer.Option(help="on CUDA: also compare one engine step with the CPU's")] = False,
+    check: Annotated[
+        Path | None, typer.Option(help="compare sa_mppi engine steps with a trace from `sampi bench trace`")
+    ] = None,
 ) -> None:
     """Time each controller's step after a warm-up: median, p99 and max in ms, with K, L, N and
     memory."""
@@ -146,6 +148,11 @@ def bench_controllers(
     if not (device == "cpu" or device.startswith("cuda")):
         _fail_input([f"--device: must be cpu or cuda[:N] (got {device!r})"])
     names = tuple(controller) if controller else bench.DEFAULT_CONTROLLERS
+    if controller is None:
+        import importlib.util
+
+        if importlib.util.find_spec("casadi") is None:  # l1_mpc needs CasADi (the nmpc extra)
+            names = tuple(n for n in names if n != "l1_mpc")
     unknown = [n for n in names if n not in REGISTRY]
     if unknown:
         _fail_input([f"--controller: unknown {', '.join(unknown)} (known: {', '.join(REGISTRY)})"])
@@ -167,13 +174,33 @@ def bench_controllers(
         "cpus": os.cpu_count(),
         "results": bench.as_dicts(rows),
     }
-    if check and device.startswith("cuda"):
-        diff = bench.check_devices(cuda=device)
-        out.print(f"cpu vs {device}, sa_mppi, 5 steps, same seed: {diff}", highlight=False)
-        result["cpu_vs_cuda"] = diff
+    if check is not None:
+        import numpy as np
+
+        ref = dict(np.load(check))
+        diff = bench.compare_traces(ref, bench.engine_trace(device, steps=len(ref["out"])))
+        out.print(f"sa_mppi engine on {device} vs the trace {check}: {diff}", highlight=False)
+        result["trace_comparison"] = {"trace": str(check), **diff}
     if json_out is not None:
         json_out.parent.mkdir(parents=True, exist_ok=True)
         json_out.write_text(json.dumps(result, indent=2) + "\n")
+
+
+@bench_app.command("trace")
+def bench_trace(
+    out_file: Annotated[Path, typer.Option("--out", help="where to write the .npz trace")],
+    device: Annotated[str, typer.Option(help="cpu or cuda:0")] = "cpu",
+    steps: Annotated[int, typer.Option(min=1)] = 5,
+) -> None:
+    """Record sa_mppi engine steps from a fixed seed and state (for `bench controllers --check`)."""
+    import numpy as np
+
+    from harness import bench
+
+    out_file.parent.mkdir(parents=True, exist_ok=True)
+    trace = bench.engine_trace(device, steps=steps)
+    np.savez(out_file, samples=trace["samples"], costs=trace["costs"], weights=trace["weights"], out=trace["out"])
+    out.print(f"wrote {out_file}", highlight=False)
 
 
 @bench_app.command("guidance")

@@ -17,10 +17,13 @@ from typing import Any
 import numpy as np
 
 from controller.registry import REGISTRY, BuildContext
-from harness.model import VehicleParams, hover_state, load_vehicle
+from harness.model import Array, VehicleParams, hover_state, load_vehicle
 from harness.trajectories import CircleConfig, make_trajectory, ref_window
 
-DEFAULT_CONTROLLERS = ("px4_pid", "mppi", "l1_mppi", "sa_mppi")
+DEFAULT_CONTROLLERS = ("px4_pid", "mppi", "l1_mppi", "sa_mppi", "l1_mpc")
+# In flight sa_mppi's guidance runs in its own process; `bench guidance` times its solve, and the
+# step timed here is the control loop's own work (sampling around U_aux costs the same).
+BENCH_OVERRIDES: dict[str, dict[str, object]] = {"sa_mppi": {"guidance": "off"}}
 
 
 @dataclass(frozen=True)
@@ -71,7 +74,7 @@ def bench_controllers(
     out: list[StepTiming] = []
     for name in names:
         entry = REGISTRY[name]
-        cfg = entry.config.model_validate({"type": name})
+        cfg = entry.config.model_validate({"type": name, **BENCH_OVERRIDES.get(name, {})})
         ctrl = entry.build(cfg, BuildContext(params=params, control_dt_s=0.01, device=device, seed=seed))
         pos0, _, _ = traj.pos_vel_acc(0.0)
         x = hover_state(pos0 + np.array([0.05, -0.05, 0.02]))
@@ -107,28 +110,36 @@ def bench_controllers(
     return out
 
 
-def check_devices(name: str = "sa_mppi", cuda: str = "cuda:0", steps: int = 5, seed: int = 0) -> dict[str, float]:
-    """Run `steps` engine steps on the CPU and on CUDA from the same seed and state; returns
-    the largest differences of the samples, the rollout costs and the command."""
+def engine_trace(device: str, name: str = "sa_mppi", steps: int = 5, seed: int = 0) -> dict[str, Array]:
+    """`steps` engine steps from one seed and state: the samples, rollout costs, weights and
+    outputs of each, to compare devices (Warp's CPU and CUDA RNG streams are the same)."""
     from controller.mppi_engine import MPPIEngine
 
     params = load_vehicle("table1")
-    entry = REGISTRY[name]
-    cfg = entry.config.model_validate({"type": name})
-    engines = [MPPIEngine.from_config(cfg, params, d, seed, 0.01) for d in ("cpu", cuda)]  # type: ignore[arg-type]
+    cfg = REGISTRY[name].config.model_validate({"type": name, **BENCH_OVERRIDES.get(name, {})})
+    engine = MPPIEngine.from_config(cfg, params, device, seed, 0.01)  # type: ignore[arg-type]
     x = hover_state(np.array([0.05, -0.05, 1.02]))
-    ref = np.tile(hover_state(np.array([0.0, 0.0, 1.0])), (cfg.horizon_steps + 1, 1))  # type: ignore[attr-defined]
-    diff = {"samples": 0.0, "costs_rel": 0.0, "command": 0.0, "same_argmin_steps": 0.0}
+    ref = np.tile(hover_state(np.array([0.0, 0.0, 1.0])), (engine.N + 1, 1))
+    out: dict[str, list[Array]] = {"samples": [], "costs": [], "weights": [], "out": []}
     for _ in range(steps):
-        outs = [e.step(x, ref, np.zeros(6), None) for e in engines]
-        s = [e.samples.numpy() for e in engines]
-        c = [e.costs.numpy() for e in engines]
-        diff["samples"] = max(diff["samples"], float(np.abs(s[0] - s[1]).max()))
-        diff["costs_rel"] = max(diff["costs_rel"], float((np.abs(c[0] - c[1]) / (np.abs(c[0]) + 1e-6)).max()))
-        diff["command"] = max(diff["command"], float(np.abs(outs[0][:7] - outs[1][:7]).max()))
-        w = [e.weights.numpy() for e in engines]
-        diff["same_argmin_steps"] += float(int(np.argmax(w[0]) == np.argmax(w[1])))
-    return diff
+        o = engine.step(x, ref, np.zeros(6), None)
+        out["samples"].append(engine.samples.numpy().copy())
+        out["costs"].append(engine.costs.numpy().copy())
+        out["weights"].append(engine.weights.numpy().copy())
+        out["out"].append(o)
+    return {k: np.stack(v) for k, v in out.items()}
+
+
+def compare_traces(a: dict[str, Array], b: dict[str, Array]) -> dict[str, float]:
+    """Largest differences between two traces: samples (abs), costs (relative), the command
+    (abs) and on how many steps the best sample is the same."""
+    return {
+        "samples_abs": float(np.abs(a["samples"] - b["samples"]).max()),
+        "costs_rel": float((np.abs(a["costs"] - b["costs"]) / (np.abs(a["costs"]) + 1e-6)).max()),
+        "command_abs": float(np.abs(a["out"][:, :7] - b["out"][:, :7]).max()),
+        "same_best_sample_steps": float(np.sum(a["weights"].argmax(1) == b["weights"].argmax(1))),
+        "steps": float(len(a["out"])),
+    }
 
 
 def machine() -> str:
