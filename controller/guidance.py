@@ -123,12 +123,14 @@ class SimtimeGuidance:
         self.period_s = 1.0 / cfg.rate_hz
         self.stats = GuidanceStats("simtime", cfg.rate_hz)
         self._next_t = 0.0
+        self._last_solve_t: float | None = None
         self._pending: tuple[float, Plan] | None = None
         self._plan: Plan | None = None
 
     def reset(self) -> None:
         self.nmpc.reset()
         self._next_t = 0.0
+        self._last_solve_t = None
         self._pending = None
         self._plan = None
 
@@ -137,7 +139,9 @@ class SimtimeGuidance:
             return
         while self._next_t <= t_s + 1e-9:
             self._next_t += self.period_s
-        sol = self.nmpc.solve(state, ref, sigma_hat)
+        elapsed = None if self._last_solve_t is None else t_s - self._last_solve_t
+        self._last_solve_t = t_s
+        sol = self.nmpc.solve(state, ref, sigma_hat, elapsed_s=elapsed)
         self.stats.solves += 1
         self.stats.solve_ms.append(sol.solve_ms)
         if not sol.ok:
@@ -239,7 +243,7 @@ def guidance_worker(cfg_json: str, params_json: str, req_name: str, res_name: st
     res = SharedSlot(_result_size(cfg.nmpc.horizon_steps), res_name)
     buf = np.zeros(req.n)
     out = np.zeros(res.n)
-    last_seq, failures = 0, 0
+    last_seq, failures, last_t = 0, 0, None
     period = 1.0 / cfg.rate_hz
     next_t = time.monotonic()
     while True:
@@ -249,7 +253,8 @@ def guidance_worker(cfg_json: str, params_json: str, req_name: str, res_name: st
             x0 = buf[1 : 1 + NX]
             ref = buf[1 + NX : 1 + NX + n_ref * NX].reshape(n_ref, NX)
             sigma = buf[1 + NX + n_ref * NX :]
-            sol = nmpc.solve(x0, ref, sigma)
+            sol = nmpc.solve(x0, ref, sigma, elapsed_s=None if last_t is None else buf[0] - last_t)
+            last_t = float(buf[0])
             if not sol.ok:
                 failures += 1
             out[0], out[1], out[2], out[3] = buf[0], sol.solve_ms, float(sol.ok), failures

@@ -30,6 +30,7 @@ class L1MPC:
 
     def __init__(self, cfg: L1MPCConfig, params: VehicleParams, control_dt_s: float) -> None:
         self.cfg = cfg
+        self.control_dt_s = control_dt_s
         self.name: str = cfg.type
         self.params = params
         self.nmpc = make_nmpc(cfg.nmpc, params)
@@ -75,7 +76,9 @@ class L1MPC:
     def update(self, t_s: float, state: Array, ref: RefWindow) -> Command:
         if self.observer is not None:
             self._sigma = self.observer.update(state, self._last[0], self._last[1])
-        sol = self.nmpc.solve(state, reference_states(ref, self.params.gravity_mps2), self._sigma)
+        sol = self.nmpc.solve(
+            state, reference_states(ref, self.params.gravity_mps2), self._sigma, elapsed_s=self.control_dt_s
+        )
         self._solve_ms.append(sol.solve_ms)
         if not sol.ok:  # keep flying the last command's thrust, level the rates
             self._failures += 1

@@ -232,8 +232,10 @@ class NLPNMPC:
         parts.append(xs[n])
         return np.concatenate(parts)
 
-    def solve(self, x0: Array, ref: Array, sigma_hat: Array, warm: bool = True) -> Solution:
-        """x0 (nx,), ref (N+1, nx), sigma_hat (6,)."""
+    def solve(
+        self, x0: Array, ref: Array, sigma_hat: Array, warm: bool = True, elapsed_s: float | None = None
+    ) -> Solution:
+        """x0 (nx,), ref (N+1, nx), sigma_hat (6,). The warm start shifts by one step."""
         n = self.N
         p = np.concatenate([x0, ref.reshape(-1), sigma_hat])  # ref row k is column k of the ref parameter
         guess = self._initial_guess(x0) if warm else self._initial_guess_cold(x0)
@@ -344,10 +346,20 @@ class GaussNewtonNMPC:
         du = (u - self.u_hover).ravel()
         return float(np.sum(self.w_state * e * e) + np.sum(self.w_input * du * du))
 
-    def solve(self, x0: Array, ref: Array, sigma_hat: Array, warm: bool = True) -> Solution:
+    def solve(
+        self, x0: Array, ref: Array, sigma_hat: Array, warm: bool = True, elapsed_s: float | None = None
+    ) -> Solution:
+        """elapsed_s: the time since the last solve, by which its inputs are shifted to warm-start
+        this one (default: one horizon step)."""
         n = self.N
         t0 = time.perf_counter()
-        u = np.vstack([self._u[1:], self._u[-1:]]) if warm and self._u is not None else np.tile(self.u_hover, (n, 1))
+        if warm and self._u is not None:
+            shift = 1.0 if elapsed_s is None else elapsed_s / self.dt_s
+            idx = np.clip(np.arange(n) + shift, 0, n - 1)
+            grid = np.arange(n)
+            u = np.column_stack([np.interp(idx, grid, self._u[:, c]) for c in range(NU)])
+        else:
+            u = np.tile(self.u_hover, (n, 1))
         try:
             xs, g_mat = self._rollout_jac(x0, u, sigma_hat)
             cost = self._cost(xs, u, ref)

@@ -179,7 +179,7 @@ def bench_guidance(solvers: tuple[str, ...] = ("gn",), solves: int = 200, warmup
             ref = reference_states(
                 ref_window(traj, t, cfg.horizon_steps, cfg.horizon_s / cfg.horizon_steps), params.gravity_mps2
             )
-            sol = nmpc.solve(x, ref, np.zeros(6))
+            sol = nmpc.solve(x, ref, np.zeros(6), elapsed_s=0.04)
             failures += not sol.ok
             if k >= warmup:
                 times.append(sol.solve_ms)
