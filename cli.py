@@ -158,12 +158,16 @@ def bench_controllers(
         _fail_input([f"--controller: unknown {', '.join(unknown)} (known: {', '.join(REGISTRY)})"])
     rows = bench.bench_controllers(device=device, names=names, steps=steps)
     table = Table(title=f"controller step, {device}, {os.cpu_count()} CPUs, {bench.machine()}")
-    for col in ("controller", "device", "K", "L", "N", "median ms", "p99 ms", "max ms", "buffers MiB", "peak RSS MiB"):
+    cols = ("controller", "device", "K", "L", "N", "median ms", "p99 ms", "max ms", "engine median", "engine p99",
+            "buffers MiB", "RSS MiB")  # fmt: skip
+    for col in cols:
         table.add_column(col)
     for r in rows:
         table.add_row(
             r.controller, r.device, str(r.K or "-"), str(r.L or "-"), str(r.N or "-"),
             f"{r.median_ms:.3f}", f"{r.p99_ms:.3f}", f"{r.max_ms:.3f}",
+            "-" if r.engine_median_ms is None else f"{r.engine_median_ms:.3f}",
+            "-" if r.engine_p99_ms is None else f"{r.engine_p99_ms:.3f}",
             "-" if r.buffers_mib is None else f"{r.buffers_mib:.2f}", f"{r.peak_rss_mib:.0f}",
         )  # fmt: skip
     out.print(table)

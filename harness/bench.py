@@ -38,6 +38,8 @@ class StepTiming:
     p99_ms: float
     max_ms: float
     mean_ms: float
+    engine_median_ms: float | None  # the Warp step alone: graph replay, transfers, sync
+    engine_p99_ms: float | None
     buffers_mib: float | None  # the engine's device buffers
     peak_rss_mib: float  # the whole process, after this controller ran
     gpu_mempool_high_mib: float | None
@@ -51,6 +53,22 @@ def _buffers_mib(ctrl: Any) -> float | None:
 
     total = sum(v.capacity for v in vars(engine).values() if isinstance(v, wp.array) and v.device == engine.device)
     return total / 2**20
+
+
+def _engine_times(ctrl: Any, x: Array, ref: Any, params: VehicleParams, steps: int) -> Array | None:
+    engine = getattr(ctrl, "engine", None)
+    if engine is None:
+        return None
+    from controller.mppi import reference_states
+
+    ref_states = reference_states(ref, params.gravity_mps2)[: engine.N + 1]
+    sigma = np.zeros(6)
+    out = []
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        engine.step(x, ref_states, sigma, None)
+        out.append((time.perf_counter() - t0) * 1e3)
+    return np.asarray(out)
 
 
 def _gpu_high_mib(device: str) -> float | None:
@@ -90,6 +108,7 @@ def bench_controllers(
                 times.append(dt * 1e3)
         ms = np.asarray(times)
         info = ctrl.info()
+        eng = _engine_times(ctrl, x, ref, params, steps)
         out.append(
             StepTiming(
                 controller=name,
@@ -102,6 +121,8 @@ def bench_controllers(
                 p99_ms=float(np.percentile(ms, 99)),
                 max_ms=float(ms.max()),
                 mean_ms=float(ms.mean()),
+                engine_median_ms=None if eng is None else float(np.median(eng)),
+                engine_p99_ms=None if eng is None else float(np.percentile(eng, 99)),
                 buffers_mib=_buffers_mib(ctrl),
                 peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                 gpu_mempool_high_mib=_gpu_high_mib(device),
