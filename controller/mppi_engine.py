@@ -51,11 +51,23 @@ class MPPIEngine:
         u_ref = np.array(cost.u_ref, dtype=np.float32)
         self._u_ref = u_ref
         # device buffers
-        self.x0 = wp.zeros(NX, dtype=float, device=d)
-        self.ref = wp.zeros((N + 1, NX), dtype=float, device=d)
-        self.sigma_hat = wp.zeros(6, dtype=float, device=d)
-        self.aux = wp.zeros(N, dtype=wp.vec4, device=d)
-        self.use_aux = wp.zeros(1, dtype=int, device=d)
+        # every per-step input in one buffer, so that CUDA copies it in one transfer:
+        # [aux (N nu) | x0 (nx) | ref ((N+1) nx) | sigma_hat (6) | use_aux (1)]
+        sizes = {"aux": N * 4, "x0": NX, "ref": (N + 1) * NX, "sigma": 6, "use_aux": 1}
+        offsets, at = {}, 0
+        for key, size in sizes.items():
+            offsets[key] = at
+            at += size
+        self.inputs = wp.zeros(at, dtype=float, device=d)
+
+        def view(key: str, shape: int | tuple[int, ...], dtype: object = float) -> wp.array:
+            return wp.array(ptr=self.inputs.ptr + 4 * offsets[key], shape=shape, dtype=dtype, device=d)
+
+        self.aux = view("aux", N, wp.vec4)
+        self.x0 = view("x0", NX)
+        self.ref = view("ref", (N + 1, NX))
+        self.sigma_hat = view("sigma", 6)
+        self.use_aux = view("use_aux", 1)
         self.seed: wp.array = wp.array([self.seed0], dtype=int, device=d)
         self.nominal: wp.array = wp.array(np.tile(u_ref, (N, 1)), dtype=wp.vec4, device=d)
         self.samples = wp.zeros((K, N), dtype=wp.vec4, device=d)
@@ -75,20 +87,16 @@ class MPPIEngine:
         self.chunks = math.ceil(K / CHUNK)
         # host staging: pinned host buffers on CUDA; on the CPU the device buffers themselves
         if d.is_cuda:
-            self.h_x0 = wp.zeros(NX, dtype=float, device="cpu", pinned=True)
-            self.h_ref = wp.zeros((N + 1, NX), dtype=float, device="cpu", pinned=True)
-            self.h_sigma = wp.zeros(6, dtype=float, device="cpu", pinned=True)
-            self.h_aux = wp.zeros(N, dtype=wp.vec4, device="cpu", pinned=True)
-            self.h_use_aux = wp.zeros(1, dtype=int, device="cpu", pinned=True)
+            self.h_inputs = wp.zeros(at, dtype=float, device="cpu", pinned=True)
             self.h_out = wp.zeros(8, dtype=float, device="cpu", pinned=True)
         else:
-            self.h_x0, self.h_ref, self.h_sigma = self.x0, self.ref, self.sigma_hat
-            self.h_aux, self.h_use_aux, self.h_out = self.aux, self.use_aux, self.out
-        self._x0_np = self.h_x0.numpy()
-        self._ref_np = self.h_ref.numpy()
-        self._sigma_np = self.h_sigma.numpy()
-        self._aux_np = self.h_aux.numpy()
-        self._use_aux_np = self.h_use_aux.numpy()
+            self.h_inputs, self.h_out = self.inputs, self.out
+        inp = self.h_inputs.numpy()
+        self._aux_np = inp[offsets["aux"] : offsets["aux"] + N * 4].reshape(N, 4)
+        self._x0_np = inp[offsets["x0"] : offsets["x0"] + NX]
+        self._ref_np = inp[offsets["ref"] : offsets["ref"] + (N + 1) * NX].reshape(N + 1, NX)
+        self._sigma_np = inp[offsets["sigma"] : offsets["sigma"] + 6]
+        self._use_aux_np = inp[offsets["use_aux"] : offsets["use_aux"] + 1]
         self._out_np = self.h_out.numpy()
         self.graph: wp.Graph | None = None
         self._steps = 0
@@ -144,17 +152,13 @@ class MPPIEngine:
         """Nominal back to hover and the seed back to its start: a reset engine repeats itself."""
         self.nominal.assign(np.tile(self._u_ref, (self.N, 1)))
         self.seed.assign(np.array([self.seed0], dtype=np.int32))
-        self._use_aux_np[0] = 0
+        self._use_aux_np[0] = 0.0
 
     def _launch_all(self) -> None:
         d = self.device
         K, L, N = self.K, self.L, self.N
         if d.is_cuda:
-            wp.copy(self.x0, self.h_x0)
-            wp.copy(self.ref, self.h_ref)
-            wp.copy(self.sigma_hat, self.h_sigma)
-            wp.copy(self.aux, self.h_aux)
-            wp.copy(self.use_aux, self.h_use_aux)
+            wp.copy(self.inputs, self.h_inputs)
         wp.launch(
             mk.sample_kernel,
             dim=K,

@@ -145,7 +145,7 @@ def disturbance_kernel(
 def sample_kernel(
     nominal: wp.array(dtype=wp.vec4),
     aux: wp.array(dtype=wp.vec4),
-    use_aux: wp.array(dtype=int),
+    use_aux: wp.array(dtype=float),
     seed: wp.array(dtype=int),
     smp: Sampling,
     L: int,
@@ -157,7 +157,7 @@ def sample_kernel(
     eps_i = rho eps_{i-1} + sqrt(1 - rho^2) n_i (rho = smp.corr; 0 gives white noise)."""
     k = wp.tid()
     n_steps = samples.shape[1]
-    guided = use_aux[0] != 0 and k % 2 == 0
+    guided = use_aux[0] != 0.0 and k % 2 == 0
     rng = wp.rand_init(seed[0], L * n_steps + k)
     rho = smp.corr
     c = wp.sqrt(1.0 - rho * rho)
