@@ -74,9 +74,20 @@ def run(
         console=console,
         disable=quiet,
     )
+    from controller.registry import BuildContext, ControllerBuildError, build_controller
+
+    try:
+        ctrl = build_controller(
+            scn.controller,
+            BuildContext(params=loaded.vehicle, control_dt_s=1.0 / scn.rates.control_hz, device=device, seed=scn.seed),
+        )
+    except ControllerBuildError as e:
+        _fail_input([f"{scenario}: controller: {e}"])
     with progress:
         task = progress.add_task("fly", total=scn.duration_s)
-        log = run_scenario(loaded, device=device, on_progress=lambda t: progress.update(task, completed=t))
+        log = run_scenario(
+            loaded, device=device, on_progress=lambda t: progress.update(task, completed=t), controller=ctrl
+        )
     metrics = compute_metrics(log)
     verdict = judge(metrics, scn.gates)
     summary = summary_dict(

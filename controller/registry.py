@@ -52,6 +52,19 @@ REGISTRY: dict[str, ControllerEntry] = {
 }
 
 
+class ControllerBuildError(Exception):
+    """A controller that cannot be built here (a missing extra, an unavailable device)."""
+
+
+EXTRAS = {"mppi": "warp", "l1_mppi": "warp", "sa_mppi": "warp", "l1_mpc": "nmpc"}
+
+
 def build_controller(cfg: ControllerConfigBase, ctx: BuildContext) -> Controller:
-    name = cfg.type
-    return REGISTRY[name].build(cfg, ctx)
+    try:
+        return REGISTRY[cfg.type].build(cfg, ctx)
+    except ImportError as e:
+        extra = EXTRAS.get(cfg.type, "")
+        hint = f" (install the '{extra}' extra: pip install -e '.[{extra}]')" if extra else ""
+        raise ControllerBuildError(f"controller {cfg.type} needs {e.name or e}{hint}") from None
+    except ValueError as e:  # Warp's answer to a device it does not have
+        raise ControllerBuildError(f"controller {cfg.type} on device {ctx.device!r}: {e}") from None

@@ -200,3 +200,18 @@ def test_mppi_config_defaults_are_the_papers() -> None:
     assert c.sigma_w == (0.1, 0.01, 0.01, 0.01, 0.1, 0.1)
     assert SAMPPIConfig().observer and SAMPPIConfig().gamma > 0
     assert MPPIConfig.model_validate({"lambda": 0.5}).lambda_ == 0.5
+
+
+def test_an_unavailable_device_is_invalid_input(root: Path, tmp_path: Path) -> None:
+    import warp as wp
+
+    if wp.get_cuda_device_count() > 0:
+        pytest.skip("this machine has a CUDA device")
+    out = tmp_path / "never"
+    result = runner.invoke(
+        app, ["run", str(root / "scenarios" / "hover.yaml"), "--controller", "sa_mppi", "--device", "cuda:0",
+              "--out", str(out)],
+    )  # fmt: skip
+    assert result.exit_code == 2
+    assert "controller sa_mppi on device 'cuda:0'" in result.output and "Traceback" not in result.output
+    assert not out.exists()
