@@ -268,3 +268,33 @@ def test_sa_mppi_with_guidance_beats_it_without_on_the_star(root: Path, tmp_path
     assert s_off["controller_info"]["guidance"]["active"] is False  # type: ignore[index]
     assert not s_on["crashed"]
     assert s_on["mae_m"] < 0.7 * s_off["mae_m"], (s_on["mae_m"], s_off["mae_m"])  # type: ignore[operator]
+
+
+def test_realtime_failed_solves_are_counted_and_ignored(params: VehicleParams) -> None:
+    from controller.guidance import RealtimeGuidance
+
+    g = RealtimeGuidance(GuidanceConfig(mode="realtime", rate_hz=50.0), params)
+    try:
+        ref = _ref(HoverConfig(type="hover"), 0.0, g.cfg.nmpc, params)
+        bad = hover_state(np.array([0.0, 0.0, 1.0]))
+        bad[4] = np.nan
+        deadline = time.monotonic() + 20.0
+        t = 0.0
+        while g.stats.failures == 0 and time.monotonic() < deadline:
+            g.post(t, bad, ref, np.zeros(6))
+            assert g.latest(t, 10, 0.1) is None  # never a plan from a failed solve
+            time.sleep(0.02)
+            t += 0.02
+        assert g.stats.failures >= 1 and g.stats.restarts == 0
+        assert any(e["event"] == "failed_solve" for e in g.stats.events)
+        good = hover_state(np.array([0.0, 0.0, 1.0]))
+        deadline = time.monotonic() + 10.0
+        plan = None
+        while plan is None and time.monotonic() < deadline:
+            g.post(t, good, ref, np.zeros(6))
+            time.sleep(0.02)
+            t += 0.02
+            plan = g.latest(t, 10, 0.1)
+        assert plan is not None and plan.shape == (10, 4)
+    finally:
+        g.close()
