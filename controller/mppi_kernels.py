@@ -141,6 +141,17 @@ def disturbance_kernel(
     w_t[l, i] = wp.cw_mul(smp.w_std_t, wp.vec3(b[1], c[0], c[1]))
 
 
+@wp.func
+def store_state(states: wp.array2d(dtype=float), row: int, p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3):
+    """Row `row` of states (., 13) in harness.model's layout (q as w, x, y, z)."""
+    for j in range(3):
+        states[row, j] = p[j]
+        states[row, 3 + j] = v[j]
+        states[row, 7 + j] = q[j]
+        states[row, 10 + j] = w[j]
+    states[row, 6] = q[3]
+
+
 @wp.kernel
 def sample_kernel(
     nominal: wp.array(dtype=wp.vec4),
@@ -336,7 +347,7 @@ def nominal_rollout_kernel(
     states: wp.array2d(dtype=float),
 ):
     """The optimal sequence's rollout (no w): states (N+1, 13) and out (8,) =
-    [f_T, tau_x, tau_y, tau_z, omega_x, omega_y, omega_z at the end of step 0, min J_total]."""
+    [f_T, omega_cmd (3) of u*_0, the predicted omega at the end of step 0 (3), min J_total]."""
     p, v, q, w = load_state(x0)
     df = wp.vec3(sigma_hat[0], sigma_hat[1], sigma_hat[2])
     dtau = wp.vec3(sigma_hat[3], sigma_hat[4], sigma_hat[5])
@@ -347,24 +358,10 @@ def nominal_rollout_kernel(
     for i in range(n_steps):
         for _s in range(m.substeps):
             p, v, q, w = step_model(p, v, q, w, ustar[i], df, dtau, h, m)
-        states[i + 1, 0] = p[0]
-        states[i + 1, 1] = p[1]
-        states[i + 1, 2] = p[2]
-        states[i + 1, 3] = v[0]
-        states[i + 1, 4] = v[1]
-        states[i + 1, 5] = v[2]
-        states[i + 1, 6] = q[3]
-        states[i + 1, 7] = q[0]
-        states[i + 1, 8] = q[1]
-        states[i + 1, 9] = q[2]
-        states[i + 1, 10] = w[0]
-        states[i + 1, 11] = w[1]
-        states[i + 1, 12] = w[2]
+        store_state(states, i + 1, p, v, q, w)
     u0 = ustar[0]
-    out[0] = u0[0]
-    out[1] = u0[1]
-    out[2] = u0[2]
-    out[3] = u0[3]
+    for j in range(4):
+        out[j] = u0[j]
     out[4] = states[1, 10]
     out[5] = states[1, 11]
     out[6] = states[1, 12]

@@ -116,21 +116,29 @@ def discrete_model(params: VehicleParams, cfg: NMPCConfig):  # type: ignore[no-u
     return cs.Function("F", [x, u, sig], [xn])
 
 
-class NLPNMPC:
+class _NMPCBase:
+    """What both solvers share: the config, the horizon, the hover input and the model."""
+
+    def __init__(self, cfg: NMPCConfig, params: VehicleParams) -> None:
+        self.cfg = cfg
+        self.params = params
+        self.N = cfg.horizon_steps
+        self.dt_s = cfg.horizon_s / cfg.horizon_steps
+        self.u_hover = np.array([params.hover_thrust_n, 0.0, 0.0, 0.0])
+        self.F = discrete_model(params, cfg)
+
+
+class NLPNMPC(_NMPCBase):
     """The NMPC as one CasADi NLP (fatrop, IPOPT or SQP with qrqp), exact Hessian. Robust but
-    slow here: 21-55 ms a solve (see BENCHMARKS.md); the fallback to the Gauss-Newton solver."""
+    slow here: 19-29 ms a solve (see BENCHMARKS.md); the fallback to the Gauss-Newton solver."""
 
     def __init__(self, cfg: NMPCConfig, params: VehicleParams) -> None:
         import casadi as cs
 
-        self.cfg = cfg
-        self.params = params
-        n = cfg.horizon_steps
-        self.N = n
-        self.dt_s = cfg.horizon_s / n
-        F = discrete_model(params, cfg)
-        u_hover = np.array([params.hover_thrust_n, 0.0, 0.0, 0.0])
-        self.u_hover = u_hover
+        super().__init__(cfg, params)
+        n = self.N
+        F = self.F
+        u_hover = self.u_hover
 
         xs = [cs.SX.sym(f"x{k}", NX) for k in range(n + 1)]
         us = [cs.SX.sym(f"u{k}", NU) for k in range(n)]
@@ -271,7 +279,7 @@ class NLPNMPC:
             self._guess = saved
 
 
-class GaussNewtonNMPC:
+class GaussNewtonNMPC(_NMPCBase):
     """Gauss-Newton SQP: linearize the rollout of the current inputs, condense the states out
     (delta_X = G delta_U), and solve the box-constrained QP on the N nu inputs.
 
@@ -283,12 +291,9 @@ class GaussNewtonNMPC:
     def __init__(self, cfg: NMPCConfig, params: VehicleParams) -> None:
         import casadi as cs
 
-        self.cfg = cfg
-        self.params = params
-        n = cfg.horizon_steps
-        self.N = n
-        self.dt_s = cfg.horizon_s / n
-        F = discrete_model(params, cfg)
+        super().__init__(cfg, params)
+        n = self.N
+        F = self.F
         x0 = cs.SX.sym("x0", NX)
         us = cs.SX.sym("U", NU, n)
         sig = cs.SX.sym("sigma", 6)
@@ -301,7 +306,6 @@ class GaussNewtonNMPC:
         fj = cs.Function("FJ", [x, u, sig], [cs.jacobian(xn, x), cs.jacobian(xn, u)])
         a_all, b_all = fj.map(n)(cs.horzcat(x0, xs[:, : n - 1]), us, cs.repmat(sig, 1, n))
         self._lin = cs.Function("linearize", [x0, us, sig], [xs, a_all, b_all]).expand()
-        self.u_hover = np.array([params.hover_thrust_n, 0.0, 0.0, 0.0])
         rl = np.asarray(cfg.rate_limit_radps)
         self.u_lo = np.tile([0.0, *(-rl)], n)
         self.u_hi = np.tile([params.collective_max_n, *rl], n)
@@ -420,9 +424,6 @@ def _box_qp(h: Array, g: Array, lo: Array, hi: Array, iters: int = 20) -> Array:
         d = d_new
     assert d.shape == (n,)
     return d
-
-
-NMPC = GaussNewtonNMPC | NLPNMPC
 
 
 def make_nmpc(cfg: NMPCConfig, params: VehicleParams) -> GaussNewtonNMPC | NLPNMPC:
