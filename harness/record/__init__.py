@@ -208,7 +208,18 @@ def write_report(out_dir: Path, summary: dict[str, Any], plots: list[str]) -> No
         lines.append(f"| {key} | {fmt(summary[key])} |")
     sm = summary["step_ms"]
     lines.append(f"| step_ms median / p99 / max | {fmt(sm['median'])} / {fmt(sm['p99'])} / {fmt(sm['max'])} |")
-    lines += ["", "| gate | value | limit | result |", "|---|---|---|---|"]
+    info = {k: v for k, v in summary.get("controller_info", {}).items() if k != "guidance"}
+    if info:
+        lines += ["", "controller: " + ", ".join(f"{k} = {v}" for k, v in info.items())]
+    g = summary.get("guidance")
+    if g:
+        lines += [
+            "",
+            f"guidance ({g['mode']}, {g['rate_hz']} Hz): {g['solves']} solves, solve median "
+            f"{fmt(g['solve_ms']['median'])} ms / p99 {fmt(g['solve_ms']['p99'])} ms, age median "
+            f"{fmt(g['age_ms']['median'])} ms, {g['failures']} failures, {g['restarts']} restarts",
+        ]
+        lines += [f"- t = {e['t_s']} s: {e['event']} {e['detail']}" for e in g["events"]]
     for g in summary["gates"]:
         lines.append(f"| {g['name']} | {fmt(g['value'])} | {g['limit']} | {'pass' if g['passed'] else 'FAIL'} |")
     lines.append("")
