@@ -197,6 +197,21 @@ class SharedSlot:
         finally:
             fcntl.flock(self._fd, fcntl.LOCK_UN)
 
+    def try_write(self, values: Array, tries: int = 20) -> bool:
+        """write() unless the slot stays busy (the control loop's side: it never waits)."""
+        for _ in range(tries):
+            try:
+                fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                continue
+            try:
+                self._data[:] = values
+                self._seq[0] += 1
+                return True
+            finally:
+                fcntl.flock(self._fd, fcntl.LOCK_UN)
+        return False
+
     def try_read(self, out: Array, tries: int = 20) -> int | None:
         """Copy the payload into out and return its seq, or None if the slot stayed busy."""
         for _ in range(tries):
@@ -325,8 +340,8 @@ class RealtimeGuidance:
         old_pid = self.process.pid
         if self.process.poll() is None:
             self.process.kill()
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            self.process.wait(timeout=2.0)
+        with contextlib.suppress(subprocess.TimeoutExpired):  # a killed process goes at once; never block long
+            self.process.wait(timeout=0.1)
         self.stats.restarts += 1
         self._start()
         self.stats.event(t_s, "restart", f"pid {old_pid} replaced by {self.process.pid}")
@@ -347,7 +362,8 @@ class RealtimeGuidance:
         b[1 + NX : 1 + NX + self.n_ref * NX] = ref[: self.n_ref].ravel()
         b[1 + NX + self.n_ref * NX :] = sigma_hat
         assert self.req is not None
-        self.req.write(b)
+        if not self.req.try_write(b):  # the process holds the slot (or hangs in it): skip a step
+            self.stats.event(t_s, "post_skipped", "request slot busy")
 
     def latest(self, t_s: float, steps: int, dt_s: float) -> Array | None:
         r = self._res_buf
