@@ -115,6 +115,7 @@ class MPPIEngine:
         model.inertia = wp.vec3(*params.inertia_kgm2)
         model.inv_inertia = wp.vec3(*(1.0 / params.inertia))
         model.drag = wp.vec3(*params.drag_n_per_mps)
+        model.drag_isotropic = int(max(params.drag_n_per_mps) == min(params.drag_n_per_mps))
         model.gravity = params.gravity_mps2
         model.dt = dt
         model.substeps = cfg.substeps

@@ -33,6 +33,7 @@ class Model:
     inertia: wp.vec3
     inv_inertia: wp.vec3
     drag: wp.vec3
+    drag_isotropic: int  # 1 when the three drag coefficients are equal
     gravity: float
     inv_inertia_gain: wp.vec3  # 1 / (J K_w), per axis
     rate_decay: wp.vec3  # exp(-K_w h) for one substep h
@@ -79,9 +80,13 @@ def step_model(
     hw = (0.25 * h) * (w + w_new)
     q_new = wp.normalize(q + q * wp.quat(hw[0], hw[1], hw[2], 0.0))
     q_mid = wp.normalize(q + q_new)  # the attitude at mid-step carries the thrust
-    v_b = wp.quat_rotate_inv(q_mid, v)
-    f_b = wp.vec3(0.0, 0.0, u[0]) + df - wp.cw_mul(m.drag, v_b)
-    a = wp.quat_rotate(q_mid, f_b) * m.inv_mass - wp.vec3(0.0, 0.0, m.gravity)
+    f_b = wp.vec3(0.0, 0.0, u[0]) + df
+    drag_w = wp.vec3(0.0)
+    if m.drag_isotropic != 0:  # R D R^T v = d v: no second rotation (24% of the CPU step)
+        drag_w = m.drag[0] * v
+    else:
+        f_b = f_b - wp.cw_mul(m.drag, wp.quat_rotate_inv(q_mid, v))
+    a = (wp.quat_rotate(q_mid, f_b) - drag_w) * m.inv_mass - wp.vec3(0.0, 0.0, m.gravity)
     v_new = v + h * a
     p_new = p + (0.5 * h) * (v + v_new)
     return p_new, v_new, q_new, w_new

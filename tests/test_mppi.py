@@ -113,10 +113,12 @@ def _reference_rollout(
     return np.array(out)
 
 
+@pytest.mark.parametrize("drag", [(0.1, 0.1, 0.1), (0.1, 0.25, 0.05)], ids=["isotropic", "anisotropic"])
 @pytest.mark.parametrize(("substeps", "pos_tol_m", "att_tol"), [(20, 0.005, 1e-4), (1, 0.03, 1e-3)])
 def test_rollout_matches_the_reference_model(
-    params: VehicleParams, substeps: int, pos_tol_m: float, att_tol: float
+    substeps: int, pos_tol_m: float, att_tol: float, drag: tuple[float, float, float]
 ) -> None:
+    params = VehicleParams(drag_n_per_mps=drag)
     cfg = SAMPPIConfig(samples=2, rollouts=1, substeps=substeps)
     e = MPPIEngine.from_config(cfg, params, "cpu", seed=0, control_dt_s=0.01)
     t = np.arange(10) * 0.1
