@@ -134,8 +134,12 @@ class SimtimeGuidance:
         self._pending = None
         self._plan = None
 
+    def due(self, t_s: float) -> bool:
+        """Whether post() would solve now (the caller can skip building the reference)."""
+        return t_s + 1e-9 >= self._next_t
+
     def post(self, t_s: float, state: Array, ref: Array, sigma_hat: Array) -> None:
-        if t_s + 1e-9 < self._next_t:
+        if not self.due(t_s):
             return
         while self._next_t <= t_s + 1e-9:
             self._next_t += self.period_s
@@ -308,6 +312,7 @@ class RealtimeGuidance:
         self._last_failures = 0
         self._seen_beat = 0.0
         self._last_beat_wall = 0.0
+        self._last_post_t: float | None = None
         self._plan: Plan | None = None
         self.process: Any = None
         self._stderr: Any = None
@@ -334,6 +339,7 @@ class RealtimeGuidance:
 
     def reset(self) -> None:
         self._plan = None
+        self._last_post_t = None
 
     def _restart(self, t_s: float, kind: str, detail: str) -> None:
         self.stats.event(t_s, kind, detail)
@@ -355,7 +361,12 @@ class RealtimeGuidance:
         if silent > self.cfg.hang_timeout_s:
             self._restart(t_s, "hang", f"no heartbeat for {silent:.2f} s")
 
+    def due(self, t_s: float) -> bool:
+        """Post at the process's rate: it solves only the latest request anyway."""
+        return self._last_post_t is None or t_s - self._last_post_t >= 1.0 / self.cfg.rate_hz - 1e-9
+
     def post(self, t_s: float, state: Array, ref: Array, sigma_hat: Array) -> None:
+        self._last_post_t = t_s
         b = self._req_buf
         b[0] = t_s
         b[1 : 1 + NX] = state

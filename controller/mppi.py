@@ -136,6 +136,7 @@ class MPPIController:
         self._sigma = np.zeros(6)
         self._min_cost = 0.0
         self._rate_gain = np.asarray(cfg.rate_gain)
+        self._pva = np.zeros((cfg.horizon_steps + 1, 10))
         self._last_tau = np.zeros(3)
 
     @property
@@ -181,12 +182,19 @@ class MPPIController:
     def update(self, t_s: float, state: Array, ref: RefWindow) -> Command:
         if self.observer is not None:
             self._sigma = self.observer.update(state, float(self._last_u[0]), self._last_tau)
-        ref_states = reference_states(ref, self.params.gravity_mps2)
         aux = None
         if self.guidance is not None:
-            self.guidance.post(t_s, state, self._resample(ref.t_s - t_s, ref_states), self._sigma)
+            if self.guidance.due(t_s):
+                ref_states = reference_states(ref, self.params.gravity_mps2)
+                self.guidance.post(t_s, state, self._resample(ref.t_s - t_s, ref_states), self._sigma)
             aux = self.guidance.latest(t_s, self.cfg.horizon_steps, self.ref_dt_s)
-        out = self.engine.step(state, ref_states[: self.cfg.horizon_steps + 1], self._sigma, aux)
+        n = self.cfg.horizon_steps + 1
+        pva = self._pva
+        pva[:, 0:3] = ref.pos_w_m[:n]
+        pva[:, 3:6] = ref.vel_w_mps[:n]
+        pva[:, 6:9] = ref.acc_w_mps2[:n]
+        pva[:, 9] = ref.yaw_rad[:n]
+        out = self.engine.step(state, pva, self._sigma, aux)
         u = out[:4].astype(float)
         self._last_u = u
         self._min_cost = float(out[7])

@@ -23,6 +23,7 @@ if TYPE_CHECKING:
     from controller.mppi import AnyMPPIConfig
 
 CHUNK = 64  # samples per thread in the weighted sum
+PVA = 10  # a reference row: position (3), velocity (3), acceleration (3), yaw
 
 
 class MPPIEngine:
@@ -52,8 +53,8 @@ class MPPIEngine:
         self._u_ref = u_ref
         # device buffers
         # every per-step input in one buffer, so that CUDA copies it in one transfer:
-        # [aux (N nu) | x0 (nx) | ref ((N+1) nx) | sigma_hat (6) | use_aux (1)]
-        sizes = {"aux": N * 4, "x0": NX, "ref": (N + 1) * NX, "sigma": 6, "use_aux": 1}
+        # [aux (N nu) | x0 (nx) | ref_pva ((N+1) 10) | sigma_hat (6) | use_aux (1)]
+        sizes = {"aux": N * 4, "x0": NX, "ref_pva": (N + 1) * PVA, "sigma": 6, "use_aux": 1}
         offsets, at = {}, 0
         for key, size in sizes.items():
             offsets[key] = at
@@ -65,7 +66,8 @@ class MPPIEngine:
 
         self.aux = view("aux", N, wp.vec4)
         self.x0 = view("x0", NX)
-        self.ref = view("ref", (N + 1, NX))
+        self.ref_pva = view("ref_pva", (N + 1, PVA))
+        self.ref = wp.zeros((N + 1, NX), dtype=float, device=d)  # filled by reference_kernel
         self.sigma_hat = view("sigma", 6)
         self.use_aux = view("use_aux", 1)
         self.seed: wp.array = wp.array([self.seed0], dtype=int, device=d)
@@ -94,7 +96,7 @@ class MPPIEngine:
         inp = self.h_inputs.numpy()
         self._aux_np = inp[offsets["aux"] : offsets["aux"] + N * 4].reshape(N, 4)
         self._x0_np = inp[offsets["x0"] : offsets["x0"] + NX]
-        self._ref_np = inp[offsets["ref"] : offsets["ref"] + (N + 1) * NX].reshape(N + 1, NX)
+        self._ref_np = inp[offsets["ref_pva"] : offsets["ref_pva"] + (N + 1) * PVA].reshape(N + 1, PVA)
         self._sigma_np = inp[offsets["sigma"] : offsets["sigma"] + 6]
         self._use_aux_np = inp[offsets["use_aux"] : offsets["use_aux"] + 1]
         self._out_np = self.h_out.numpy()
@@ -160,6 +162,9 @@ class MPPIEngine:
         K, L, N = self.K, self.L, self.N
         if d.is_cuda:
             wp.copy(self.inputs, self.h_inputs)
+        wp.launch(
+            mk.reference_kernel, dim=N + 1, inputs=[self.ref_pva, self.model.gravity], outputs=[self.ref], device=d
+        )
         wp.launch(
             mk.sample_kernel,
             dim=K,
@@ -235,8 +240,13 @@ class MPPIEngine:
             device=d,
         )
 
+    @staticmethod
+    def pva(pos_w_m: Array, vel_w_mps: Array, acc_w_mps2: Array, yaw_rad: Array) -> Array:
+        """A reference (N+1, 10) for step(): positions, velocities, accelerations (N+1, 3), yaws."""
+        return np.column_stack([pos_w_m, vel_w_mps, acc_w_mps2, yaw_rad])
+
     def step(self, x0: Array, ref: Array, sigma_hat: Array, aux: Array | None) -> Array:
-        """One MPPI step. x0 (nx,), ref (N+1, nx), sigma_hat (6,), aux (N, nu) or None.
+        """One MPPI step. x0 (nx,), ref (N+1, 10) from pva(), sigma_hat (6,), aux (N, nu) or None.
         Returns (8,): [f_T, tau (3), omega_cmd (3), min J_total]."""
         self._x0_np[:] = x0
         self._ref_np[:] = ref

@@ -146,6 +146,35 @@ def disturbance_kernel(
     w_t[l, i] = wp.cw_mul(smp.w_std_t, wp.vec3(b[1], c[0], c[1]))
 
 
+@wp.kernel
+def reference_kernel(ref_pva: wp.array2d(dtype=float), gravity: float, ref: wp.array2d(dtype=float)):
+    """ref (N+1, 13) from ref_pva (N+1, 10) = [p, v, a, yaw]: position, velocity, the flatness
+    attitude (body z along a + g e3, heading yaw; harness.model.attitude_from_acc) and zero
+    rates. Done on the device, in the graph, instead of in numpy on the host."""
+    i = wp.tid()
+    f = wp.vec3(ref_pva[i, 6], ref_pva[i, 7], ref_pva[i, 8] + gravity)
+    z = wp.vec3(0.0, 0.0, 1.0)
+    if wp.length(f) > 1.0e-6:
+        z = wp.normalize(f)
+    yaw = ref_pva[i, 9]
+    x_c = wp.vec3(wp.cos(yaw), wp.sin(yaw), 0.0)
+    y = wp.cross(z, x_c)
+    if wp.length(y) > 1.0e-6:
+        y = wp.normalize(y)
+    else:
+        y = wp.vec3(-wp.sin(yaw), wp.cos(yaw), 0.0)
+    x = wp.cross(y, z)
+    q = wp.quat_from_matrix(wp.matrix_from_cols(x, y, z))
+    for j in range(6):
+        ref[i, j] = ref_pva[i, j]
+    ref[i, 6] = q[3]
+    ref[i, 7] = q[0]
+    ref[i, 8] = q[1]
+    ref[i, 9] = q[2]
+    for j in range(3):
+        ref[i, 10 + j] = 0.0
+
+
 @wp.func
 def store_state(states: wp.array2d(dtype=float), row: int, p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3):
     """Row `row` of states (., 13) in harness.model's layout (q as w, x, y, z)."""

@@ -59,14 +59,13 @@ def _engine_times(ctrl: Any, x: Array, ref: Any, params: VehicleParams, steps: i
     engine = getattr(ctrl, "engine", None)
     if engine is None:
         return None
-    from controller.mppi import reference_states
-
-    ref_states = reference_states(ref, params.gravity_mps2)[: engine.N + 1]
+    n = engine.N + 1
+    ref_pva = engine.pva(ref.pos_w_m[:n], ref.vel_w_mps[:n], ref.acc_w_mps2[:n], ref.yaw_rad[:n])
     sigma = np.zeros(6)
     out = []
     for _ in range(steps):
         t0 = time.perf_counter()
-        engine.step(x, ref_states, sigma, None)
+        engine.step(x, ref_pva, sigma, None)
         out.append((time.perf_counter() - t0) * 1e3)
     return np.asarray(out)
 
@@ -140,7 +139,8 @@ def engine_trace(device: str, name: str = "sa_mppi", steps: int = 5, seed: int =
     cfg = REGISTRY[name].config.model_validate({"type": name, **BENCH_OVERRIDES.get(name, {})})
     engine = MPPIEngine.from_config(cfg, params, device, seed, 0.01)  # type: ignore[arg-type]
     x = hover_state(np.array([0.05, -0.05, 1.02]))
-    ref = np.tile(hover_state(np.array([0.0, 0.0, 1.0])), (engine.N + 1, 1))
+    n = engine.N + 1
+    ref = engine.pva(np.tile([0.0, 0.0, 1.0], (n, 1)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n))
     out: dict[str, list[Array]] = {"samples": [], "costs": [], "weights": [], "out": []}
     for _ in range(steps):
         o = engine.step(x, ref, np.zeros(6), None)

@@ -28,9 +28,9 @@ def _engine(params: VehicleParams, **kw: object) -> MPPIEngine:
 
 
 def _ref(offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> np.ndarray:
-    ref = np.tile(HOVER, (11, 1))
-    ref[:, POS] += offset_m
-    return ref
+    """A hover reference (N+1, 10) at HOVER + offset for MPPIEngine.step."""
+    pos = np.tile(HOVER[POS] + np.asarray(offset_m), (11, 1))
+    return MPPIEngine.pva(pos, np.zeros((11, 3)), np.zeros((11, 3)), np.zeros(11))
 
 
 def test_weights_are_a_distribution_for_any_cost_scale(params: VehicleParams) -> None:
@@ -217,3 +217,19 @@ def test_an_unavailable_device_is_invalid_input(root: Path, tmp_path: Path) -> N
     assert result.exit_code == 2
     assert "controller sa_mppi on device 'cuda:0'" in result.output and "Traceback" not in result.output
     assert not out.exists()
+
+
+def test_reference_kernel_matches_the_flatness_attitude(params: VehicleParams) -> None:
+    from harness.model import attitude_from_acc
+
+    e = _engine(params)
+    rng = np.random.default_rng(4)
+    pos, vel = rng.normal(0, 1, (11, 3)), rng.normal(0, 1, (11, 3))
+    acc, yaw = rng.normal(0, 4, (11, 3)), rng.uniform(-np.pi, np.pi, 11)
+    e.step(HOVER, MPPIEngine.pva(pos, vel, acc, yaw), np.zeros(6), None)
+    ref = e.ref.numpy()
+    assert np.allclose(ref[:, POS], pos, atol=1e-6) and np.allclose(ref[:, VEL], vel, atol=1e-6)
+    expected = attitude_from_acc(acc, yaw, params.gravity_mps2)
+    dots = np.abs(np.sum(ref[:, QUAT] * expected, axis=1))
+    assert np.allclose(dots, 1.0, atol=1e-5)
+    assert np.allclose(ref[:, RATE], 0.0)
