@@ -22,7 +22,7 @@ import math
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from harness.model import QUAT, RATE, VEL, Array, VehicleParams, quat_to_rot
+from harness.model import QUAT, RATE, VEL, Array, VehicleParams, dynamics, quat_to_rot
 
 
 class L1Config(BaseModel):
@@ -53,6 +53,7 @@ class L1Observer:
         self._sigma_v = np.zeros(3)
         self._sigma_w = np.zeros(3)
         self._prev: Array | None = None
+        self._inertia = params.inertia
 
     def reset(self, state: Array) -> None:
         self._v_hat = state[VEL].copy()
@@ -70,12 +71,10 @@ class L1Observer:
         p = self.params
         prev = self._prev
         dt = self.dt_s
-        r = quat_to_rot(prev[QUAT])
         v, w = prev[VEL], prev[RATE]
-        j = p.inertia
-        f_b = np.array([0.0, 0.0, thrust_n]) - p.drag * (r.T @ v)
-        acc = r @ f_b / p.mass_kg - np.array([0.0, 0.0, p.gravity_mps2])
-        w_dot = (np.asarray(torque_b_nm) - np.cross(w, j * w)) / j
+        j = self._inertia
+        xdot = dynamics(prev, thrust_n, torque_b_nm, p)  # the model, with no disturbance
+        acc, w_dot = xdot[VEL], xdot[RATE]
         self._v_hat = self._v_hat + dt * (acc + self._sigma_v + self.cfg.a_v * (self._v_hat - v))
         self._w_hat = self._w_hat + dt * (w_dot + self._sigma_w + self.cfg.a_omega * (self._w_hat - w))
 
