@@ -193,42 +193,40 @@ class SharedSlot:
             with contextlib.suppress(Exception):
                 resource_tracker.unregister(self.shm._name, "shared_memory")  # type: ignore[attr-defined]
 
-    def write(self, values: Array) -> None:
-        fcntl.flock(self._fd, fcntl.LOCK_EX)
+    def _lock(self, wait: bool, tries: int) -> bool:
+        """Take the slot's lock: blocking, or up to `tries` non-blocking attempts."""
+        if wait:
+            fcntl.flock(self._fd, fcntl.LOCK_EX)
+            return True
+        for _ in range(tries):
+            try:
+                fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                return True
+            except BlockingIOError:
+                continue
+        return False
+
+    def write(self, values: Array, wait: bool = True, tries: int = 20) -> bool:
+        """Publish values. wait=False (the control loop's side, which never waits) gives up and
+        returns False when the slot stays busy."""
+        if not self._lock(wait, tries):
+            return False
         try:
             self._data[:] = values
             self._seq[0] += 1
+            return True
         finally:
             fcntl.flock(self._fd, fcntl.LOCK_UN)
 
-    def try_write(self, values: Array, tries: int = 20) -> bool:
-        """write() unless the slot stays busy (the control loop's side: it never waits)."""
-        for _ in range(tries):
-            try:
-                fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                continue
-            try:
-                self._data[:] = values
-                self._seq[0] += 1
-                return True
-            finally:
-                fcntl.flock(self._fd, fcntl.LOCK_UN)
-        return False
-
     def try_read(self, out: Array, tries: int = 20) -> int | None:
         """Copy the payload into out and return its seq, or None if the slot stayed busy."""
-        for _ in range(tries):
-            try:
-                fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                continue
-            try:
-                out[:] = self._data
-                return int(self._seq[0])
-            finally:
-                fcntl.flock(self._fd, fcntl.LOCK_UN)
-        return None
+        if not self._lock(False, tries):
+            return None
+        try:
+            out[:] = self._data
+            return int(self._seq[0])
+        finally:
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
 
     def close(self) -> None:
         if self._fd < 0:
@@ -373,7 +371,7 @@ class RealtimeGuidance:
         b[1 + NX : 1 + NX + self.n_ref * NX] = ref[: self.n_ref].ravel()
         b[1 + NX + self.n_ref * NX :] = sigma_hat
         assert self.req is not None
-        if not self.req.try_write(b):  # the process holds the slot (or hangs in it): skip a step
+        if not self.req.write(b, wait=False):  # the process holds the slot (or hangs in it): skip a step
             self.stats.event(t_s, "post_skipped", "request slot busy")
 
     def latest(self, t_s: float, steps: int, dt_s: float) -> Array | None:

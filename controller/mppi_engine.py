@@ -102,7 +102,6 @@ class MPPIEngine:
         self._out_np = self.h_out.numpy()
         self.graph: wp.Graph | None = None
         self._steps = 0
-        self.use_graph = True  # CUDA graph on CUDA; Warp's CPU capture (replayed in C++) on the CPU
 
     @classmethod
     def from_config(
@@ -256,19 +255,18 @@ class MPPIEngine:
         else:
             self._aux_np[:] = aux
             self._use_aux_np[0] = 1
-        if self.use_graph:
-            if self.graph is None and self._steps > 0:  # the first step loads the modules
-                with wp.ScopedCapture(device=self.device) as capture:
-                    self._launch_all()
-                self.graph = capture.graph
-            if self.graph is not None:
-                wp.capture_launch(self.graph)
-            else:
+        # captured once (a CUDA graph on CUDA, Warp's CPU capture on the CPU), after the first
+        # step has loaded the modules; replayed every step after
+        if self.graph is None and self._steps > 0:
+            with wp.ScopedCapture(device=self.device) as capture:
                 self._launch_all()
-            if self.device.is_cuda:
-                wp.synchronize_device(self.device)
+            self.graph = capture.graph
+        if self.graph is not None:
+            wp.capture_launch(self.graph)
         else:
             self._launch_all()
+        if self.device.is_cuda:
+            wp.synchronize_device(self.device)
         self._steps += 1
         return self._out_np.copy()
 
