@@ -201,6 +201,27 @@ def bench_controllers(
         json_out.write_text(json.dumps(result, indent=2) + "\n")
 
 
+@bench_app.command("profile")
+def bench_profile(
+    controller: Annotated[str, typer.Option(help="an MPPI-family controller")] = "sa_mppi",
+    device: Annotated[str, typer.Option(help="cpu or cuda:0")] = "cpu",
+    repeats: Annotated[int, typer.Option(min=10)] = 200,
+) -> None:
+    """Median ms of the parts of one control step (where the time goes)."""
+    from harness import bench
+
+    if controller not in ("mppi", "l1_mppi", "sa_mppi"):
+        _fail_input([f"--controller: {controller!r} has no Warp engine (mppi, l1_mppi, sa_mppi)"])
+    res = bench.profile_step(controller, device, repeats)
+    steps = res.pop("rollout_steps")
+    for key, ms in res.items():
+        out.print(f"{key:24s} {ms:8.3f} ms", highlight=False)
+    out.print(
+        f"rollout kernel per model step: {res['rollout_kernel'] / steps * 1e6:.1f} ns ({steps:.0f} steps)",
+        highlight=False,
+    )
+
+
 @bench_app.command("trace")
 def bench_trace(
     out_file: Annotated[Path, typer.Option("--out", help="where to write the .npz trace")],

@@ -212,3 +212,49 @@ def bench_guidance(solvers: tuple[str, ...] = ("gn",), solves: int = 200, warmup
             SolveTiming(solver, solves, float(np.median(ms)), float(np.percentile(ms, 99)), float(ms.max()), failures)
         )
     return out
+
+
+def profile_step(name: str = "sa_mppi", device: str = "cpu", repeats: int = 200) -> dict[str, float]:
+    """Median ms of the parts of one control step: the whole update(), the engine step, the graph
+    replay alone, the rollout kernel alone, the numpy reference states (the NMPC's input) and the
+    L1 observer."""
+    import warp as wp
+
+    from controller.mppi import reference_states
+
+    params = load_vehicle("table1")
+    traj = make_trajectory(CircleConfig(type="circle", radius_m=1.0, period_s=5.0, ramp_s=0.0))
+    cfg = REGISTRY[name].config.model_validate({"type": name, **BENCH_OVERRIDES.get(name, {})})
+    ctrl: Any = REGISTRY[name].build(cfg, BuildContext(params=params, control_dt_s=0.01, device=device, seed=0))
+    x = hover_state(traj.pos_vel_acc(0.0)[0] + np.array([0.05, -0.05, 0.02]))
+    ctrl.reset(0.0, x)
+    ref = ref_window(traj, 0.0, ctrl.ref_steps, ctrl.ref_dt_s)
+    e = ctrl.engine
+    n = e.N + 1
+    pva = e.pva(ref.pos_w_m[:n], ref.vel_w_mps[:n], ref.acc_w_mps2[:n], ref.yaw_rad[:n])
+
+    def rollout() -> None:
+        e._launch_rollouts(0, e.K * e.L)
+        wp.synchronize_device(e.device)
+
+    parts: dict[str, Any] = {
+        "update": lambda: ctrl.update(0.0, x, ref),
+        "engine_step": lambda: e.step(x, pva, np.zeros(6), None),
+        "graph_replay": lambda: (wp.capture_launch(e.graph), wp.synchronize_device(e.device)),
+        "rollout_kernel": rollout,
+        "reference_states_numpy": lambda: reference_states(ref, params.gravity_mps2),
+    }
+    if ctrl.observer is not None:
+        parts["l1_observer"] = lambda: ctrl.observer.update(x, params.hover_thrust_n, np.zeros(3))
+    for _ in range(10):
+        ctrl.update(0.0, x, ref)
+    out: dict[str, float] = {}
+    for key, fn in parts.items():
+        ts = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn()
+            ts.append((time.perf_counter() - t0) * 1e3)
+        out[key] = float(np.median(ts))
+    out["rollout_steps"] = float(e.K * e.L * e.N * e.model.substeps)
+    return out
