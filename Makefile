@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 EXTRAS ?= warp,nmpc,dev
 
-.PHONY: demo test lint clean
+.PHONY: demo test test-fast lint clean
 $(VENV)/.installed: pyproject.toml
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
@@ -11,7 +11,7 @@ $(VENV)/.installed: pyproject.toml
 	touch $@
 
 demo: $(VENV)/.installed
-	$(VENV)/bin/sampi run scenarios/circle_wind.yaml --out reports/runs/demo
+	$(VENV)/bin/sampi run scenarios/circle_wind.yaml --out reports/runs/demo --force
 
 lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check .
@@ -19,6 +19,9 @@ lint: $(VENV)/.installed
 
 test: lint
 	$(VENV)/bin/pytest
+
+test-fast: $(VENV)/.installed
+	$(VENV)/bin/pytest tests/unit
 
 clean:
 	rm -rf $(VENV) reports/runs

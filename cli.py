@@ -1,7 +1,8 @@
 """sampi: fly scenario files against a simulated PX4-like quadrotor and judge them.
 
 A thin typer layer over the harness: parse, call, print, exit with the verdict.
-Exit codes: 0 every gate passed, 1 a gate failed, 2 invalid input, 130 interrupted (logs kept).
+Exit codes: 0 every gate passed, 1 a gate failed or the flight did not complete, 2 invalid input
+(nothing flown, nothing written), 130 Ctrl-C, 143 SIGTERM (both write what was flown).
 """
 
 from __future__ import annotations
@@ -24,13 +25,35 @@ app = typer.Typer(
 console = Console(stderr=True)
 out = Console()
 
-EXIT_PASS, EXIT_FAIL, EXIT_INVALID, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_PASS, EXIT_FAIL, EXIT_INVALID, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 130, 143
 
 
 def _fail_input(messages: list[str]) -> None:
     for m in messages:
         console.print(f"[red]error:[/] {m}", highlight=False, soft_wrap=True)
     raise typer.Exit(EXIT_INVALID)
+
+
+def _check_out_dir(out_dir: Path, force: bool) -> None:
+    """Refuse an output folder that cannot be written, before anything is built or flown (exit 2).
+    Nothing is created here."""
+    import os
+    import tempfile
+
+    if out_dir.exists() and not out_dir.is_dir():
+        _fail_input([f"--out {out_dir}: exists and is not a folder"])
+    for parent in out_dir.parents:
+        if parent.exists() and not parent.is_dir():
+            _fail_input([f"--out {out_dir}: {parent} is a file, not a folder"])
+    if out_dir.is_dir() and any(out_dir.iterdir()) and not force:
+        _fail_input([f"--out {out_dir}: the folder is not empty; pass --force to overwrite it or choose another"])
+    existing = next(p for p in (out_dir, *out_dir.parents) if p.exists())
+    try:  # a real write, since permission bits say nothing for root or a read-only mount
+        fd, probe = tempfile.mkstemp(prefix=".sampi-probe-", dir=existing)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        _fail_input([f"--out {out_dir}: cannot write in {existing}: {e.strerror or e}"])
 
 
 @app.command()
@@ -43,28 +66,51 @@ def run(
     seed: Annotated[int | None, typer.Option(help="override the scenario's seed")] = None,
     duration: Annotated[float | None, typer.Option(help="override duration_s")] = None,
     device: Annotated[str, typer.Option(help="cpu or cuda:0 (for the Warp controllers)")] = "cpu",
+    force: Annotated[bool, typer.Option("--force", help="overwrite a non-empty --out folder")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar")] = False,
 ) -> None:
     """Fly SCENARIO in simulated time, write the logs and report, exit with the verdict."""
-    from harness.scenario import ScenarioError, load_scenario
+    import sys
+
+    from harness.scenario_io import ScenarioError, apply_overrides, load_scenario
 
     if not (device == "cpu" or device.startswith("cuda")):
         _fail_input([f"--device: must be cpu or cuda[:N] (got {device!r})"])
     try:
-        loaded = load_scenario(scenario)
-        scn = loaded.scenario.with_overrides(controller=controller, seed=seed, duration_s=duration)
+        loaded, overrides = apply_overrides(
+            load_scenario(scenario), controller=controller, seed=seed, duration_s=duration
+        )
     except ScenarioError as e:
         _fail_input(e.messages)
-    loaded = loaded.model_copy(update={"scenario": scn})
+    scn = loaded.scenario
+    for o in overrides:
+        if o.get("dropped"):
+            console.print(
+                f"[yellow]note:[/] --controller {o['now']['type']} replaces the scenario's {o['was']['type']} "
+                f"and drops its fields: {', '.join(o['dropped'])}",
+                highlight=False, soft_wrap=True,
+            )  # fmt: skip
 
+    from harness.flight import FlightBuildError, build
     from harness.gates import judge
     from harness.metrics import compute_metrics
+    from harness.provenance import provenance
     from harness.record import summary_dict, write_all
-    from harness.runner import ExitStatus, run_scenario
+    from harness.runner import fly
 
     if out_dir is None:
         stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
         out_dir = Path("reports/runs") / f"{scn.name}-{stamp}"
+    _check_out_dir(out_dir, force)
+    try:
+        flight = build(loaded, device=device)
+    except FlightBuildError as e:
+        _fail_input([f"{scenario}: {e}"])
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        flight.controller.close()
+        _fail_input([f"--out {out_dir}: cannot create it: {e.strerror or e}"])
 
     progress = Progress(
         TextColumn(f"[bold]{scn.name}[/] {scn.controller.type}"),
@@ -72,30 +118,18 @@ def run(
         TextColumn("{task.completed:.1f}/{task.total:.1f} s sim"),
         TimeRemainingColumn(),
         console=console,
-        disable=quiet,
+        disable=quiet or not console.is_terminal,
     )
-    from controller.registry import BuildContext, ControllerBuildError, build_controller
-
-    try:
-        ctrl = build_controller(
-            scn.controller,
-            BuildContext(params=loaded.vehicle, control_dt_s=1.0 / scn.rates.control_hz, device=device, seed=scn.seed),
-        )
-    except ControllerBuildError as e:
-        _fail_input([f"{scenario}: controller: {e}"])
     with progress:
         task = progress.add_task("fly", total=scn.duration_s)
-        log = run_scenario(
-            loaded, device=device, on_progress=lambda t: progress.update(task, completed=t), controller=ctrl
-        )
+        log = fly(flight, on_progress=lambda t: progress.update(task, completed=t))
     metrics = compute_metrics(log)
     verdict = judge(metrics, scn.gates)
-    summary = summary_dict(
-        log, metrics, verdict, scn.duration_s, extra={"scenario_file": str(scenario), "device": device}
-    )
+    extra = {"scenario_file": str(scenario), "device": device, "provenance": provenance(sys.argv, overrides)}
+    summary = summary_dict(log, metrics, verdict, scn.duration_s, extra=extra)
     write_all(out_dir, log, summary)
 
-    table = Table(title=f"{scn.name}: {'PASS' if verdict.passed else 'FAIL'}", show_header=True)
+    table = Table(title=f"{scn.name}: {verdict.word}", show_header=True)
     for col in ("gate", "value", "limit", "result"):
         table.add_column(col)
     for g in verdict.gates:
@@ -107,18 +141,17 @@ def run(
         f"step median {metrics.step_ms['median']:.3f} ms",
         highlight=False,
     )
+    out.print(f"verdict: {verdict.word}", highlight=False)
     out.print(f"wrote {out_dir}/", highlight=False)
-    if log.exit_status is ExitStatus.CONTROLLER_ERROR:
+    if log.error:
         console.print(f"[red]controller error:[/] {log.error}", highlight=False)
-    if log.exit_status is ExitStatus.INTERRUPTED:
-        raise typer.Exit(EXIT_INTERRUPTED)
     raise typer.Exit(verdict.exit_code)
 
 
 @app.command()
 def validate(scenarios: Annotated[list[Path], typer.Argument(help="scenario YAML files")]) -> None:
     """Check scenario files without running them (exit 2 if any is invalid)."""
-    from harness.scenario import ScenarioError, load_scenario
+    from harness.scenario_io import ScenarioError, load_scenario
 
     bad = False
     for path in scenarios:
@@ -153,7 +186,7 @@ def bench_controllers(
     import json
     import os
 
-    from controller.registry import REGISTRY
+    from controller.registry import CONTROLLERS
     from harness import bench
 
     if not (device == "cpu" or device.startswith("cuda")):
@@ -164,9 +197,9 @@ def bench_controllers(
 
         if importlib.util.find_spec("casadi") is None:  # l1_mpc needs CasADi (the nmpc extra)
             names = tuple(n for n in names if n != "l1_mpc")
-    unknown = [n for n in names if n not in REGISTRY]
+    unknown = [n for n in names if n not in CONTROLLERS]
     if unknown:
-        _fail_input([f"--controller: unknown {', '.join(unknown)} (known: {', '.join(REGISTRY)})"])
+        _fail_input([f"--controller: unknown {', '.join(unknown)} (known: {', '.join(CONTROLLERS)})"])
     rows = bench.bench_controllers(device=device, names=names, steps=steps)
     table = Table(title=f"controller step, {device}, {os.cpu_count()} CPUs, {bench.machine()}")
     cols = ("controller", "device", "K", "L", "N", "median ms", "p99 ms", "max ms", "engine median", "engine p99",
@@ -249,12 +282,13 @@ def bench_guidance(
     import json
     import os
 
+    from controller.nmpc import SOLVERS
     from harness import bench
 
     names = tuple(solver) if solver else ("gn",)
-    bad = [n for n in names if n not in ("gn", "fatrop", "ipopt", "sqp")]
+    bad = [n for n in names if n not in SOLVERS]
     if bad:
-        _fail_input([f"--solver: unknown {', '.join(bad)} (known: gn, fatrop, ipopt, sqp)"])
+        _fail_input([f"--solver: unknown {', '.join(bad)} (known: {', '.join(SOLVERS)})"])
     rows = bench.bench_guidance(names, solves)
     table = Table(title=f"NMPC solve, {os.cpu_count()} CPUs, {bench.machine()}")
     for col in ("solver", "solves", "median ms", "p99 ms", "max ms", "failures"):

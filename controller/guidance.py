@@ -18,28 +18,26 @@ one older than `max_age_s` (then it samples around its nominal only).
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import os
 import subprocess
 import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
-from multiprocessing import resource_tracker, shared_memory
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
-from controller.nmpc import NMPCConfig, make_nmpc
-from harness.model import NU, NX, Array, VehicleParams
+from controller.guidance_worker import request_size, result_size
+from controller.nmpc import NMPCConfig, NMPCSpec, make_nmpc
+from controller.shm import SharedSlot
+from harness.core import NU, NX, Array, RateLoop, StrictModel, TrackingCost, VehicleParams, percentiles
 
 MAX_EVENTS = 50
 
 
-class GuidanceConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
+class GuidanceConfig(StrictModel):
     mode: Literal["simtime", "realtime"] = "simtime"
     rate_hz: float = Field(50.0, ge=1.0, le=200.0, description="NMPC solves a second (paper: 20 to 50 Hz)")
     latency_s: float = Field(0.01, ge=0.0, description="simtime: when a solve's result becomes available")
@@ -67,15 +65,12 @@ class GuidanceStats:
             self.events.append({"t_s": round(t_s, 4), "event": kind, "detail": detail})
 
     def summary(self) -> dict[str, Any]:
-        def pct(v: list[float], q: float) -> float | None:
-            return float(np.percentile(v, q)) if v else None
-
         return {
             "mode": self.mode,
             "rate_hz": self.rate_hz,
             "solves": self.solves,
-            "solve_ms": {"median": pct(self.solve_ms, 50), "p99": pct(self.solve_ms, 99)},
-            "age_ms": {"median": pct(self.age_ms, 50)},
+            "solve_ms": percentiles(self.solve_ms, (50, 99)),
+            "age_ms": percentiles(self.age_ms, (50,)),
             "used_steps": self.used,
             "stale_steps": self.stale,
             "failures": self.failures,
@@ -117,9 +112,9 @@ def _use(
 class SimtimeGuidance:
     """The NMPC in lockstep with simulated time (deterministic)."""
 
-    def __init__(self, cfg: GuidanceConfig, params: VehicleParams) -> None:
+    def __init__(self, cfg: GuidanceConfig, spec: NMPCSpec, params: VehicleParams) -> None:
         self.cfg = cfg
-        self.nmpc = make_nmpc(cfg.nmpc, params)
+        self.nmpc = make_nmpc(spec, params)
         self.period_s = 1.0 / cfg.rate_hz
         self.stats = GuidanceStats("simtime", cfg.rate_hz)
         self._next_t = 0.0
@@ -167,122 +162,6 @@ class SimtimeGuidance:
 # --- realtime: a process and two shared-memory slots ---------------------------------------
 
 
-class SharedSlot:
-    """One writer, any readers: a counter and a float64 payload in shared memory, guarded by an
-    flock on a lock file that readers only try (a busy slot is skipped, never waited on). Reads
-    are never torn, on any memory model (the lock orders the stores; a bare seqlock would not on
-    aarch64), and the kernel releases the lock of a process that dies holding it.
-
-    Layout: [seq (int64), payload (n float64)]; seq counts completed writes.
-    """
-
-    def __init__(self, n: int, name: str | None = None) -> None:
-        self.n = n
-        self.shm = shared_memory.SharedMemory(name=name, create=name is None, size=8 * (n + 1))
-        self.name = self.shm.name
-        self.lock_path = os.path.join(tempfile.gettempdir(), f"{self.name.lstrip('/')}.lock")
-        self._fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o600)
-        self._seq = np.ndarray((1,), dtype=np.int64, buffer=self.shm.buf, offset=0)
-        self._data = np.ndarray((n,), dtype=np.float64, buffer=self.shm.buf, offset=8)
-        self._owner = name is None
-        if self._owner:
-            self._seq[0] = 0
-        else:
-            # Python < 3.13 registers an attached segment with this process's resource tracker,
-            # which unlinks it when this process dies: the owner's slot would vanish with it.
-            with contextlib.suppress(Exception):
-                resource_tracker.unregister(self.shm._name, "shared_memory")  # type: ignore[attr-defined]
-
-    def _lock(self, wait: bool, tries: int) -> bool:
-        """Take the slot's lock: blocking, or up to `tries` non-blocking attempts."""
-        if wait:
-            fcntl.flock(self._fd, fcntl.LOCK_EX)
-            return True
-        for _ in range(tries):
-            try:
-                fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                return True
-            except BlockingIOError:
-                continue
-        return False
-
-    def write(self, values: Array, wait: bool = True, tries: int = 20) -> bool:
-        """Publish values. wait=False (the control loop's side, which never waits) gives up and
-        returns False when the slot stays busy."""
-        if not self._lock(wait, tries):
-            return False
-        try:
-            self._data[:] = values
-            self._seq[0] += 1
-            return True
-        finally:
-            fcntl.flock(self._fd, fcntl.LOCK_UN)
-
-    def try_read(self, out: Array, tries: int = 20) -> int | None:
-        """Copy the payload into out and return its seq, or None if the slot stayed busy."""
-        if not self._lock(False, tries):
-            return None
-        try:
-            out[:] = self._data
-            return int(self._seq[0])
-        finally:
-            fcntl.flock(self._fd, fcntl.LOCK_UN)
-
-    def close(self) -> None:
-        if self._fd < 0:
-            return
-        del self._seq, self._data
-        self.shm.close()
-        os.close(self._fd)
-        self._fd = -1
-        if self._owner:
-            with contextlib.suppress(FileNotFoundError):
-                self.shm.unlink()
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(self.lock_path)
-
-
-def _request_size(n_ref: int) -> int:
-    return 1 + NX + n_ref * NX + 6  # t_s, x0, ref, sigma
-
-
-def _result_size(n_aux: int) -> int:
-    return 5 + n_aux * NU  # t_solve_s, solve_ms, ok, failures, heartbeat wall time, u
-
-
-def guidance_worker(cfg_json: str, params_json: str, req_name: str, res_name: str) -> None:
-    """The guidance process: solve the latest request at rate_hz on the wall clock, publish."""
-    cfg = GuidanceConfig.model_validate_json(cfg_json)
-    params = VehicleParams.model_validate_json(params_json)
-    nmpc = make_nmpc(cfg.nmpc, params)
-    n_ref = cfg.nmpc.horizon_steps + 1
-    req = SharedSlot(_request_size(n_ref), req_name)
-    res = SharedSlot(_result_size(cfg.nmpc.horizon_steps), res_name)
-    buf = np.zeros(req.n)
-    out = np.zeros(res.n)
-    last_seq, failures, last_t = 0, 0, None
-    period = 1.0 / cfg.rate_hz
-    next_t = time.monotonic()
-    while True:
-        seq = req.try_read(buf)
-        if seq is not None and seq > 0 and seq != last_seq:
-            last_seq = seq
-            x0 = buf[1 : 1 + NX]
-            ref = buf[1 + NX : 1 + NX + n_ref * NX].reshape(n_ref, NX)
-            sigma = buf[1 + NX + n_ref * NX :]
-            sol = nmpc.solve(x0, ref, sigma, elapsed_s=None if last_t is None else buf[0] - last_t)
-            last_t = float(buf[0])
-            if not sol.ok:
-                failures += 1
-            out[0], out[1], out[2], out[3] = buf[0], sol.solve_ms, float(sol.ok), failures
-            if sol.ok:
-                out[5:] = sol.u.ravel()
-        out[4] = time.time()  # heartbeat
-        res.write(out)
-        next_t += period
-        time.sleep(max(0.0, next_t - time.monotonic()))
-
-
 def _worker_env() -> dict[str, str]:
     """The process's environment: one BLAS/OpenMP thread (two processes sharing two cores
     oversubscribe them otherwise)."""
@@ -295,15 +174,16 @@ def _worker_env() -> dict[str, str]:
 class RealtimeGuidance:
     """The NMPC in its own process. The control loop posts and takes; it never waits."""
 
-    def __init__(self, cfg: GuidanceConfig, params: VehicleParams) -> None:
+    def __init__(self, cfg: GuidanceConfig, spec: NMPCSpec, params: VehicleParams) -> None:
         self.cfg = cfg
+        self.spec = spec
         self.params = params
         self.n_ref = cfg.nmpc.horizon_steps + 1
         self.n_aux = cfg.nmpc.horizon_steps
         self.dt_aux = cfg.nmpc.horizon_s / cfg.nmpc.horizon_steps
         self.stats = GuidanceStats("realtime", cfg.rate_hz)
-        self._req_buf = np.zeros(_request_size(self.n_ref))
-        self._res_buf = np.zeros(_result_size(self.n_aux))
+        self._req_buf = np.zeros(request_size(self.n_ref))
+        self._res_buf = np.zeros(result_size(self.n_aux))
         self.req: SharedSlot | None = None
         self.res: SharedSlot | None = None
         self._last_res_seq = 0
@@ -327,8 +207,8 @@ class RealtimeGuidance:
         # a fresh interpreter (not fork: the parent may hold Warp and threads; not
         # multiprocessing's spawn: it re-imports the caller's main module)
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "controller.guidance", self.cfg.model_dump_json(), self.params.model_dump_json(),
-             self.req.name, self.res.name],
+            [sys.executable, "-m", "controller.guidance_worker", self.spec.model_dump_json(), str(self.cfg.rate_hz),
+             self.params.model_dump_json(), self.req.name, self.res.name],
             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=self._stderr, env=_worker_env(),
         )  # fmt: skip
         # a new process has startup_grace_s to beat for the first time
@@ -419,9 +299,9 @@ class RealtimeGuidance:
 Guidance = SimtimeGuidance | RealtimeGuidance
 
 
-def make_guidance(cfg: GuidanceConfig, params: VehicleParams) -> Guidance:
-    return SimtimeGuidance(cfg, params) if cfg.mode == "simtime" else RealtimeGuidance(cfg, params)
+def make_guidance(cfg: GuidanceConfig, cost: TrackingCost, rate: RateLoop, params: VehicleParams) -> Guidance:
+    """The guidance NMPC with the controller's own cost weights and rate-loop model."""
+    spec = NMPCSpec.of(cfg.nmpc, cost, rate)
+    return SimtimeGuidance(cfg, spec, params) if cfg.mode == "simtime" else RealtimeGuidance(cfg, spec, params)
 
 
-if __name__ == "__main__":  # the guidance process: python -m controller.guidance CFG PARAMS REQ RES
-    guidance_worker(*sys.argv[1:5])

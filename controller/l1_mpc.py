@@ -9,15 +9,26 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
-from controller.base import ControllerConfigBase
 from controller.l1_observer import L1Config, L1Observer
 from controller.mppi import reference_states
-from controller.nmpc import NMPCConfig, make_nmpc
-from harness.interfaces import CTBR, Command, RefWindow
-from harness.model import RATE, Array, VehicleParams
+from controller.nmpc import NMPCConfig, NMPCSpec, make_nmpc
+from harness.core import (
+    CTBR,
+    RATE,
+    Array,
+    Command,
+    ControllerConfigBase,
+    RateLoop,
+    RefWindow,
+    TrackingCost,
+    VehicleParams,
+    lowpass_alpha,
+    percentiles,
+    rate_loop_torque,
+)
 
 
-class L1MPCConfig(ControllerConfigBase):
+class L1MPCConfig(ControllerConfigBase, TrackingCost, RateLoop):
     type: Literal["l1_mpc"] = "l1_mpc"
     nmpc: NMPCConfig = Field(default_factory=NMPCConfig)
     l1: L1Config = Field(default_factory=L1Config)
@@ -33,12 +44,12 @@ class L1MPC:
         self.control_dt_s = control_dt_s
         self.name: str = cfg.type
         self.params = params
-        self.nmpc = make_nmpc(cfg.nmpc, params)
+        self.nmpc = make_nmpc(NMPCSpec.of(cfg.nmpc, cfg, cfg), params)
         self.ref_steps = cfg.nmpc.horizon_steps
         self.ref_dt_s = cfg.nmpc.horizon_s / cfg.nmpc.horizon_steps
         self.observer = L1Observer(params, cfg.l1, control_dt_s) if cfg.observer else None
-        self.alpha = 1.0 if cfg.rate_lpf_hz is None else 1.0 - np.exp(-2 * np.pi * cfg.rate_lpf_hz * control_dt_s)
-        self._gain = np.asarray(cfg.nmpc.rate_gain)
+        self.alpha = lowpass_alpha(control_dt_s, cfg.rate_lpf_hz)
+        self._gain = np.asarray(cfg.rate_gain)
         self._sigma = np.zeros(6)
         self._last = (params.hover_thrust_n, np.zeros(3))
         self._rate_f = np.zeros(3)
@@ -63,10 +74,7 @@ class L1MPC:
             "horizon_s": self.cfg.nmpc.horizon_s,
             "solver": self.cfg.nmpc.solver,
             "observer": self.cfg.observer,
-            "solve_ms": {
-                "median": float(np.median(ms)) if ms else None,
-                "p99": float(np.percentile(ms, 99)) if ms else None,
-            },
+            "solve_ms": percentiles(ms, (50, 99)),
             "failures": self._failures,
         }
 
@@ -85,6 +93,6 @@ class L1MPC:
             u = np.array([self._last[0], 0.0, 0.0, 0.0])
         else:
             u = sol.u[0]
-        self._last = (float(u[0]), self.params.inertia * self._gain * (u[1:] - state[RATE]))
+        self._last = (float(u[0]), rate_loop_torque(self.params.inertia, self._gain, u[1:], state[RATE]))
         self._rate_f = self._rate_f + self.alpha * (u[1:] - self._rate_f)
         return CTBR(float(u[0]), self._rate_f.copy())

@@ -2,7 +2,7 @@
 torque disturbance sigma_hat = [delta_f (3), delta_tau (3)] from the measured state and the
 applied input.
 
-State predictor on v and omega (Hurwitz A_v, A_omega), with the model of harness.model::
+State predictor on v and omega (Hurwitz A_v, A_omega), with the model of harness.core::
 
     v_hat'     = g + R (f_T e3 - D R^T v) / m + sigma_v + A_v (v_hat - v)
     omega_hat' = J^-1 (tau - omega x J omega) + sigma_omega + A_omega (omega_hat - omega)
@@ -22,7 +22,7 @@ import math
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from harness.model import QUAT, RATE, VEL, Array, VehicleParams, dynamics, quat_to_rot
+from harness.core import QUAT, RATE, VEL, Array, VehicleParams, dynamics, quat_to_rot
 
 
 class L1Config(BaseModel):

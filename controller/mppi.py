@@ -14,23 +14,39 @@ This module imports without Warp; `MPPIEngine` (which needs it) is in controller
 
 from __future__ import annotations
 
-from typing import Literal
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from pydantic import ConfigDict, Field, field_validator
 
-from controller.base import ControllerConfigBase
 from controller.guidance import GuidanceConfig, make_guidance
 from controller.l1_observer import L1Config, L1Observer
-from harness.interfaces import CTBR, Command, RefWindow, Wrench
-from harness.model import NX, Array, VehicleParams, attitude_from_acc
+from harness.core import (
+    CTBR,
+    NX,
+    RATE,
+    Array,
+    Command,
+    ControllerConfigBase,
+    RateLoop,
+    RefWindow,
+    TrackingCost,
+    Vec4,
+    VehicleParams,
+    Wrench,
+    attitude_from_acc,
+    lowpass_alpha,
+    rate_loop_torque,
+)
 
-Vec3 = tuple[float, float, float]
-Vec4 = tuple[float, float, float, float]
+if TYPE_CHECKING:
+    from controller.mppi_engine import MPPIEngine
 
 
-class _MPPIConfig(ControllerConfigBase):
-    """Shared fields; the paper's defaults (V-A-2) unless noted."""
+class _MPPIConfig(ControllerConfigBase, TrackingCost, RateLoop):
+    """Shared fields; the paper's defaults (V-A-2) unless noted. The tracking cost and the
+    rate-loop model (TrackingCost, RateLoop) are the guidance NMPC's too."""
 
     samples: int = Field(5000, ge=2, le=1_000_000, description="K")
     rollouts: int = Field(1, ge=1, le=1000, description="L, nested rollouts per sample")
@@ -45,14 +61,6 @@ class _MPPIConfig(ControllerConfigBase):
     sigma_w: tuple[float, float, float, float, float, float] = (0.1, 0.01, 0.01, 0.01, 0.1, 0.1)
     sigma_u: Vec4 = Field((1.0, 0.5, 0.5, 0.2), description="input noise std [N, rad/s, rad/s, rad/s]")
     noise_corr: float = Field(0.0, ge=0, lt=1, description="AR(1) correlation of the input noise along the horizon")
-    rate_limit_radps: Vec3 = (4.0, 4.0, 2.0)
-    rate_gain: Vec3 = Field((25.0, 25.0, 10.0), description="K_w of the rollout's rate-loop model, 1/s")
-    q_pos: Vec3 = (20.0, 20.0, 40.0)
-    q_vel: Vec3 = (2.0, 2.0, 2.0)
-    q_att: float = 5.0
-    q_rate: Vec3 = (0.05, 0.05, 0.05)
-    r: Vec4 = (0.01, 0.05, 0.05, 0.05)
-    terminal: float = Field(2.0, ge=0, description="P = (1 + terminal) Q on the last state")
     observer: bool = False
     l1: L1Config = Field(default_factory=L1Config)
     guidance: Literal["on", "off"] = "off"
@@ -60,7 +68,7 @@ class _MPPIConfig(ControllerConfigBase):
     output: Literal["ctbr", "wrench"] = "ctbr"
     rate_lpf_hz: float | None = Field(30.0, gt=0, description="first-order low-pass on rate commands (V-D)")
 
-    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True, allow_inf_nan=False)
 
     @field_validator("guidance", mode="before")
     @classmethod
@@ -92,6 +100,18 @@ class SAMPPIConfig(_MPPIConfig):
 AnyMPPIConfig = MPPIConfig | L1MPPIConfig | SAMPPIConfig
 
 
+def build_engine(cfg: AnyMPPIConfig, params: VehicleParams, device: str, seed: int, control_dt_s: float) -> MPPIEngine:
+    """The Warp engine for a config (imports Warp)."""
+    from controller.mppi_engine import MPPIEngine, Sampler
+
+    sampler = Sampler(
+        samples=cfg.samples, rollouts=cfg.rollouts, horizon_steps=cfg.horizon_steps, horizon_s=cfg.horizon_s,
+        substeps=cfg.substeps, lam=cfg.lambda_, gamma=cfg.gamma, sigma_w=cfg.sigma_w, sigma_u=cfg.sigma_u,
+        noise_corr=cfg.noise_corr,
+    )  # fmt: skip
+    return MPPIEngine.build(sampler, cfg, cfg, params, device, seed, control_dt_s)
+
+
 def reference_states(ref: RefWindow, gravity_mps2: float) -> Array:
     """(N+1, nx) reference states: position, velocity, the flatness attitude from the
     reference acceleration and yaw, zero body rates."""
@@ -115,22 +135,21 @@ class MPPIController:
         return out
 
     def __init__(self, cfg: AnyMPPIConfig, params: VehicleParams, control_dt_s: float, device: str, seed: int) -> None:
-        from controller.mppi_engine import MPPIEngine
 
         self.cfg = cfg
         self.name: str = cfg.type
         self.params = params
         self.ref_dt_s = cfg.horizon_s / cfg.horizon_steps
-        self.guidance = make_guidance(cfg.nmpc_guidance, params) if cfg.guidance == "on" else None
+        self.guidance = make_guidance(cfg.nmpc_guidance, cfg, cfg, params) if cfg.guidance == "on" else None
         self.realtime = self.guidance is not None and cfg.nmpc_guidance.mode == "realtime"
         nm = cfg.nmpc_guidance.nmpc
         self._nmpc_t = np.arange(nm.horizon_steps + 1) * (nm.horizon_s / nm.horizon_steps)
         guidance_steps = int(np.ceil(nm.horizon_s / self.ref_dt_s - 1e-9)) if self.guidance else 0
         self.ref_steps = max(cfg.horizon_steps, guidance_steps)
         self.device = device
-        self.engine = MPPIEngine.from_config(cfg, params, device, seed, control_dt_s)
+        self.engine = build_engine(cfg, params, device, seed, control_dt_s)
         self.observer = L1Observer(params, cfg.l1, control_dt_s) if cfg.observer else None
-        self.alpha_rate = 1.0 if cfg.rate_lpf_hz is None else 1.0 - np.exp(-2 * np.pi * cfg.rate_lpf_hz * control_dt_s)
+        self.alpha_rate = lowpass_alpha(control_dt_s, cfg.rate_lpf_hz)
         self._rate_f = np.zeros(3)
         self._last_u = np.array([params.hover_thrust_n, 0.0, 0.0, 0.0])
         self._sigma = np.zeros(6)
@@ -173,6 +192,26 @@ class MPPIController:
         self._last_u = np.array([self.params.hover_thrust_n, 0.0, 0.0, 0.0])
         self._last_tau = np.zeros(3)
 
+    def profile_parts(self, state: Array, ref: RefWindow) -> dict[str, Callable[[], object]]:
+        """Named callables of the parts of one control step, for `sampi bench profile`."""
+        e = self.engine
+        n = e.N + 1
+        pva = e.pva(ref.pos_w_m[:n], ref.vel_w_mps[:n], ref.acc_w_mps2[:n], ref.yaw_rad[:n])
+        parts: dict[str, Callable[[], object]] = {
+            "update": lambda: self.update(float(ref.t_s[0]), state, ref),
+            "engine_step": lambda: e.step(state, pva, np.zeros(6), None),
+            "graph_replay": e.replay,
+            "rollout_kernel": e.run_rollouts,
+            "reference_states_numpy": lambda: reference_states(ref, self.params.gravity_mps2),
+        }
+        obs = self.observer
+        if obs is not None:
+            parts["l1_observer"] = lambda: obs.update(state, self.params.hover_thrust_n, np.zeros(3))
+        return parts
+
+    def buffers_mib(self) -> float:
+        return self.engine.buffer_bytes() / 2**20
+
     def telemetry(self) -> dict[str, float]:
         names = ("sigma_fx_n", "sigma_fy_n", "sigma_fz_n", "sigma_tx_nm", "sigma_ty_nm", "sigma_tz_nm")
         out = {n: float(v) for n, v in zip(names, self._sigma, strict=True)}
@@ -200,7 +239,7 @@ class MPPIController:
         self._min_cost = float(out[7])
         # the torque of the rollout's rate loop for the first input: the wrench output, and the
         # input the observer is told was applied
-        tau = self.params.inertia * self._rate_gain * (u[1:] - state[10:13])
+        tau = rate_loop_torque(self.params.inertia, self._rate_gain, u[1:], state[RATE])
         self._last_tau = tau
         if self.cfg.output == "wrench":
             return Wrench(float(u[0]), tau)

@@ -11,19 +11,34 @@ ref (N+1, nx), states (N+1, nx) of the optimal sequence's rollout.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
 
 from controller import mppi_kernels as mk
-from harness.model import NX, Array, VehicleParams
-
-if TYPE_CHECKING:
-    from controller.mppi import AnyMPPIConfig
+from harness.core import NX, Array, RateLoop, TrackingCost, VehicleParams
 
 CHUNK = 64  # samples per thread in the weighted sum
 PVA = 10  # a reference row: position (3), velocity (3), acceleration (3), yaw
+
+
+@dataclass(frozen=True)
+class Sampler:
+    """The sampler's sizes and noise: K samples of N steps over horizon_s, L nested rollouts each,
+    temperature lam, sensitivity weight gamma, Sigma_w (6 variances over [dfz, dtx, dty, dtz, dfx,
+    dfy], acceleration units), input noise std sigma_u (4,) and its AR(1) correlation."""
+
+    samples: int
+    rollouts: int
+    horizon_steps: int
+    horizon_s: float
+    substeps: int
+    lam: float
+    gamma: float
+    sigma_w: tuple[float, ...]
+    sigma_u: tuple[float, ...]
+    noise_corr: float = 0.0
 
 
 class MPPIEngine:
@@ -104,8 +119,15 @@ class MPPIEngine:
         self._steps = 0
 
     @classmethod
-    def from_config(
-        cls, cfg: AnyMPPIConfig, params: VehicleParams, device: str, seed: int, control_dt_s: float | None = None
+    def build(
+        cls,
+        cfg: Sampler,
+        cost_w: TrackingCost,
+        rate: RateLoop,
+        params: VehicleParams,
+        device: str,
+        seed: int,
+        control_dt_s: float | None = None,
     ) -> MPPIEngine:
         """control_dt_s: the control period, which sets how far the nominal shifts each step
         (default: one horizon step, as in Eq. 7)."""
@@ -120,19 +142,19 @@ class MPPIEngine:
         model.gravity = params.gravity_mps2
         model.dt = dt
         model.substeps = cfg.substeps
-        model.inv_inertia_gain = wp.vec3(*(1.0 / (params.inertia * np.asarray(cfg.rate_gain))))
-        model.rate_decay = wp.vec3(*np.exp(-np.asarray(cfg.rate_gain) * dt / cfg.substeps))
+        model.inv_inertia_gain = wp.vec3(*(1.0 / (params.inertia * np.asarray(rate.rate_gain))))
+        model.rate_decay = wp.vec3(*np.exp(-np.asarray(rate.rate_gain) * dt / cfg.substeps))
         cost = mk.Cost()
-        cost.q_pos = wp.vec3(*cfg.q_pos)
-        cost.q_vel = wp.vec3(*cfg.q_vel)
-        cost.q_att = cfg.q_att
-        cost.q_rate = wp.vec3(*cfg.q_rate)
-        cost.r = wp.vec4(*cfg.r)
-        cost.terminal = cfg.terminal
+        cost.q_pos = wp.vec3(*cost_w.q_pos)
+        cost.q_vel = wp.vec3(*cost_w.q_vel)
+        cost.q_att = cost_w.q_att
+        cost.q_rate = wp.vec3(*cost_w.q_rate)
+        cost.r = wp.vec4(*cost_w.r)
+        cost.terminal = cost_w.terminal
         cost.u_ref = wp.vec4(params.hover_thrust_n, 0.0, 0.0, 0.0)
         smp = mk.Sampling()
         smp.sigma = wp.vec4(*cfg.sigma_u)
-        rl = cfg.rate_limit_radps
+        rl = rate.rate_limit_radps
         smp.lo = wp.vec4(0.0, -rl[0], -rl[1], -rl[2])
         smp.hi = wp.vec4(params.collective_max_n, rl[0], rl[1], rl[2])
         # Sigma_w is over the disturbance accelerations (L1Quad's sigma units): m/s^2 for the
@@ -145,7 +167,7 @@ class MPPIEngine:
         smp.corr = cfg.noise_corr
         shift = (control_dt_s or dt) / dt
         return cls(
-            cfg.samples, cfg.rollouts, cfg.horizon_steps, model, cost, smp, cfg.lambda_, cfg.gamma, seed, device, shift
+            cfg.samples, cfg.rollouts, cfg.horizon_steps, model, cost, smp, cfg.lam, cfg.gamma, seed, device, shift
         )
 
     # --- the step -----------------------------------------------------------------------------
@@ -270,7 +292,36 @@ class MPPIEngine:
         self._steps += 1
         return self._out_np.copy()
 
-    # --- for tests and diagnostics (not on the control path) ------------------------------------
+    # --- for tests and diagnostics (public; not on the control path) ---------------------------
+
+    def run_rollouts(self) -> None:
+        """Launch the rollout kernel alone over all K*L rollouts and wait for it."""
+        self._launch_rollouts(0, self.K * self.L)
+        wp.synchronize_device(self.device)
+
+    def replay(self) -> None:
+        """Replay the captured step (graph) alone and wait for it (the last inputs again)."""
+        if self.graph is None:
+            self._launch_all()
+        else:
+            wp.capture_launch(self.graph)
+        wp.synchronize_device(self.device)
+
+    def buffer_bytes(self) -> int:
+        """Bytes of the engine's device buffers."""
+        return sum(v.capacity for v in vars(self).values() if isinstance(v, wp.array) and v.device == self.device)
+
+    def rollout_model_steps(self) -> int:
+        """Model integration steps a control step: K L N substeps."""
+        return self.K * self.L * self.N * int(self.model.substeps)
+
+    def snapshot(self) -> dict[str, Array]:
+        """Copies of the last step's samples (K, N, 4), rollout costs (K*L,) and weights (K,)."""
+        return {
+            "samples": self.samples.numpy().copy(),
+            "costs": self.costs.numpy().copy(),
+            "weights": self.weights.numpy().copy(),
+        }
 
     def weights_of(self, total_costs: Array) -> Array:
         """Normalized Eq. (6) weights (K,) for given J_total (K,)."""

@@ -2,9 +2,9 @@
 
 Symbols: K samples, L nested rollouts per sample, N horizon steps, nu = 4 inputs
 u = [f_T (N), omega_cmd (3, rad/s)] (collective thrust and body rates, what PX4 takes in offboard
-mode), nx = 13 states in the layout of harness.model.
+mode), nx = 13 states in the layout of harness.core.
 
-The rollout model re-expresses harness.model.dynamics (Eq. 8 with Table I's linear drag and the
+The rollout model re-expresses harness.core.dynamics.dynamics (Eq. 8 with Table I's linear drag and the
 disturbance sigma_hat + w) with the body torque produced by a model of the rate loop,
 tau_B = J K_w (omega_cmd - omega_B). Sampling torques directly over 0.1 s steps made the sampled
 attitudes a double integral of white noise and the vehicle lost the reference (see
@@ -149,7 +149,7 @@ def disturbance_kernel(
 @wp.kernel
 def reference_kernel(ref_pva: wp.array2d(dtype=float), gravity: float, ref: wp.array2d(dtype=float)):
     """ref (N+1, 13) from ref_pva (N+1, 10) = [p, v, a, yaw]: position, velocity, the flatness
-    attitude (body z along a + g e3, heading yaw; harness.model.attitude_from_acc) and zero
+    attitude (body z along a + g e3, heading yaw; harness.core.rotations.attitude_from_acc) and zero
     rates. Done on the device, in the graph, instead of in numpy on the host."""
     i = wp.tid()
     f = wp.vec3(ref_pva[i, 6], ref_pva[i, 7], ref_pva[i, 8] + gravity)
@@ -177,7 +177,7 @@ def reference_kernel(ref_pva: wp.array2d(dtype=float), gravity: float, ref: wp.a
 
 @wp.func
 def store_state(states: wp.array2d(dtype=float), row: int, p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3):
-    """Row `row` of states (., 13) in harness.model's layout (q as w, x, y, z)."""
+    """Row `row` of states (., 13) in harness.core's layout (q as w, x, y, z)."""
     for j in range(3):
         states[row, j] = p[j]
         states[row, 3 + j] = v[j]

@@ -19,19 +19,17 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
-from harness.model import NU, NX, Array, VehicleParams
-
-Vec3 = tuple[float, float, float]
-Vec4 = tuple[float, float, float, float]
+from harness.core import NU, NX, Array, RateLoop, StrictModel, TrackingCost, VehicleParams
 
 
-class NMPCConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class NMPCConfig(StrictModel):
+    """The solver's settings. The cost weights and the rate-loop model are not here: they are the
+    controller's (TrackingCost, RateLoop), shared with its MPPI sampler; NMPCSpec joins them."""
 
     horizon_s: float = Field(2.0, gt=0)
     horizon_steps: int = Field(20, ge=2, le=100)
@@ -42,14 +40,20 @@ class NMPCConfig(BaseModel):
     gn_iterations: int = Field(
         1, ge=1, le=20, description="Gauss-Newton iterations a solve (warm-started: 1 is a real-time iteration)"
     )
-    q_pos: Vec3 = (20.0, 20.0, 40.0)
-    q_vel: Vec3 = (2.0, 2.0, 2.0)
-    q_att: float = 5.0
-    q_rate: Vec3 = (0.05, 0.05, 0.05)
-    r: Vec4 = (0.01, 0.05, 0.05, 0.05)
-    terminal: float = Field(2.0, ge=0)
-    rate_gain: Vec3 = (25.0, 25.0, 10.0)
-    rate_limit_radps: Vec3 = (4.0, 4.0, 2.0)
+
+
+SOLVERS: tuple[str, ...] = get_args(NMPCConfig.model_fields["solver"].annotation)
+
+
+class NMPCSpec(NMPCConfig, TrackingCost, RateLoop):
+    """The whole problem: the solver's settings, the tracking cost and the rate-loop model."""
+
+    @classmethod
+    def of(cls, solver: NMPCConfig, cost: TrackingCost, rate: RateLoop) -> NMPCSpec:
+        data = {**solver.model_dump()}
+        data.update({k: getattr(cost, k) for k in TrackingCost.model_fields})
+        data.update({k: getattr(rate, k) for k in RateLoop.model_fields})
+        return cls.model_validate(data)
 
 
 @dataclass(frozen=True)
@@ -63,7 +67,7 @@ class Solution:
     status: str
 
 
-def discrete_model(params: VehicleParams, cfg: NMPCConfig):  # type: ignore[no-untyped-def]
+def discrete_model(params: VehicleParams, cfg: NMPCSpec):  # type: ignore[no-untyped-def]
     """CasADi function F(x, u, sigma) -> x after one horizon step.
 
     The body rates follow the rate-loop model exactly (a linear ODE once the gyroscopic and
@@ -119,7 +123,7 @@ def discrete_model(params: VehicleParams, cfg: NMPCConfig):  # type: ignore[no-u
 class _NMPCBase:
     """What both solvers share: the config, the horizon, the hover input and the model."""
 
-    def __init__(self, cfg: NMPCConfig, params: VehicleParams) -> None:
+    def __init__(self, cfg: NMPCSpec, params: VehicleParams) -> None:
         self.cfg = cfg
         self.params = params
         self.N = cfg.horizon_steps
@@ -132,7 +136,7 @@ class NLPNMPC(_NMPCBase):
     """The NMPC as one CasADi NLP (fatrop, IPOPT or SQP with qrqp), exact Hessian. Robust but
     slow here: 19-29 ms a solve (see BENCHMARKS.md); the fallback to the Gauss-Newton solver."""
 
-    def __init__(self, cfg: NMPCConfig, params: VehicleParams) -> None:
+    def __init__(self, cfg: NMPCSpec, params: VehicleParams) -> None:
         import casadi as cs
 
         super().__init__(cfg, params)
@@ -288,7 +292,7 @@ class GaussNewtonNMPC(_NMPCBase):
     R^(1/2) (u_k - u_hover). The last state is weighted (1 + terminal) Q, as in the NLP.
     """
 
-    def __init__(self, cfg: NMPCConfig, params: VehicleParams) -> None:
+    def __init__(self, cfg: NMPCSpec, params: VehicleParams) -> None:
         import casadi as cs
 
         super().__init__(cfg, params)
@@ -426,5 +430,5 @@ def _box_qp(h: Array, g: Array, lo: Array, hi: Array, iters: int = 20) -> Array:
     return d
 
 
-def make_nmpc(cfg: NMPCConfig, params: VehicleParams) -> GaussNewtonNMPC | NLPNMPC:
+def make_nmpc(cfg: NMPCSpec, params: VehicleParams) -> GaussNewtonNMPC | NLPNMPC:
     return GaussNewtonNMPC(cfg, params) if cfg.solver == "gn" else NLPNMPC(cfg, params)

@@ -12,9 +12,20 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
-from controller.base import ControllerConfigBase
-from harness.interfaces import CTBR, Command, RefWindow
-from harness.model import POS, QUAT, VEL, Array, VehicleParams, attitude_from_acc, quat_mul, quat_to_rot
+from harness.core import (
+    CTBR,
+    POS,
+    QUAT,
+    VEL,
+    Array,
+    Command,
+    ControllerConfigBase,
+    RefWindow,
+    VehicleParams,
+    attitude_from_acc,
+    quat_mul,
+    quat_to_rot,
+)
 
 
 class PX4PIDConfig(ControllerConfigBase):

@@ -16,11 +16,12 @@ from typing import Any
 
 import numpy as np
 
-from controller.registry import REGISTRY, BuildContext
-from harness.model import Array, VehicleParams, hover_state, load_vehicle
+from controller.registry import CONTROLLERS, BuildContext
+from harness.core import Array, VehicleParams, hover_state
+from harness.scenario_io import load_vehicle
 from harness.trajectories import CircleConfig, make_trajectory, ref_window
 
-DEFAULT_CONTROLLERS = ("px4_pid", "mppi", "l1_mppi", "sa_mppi", "l1_mpc")
+DEFAULT_CONTROLLERS = CONTROLLERS.names()
 # In flight sa_mppi's guidance runs in its own process; `bench guidance` times its solve, and the
 # step timed here is the control loop's own work (sampling around U_aux costs the same).
 BENCH_OVERRIDES: dict[str, dict[str, object]] = {"sa_mppi": {"guidance": "off"}}
@@ -46,26 +47,19 @@ class StepTiming:
 
 
 def _buffers_mib(ctrl: Any) -> float | None:
-    engine = getattr(ctrl, "engine", None)
-    if engine is None:
+    fn = getattr(ctrl, "buffers_mib", None)
+    return None if fn is None else float(fn())
+
+
+def _engine_times(ctrl: Any, x: Array, ref: Any, steps: int) -> Array | None:
+    parts = getattr(ctrl, "profile_parts", None)
+    if parts is None:
         return None
-    import warp as wp
-
-    total = sum(v.capacity for v in vars(engine).values() if isinstance(v, wp.array) and v.device == engine.device)
-    return total / 2**20
-
-
-def _engine_times(ctrl: Any, x: Array, ref: Any, params: VehicleParams, steps: int) -> Array | None:
-    engine = getattr(ctrl, "engine", None)
-    if engine is None:
-        return None
-    n = engine.N + 1
-    ref_pva = engine.pva(ref.pos_w_m[:n], ref.vel_w_mps[:n], ref.acc_w_mps2[:n], ref.yaw_rad[:n])
-    sigma = np.zeros(6)
+    step = parts(x, ref)["engine_step"]
     out = []
     for _ in range(steps):
         t0 = time.perf_counter()
-        engine.step(x, ref_pva, sigma, None)
+        step()
         out.append((time.perf_counter() - t0) * 1e3)
     return np.asarray(out)
 
@@ -90,7 +84,7 @@ def bench_controllers(
     traj = make_trajectory(CircleConfig(type="circle", radius_m=1.0, period_s=5.0, ramp_s=0.0))
     out: list[StepTiming] = []
     for name in names:
-        entry = REGISTRY[name]
+        entry = CONTROLLERS[name]
         cfg = entry.config.model_validate({"type": name, **BENCH_OVERRIDES.get(name, {})})
         ctrl = entry.build(cfg, BuildContext(params=params, control_dt_s=0.01, device=device, seed=seed))
         pos0, _, _ = traj.pos_vel_acc(0.0)
@@ -107,7 +101,7 @@ def bench_controllers(
                 times.append(dt * 1e3)
         ms = np.asarray(times)
         info = ctrl.info()
-        eng = _engine_times(ctrl, x, ref, params, steps)
+        eng = _engine_times(ctrl, x, ref, steps)
         out.append(
             StepTiming(
                 controller=name,
@@ -133,20 +127,19 @@ def bench_controllers(
 def engine_trace(device: str, name: str = "sa_mppi", steps: int = 5, seed: int = 0) -> dict[str, Array]:
     """`steps` engine steps from one seed and state: the samples, rollout costs, weights and
     outputs of each, to compare devices (Warp's CPU and CUDA RNG streams are the same)."""
-    from controller.mppi_engine import MPPIEngine
+    from controller.mppi import build_engine
 
     params = load_vehicle("table1")
-    cfg = REGISTRY[name].config.model_validate({"type": name, **BENCH_OVERRIDES.get(name, {})})
-    engine = MPPIEngine.from_config(cfg, params, device, seed, 0.01)  # type: ignore[arg-type]
+    cfg = CONTROLLERS[name].config.model_validate({"type": name, **BENCH_OVERRIDES.get(name, {})})
+    engine = build_engine(cfg, params, device, seed, 0.01)  # type: ignore[arg-type]
     x = hover_state(np.array([0.05, -0.05, 1.02]))
     n = engine.N + 1
     ref = engine.pva(np.tile([0.0, 0.0, 1.0], (n, 1)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n))
     out: dict[str, list[Array]] = {"samples": [], "costs": [], "weights": [], "out": []}
     for _ in range(steps):
         o = engine.step(x, ref, np.zeros(6), None)
-        out["samples"].append(engine.samples.numpy().copy())
-        out["costs"].append(engine.costs.numpy().copy())
-        out["weights"].append(engine.weights.numpy().copy())
+        for key, value in engine.snapshot().items():
+            out[key].append(value)
         out["out"].append(o)
     return {k: np.stack(v) for k, v in out.items()}
 
@@ -185,14 +178,15 @@ def bench_guidance(solvers: tuple[str, ...] = ("gn",), solves: int = 200, warmup
     """Time NMPC solves (2.0 s, 20 steps) warm-started along a circle, the state following the
     NMPC's own prediction (closed loop on the model), as the guidance process solves them."""
     from controller.mppi import reference_states
-    from controller.nmpc import NMPCConfig, make_nmpc
+    from controller.nmpc import NMPCConfig, NMPCSpec, make_nmpc
+    from harness.core import RateLoop, TrackingCost
 
     params = load_vehicle("table1")
     traj = make_trajectory(CircleConfig(type="circle", radius_m=1.0, period_s=5.0, ramp_s=1.0))
     out: list[SolveTiming] = []
     for solver in solvers:
         cfg = NMPCConfig(solver=solver)  # type: ignore[arg-type]
-        nmpc = make_nmpc(cfg, params)
+        nmpc = make_nmpc(NMPCSpec.of(cfg, TrackingCost(), RateLoop()), params)
         x = hover_state(traj.pos_vel_acc(0.0)[0])
         times, failures = [], 0
         for k in range(warmup + solves):
@@ -215,46 +209,25 @@ def bench_guidance(solvers: tuple[str, ...] = ("gn",), solves: int = 200, warmup
 
 
 def profile_step(name: str = "sa_mppi", device: str = "cpu", repeats: int = 200) -> dict[str, float]:
-    """Median ms of the parts of one control step: the whole update(), the engine step, the graph
-    replay alone, the rollout kernel alone, the numpy reference states (the NMPC's input) and the
-    L1 observer."""
-    import warp as wp
-
-    from controller.mppi import reference_states
-
+    """Median ms of the parts of one control step (the controller's profile_parts(): the whole
+    update(), the engine step, the graph replay alone, the rollout kernel alone, the numpy
+    reference states and the L1 observer)."""
     params = load_vehicle("table1")
     traj = make_trajectory(CircleConfig(type="circle", radius_m=1.0, period_s=5.0, ramp_s=0.0))
-    cfg = REGISTRY[name].config.model_validate({"type": name, **BENCH_OVERRIDES.get(name, {})})
-    ctrl: Any = REGISTRY[name].build(cfg, BuildContext(params=params, control_dt_s=0.01, device=device, seed=0))
+    cfg = CONTROLLERS[name].config.model_validate({"type": name, **BENCH_OVERRIDES.get(name, {})})
+    ctrl: Any = CONTROLLERS[name].build(cfg, BuildContext(params=params, control_dt_s=0.01, device=device, seed=0))
     x = hover_state(traj.pos_vel_acc(0.0)[0] + np.array([0.05, -0.05, 0.02]))
     ctrl.reset(0.0, x)
     ref = ref_window(traj, 0.0, ctrl.ref_steps, ctrl.ref_dt_s)
-    e = ctrl.engine
-    n = e.N + 1
-    pva = e.pva(ref.pos_w_m[:n], ref.vel_w_mps[:n], ref.acc_w_mps2[:n], ref.yaw_rad[:n])
-
-    def rollout() -> None:
-        e._launch_rollouts(0, e.K * e.L)
-        wp.synchronize_device(e.device)
-
-    parts: dict[str, Any] = {
-        "update": lambda: ctrl.update(0.0, x, ref),
-        "engine_step": lambda: e.step(x, pva, np.zeros(6), None),
-        "graph_replay": lambda: (wp.capture_launch(e.graph), wp.synchronize_device(e.device)),
-        "rollout_kernel": rollout,
-        "reference_states_numpy": lambda: reference_states(ref, params.gravity_mps2),
-    }
-    if ctrl.observer is not None:
-        parts["l1_observer"] = lambda: ctrl.observer.update(x, params.hover_thrust_n, np.zeros(3))
     for _ in range(10):
         ctrl.update(0.0, x, ref)
     out: dict[str, float] = {}
-    for key, fn in parts.items():
+    for key, fn in ctrl.profile_parts(x, ref).items():
         ts = []
         for _ in range(repeats):
             t0 = time.perf_counter()
             fn()
             ts.append((time.perf_counter() - t0) * 1e3)
         out[key] = float(np.median(ts))
-    out["rollout_steps"] = float(e.K * e.L * e.N * e.model.substeps)
+    out["rollout_steps"] = float(ctrl.engine.rollout_model_steps())
     return out

@@ -1,15 +1,16 @@
-"""Disturbances: each a small class returning a body-frame wrench for (t_s, state).
+"""Disturbances: each a small class returning its Effect at (t_s, state): the air velocity at the
+vehicle and/or an external body wrench. Each plant turns air into force with its own
+aerodynamics (the native plant with the model's linear drag on the air-relative velocity).
 
 Every disturbance has a pydantic config (the scenario's `disturbances[]` entries, told apart by
 `type`) and is built with the vehicle parameters and its own seeded random generator, so that a
 scenario's seed fixes every random draw.
 
-- `wind`: constant wind. The plant's drag acts on the ground velocity, so wind adds the
-  difference the air-relative drag makes: f_B = D R^T v_wind_W (D = diag(drag)).
+- `wind`: constant wind, an air velocity (world ENU).
 - `fan_gust`: a fan at pos_w_m blowing along dir_w with outlet speed outlet_speed_mps. The air
   speed at a point with axial distance s and off-axis angle theta is
   outlet_speed * min(1, core_length_m / s) * exp(-(theta / spread_rad)^2 / 2), zero behind the
-  fan, and the force follows as for wind. It blows during the `on_s` intervals of its schedule.
+  fan; the jet is an air velocity, as wind is. It blows during the `on_s` intervals of its schedule.
 - `body_force`: an unmodeled constant force (and torque) in the body frame; the paper's
   composite case is a force along body z.
 - `actuator_noise`: zero-mean Gaussian noise on each motor's thrust, mapped to a wrench through
@@ -19,20 +20,17 @@ scenario's seed fixes every random draw.
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, Field, field_validator
 
-from harness.interfaces import BodyWrench, Disturbance
-from harness.model import POS, QUAT, Array, VehicleParams, allocation_matrix, quat_to_rot
+from harness.core import POS, Array, Disturbance, Effect, Registry, StrictModel, VehicleParams, allocation_matrix
 
 Vec3 = tuple[float, float, float]
 
 
-class _Config(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
+class _Config(StrictModel):
     start_s: float = Field(0.0, ge=0, description="the disturbance acts from this time on")
 
 
@@ -48,8 +46,8 @@ class FanGustConfig(_Config):
     outlet_speed_mps: float = Field(4.1, ge=0)
     core_length_m: float = Field(0.5, gt=0, description="distance over which the jet keeps its outlet speed")
     spread_rad: float = Field(0.35, gt=0, description="off-axis angle scale of the jet")
-    on_s: list[tuple[float, float]] = Field(
-        default_factory=lambda: [(0.0, float("inf"))], description="[start, end] intervals when the fan blows"
+    on_s: list[tuple[float, float]] | None = Field(
+        None, description="[start_s, end_s] intervals when the fan blows (left out: always, from start_s)"
     )
 
     @field_validator("dir_w")
@@ -61,8 +59,8 @@ class FanGustConfig(_Config):
 
     @field_validator("on_s")
     @classmethod
-    def _ordered(cls, v: list[tuple[float, float]]) -> list[tuple[float, float]]:
-        for a, b in v:
+    def _ordered(cls, v: list[tuple[float, float]] | None) -> list[tuple[float, float]] | None:
+        for a, b in v or []:
             if not b > a:
                 raise ValueError(f"interval [{a}, {b}] must have end > start")
         return v
@@ -85,35 +83,28 @@ class ProcessNoiseConfig(_Config):
     torque_std_nm: float = Field(2e-4, ge=0)
 
 
-DisturbanceConfig = Annotated[
-    WindConfig | FanGustConfig | BodyForceConfig | ActuatorNoiseConfig | ProcessNoiseConfig,
-    Field(discriminator="type"),
-]
-
-
 class Wind:
-    def __init__(self, cfg: WindConfig, params: VehicleParams) -> None:
+    def __init__(self, cfg: WindConfig, params: VehicleParams, rng: np.random.Generator) -> None:
         self.start_s = cfg.start_s
         self.vel_w_mps = np.asarray(cfg.vel_w_mps, dtype=float)
-        self.drag = params.drag
 
-    def wrench(self, t_s: float, state: Array) -> BodyWrench:
+    def effect(self, t_s: float, state: Array) -> Effect:
         if t_s < self.start_s:
-            return BodyWrench()
-        r = quat_to_rot(state[QUAT])
-        return BodyWrench(force_b_n=self.drag * (r.T @ self.vel_w_mps))
+            return Effect()
+        return Effect(air_vel_w_mps=self.vel_w_mps.copy())
 
 
 class FanGust:
-    def __init__(self, cfg: FanGustConfig, params: VehicleParams) -> None:
+    def __init__(self, cfg: FanGustConfig, params: VehicleParams, rng: np.random.Generator) -> None:
         self.cfg = cfg
         self.pos_w_m = np.asarray(cfg.pos_w_m, dtype=float)
         d = np.asarray(cfg.dir_w, dtype=float)
         self.dir_w = d / np.linalg.norm(d)
-        self.drag = params.drag
 
     def blowing(self, t_s: float) -> bool:
-        return t_s >= self.cfg.start_s and any(a <= t_s < b for a, b in self.cfg.on_s)
+        if t_s < self.cfg.start_s:
+            return False
+        return self.cfg.on_s is None or any(a <= t_s < b for a, b in self.cfg.on_s)
 
     def air_speed_mps(self, pos_w_m: Array) -> float:
         """Jet speed at a point (0 behind the fan)."""
@@ -126,24 +117,22 @@ class FanGust:
         axial = min(1.0, self.cfg.core_length_m / s)
         return float(self.cfg.outlet_speed_mps * axial * np.exp(-0.5 * (theta / self.cfg.spread_rad) ** 2))
 
-    def wrench(self, t_s: float, state: Array) -> BodyWrench:
+    def effect(self, t_s: float, state: Array) -> Effect:
         if not self.blowing(t_s):
-            return BodyWrench()
-        wind_w = self.air_speed_mps(state[POS]) * self.dir_w
-        r = quat_to_rot(state[QUAT])
-        return BodyWrench(force_b_n=self.drag * (r.T @ wind_w))
+            return Effect()
+        return Effect(air_vel_w_mps=self.air_speed_mps(state[POS]) * self.dir_w)
 
 
 class BodyForce:
-    def __init__(self, cfg: BodyForceConfig) -> None:
+    def __init__(self, cfg: BodyForceConfig, params: VehicleParams, rng: np.random.Generator) -> None:
         self.start_s = cfg.start_s
         self.force = np.asarray(cfg.force_b_n, dtype=float)
         self.torque = np.asarray(cfg.torque_b_nm, dtype=float)
 
-    def wrench(self, t_s: float, state: Array) -> BodyWrench:
+    def effect(self, t_s: float, state: Array) -> Effect:
         if t_s < self.start_s:
-            return BodyWrench()
-        return BodyWrench(self.force.copy(), self.torque.copy())
+            return Effect()
+        return Effect(self.force.copy(), self.torque.copy())
 
 
 class ActuatorNoise:
@@ -153,25 +142,25 @@ class ActuatorNoise:
         self.alloc = allocation_matrix(params)
         self.rng = rng
 
-    def wrench(self, t_s: float, state: Array) -> BodyWrench:
+    def effect(self, t_s: float, state: Array) -> Effect:
         noise = self.alloc @ self.rng.normal(0.0, self.std_n, 4)
         if t_s < self.start_s:
-            return BodyWrench()
-        return BodyWrench(np.array([0.0, 0.0, noise[0]]), noise[1:].copy())
+            return Effect()
+        return Effect(np.array([0.0, 0.0, noise[0]]), noise[1:].copy())
 
 
 class ProcessNoise:
-    def __init__(self, cfg: ProcessNoiseConfig, rng: np.random.Generator) -> None:
+    def __init__(self, cfg: ProcessNoiseConfig, params: VehicleParams, rng: np.random.Generator) -> None:
         self.start_s = cfg.start_s
         self.cfg = cfg
         self.rng = rng
 
-    def wrench(self, t_s: float, state: Array) -> BodyWrench:
+    def effect(self, t_s: float, state: Array) -> Effect:
         f = self.rng.normal(0.0, self.cfg.force_std_n, 3)
         tau = self.rng.normal(0.0, self.cfg.torque_std_nm, 3)
         if t_s < self.start_s:
-            return BodyWrench()
-        return BodyWrench(f, tau)
+            return Effect()
+        return Effect(f, tau)
 
 
 class Combined:
@@ -180,27 +169,23 @@ class Combined:
     def __init__(self, parts: list[Disturbance]) -> None:
         self.parts = parts
 
-    def wrench(self, t_s: float, state: Array) -> BodyWrench:
-        total = BodyWrench()
+    def effect(self, t_s: float, state: Array) -> Effect:
+        total = Effect()
         for part in self.parts:
-            w = part.wrench(t_s, state)
-            total.force_b_n = total.force_b_n + w.force_b_n
-            total.torque_b_nm = total.torque_b_nm + w.torque_b_nm
+            total = total + part.effect(t_s, state)
         return total
 
 
+DISTURBANCES: Registry[Disturbance] = Registry("disturbance")
+DISTURBANCES.register("wind", WindConfig, Wind, summary="steady wind (air velocity)")
+DISTURBANCES.register("fan_gust", FanGustConfig, FanGust, summary="a fan jet (air velocity field), scheduled")
+DISTURBANCES.register("body_force", BodyForceConfig, BodyForce, summary="unmodeled constant body force and torque")
+DISTURBANCES.register("actuator_noise", ActuatorNoiseConfig, ActuatorNoise, summary="Gaussian motor thrust noise")
+DISTURBANCES.register("process_noise", ProcessNoiseConfig, ProcessNoise, summary="Gaussian body force and torque")
+
+
 def make_disturbance(cfg: BaseModel, params: VehicleParams, rng: np.random.Generator) -> Disturbance:
-    if isinstance(cfg, WindConfig):
-        return Wind(cfg, params)
-    if isinstance(cfg, FanGustConfig):
-        return FanGust(cfg, params)
-    if isinstance(cfg, BodyForceConfig):
-        return BodyForce(cfg)
-    if isinstance(cfg, ActuatorNoiseConfig):
-        return ActuatorNoise(cfg, params, rng)
-    if isinstance(cfg, ProcessNoiseConfig):
-        return ProcessNoise(cfg, rng)
-    raise TypeError(f"unknown disturbance config {cfg!r}")
+    return DISTURBANCES[cfg.type].build(cfg, params, rng)  # type: ignore[attr-defined]
 
 
 def make_disturbances(cfgs: list[BaseModel], params: VehicleParams, seed: int) -> Combined:

@@ -1,10 +1,23 @@
-"""Gates: Metrics x Scenario.gates -> Verdict. Pure."""
+"""Gates: Metrics x Scenario.gates -> Verdict. Pure.
+
+How the end of a flight is judged (the README's exit-code table holds the same rows):
+
+| exit status                                   | crash gate                   | metric gates            |
+|-----------------------------------------------|------------------------------|-------------------------|
+| completed                                     | passes                       | judged on the flight    |
+| crashed, `crash: must_not`                    | fails                        | judged on the part flown|
+| crashed, `crash: allowed`                     | passes                       | fail: need the whole flight |
+| crashed, `crash: expected`                    | passes                       | judged on the part flown|
+| completed, `crash: expected`                  | fails                        | judged                  |
+| diverged, interrupted, terminated, error, aborted | never a pass (completed = False)                       |
+"""
 
 from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
 
+from harness.core import ExitStatus
 from harness.metrics import Metrics
 from harness.scenario import Gates
 
@@ -15,12 +28,14 @@ class GateResult:
     value: float | str
     limit: float | str
     passed: bool
+    note: str = ""
 
 
 @dataclass(frozen=True)
 class Verdict:
     gates: list[GateResult]
-    completed: bool
+    completed: bool  # False: the flight stopped for a reason that is never a pass
+    status: ExitStatus = ExitStatus.COMPLETED
 
     @property
     def passed(self) -> bool:
@@ -28,33 +43,45 @@ class Verdict:
 
     @property
     def exit_code(self) -> int:
+        """0 passed, 1 failed or did not complete, 130 interrupted, 143 terminated."""
+        if self.status is ExitStatus.INTERRUPTED:
+            return 130
+        if self.status is ExitStatus.TERMINATED:
+            return 143
         return 0 if self.passed else 1
+
+    @property
+    def word(self) -> str:
+        """PASS, FAIL, or what stopped the flight (INTERRUPTED, TERMINATED, DIVERGED, ...)."""
+        if not self.completed:
+            return self.status.name.replace("_", " ")
+        return "PASS" if self.passed else "FAIL"
 
     def as_list(self) -> list[dict[str, object]]:
         return [asdict(g) for g in self.gates]
 
 
-def _le(name: str, value: float, limit: float | None) -> list[GateResult]:
+def _le(name: str, value: float, limit: float | None, whole_needed: bool) -> list[GateResult]:
     if limit is None:
         return []
+    if whole_needed:
+        return [GateResult(name, value, limit, False, "the flight ended early: this gate needs the whole flight")]
     return [GateResult(name, value, limit, bool(math.isfinite(value) and value <= limit))]
 
 
 def judge(metrics: Metrics, gates: Gates) -> Verdict:
-    """Every configured gate; a flight that crashed is judged on the part it flew.
-
-    An interrupted flight or one whose controller raised never passes (completed=False).
-    """
+    status = metrics.exit_status
+    crashed = status.crashed
+    whole_needed = crashed and gates.crash == "allowed"
     out: list[GateResult] = []
-    out += _le("mae_m", metrics.mae_m, gates.mae_m_max)
-    out += _le("rmse_m", metrics.rmse_m, gates.rmse_m_max)
-    out += _le("max_error_m", metrics.max_error_m, gates.max_error_m_max)
-    crash_value = "crashed" if metrics.crashed else "no crash"
+    out += _le("mae_m", metrics.mae_m, gates.mae_m_max, whole_needed)
+    out += _le("rmse_m", metrics.rmse_m, gates.rmse_m_max, whole_needed)
+    out += _le("max_error_m", metrics.max_error_m, gates.max_error_m_max, whole_needed)
+    crash_value = f"crashed ({status.name.lower()})" if crashed else "no crash"
     if gates.crash == "must_not":
-        out.append(GateResult("crash", crash_value, "must_not", not metrics.crashed))
+        out.append(GateResult("crash", crash_value, "must_not", not crashed))
     elif gates.crash == "expected":
-        out.append(GateResult("crash", crash_value, "expected", metrics.crashed))
+        out.append(GateResult("crash", crash_value, "expected", crashed))
     else:
         out.append(GateResult("crash", crash_value, "allowed", True))
-    completed = metrics.exit_status not in ("interrupted", "controller_error")
-    return Verdict(gates=out, completed=completed)
+    return Verdict(gates=out, completed=not status.stopped, status=status)

@@ -6,8 +6,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from harness.model import Array
-from harness.runner import FlightLog
+from harness.core import Array, ExitStatus, percentiles
+from harness.flightlog import FlightLog
 
 
 def position_error_m(log: FlightLog) -> Array:
@@ -39,10 +39,7 @@ def max_error_m(log: FlightLog) -> float:
 
 def step_ms_stats(log: FlightLog) -> dict[str, float]:
     """Controller step wall time: median, p99 and max, milliseconds."""
-    s = log.step_ms
-    if not s.size:
-        return {"median": float("nan"), "p99": float("nan"), "max": float("nan")}
-    return {"median": float(np.median(s)), "p99": float(np.percentile(s, 99)), "max": float(s.max())}
+    return {k: float("nan") if v is None else v for k, v in percentiles(log.step_ms, (50, 99, 100)).items()}
 
 
 def thrust_smoothness_n(log: FlightLog) -> float:
@@ -63,14 +60,22 @@ class Metrics:
     error_std_m: float
     max_error_m: float
     crashed: bool
-    exit_status: str
+    exit_status: ExitStatus
     flown_s: float
+    planned_s: float
     step_ms: dict[str, float]
     thrust_smoothness_n: float
     motor_smoothness_n: float
 
+    @property
+    def whole_flight(self) -> bool:
+        """The flight ran its whole planned duration."""
+        return self.exit_status.completed
+
     def as_dict(self) -> dict[str, object]:
-        return asdict(self)
+        d = asdict(self)
+        d["exit_status"] = self.exit_status.name.lower()
+        return d
 
 
 def compute_metrics(log: FlightLog) -> Metrics:
@@ -80,8 +85,9 @@ def compute_metrics(log: FlightLog) -> Metrics:
         error_std_m=error_std_m(log),
         max_error_m=max_error_m(log),
         crashed=log.exit_status.crashed,
-        exit_status=log.exit_status.name.lower(),
+        exit_status=log.exit_status,
         flown_s=log.exit_t_s,
+        planned_s=log.planned_s,
         step_ms=step_ms_stats(log),
         thrust_smoothness_n=thrust_smoothness_n(log),
         motor_smoothness_n=motor_smoothness_n(log),

@@ -1,50 +1,57 @@
 """The sim-time loop: owns the clock, steps the plant, calls the controller, records the flight.
 
-    plant tick    plant_hz    plant.step(dt, command, disturbance wrench)
+    plant tick    plant_hz    plant.step(dt, command, disturbance effect)
     control tick  control_hz  controller.update(t, state, ref window) -> command; record
 
 A run is a pure function of (scenario, seed, code): simulated time is the truth; controller step
-times are measured on the wall clock and recorded, but never change the outcome.
+times are measured on the wall clock and recorded, but never change the outcome. Ctrl-C and
+SIGTERM end the flight early and keep what was flown (INTERRUPTED / TERMINATED).
 """
 
 from __future__ import annotations
 
+import contextlib
+import signal
+import threading
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
-from enum import Enum
+from collections.abc import Callable, Iterator
+from typing import Any
 
 import numpy as np
 
-from controller.registry import BuildContext, build_controller
-from harness.disturbances import make_disturbances
-from harness.interfaces import CTBR, Controller, Plant
-from harness.model import NX, POS, QUAT, Array, hover_state, quat_to_rot
-from harness.plants import make_plant
-from harness.scenario import Limits, LoadedScenario
-from harness.trajectories import make_trajectory, ref_window
+from harness.core import CTBR, NX, POS, QUAT, Array, Controller, ExitStatus, Plant, hover_state, quat_to_rot
+from harness.flight import Flight, build
+from harness.flightlog import FlightLog
+from harness.scenario import Limits
+from harness.scenario_io import LoadedScenario
+from harness.trajectories import ref_window
 
 
-class ExitStatus(Enum):
-    """How a flight ended; the value is the message shown to the user."""
+class Terminated(BaseException):
+    """SIGTERM arrived during a flight (raised in the loop by the handler)."""
 
-    COMPLETE = "completed the scenario"
-    GROUND = "hit the ground"
-    TILT = "tilted beyond the tilt limit"
-    FLY_AWAY = "position error beyond the bound"
-    NON_FINITE = "state became non-finite"
-    INTERRUPTED = "interrupted by the user"
-    CONTROLLER_ERROR = "the controller raised an error"
 
-    @property
-    def crashed(self) -> bool:
-        return self in (ExitStatus.GROUND, ExitStatus.TILT, ExitStatus.FLY_AWAY, ExitStatus.NON_FINITE)
+@contextlib.contextmanager
+def sigterm_raises() -> Iterator[None]:
+    """While flying, SIGTERM raises Terminated in the main thread (so the log is kept)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        raise Terminated()
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 def check_crash(state: Array, ref_pos_w_m: Array, limits: Limits) -> ExitStatus | None:
-    """The crash reason for this state, or None. Pure."""
+    """The crash (or divergence) reason for this state, or None. Pure."""
     if not np.all(np.isfinite(state)):
-        return ExitStatus.NON_FINITE
+        return ExitStatus.DIVERGED
     if state[2] < limits.floor_m:
         return ExitStatus.GROUND
     body_z_up = quat_to_rot(state[QUAT])[2, 2]  # cos(tilt)
@@ -55,71 +62,15 @@ def check_crash(state: Array, ref_pos_w_m: Array, limits: Limits) -> ExitStatus 
     return None
 
 
-@dataclass
-class FlightLog:
-    """The recorded flight at the control rate; T rows. Everything downstream reads this.
-
-    state (T, nx); ref_pos_w_m, ref_vel_w_mps (T, 3); thrust_cmd_n (T,); body_cmd (T, 3) is
-    rates (rad/s) for CTBR or torques (N m) for a wrench, named by command_kind; motor_thrusts_n
-    (T, 4); step_ms (T,) the controller's wall time; telemetry: name -> (T,).
-    """
-
-    scenario: str
-    controller: str
-    plant: str
-    seed: int
-    control_dt_s: float
-    t_s: Array
-    state: Array
-    ref_pos_w_m: Array
-    ref_vel_w_mps: Array
-    thrust_cmd_n: Array
-    body_cmd: Array
-    command_kind: str
-    motor_thrusts_n: Array
-    step_ms: Array
-    telemetry: dict[str, Array] = field(default_factory=dict)
-    controller_info: dict[str, object] = field(default_factory=dict)
-    exit_status: ExitStatus = ExitStatus.COMPLETE
-    exit_t_s: float = 0.0
-    error: str = ""
-
-    @property
-    def pos_w_m(self) -> Array:
-        return self.state[:, POS]
-
-    @property
-    def duration_s(self) -> float:
-        return float(len(self.t_s) * self.control_dt_s)
-
-
-def run_scenario(
-    loaded: LoadedScenario,
-    device: str = "cpu",
-    on_progress: Callable[[float], None] | None = None,
-    controller: Controller | None = None,
-    plant: Plant | None = None,
-) -> FlightLog:
-    """Fly the scenario in simulated time and return its log (also when it crashes or is
-    interrupted: Ctrl-C ends the flight early with ExitStatus.INTERRUPTED)."""
-    scn = loaded.scenario
-    params = loaded.vehicle
+def fly(flight: Flight, on_progress: Callable[[float], None] | None = None) -> FlightLog:
+    """Fly in simulated time and return the log (also when it crashes, diverges, raises or is
+    interrupted)."""
+    scn = flight.scenario
+    plant, ctrl, dist, traj = flight.plant, flight.controller, flight.disturbances, flight.trajectory
     control_dt = 1.0 / scn.rates.control_hz
     substeps = scn.rates.plant_hz // scn.rates.control_hz
     plant_dt = 1.0 / scn.rates.plant_hz
     n_ticks = round(scn.duration_s * scn.rates.control_hz)
-
-    traj = make_trajectory(scn.trajectory)
-    dist = make_disturbances(list(scn.disturbances), params, scn.seed)
-    plant = plant or make_plant(scn.plant, params)
-    ctrl = controller or build_controller(
-        scn.controller, BuildContext(params=params, control_dt_s=control_dt, device=device, seed=scn.seed)
-    )
-
-    pos0, _, _ = traj.pos_vel_acc(0.0)
-    x0 = hover_state(pos0, traj.yaw_rad(0.0))
-    plant.reset(x0)
-    ctrl.reset(0.0, x0)
 
     t_log = np.zeros(n_ticks)
     state_log = np.zeros((n_ticks, NX))
@@ -131,47 +82,58 @@ def run_scenario(
     step_ms = np.zeros(n_ticks)
     telemetry: dict[str, Array] = {}
     kind = "ctbr"
-    status = ExitStatus.COMPLETE
+    status = ExitStatus.COMPLETED
     error = ""
     k = 0
-    wall0 = time.monotonic()
     try:
-        for k in range(n_ticks):
-            t = k * control_dt
-            if ctrl.realtime:  # pace simulated time to the wall clock for realtime guidance
-                time.sleep(max(0.0, wall0 + t - time.monotonic()))
-            x = plant.state
-            ref = ref_window(traj, t, ctrl.ref_steps, ctrl.ref_dt_s)
-            crash = check_crash(x, ref.pos_w_m[0], scn.limits)
-            if crash is not None:
-                status = crash
-                break
-            t0 = time.perf_counter()
-            cmd = ctrl.update(t, x, ref)
-            step_ms[k] = (time.perf_counter() - t0) * 1e3
-            t_log[k] = t
-            state_log[k] = x
-            ref_pos[k] = ref.pos_w_m[0]
-            ref_vel[k] = ref.vel_w_mps[0]
-            thrust[k] = cmd.thrust_n
-            if isinstance(cmd, CTBR):
-                body[k] = cmd.rate_b_radps
-                kind = "ctbr"
+        with sigterm_raises():
+            pos0, _, _ = traj.pos_vel_acc(0.0)
+
+            x0 = hover_state(pos0, traj.yaw_rad(0.0))
+            plant.reset(x0)
+            ctrl.reset(0.0, x0)
+            wall0 = time.monotonic()
+            for k in range(n_ticks):
+                t = k * control_dt
+                if ctrl.realtime:  # pace simulated time to the wall clock for realtime guidance
+                    time.sleep(max(0.0, wall0 + t - time.monotonic()))
+                x = plant.state
+                ref = ref_window(traj, t, ctrl.ref_steps, ctrl.ref_dt_s)
+                crash = check_crash(x, ref.pos_w_m[0], scn.limits)
+                if crash is not None:
+                    status = crash
+                    break
+                t0 = time.perf_counter()
+                cmd = ctrl.update(t, x, ref)
+                step_ms[k] = (time.perf_counter() - t0) * 1e3
+                t_log[k] = t
+                state_log[k] = x
+                ref_pos[k] = ref.pos_w_m[0]
+                ref_vel[k] = ref.vel_w_mps[0]
+                thrust[k] = cmd.thrust_n
+                if isinstance(cmd, CTBR):
+                    body[k] = cmd.rate_b_radps
+                    kind = "ctbr"
+                else:
+                    body[k] = cmd.torque_b_nm
+                    kind = "wrench"
+                motors[k] = plant.motor_thrusts_n
+                for name, value in ctrl.telemetry().items():
+                    telemetry.setdefault(name, np.full(n_ticks, np.nan))[k] = value
+                for j in range(substeps):
+                    tj = t + j * plant_dt
+                    plant.step(plant_dt, cmd, dist.effect(tj, plant.state))
+                if on_progress is not None:
+                    on_progress(t + control_dt)
             else:
-                body[k] = cmd.torque_b_nm
-                kind = "wrench"
-            motors[k] = plant.motor_thrusts_n
-            for name, value in ctrl.telemetry().items():
-                telemetry.setdefault(name, np.full(n_ticks, np.nan))[k] = value
-            for j in range(substeps):
-                tj = t + j * plant_dt
-                plant.step(plant_dt, cmd, dist.wrench(tj, plant.state))
-            if on_progress is not None:
-                on_progress(t + control_dt)
-        else:
-            k = n_ticks
+                k = n_ticks
+                final = check_crash(plant.state, traj.pos_vel_acc(n_ticks * control_dt)[0], scn.limits)
+                if final is ExitStatus.DIVERGED:
+                    status = final
     except KeyboardInterrupt:
         status = ExitStatus.INTERRUPTED
+    except Terminated:
+        status = ExitStatus.TERMINATED
     except Exception as e:  # the log so far is kept and written; the error is reported
         status = ExitStatus.CONTROLLER_ERROR
         error = f"{type(e).__name__}: {e}"
@@ -196,7 +158,20 @@ def run_scenario(
         step_ms=step_ms[:n],
         telemetry={name: v[:n] for name, v in telemetry.items()},
         controller_info=info,
+        plant_info=dict(flight.plant_info),
         exit_status=status,
         exit_t_s=n * control_dt,
         error=error,
+        planned_s=scn.duration_s,
     )
+
+
+def run_scenario(
+    loaded: LoadedScenario,
+    device: str = "cpu",
+    on_progress: Callable[[float], None] | None = None,
+    controller: Controller | None = None,
+    plant: Plant | None = None,
+) -> FlightLog:
+    """build() then fly(): the scenario flown in simulated time."""
+    return fly(build(loaded, device, controller, plant), on_progress)

@@ -23,18 +23,15 @@ With w = 2 pi / period_s and centre (cx, cy):
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal
+from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, Field
 
-from harness.interfaces import RefWindow, Trajectory
-from harness.model import Array
+from harness.core import Array, RefWindow, Registry, StrictModel, Trajectory
 
 
-class _Config(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
+class _Config(StrictModel):
     altitude_m: float = Field(1.0, gt=0)
     center_m: tuple[float, float] = (0.0, 0.0)
     yaw_rad: float = 0.0
@@ -63,9 +60,6 @@ class StarConfig(_Moving):
     type: Literal["star"]
     size_m: float = Field(1.5, gt=0, description="radius of the five tips")
     sharpness: float = Field(0.6, gt=0, lt=1, description="k = d / r of the hypotrochoid")
-
-
-TrajectoryConfig = Annotated[HoverConfig | CircleConfig | LemniscateConfig | StarConfig, Field(discriminator="type")]
 
 
 def phase_time(t_s: float, ramp_s: float) -> tuple[float, float, float]:
@@ -104,6 +98,9 @@ class _Planar:
 
 
 class Hover(_Planar):
+    def __init__(self, cfg: HoverConfig) -> None:
+        super().__init__(cfg, 0.0)
+
     def curve(self, s: float) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
         return (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)
 
@@ -151,16 +148,15 @@ class Star(_Planar):
         return pos, vel, acc
 
 
+TRAJECTORIES: Registry[Trajectory] = Registry("trajectory")
+TRAJECTORIES.register("hover", HoverConfig, Hover, summary="hold a point")
+TRAJECTORIES.register("circle", CircleConfig, Circle, summary="circle of radius_m")
+TRAJECTORIES.register("lemniscate", LemniscateConfig, Lemniscate, summary="figure eight of half-width size_m")
+TRAJECTORIES.register("star", StarConfig, Star, summary="five-pointed hypotrochoid, tips at size_m")
+
+
 def make_trajectory(cfg: BaseModel) -> Trajectory:
-    if isinstance(cfg, HoverConfig):
-        return Hover(cfg, 0.0)
-    if isinstance(cfg, CircleConfig):
-        return Circle(cfg)
-    if isinstance(cfg, LemniscateConfig):
-        return Lemniscate(cfg)
-    if isinstance(cfg, StarConfig):
-        return Star(cfg)
-    raise TypeError(f"unknown trajectory config {cfg!r}")
+    return TRAJECTORIES[cfg.type].build(cfg)  # type: ignore[attr-defined]
 
 
 def ref_window(traj: Trajectory, t_s: float, steps: int, dt_s: float) -> RefWindow:

@@ -4,9 +4,20 @@ from pathlib import Path
 
 import pytest
 
-from harness.model import VehicleParams, load_vehicle
+from harness.core import VehicleParams
+from harness.scenario_io import load_vehicle
 
 ROOT = Path(__file__).resolve().parent.parent
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """tests/unit/* are marked `unit`, tests/integration/* `integration` (make test-fast runs unit)."""
+    for item in items:
+        parts = Path(str(item.fspath)).parts
+        if "unit" in parts:
+            item.add_marker(pytest.mark.unit)
+        elif "integration" in parts:
+            item.add_marker(pytest.mark.integration)
 
 
 @pytest.fixture(scope="session")

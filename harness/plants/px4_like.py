@@ -10,21 +10,31 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
-from harness.interfaces import CTBR, BodyWrench, Command, Wrench
-from harness.model import RATE, Array, VehicleParams, allocation_matrix, rk4_step
+from harness.core import (
+    CTBR,
+    RATE,
+    Array,
+    Command,
+    Effect,
+    StrictModel,
+    VehicleParams,
+    Wrench,
+    allocation_matrix,
+    lag_alpha,
+    rk4_step,
+)
+from harness.plants.base import PlantConfigBase
 
 
-class RateGains(BaseModel):
+class RateGains(StrictModel):
     """Body-rate PID, PX4 structure (P on error, I with a clamp, D on the measured rate, FF).
 
     Gains are angular accelerations per rate error so that they scale with the inertia:
     tau = J (P e + I int(e) - D d(omega)/dt + FF omega_sp). The defaults reach 90% of a roll-rate
     step in about 0.1 s with under 10% overshoot against the 33 ms motors (tests/test_plant.py).
     """
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     p: tuple[float, float, float] = (25.0, 25.0, 10.0)
     i: tuple[float, float, float] = (25.0, 25.0, 10.0)
@@ -33,8 +43,9 @@ class RateGains(BaseModel):
     i_limit: tuple[float, float, float] = (30.0, 30.0, 15.0)  # clamp on I * int(e), rad/s^2
 
 
-class PX4LikeConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class PX4LikeConfig(PlantConfigBase):
+    """The native plant: the core rigid-body dynamics (linear drag on the air-relative velocity)
+    behind lagged motors, a quad-X mixer and a PX4-style rate PID."""
 
     type: Literal["px4_like"] = "px4_like"
     rate_gains: RateGains = Field(default_factory=RateGains)
@@ -132,7 +143,10 @@ class PX4LikePlant:
         self._motor_cmd = self.params.command_from_thrust(np.full(4, self.params.hover_thrust_n / 4.0))
         self.rate_ctrl.reset()
 
-    def step(self, dt_s: float, command: Command, disturbance: BodyWrench) -> None:
+    def info(self) -> dict[str, object]:
+        return {"type": self.name, "vehicle": self.params.name}
+
+    def step(self, dt_s: float, command: Command, effect: Effect) -> None:
         if isinstance(command, CTBR):
             torque_sp = self.rate_ctrl.update(np.asarray(command.rate_b_radps), self._state[RATE], dt_s)
         elif isinstance(command, Wrench):
@@ -141,9 +155,9 @@ class PX4LikePlant:
             raise TypeError(f"unknown command {command!r}")
         motor_sp = self.mixer.mix(float(command.thrust_n), torque_sp)
         cmd_sp = self.params.command_from_thrust(motor_sp)
-        alpha = 1.0 - np.exp(-dt_s / self.params.motor_tau_s)
+        alpha = lag_alpha(dt_s, self.params.motor_tau_s)
         self._motor_cmd = self._motor_cmd + alpha * (cmd_sp - self._motor_cmd)
         w = self.mixer.wrench(self.motor_thrusts_n)
         self._state = rk4_step(
-            self._state, dt_s, w[0], w[1:], self.params, disturbance.force_b_n, disturbance.torque_b_nm
+            self._state, dt_s, w[0], w[1:], self.params, effect.force_b_n, effect.torque_b_nm, effect.air_vel_w_mps
         )

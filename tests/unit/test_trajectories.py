@@ -6,7 +6,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pydantic import TypeAdapter
 
-from harness.trajectories import TrajectoryConfig, make_trajectory, phase_time, ref_window
+from harness.scenario import TrajectoryConfig
+from harness.trajectories import make_trajectory, phase_time, ref_window
 
 ADAPTER: TypeAdapter[object] = TypeAdapter(TrajectoryConfig)
 CONFIGS = [

@@ -5,13 +5,14 @@ import math
 import numpy as np
 import pytest
 
+from harness.core import ExitStatus
+from harness.flightlog import FlightLog
 from harness.gates import judge
 from harness.metrics import compute_metrics, mae_m, max_error_m, rmse_m, step_ms_stats, thrust_smoothness_n
-from harness.runner import ExitStatus, FlightLog
 from harness.scenario import Gates
 
 
-def make_log(errors_xyz: list[tuple[float, float, float]], status: ExitStatus = ExitStatus.COMPLETE) -> FlightLog:
+def make_log(errors_xyz: list[tuple[float, float, float]], status: ExitStatus = ExitStatus.COMPLETED) -> FlightLog:
     n = len(errors_xyz)
     state = np.zeros((n, 13))
     state[:, 6] = 1.0

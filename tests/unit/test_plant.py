@@ -2,8 +2,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from harness.interfaces import CTBR, BodyWrench, Wrench
-from harness.model import RATE, VehicleParams, hover_state
+from harness.core import CTBR, RATE, Effect, VehicleParams, Wrench, hover_state
 from harness.plants.px4_like import Mixer, PX4LikePlant
 
 
@@ -15,7 +14,7 @@ def test_motor_lag_step_response_has_the_table1_time_constant(params: VehiclePar
     dt = 0.001
     thrusts = []
     for _ in range(200):
-        plant.step(dt, Wrench(target, np.zeros(3)), BodyWrench())
+        plant.step(dt, Wrench(target, np.zeros(3)), Effect())
         thrusts.append(plant.motor_thrusts_n[0])
     thrusts_arr = np.array(thrusts)
     frac = (thrusts_arr - t0) / (target / 4 - t0)
@@ -31,7 +30,7 @@ def test_rate_loop_tracks_a_roll_rate_step(params: VehicleParams) -> None:
     sp = np.array([2.0, 0.0, 0.0])
     rates = []
     for _ in range(600):
-        plant.step(0.001, CTBR(params.hover_thrust_n, sp), BodyWrench())
+        plant.step(0.001, CTBR(params.hover_thrust_n, sp), Effect())
         rates.append(plant.state[RATE].copy())
     r = np.array(rates)
     assert abs(r[299, 0] - 2.0) < 0.2  # within 10% after 0.3 s
@@ -46,7 +45,7 @@ def test_rate_loop_rejects_a_torque_disturbance(params: VehicleParams) -> None:
     plant = PX4LikePlant(params)
     plant.reset(hover_state(np.array([0.0, 0.0, 5.0])))
     for _ in range(2000):
-        plant.step(0.001, CTBR(params.hover_thrust_n, np.zeros(3)), BodyWrench(torque_b_nm=np.array([0.01, 0, 0])))
+        plant.step(0.001, CTBR(params.hover_thrust_n, np.zeros(3)), Effect(torque_b_nm=np.array([0.01, 0, 0])))
     assert abs(plant.state[RATE][0]) < 0.03  # the integrator removes the offset (0.01 N m gives 4 rad/s^2)
 
 

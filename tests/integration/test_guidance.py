@@ -18,21 +18,16 @@ pytest.importorskip("casadi")
 import contextlib
 import itertools
 
-from controller.guidance import (
-    GuidanceConfig,
-    Plan,
-    SharedSlot,
-    SimtimeGuidance,
-    shift_plan,
-)
+from controller.guidance import GuidanceConfig, Plan, SimtimeGuidance, shift_plan
 from controller.mppi import reference_states
-from controller.nmpc import GaussNewtonNMPC, NMPCConfig, discrete_model, make_nmpc
-from harness.model import POS, RATE, VehicleParams, hover_state, rk4_step
-from harness.runner import FlightLog
+from controller.nmpc import GaussNewtonNMPC, NMPCSpec, discrete_model, make_nmpc
+from controller.shm import SharedSlot
+from harness.core import POS, RATE, VehicleParams, hover_state, rk4_step
+from harness.flightlog import FlightLog
 from harness.trajectories import CircleConfig, HoverConfig, make_trajectory, ref_window
 
 
-def _ref(traj_cfg: object, t: float, cfg: NMPCConfig, params: VehicleParams) -> np.ndarray:
+def _ref(traj_cfg: object, t: float, cfg: NMPCSpec, params: VehicleParams) -> np.ndarray:
     traj = make_trajectory(traj_cfg)  # type: ignore[arg-type]
     return reference_states(
         ref_window(traj, t, cfg.horizon_steps, cfg.horizon_s / cfg.horizon_steps), params.gravity_mps2
@@ -40,7 +35,7 @@ def _ref(traj_cfg: object, t: float, cfg: NMPCConfig, params: VehicleParams) -> 
 
 
 def test_nmpc_model_agrees_with_the_reference_model(params: VehicleParams) -> None:
-    cfg = NMPCConfig()
+    cfg = NMPCSpec()
     f = discrete_model(params, cfg)
     x = hover_state(np.array([0.1, 0.2, 1.0]), yaw_rad=0.4)
     x[3:6] = [0.4, -0.3, 0.1]
@@ -58,7 +53,7 @@ def test_nmpc_model_agrees_with_the_reference_model(params: VehicleParams) -> No
 
 @pytest.mark.parametrize("solver", ["gn", "ipopt"])
 def test_nmpc_brings_an_offset_hover_back_and_its_cost_decreases(params: VehicleParams, solver: str) -> None:
-    cfg = NMPCConfig(solver=solver)  # type: ignore[arg-type]
+    cfg = NMPCSpec(solver=solver)  # type: ignore[arg-type]
     nmpc = make_nmpc(cfg, params)
     ref = _ref(HoverConfig(type="hover", altitude_m=1.0), 0.0, cfg, params)
     x = hover_state(np.array([0.5, -0.4, 0.7]))
@@ -74,14 +69,14 @@ def test_nmpc_brings_an_offset_hover_back_and_its_cost_decreases(params: Vehicle
 
 
 def test_gauss_newton_iterations_decrease_the_cost(params: VehicleParams) -> None:
-    ref = _ref(CircleConfig(type="circle", radius_m=1.0, period_s=5.0, ramp_s=0.0), 0.0, NMPCConfig(), params)
+    ref = _ref(CircleConfig(type="circle", radius_m=1.0, period_s=5.0, ramp_s=0.0), 0.0, NMPCSpec(), params)
     x = hover_state(ref[0, POS] + np.array([0.2, -0.1, 0.1]))
     costs = []
     for iters in (1, 2, 4, 8):
-        nmpc = GaussNewtonNMPC(NMPCConfig(gn_iterations=iters), params)
+        nmpc = GaussNewtonNMPC(NMPCSpec(gn_iterations=iters), params)
         sol = nmpc.solve(x, ref, np.zeros(6), warm=False)
         costs.append(float(sol.status.split()[-1]))
-    hover_cost = GaussNewtonNMPC(NMPCConfig(), params)._cost(
+    hover_cost = GaussNewtonNMPC(NMPCSpec(), params)._cost(
         np.vstack([x, np.tile(x, (20, 1))]), np.tile([params.hover_thrust_n, 0, 0, 0], (20, 1)), ref
     )
     assert all(b <= a + 1e-9 for a, b in itertools.pairwise(costs))
@@ -89,7 +84,7 @@ def test_gauss_newton_iterations_decrease_the_cost(params: VehicleParams) -> Non
 
 
 def test_nmpc_tracks_a_circle_in_closed_loop_on_the_model(params: VehicleParams) -> None:
-    cfg = NMPCConfig()
+    cfg = NMPCSpec()
     nmpc = make_nmpc(cfg, params)
     circle = CircleConfig(type="circle", radius_m=1.0, period_s=5.0, ramp_s=1.0)
     x = hover_state(np.array([1.0, 0.0, 1.0]))
@@ -112,7 +107,7 @@ def test_shift_plan_by_age() -> None:
 
 def test_simtime_guidance_rate_latency_and_staleness(params: VehicleParams) -> None:
     cfg = GuidanceConfig(rate_hz=20.0, latency_s=0.02, max_age_s=0.3)
-    g = SimtimeGuidance(cfg, params)
+    g = SimtimeGuidance(cfg, NMPCSpec(), params)
     ref = _ref(HoverConfig(type="hover"), 0.0, cfg.nmpc, params)
     x = hover_state(np.array([0.0, 0.0, 1.0]))
     got = []
@@ -127,7 +122,7 @@ def test_simtime_guidance_rate_latency_and_staleness(params: VehicleParams) -> N
 
 
 def test_a_failed_solve_is_counted_and_ignored(params: VehicleParams) -> None:
-    g = SimtimeGuidance(GuidanceConfig(), params)
+    g = SimtimeGuidance(GuidanceConfig(), NMPCSpec(), params)
     ref = _ref(HoverConfig(type="hover"), 0.0, g.cfg.nmpc, params)
     bad = hover_state(np.array([0.0, 0.0, 1.0]))
     bad[3] = np.nan
@@ -139,7 +134,7 @@ def test_a_failed_solve_is_counted_and_ignored(params: VehicleParams) -> None:
 WRITER = """
 import sys, time
 import numpy as np
-from controller.guidance import SharedSlot
+from controller.shm import SharedSlot
 slot = SharedSlot(int(sys.argv[2]), sys.argv[1])
 buf = np.zeros(slot.n)
 end = time.monotonic() + float(sys.argv[3])
@@ -175,16 +170,17 @@ def test_shared_slot_never_delivers_a_torn_sequence() -> None:
 
 
 def _realtime_run(root: Path, fault: str) -> FlightLog:
-    from controller.registry import REGISTRY, BuildContext
-    from harness.runner import ExitStatus, run_scenario
-    from harness.scenario import load_scenario
+    from controller.registry import CONTROLLERS, BuildContext
+    from harness.core import ExitStatus
+    from harness.runner import run_scenario
+    from harness.scenario_io import apply_overrides, load_scenario
 
     loaded = load_scenario(root / "scenarios" / "circle_nominal.yaml")
-    loaded = loaded.model_copy(update={"scenario": loaded.scenario.with_overrides(duration_s=6.0)})
-    cfg = REGISTRY["sa_mppi"].config.model_validate(
+    loaded = apply_overrides(loaded, duration_s=6.0)[0]
+    cfg = CONTROLLERS["sa_mppi"].config.model_validate(
         {"type": "sa_mppi", "nmpc_guidance": {"mode": "realtime", "rate_hz": 25, "hang_timeout_s": 0.5}}
     )
-    ctrl = REGISTRY["sa_mppi"].build(cfg, BuildContext(loaded.vehicle, 0.01, "cpu", 0))
+    ctrl = CONTROLLERS["sa_mppi"].build(cfg, BuildContext(loaded.vehicle, 0.01, "cpu", 0))
     pid = ctrl.guidance.process.pid  # type: ignore[attr-defined]
 
     def inject() -> None:
@@ -201,7 +197,7 @@ def _realtime_run(root: Path, fault: str) -> FlightLog:
     if fault == "hang":
         with contextlib.suppress(ProcessLookupError):
             os.kill(pid, signal.SIGKILL)
-    assert log.exit_status is ExitStatus.COMPLETE
+    assert log.exit_status is ExitStatus.COMPLETED
     assert len(log.t_s) == 600 and struck, "the fault was never injected"
     return log
 
@@ -248,7 +244,7 @@ def test_simtime_runs_with_one_seed_are_identical(root: Path, tmp_path: Path) ->
 
 
 def test_guidance_off_from_yaml(tmp_path: Path) -> None:
-    from harness.scenario import load_scenario
+    from harness.scenario_io import load_scenario
 
     f = tmp_path / "s.yaml"
     f.write_text("name: s\nduration_s: 1\ntrajectory: {type: star}\ncontroller: {type: sa_mppi, guidance: off}\n")
@@ -273,7 +269,7 @@ def test_sa_mppi_with_guidance_beats_it_without_on_the_star(root: Path, tmp_path
 def test_realtime_failed_solves_are_counted_and_ignored(params: VehicleParams) -> None:
     from controller.guidance import RealtimeGuidance
 
-    g = RealtimeGuidance(GuidanceConfig(mode="realtime", rate_hz=50.0), params)
+    g = RealtimeGuidance(GuidanceConfig(mode="realtime", rate_hz=50.0), NMPCSpec(), params)
     try:
         ref = _ref(HoverConfig(type="hover"), 0.0, g.cfg.nmpc, params)
         bad = hover_state(np.array([0.0, 0.0, 1.0]))

@@ -6,9 +6,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from harness.scenario import ScenarioError, load_scenario
+from harness.scenario_io import ScenarioError, apply_overrides, load_scenario
 
-BAD = Path(__file__).resolve().parent.parent / "fixtures" / "scenarios" / "bad"
+BAD = Path(__file__).resolve().parents[2] / "fixtures" / "scenarios" / "bad"
 
 # file -> (line, field, words of the reason)
 EXPECTED = {
@@ -63,7 +63,7 @@ def test_a_list_is_not_a_scenario(tmp_path: Path) -> None:
 def test_duration_is_checked_and_located(tmp_path_factory: pytest.TempPathFactory, duration: float, pad: int) -> None:
     f = tmp_path_factory.mktemp("s") / "s.yaml"
     f.write_text("name: prop\n" + "# comment\n" * pad + f"duration_s: {duration!r}\ntrajectory: {{type: hover}}\n")
-    if 0 < duration <= 3600:
+    if 0.005 <= duration <= 3600:  # at least one 10 ms control tick (rounded)
         assert load_scenario(f).scenario.duration_s == duration
     else:
         with pytest.raises(ScenarioError) as info:
@@ -73,12 +73,13 @@ def test_duration_is_checked_and_located(tmp_path_factory: pytest.TempPathFactor
 
 def test_overrides_are_validated(root: Path) -> None:
     loaded = load_scenario(root / "scenarios" / "hover.yaml")
-    s = loaded.scenario.with_overrides(seed=9, duration_s=0.5)
-    assert (s.seed, s.duration_s) == (9, 0.5)
+    new, applied = apply_overrides(loaded, seed=9, duration_s=0.5)
+    assert (new.scenario.seed, new.scenario.duration_s) == (9, 0.5)
+    assert [(o["flag"], o["was"], o["now"]) for o in applied] == [("--seed", 1, 9), ("--duration", 5.0, 0.5)]
     with pytest.raises(ScenarioError, match="--controller"):
-        loaded.scenario.with_overrides(controller="nope")
+        apply_overrides(loaded, controller="nope")
     with pytest.raises(ScenarioError, match="--duration"):
-        loaded.scenario.with_overrides(duration_s=-1)
+        apply_overrides(loaded, duration_s=-1)
 
 
 def test_rates_must_divide(tmp_path: Path) -> None:

@@ -4,39 +4,44 @@ import numpy as np
 import pytest
 from pydantic import TypeAdapter, ValidationError
 
+from harness.core import QUAT, VehicleParams, drag_force_b, hover_state, quat_to_rot
 from harness.disturbances import (
     BodyForce,
     BodyForceConfig,
-    DisturbanceConfig,
     FanGust,
     FanGustConfig,
     Wind,
     WindConfig,
     make_disturbances,
 )
-from harness.model import VehicleParams, hover_state
+from harness.scenario import DisturbanceConfig
 
 ADAPTER: TypeAdapter[object] = TypeAdapter(DisturbanceConfig)
 
 
-def test_wind_force_has_the_drag_sign_and_magnitude(params: VehicleParams) -> None:
-    wind = Wind(WindConfig(type="wind", vel_w_mps=(3.0, 0.0, 0.0)), params)
+def test_wind_is_air_velocity_and_the_drag_law_gives_its_force(params: VehicleParams) -> None:
+    rng = np.random.default_rng(0)
+    wind = Wind(WindConfig(type="wind", vel_w_mps=(3.0, 0.0, 0.0)), params, rng)
     level = hover_state(np.zeros(3))
-    assert np.allclose(wind.wrench(0.0, level).force_b_n, [0.3, 0.0, 0.0])
+    e = wind.effect(0.0, level)
+    assert np.allclose(e.air_vel_w_mps, [3.0, 0.0, 0.0]) and np.allclose(e.force_b_n, 0.0)
+    # at rest in the wind the linear drag pushes downwind: f_B = -D R^T (0 - v_air)
+    assert np.allclose(drag_force_b(params.drag, quat_to_rot(level[QUAT]), -e.air_vel_w_mps), [0.3, 0.0, 0.0])
     yawed = hover_state(np.zeros(3), yaw_rad=np.pi / 2)  # body x along world y: world +x is body -y
-    assert np.allclose(wind.wrench(0.0, yawed).force_b_n, [0.0, -0.3, 0.0], atol=1e-12)
+    f = drag_force_b(params.drag, quat_to_rot(yawed[QUAT]), -wind.effect(0.0, yawed).air_vel_w_mps)
+    assert np.allclose(f, [0.0, -0.3, 0.0], atol=1e-12)
 
 
 def test_wind_waits_for_its_start_time(params: VehicleParams) -> None:
-    wind = Wind(WindConfig(type="wind", vel_w_mps=(3.0, 0.0, 0.0), start_s=2.0), params)
+    wind = Wind(WindConfig(type="wind", vel_w_mps=(3.0, 0.0, 0.0), start_s=2.0), params, np.random.default_rng(0))
     x = hover_state(np.zeros(3))
-    assert np.allclose(wind.wrench(1.9, x).force_b_n, 0.0)
-    assert np.allclose(wind.wrench(2.0, x).force_b_n, [0.3, 0, 0])
+    assert np.allclose(wind.effect(1.9, x).air_vel_w_mps, 0.0)
+    assert np.allclose(wind.effect(2.0, x).air_vel_w_mps, [3.0, 0, 0])
 
 
 def _fan(params: VehicleParams, **kw: object) -> FanGust:
     cfg = FanGustConfig.model_validate({"type": "fan_gust", "pos_w_m": (0, 0, 1), "dir_w": (0, 2, 0), **kw})
-    return FanGust(cfg, params)
+    return FanGust(cfg, params, np.random.default_rng(0))
 
 
 def test_fan_decays_with_distance_and_angle(params: VehicleParams) -> None:
@@ -52,18 +57,18 @@ def test_fan_decays_with_distance_and_angle(params: VehicleParams) -> None:
 def test_fan_blows_on_its_schedule_and_pushes_downstream(params: VehicleParams) -> None:
     fan = _fan(params, on_s=[(1.0, 2.0), (3.0, 4.0)])
     x = hover_state(np.array([0.0, 1.0, 1.0]))
-    assert np.allclose(fan.wrench(0.5, x).force_b_n, 0.0)
-    f = fan.wrench(1.5, x).force_b_n
+    assert np.allclose(fan.effect(0.5, x).air_vel_w_mps, 0.0)
+    f = fan.effect(1.5, x).air_vel_w_mps
     assert f[1] > 0 and abs(f[0]) < 1e-12
-    assert np.allclose(fan.wrench(2.5, x).force_b_n, 0.0)
-    assert fan.wrench(3.5, x).force_b_n[1] > 0
+    assert np.allclose(fan.effect(2.5, x).air_vel_w_mps, 0.0)
+    assert fan.effect(3.5, x).air_vel_w_mps[1] > 0
 
 
-def test_body_force_is_constant_in_the_body_frame() -> None:
-    d = BodyForce(BodyForceConfig(type="body_force", force_b_n=(0.0, 0.0, -1.5)))
+def test_body_force_is_constant_in_the_body_frame(params: VehicleParams) -> None:
+    d = BodyForce(BodyForceConfig(type="body_force", force_b_n=(0.0, 0.0, -1.5)), params, np.random.default_rng(0))
     tilted = hover_state(np.zeros(3))
     tilted[6:10] = [np.cos(0.3), np.sin(0.3), 0, 0]
-    assert np.allclose(d.wrench(3.0, tilted).force_b_n, [0, 0, -1.5])
+    assert np.allclose(d.effect(3.0, tilted).force_b_n, [0, 0, -1.5])
 
 
 def test_noise_is_seeded(params: VehicleParams) -> None:
@@ -72,8 +77,8 @@ def test_noise_is_seeded(params: VehicleParams) -> None:
         ADAPTER.validate_python({"type": "process_noise"}),
     ]
     x = hover_state(np.zeros(3))
-    a = [make_disturbances(cfgs, params, seed=3).wrench(0.0, x).force_b_n for _ in range(2)]
-    b = make_disturbances(cfgs, params, seed=4).wrench(0.0, x).force_b_n
+    a = [make_disturbances(cfgs, params, seed=3).effect(0.0, x).force_b_n for _ in range(2)]
+    b = make_disturbances(cfgs, params, seed=4).effect(0.0, x).force_b_n
     assert np.array_equal(a[0], a[1])
     assert not np.array_equal(a[0], b)
 
@@ -82,7 +87,7 @@ def test_actuator_noise_has_the_motor_statistics(params: VehicleParams) -> None:
     cfg = ADAPTER.validate_python({"type": "actuator_noise", "std_n": 0.1})
     d = make_disturbances([cfg], params, seed=0)
     x = hover_state(np.zeros(3))
-    fz = np.array([d.wrench(0.0, x).force_b_n[2] for _ in range(4000)])
+    fz = np.array([d.effect(0.0, x).force_b_n[2] for _ in range(4000)])
     assert abs(fz.mean()) < 0.02
     assert fz.std() == pytest.approx(0.2, rel=0.05)  # sum of four motors: 2 x 0.1
 

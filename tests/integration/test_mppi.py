@@ -15,16 +15,16 @@ from typer.testing import CliRunner
 from cli import app
 from controller import mppi_kernels as mk
 from controller.l1_observer import L1Config, L1Observer
-from controller.mppi import MPPIConfig, SAMPPIConfig
+from controller.mppi import MPPIConfig, SAMPPIConfig, build_engine
 from controller.mppi_engine import MPPIEngine
-from harness.model import NX, POS, QUAT, RATE, VEL, VehicleParams, hover_state, rk4_step
+from harness.core import NX, POS, QUAT, RATE, VEL, VehicleParams, hover_state, rk4_step
 
 HOVER = hover_state(np.array([0.0, 0.0, 1.0]))
 
 
 def _engine(params: VehicleParams, **kw: object) -> MPPIEngine:
     cfg = SAMPPIConfig.model_validate({"samples": 64, "rollouts": 8, **kw})
-    return MPPIEngine.from_config(cfg, params, "cpu", seed=3, control_dt_s=0.01)
+    return build_engine(cfg, params, "cpu", seed=3, control_dt_s=0.01)
 
 
 def _ref(offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> np.ndarray:
@@ -88,7 +88,7 @@ def test_same_seed_same_command_and_the_seed_advances(params: VehicleParams) -> 
 
 def test_commands_and_samples_respect_the_limits(params: VehicleParams) -> None:
     cfg = SAMPPIConfig(samples=200, rollouts=4, sigma_u=(30.0, 20.0, 20.0, 20.0))
-    e = MPPIEngine.from_config(cfg, params, "cpu", seed=0, control_dt_s=0.01)
+    e = build_engine(cfg, params, "cpu", seed=0, control_dt_s=0.01)
     far = _ref((5.0, -5.0, 3.0))
     for _ in range(3):
         out = e.step(HOVER, far, np.zeros(6), None)
@@ -102,7 +102,7 @@ def test_commands_and_samples_respect_the_limits(params: VehicleParams) -> None:
 def _reference_rollout(
     params: VehicleParams, x0: np.ndarray, seq: np.ndarray, gain: np.ndarray, dt: float
 ) -> np.ndarray:
-    """harness.model's RK4 at 1 kHz, the torque from the rate-loop model tau = J K (w_cmd - w)."""
+    """harness.core's RK4 at 1 kHz, the torque from the rate-loop model tau = J K (w_cmd - w)."""
     x = x0.copy()
     out = [x.copy()]
     for u in seq:
@@ -120,7 +120,7 @@ def test_rollout_matches_the_reference_model(
 ) -> None:
     params = VehicleParams(drag_n_per_mps=drag)
     cfg = SAMPPIConfig(samples=2, rollouts=1, substeps=substeps)
-    e = MPPIEngine.from_config(cfg, params, "cpu", seed=0, control_dt_s=0.01)
+    e = build_engine(cfg, params, "cpu", seed=0, control_dt_s=0.01)
     t = np.arange(10) * 0.1
     seq = np.column_stack(
         [params.hover_thrust_n + 0.8 * np.sin(2 * t), 0.6 * np.sin(3 * t), 0.4 * np.cos(2 * t), 0.2 + 0 * t]
@@ -220,7 +220,7 @@ def test_an_unavailable_device_is_invalid_input(root: Path, tmp_path: Path) -> N
 
 
 def test_reference_kernel_matches_the_flatness_attitude(params: VehicleParams) -> None:
-    from harness.model import attitude_from_acc
+    from harness.core import attitude_from_acc
 
     e = _engine(params)
     rng = np.random.default_rng(4)

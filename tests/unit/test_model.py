@@ -4,7 +4,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from harness.model import (
+from harness.core import (
     NX,
     POS,
     QUAT,

@@ -5,10 +5,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.interfaces import CTBR, Command, RefWindow
-from harness.model import Array, hover_state
-from harness.runner import ExitStatus, check_crash, run_scenario
-from harness.scenario import Limits, load_scenario
+from harness.core import CTBR, Array, Command, ExitStatus, RefWindow, hover_state
+from harness.runner import check_crash, run_scenario
+from harness.scenario import Limits
+from harness.scenario_io import apply_overrides, load_scenario
 
 
 def test_check_crash_reasons() -> None:
@@ -24,18 +24,18 @@ def test_check_crash_reasons() -> None:
     assert check_crash(flipped, np.array([0.0, 0.0, 1.0]), lim) is ExitStatus.TILT
     bad = ok.copy()
     bad[3] = np.nan
-    assert check_crash(bad, np.zeros(3), lim) is ExitStatus.NON_FINITE
+    assert check_crash(bad, np.zeros(3), lim) is ExitStatus.DIVERGED
     assert ExitStatus.TILT.crashed and not ExitStatus.INTERRUPTED.crashed
 
 
 def test_same_seed_same_flight_other_seed_other_flight(root: Path) -> None:
     loaded = load_scenario(root / "scenarios" / "hover.yaml")
-    short = loaded.model_copy(update={"scenario": loaded.scenario.with_overrides(duration_s=0.5)})
+    short = apply_overrides(loaded, duration_s=0.5)[0]
     a, b = run_scenario(short), run_scenario(short)
     assert np.array_equal(a.state, b.state)
-    other = loaded.model_copy(update={"scenario": loaded.scenario.with_overrides(duration_s=0.5, seed=99)})
+    other = apply_overrides(loaded, duration_s=0.5, seed=99)[0]
     assert not np.array_equal(a.state, run_scenario(other).state)
-    assert len(a.t_s) == 50 and a.exit_status is ExitStatus.COMPLETE
+    assert len(a.t_s) == 50 and a.exit_status is ExitStatus.COMPLETED
 
 
 def test_a_crash_ends_the_flight_with_its_reason(root: Path) -> None:

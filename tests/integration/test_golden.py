@@ -1,0 +1,38 @@
+"""Behaviour pinned across refactors: these flights give the trajectory.csv recorded before the
+layers change (fixtures/golden/, written by `sampi run SCENARIO --duration D` on the code before
+it), to the CSV's printed precision (6 significant digits)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+CASES = [
+    ("hover", "hover", 2, None),
+    ("circle_wind", "circle_wind", 3, None),
+    ("star_composite", "star_composite", 2, None),
+    ("star_composite_sa_mppi", "star_composite_sa_mppi", 2, None),
+    ("mppi", "star_composite", 1, "mppi"),
+]
+
+
+@pytest.mark.parametrize(("golden", "scenario", "duration", "controller"), CASES)
+def test_the_flight_is_the_recorded_one(
+    root: Path, tmp_path: Path, golden: str, scenario: str, duration: int, controller: str | None
+) -> None:
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "cli", "run", str(root / "scenarios" / f"{scenario}.yaml"), "--duration",
+           str(duration), "--out", str(out), "-q"]  # fmt: skip
+    if controller:
+        cmd += ["--controller", controller]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=root, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    want = np.genfromtxt(root / "fixtures" / "golden" / f"{golden}.csv", delimiter=",", skip_header=1)
+    got = np.genfromtxt(out / "trajectory.csv", delimiter=",", skip_header=1)
+    assert got.shape == want.shape
+    # 6 significant digits: one unit in the last printed place of values up to 10
+    assert np.allclose(got, want, rtol=2e-5, atol=2e-4), np.abs(got - want).max()

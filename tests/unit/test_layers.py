@@ -1,0 +1,115 @@
+"""Imports run one way: cli -> harness orchestration -> parts (controller/, plants, disturbances,
+trajectories) -> harness.core. Every import counts: top-level, lazy (inside functions) and
+TYPE_CHECKING ones."""
+
+from __future__ import annotations
+
+import ast
+from collections.abc import Iterator
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+PACKAGES = ("harness", "controller")
+PARTS = ("controller", "harness.plants", "harness.disturbances", "harness.trajectories")
+
+
+def _modules() -> dict[str, Path]:
+    mods = {"cli": ROOT / "cli.py"}
+    for pkg in PACKAGES:
+        for path in (ROOT / pkg).rglob("*.py"):
+            rel = path.relative_to(ROOT).with_suffix("")
+            parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
+            mods[".".join(parts)] = path
+    return mods
+
+
+def _imports(path: Path, mods: dict[str, Path]) -> Iterator[str]:
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                yield alias.name
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            for alias in node.names:
+                full = f"{node.module}.{alias.name}"
+                yield full if full in mods else node.module
+
+
+def import_graph() -> dict[str, set[str]]:
+    mods = _modules()
+    graph: dict[str, set[str]] = {}
+    for name, path in mods.items():
+        graph[name] = {m for m in _imports(path, mods) if m in mods and m != name}
+    return graph
+
+
+def _within(module: str, prefix: str) -> bool:
+    return module == prefix or module.startswith(prefix + ".")
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Every cycle found by a depth-first search (one representative per back edge)."""
+    found: list[list[str]] = []
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(n: str) -> None:
+        state[n] = 1
+        stack.append(n)
+        for m in sorted(graph.get(n, ())):
+            if state.get(m) == 1:
+                found.append([*stack[stack.index(m) :], m])
+            elif m not in state:
+                visit(m)
+        stack.pop()
+        state[n] = 2
+
+    for n in sorted(graph):
+        if n not in state:
+            visit(n)
+    return found
+
+
+def test_the_graph_sees_lazy_imports() -> None:
+    """The walker finds an import inside a function (cli imports the harness lazily)."""
+    assert "harness.runner" in import_graph()["cli"]
+
+
+def test_there_is_no_import_cycle() -> None:
+    assert _cycles(import_graph()) == []
+
+
+def test_the_core_imports_nothing_else_of_the_project() -> None:
+    graph = import_graph()
+    bad = {(a, b) for a, deps in graph.items() if _within(a, "harness.core") for b in deps}
+    bad = {(a, b) for a, b in bad if not _within(b, "harness.core")}
+    assert bad == set()
+
+
+def test_parts_take_from_the_harness_only_the_core() -> None:
+    graph = import_graph()
+    breaches = set()
+    for a, deps in graph.items():
+        if not any(_within(a, p) for p in PARTS):
+            continue
+        for b in deps:
+            own = next(p for p in PARTS if _within(a, p))
+            if _within(b, "harness.core") or _within(b, own):
+                continue
+            breaches.add((a, b))
+    assert breaches == set()
+
+
+def test_nothing_imports_the_cli() -> None:
+    graph = import_graph()
+    assert [a for a, deps in graph.items() if "cli" in deps] == []
+
+
+def test_the_core_knows_no_repository_paths() -> None:
+    for path in (ROOT / "harness" / "core").rglob("*.py"):
+        text = path.read_text()
+        assert "fixtures" not in text and "__file__" not in text, path
+
+
+def test_a_breach_would_be_found(tmp_path: Path) -> None:
+    """The cycle finder is not vacuous: a two-module cycle is reported."""
+    assert _cycles({"a": {"b"}, "b": {"a"}}) == [["a", "b", "a"]]
