@@ -8,8 +8,10 @@ Exit codes: 0 every gate passed, 1 a gate failed or the flight did not complete,
 from __future__ import annotations
 
 import datetime as _dt
+import sys
+import warnings
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
@@ -22,8 +24,53 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     help="Hardware-in-the-loop test harness and flight-ops CLI for agile quadrotor flight (SA-MPPI).",
 )
-console = Console(stderr=True)
-out = Console()
+# Piped into a CI log: no colour codes, no 80-column wrapping (rich wraps at 80 when it cannot
+# ask the terminal), and tables as plain text lines.
+console = Console(stderr=True, width=None if sys.stderr.isatty() else 200)
+out = Console(width=None if sys.stdout.isatty() else 200)
+
+
+def _version(value: bool) -> None:
+    if value:
+        from harness import __version__
+        from harness.provenance import git_commit
+
+        commit = git_commit()
+        out.print(f"sampi {__version__}" + (f" ({commit})" if commit else ""), highlight=False)
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _main(
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="print the version and exit")
+    ] = False,
+) -> None:
+    """Hardware-in-the-loop test harness and flight-ops CLI for agile quadrotor flight (SA-MPPI)."""
+
+
+def print_table(title: str, columns: tuple[str, ...] | list[str], rows: list[list[str]]) -> None:
+    """A rich table on a terminal; tab-free plain text lines (title, header, rows) otherwise."""
+    if out.is_terminal:
+        table = Table(title=title, show_header=True)
+        for col in columns:
+            table.add_column(col)
+        for row in rows:
+            table.add_row(*row)
+        out.print(table)
+        return
+    widths = [max([len(str(c))] + [len(_plain(r[i])) for r in rows]) for i, c in enumerate(columns)]
+    out.print(title, highlight=False, markup=False)
+    out.print("  ".join(str(c).ljust(w) for c, w in zip(columns, widths, strict=True)), highlight=False, markup=False)
+    for r in rows:
+        out.print("  ".join(_plain(v).ljust(w) for v, w in zip(r, widths, strict=True)), highlight=False, markup=False)
+
+
+def _plain(text: str) -> str:
+    """Text without rich markup tags such as [green]...[/]."""
+    from rich.text import Text
+
+    return Text.from_markup(str(text)).plain
 
 EXIT_PASS, EXIT_FAIL, EXIT_INVALID, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 130, 143
 
@@ -56,6 +103,14 @@ def _check_out_dir(out_dir: Path, force: bool) -> None:
         _fail_input([f"--out {out_dir}: cannot write in {existing}: {e.strerror or e}"])
 
 
+with warnings.catch_warnings():  # click's optional-value option; typer marks the pass-through deprecated
+    warnings.simplefilter("ignore", DeprecationWarning)
+    VIEW_OPTION = typer.Option(
+        "--view", is_flag=False, flag_value="spawn", metavar="[URL]",
+        help="stream the flight to a rerun viewer as it flies: spawn one, or connect to URL",
+    )  # fmt: skip
+
+
 @app.command()
 def run(
     scenario: Annotated[Path, typer.Argument(help="scenario YAML file")],
@@ -67,11 +122,10 @@ def run(
     duration: Annotated[float | None, typer.Option(help="override duration_s")] = None,
     device: Annotated[str, typer.Option(help="cpu or cuda:0 (for the Warp controllers)")] = "cpu",
     force: Annotated[bool, typer.Option("--force", help="overwrite a non-empty --out folder")] = False,
+    view: Annotated[str | None, VIEW_OPTION] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar")] = False,
 ) -> None:
     """Fly SCENARIO in simulated time, write the logs and report, exit with the verdict."""
-    import sys
-
     from harness.scenario_io import ScenarioError, apply_overrides, load_scenario
 
     if not (device == "cpu" or device.startswith("cuda")):
@@ -120,22 +174,51 @@ def run(
         console=console,
         disable=quiet or not console.is_terminal,
     )
+    live = None
+    if view is not None:
+        from harness.record.live import LiveView, LiveViewError
+        from harness.trajectories import ref_window
+
+        ref_path = ref_window(flight.trajectory, 0.0, max(1, round(scn.duration_s * 20)), 0.05).pos_w_m
+        try:
+            live = LiveView(view, f"{scn.name}-{scn.controller.type}-{scn.seed}", ref_path)
+        except LiveViewError as e:
+            flight.controller.close()
+            _fail_input([str(e)])
+
+    def tick(t: float, x: Any, ref: Any) -> None:
+        if live is not None:
+            live.tick(t, x, ref, float(((x[0] - ref[0]) ** 2 + (x[1] - ref[1]) ** 2 + (x[2] - ref[2]) ** 2) ** 0.5))
+
+    from harness.disturbances import active_windows
+
     with progress:
         task = progress.add_task("fly", total=scn.duration_s)
-        log = fly(flight, on_progress=lambda t: progress.update(task, completed=t))
+        log = fly(flight, on_progress=lambda t: progress.update(task, completed=t), on_tick=tick if live else None)
     metrics = compute_metrics(log)
     verdict = judge(metrics, scn.gates)
-    extra = {"scenario_file": str(scenario), "device": device, "provenance": provenance(sys.argv, overrides)}
+    extra = {
+        "scenario_file": str(scenario),
+        "device": device,
+        "disturbance_windows": active_windows(list(scn.disturbances), scn.duration_s),
+        "provenance": provenance(sys.argv, overrides),
+    }
     summary = summary_dict(log, metrics, verdict, scn.duration_s, extra=extra)
-    write_all(out_dir, log, summary)
+    problems = write_all(out_dir, log, summary)
+    if live is not None:
+        try:
+            live.finish(summary, log.t_s)
+        except Exception as e:
+            problems.append(f"live view: {type(e).__name__}: {e}")
+    for p in problems:
+        console.print(f"[yellow]warning:[/] could not write {p}", highlight=False, soft_wrap=True)
 
-    table = Table(title=f"{scn.name}: {verdict.word}", show_header=True)
-    for col in ("gate", "value", "limit", "result"):
-        table.add_column(col)
+    rows = []
     for g in verdict.gates:
         value = f"{g.value:.4f}" if isinstance(g.value, float) else str(g.value)
-        table.add_row(g.name, value, str(g.limit), "[green]pass[/]" if g.passed else "[red]FAIL[/]")
-    out.print(table)
+        result = ("[green]pass[/]" if g.passed else "[red]FAIL[/]") + (f" ({g.note})" if g.note else "")
+        rows.append([g.name, value, str(g.limit), result])
+    print_table(f"{scn.name}: {verdict.word}", ("gate", "value", "limit", "result"), rows)
     out.print(
         f"{summary['exit_message']}; MAE {metrics.mae_m:.4f} m, RMSE {metrics.rmse_m:.4f} m, "
         f"step median {metrics.step_ms['median']:.3f} ms",

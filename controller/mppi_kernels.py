@@ -20,9 +20,41 @@ disturbances); sample noise uses offsets past them.
 
 from __future__ import annotations
 
+import os
+import sys
+import tempfile
+
 import warp as wp
 
-wp.config.log_level = wp.LOG_ERROR  # no init banner, module-load lines or the no-CUDA warning on CPU hosts
+wp.config.log_level = wp.LOG_ERROR  # no init banner or module-load lines
+
+
+def _init_without_the_no_cuda_warning() -> None:
+    """wp.init() with its native "Could not find or load the NVIDIA CUDA driver" line dropped:
+    on a CPU-only host that line is expected and, in a CI log, reads like an error. Anything else
+    Warp's native code prints at init is passed through to stderr."""
+    try:
+        fd = sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):
+        wp.init()
+        return
+    sys.stderr.flush()
+    saved = os.dup(fd)
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), fd)
+        try:
+            wp.init()
+        finally:
+            os.dup2(saved, fd)
+            os.close(saved)
+        tmp.seek(0)
+        text = tmp.read().decode(errors="replace")
+    kept = [ln for ln in text.splitlines() if "Could not find or load the NVIDIA CUDA driver" not in ln]
+    if kept:
+        print("\n".join(kept), file=sys.stderr)
+
+
+_init_without_the_no_cuda_warning()
 wp.set_module_options({"enable_backward": False})
 
 

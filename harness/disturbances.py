@@ -192,3 +192,19 @@ def make_disturbances(cfgs: list[BaseModel], params: VehicleParams, seed: int) -
     """Build every disturbance, each with its own generator spawned from the scenario seed."""
     seeds = np.random.SeedSequence(seed).spawn(len(cfgs))
     return Combined([make_disturbance(c, params, np.random.default_rng(s)) for c, s in zip(cfgs, seeds, strict=True)])
+
+
+def active_windows(cfgs: list[BaseModel], duration_s: float) -> list[dict[str, object]]:
+    """When each disturbance acts, as {index, type, start_s, end_s} within [0, duration_s] (for
+    the report's shading and the recording). Noise acts throughout from its start_s."""
+    out: list[dict[str, object]] = []
+    for i, cfg in enumerate(cfgs):
+        start = float(getattr(cfg, "start_s", 0.0))
+        spans = [(start, duration_s)]
+        on = getattr(cfg, "on_s", None)
+        if on is not None:
+            spans = [(max(a, start), min(b, duration_s)) for a, b in on]
+        for a, b in spans:
+            if b > a:
+                out.append({"index": i, "type": getattr(cfg, "type", "?"), "start_s": a, "end_s": b})
+    return out

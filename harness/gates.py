@@ -6,7 +6,7 @@ How the end of a flight is judged (the README's exit-code table holds the same r
 |-----------------------------------------------|------------------------------|-------------------------|
 | completed                                     | passes                       | judged on the flight    |
 | crashed, `crash: must_not`                    | fails                        | judged on the part flown|
-| crashed, `crash: allowed`                     | passes                       | fail: need the whole flight |
+| crashed, `crash: allowed`                     | passes; `whole_flight` fails | fail: need the whole flight |
 | crashed, `crash: expected`                    | passes                       | judged on the part flown|
 | completed, `crash: expected`                  | fails                        | judged                  |
 | diverged, interrupted, terminated, error, aborted | never a pass (completed = False)                       |
@@ -84,4 +84,9 @@ def judge(metrics: Metrics, gates: Gates) -> Verdict:
         out.append(GateResult("crash", crash_value, "expected", crashed))
     else:
         out.append(GateResult("crash", crash_value, "allowed", True))
+        if crashed:  # a flight that ends early passes only under `crash: expected`
+            out.append(
+                GateResult("whole_flight", f"{metrics.flown_s:.2f} of {metrics.planned_s:.2f} s", "the whole duration",
+                           False, "under crash: allowed the crash is no failure, but the flight must complete")
+            )  # fmt: skip
     return Verdict(gates=out, completed=not status.stopped, status=status)

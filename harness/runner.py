@@ -62,9 +62,14 @@ def check_crash(state: Array, ref_pos_w_m: Array, limits: Limits) -> ExitStatus 
     return None
 
 
-def fly(flight: Flight, on_progress: Callable[[float], None] | None = None) -> FlightLog:
+def fly(
+    flight: Flight,
+    on_progress: Callable[[float], None] | None = None,
+    on_tick: Callable[[float, Array, Array], None] | None = None,
+) -> FlightLog:
     """Fly in simulated time and return the log (also when it crashes, diverges, raises or is
-    interrupted)."""
+    interrupted). on_tick(t_s, state, ref_pos_w_m) is called after each recorded control tick
+    (the live view)."""
     scn = flight.scenario
     plant, ctrl, dist, traj = flight.plant, flight.controller, flight.disturbances, flight.trajectory
     control_dt = 1.0 / scn.rates.control_hz
@@ -86,7 +91,9 @@ def fly(flight: Flight, on_progress: Callable[[float], None] | None = None) -> F
     error = ""
     k = 0
     try:
-        with sigterm_raises():
+        # a diverging state overflows on its way to inf/nan: that is reported as DIVERGED, not as
+        # a screen of numpy warnings
+        with sigterm_raises(), np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             pos0, _, _ = traj.pos_vel_acc(0.0)
 
             x0 = hover_state(pos0, traj.yaw_rad(0.0))
@@ -120,6 +127,8 @@ def fly(flight: Flight, on_progress: Callable[[float], None] | None = None) -> F
                 motors[k] = plant.motor_thrusts_n
                 for name, value in ctrl.telemetry().items():
                     telemetry.setdefault(name, np.full(n_ticks, np.nan))[k] = value
+                if on_tick is not None:
+                    on_tick(t, x, ref_pos[k])
                 for j in range(substeps):
                     tj = t + j * plant_dt
                     plant.step(plant_dt, cmd, dist.effect(tj, plant.state))

@@ -15,4 +15,4 @@ disturbances:
     on_s: [[3.0, 9.0]]
   - {type: actuator_noise, std_n: 0.05}
 controller: {type: px4_pid}
-gates: {mae_m_max: 0.3, rmse_m_max: 0.35, crash: must_not}
+gates: {mae_m_max: 0.095, rmse_m_max: 0.11, crash: must_not}  # measured MAE 0.0756, RMSE 0.0840 m (px4_pid, 2026-12-13); limits 1.25x

@@ -9,4 +9,4 @@ disturbances:
   - {type: actuator_noise, std_n: 0.05}
   - {type: process_noise}
 controller: {type: px4_pid}
-gates: {mae_m_max: 0.35, rmse_m_max: 0.4, crash: must_not}
+gates: {mae_m_max: 0.13, rmse_m_max: 0.15, crash: must_not}  # measured MAE 0.1026, RMSE 0.1159 m (px4_pid, 2026-12-13); limits 1.25x

@@ -11,4 +11,4 @@ disturbances:
 controller:
   type: sa_mppi
   nmpc_guidance: {mode: realtime, rate_hz: 50, max_age_s: 0.3}
-gates: {mae_m_max: 0.2, rmse_m_max: 0.25, crash: must_not}
+gates: {mae_m_max: 0.11, rmse_m_max: 0.13, crash: must_not}  # measured MAE 0.0536, RMSE 0.0635 m (sa_mppi, 2026-12-13); limits 2x: realtime, paced by the wall clock, varies run to run

@@ -9,4 +9,4 @@ disturbances:
   - {type: process_noise, force_std_n: 0.02, torque_std_nm: 2.0e-4}
 controller: {type: px4_pid}
 rates: {plant_hz: 1000, control_hz: 100}
-gates: {mae_m_max: 0.05, rmse_m_max: 0.06, crash: must_not}
+gates: {mae_m_max: 0.0015, rmse_m_max: 0.0017, crash: must_not}  # measured MAE 0.0012, RMSE 0.0013 m (px4_pid, 2026-12-13); limits 1.25x

@@ -11,4 +11,4 @@ disturbances:
   - {type: actuator_noise, std_n: 0.05}
   - {type: process_noise}
 controller: {type: px4_pid}
-gates: {mae_m_max: 0.5, rmse_m_max: 0.6, crash: must_not}
+gates: {mae_m_max: 0.31, rmse_m_max: 0.35, crash: must_not}  # measured MAE 0.2442, RMSE 0.2784 m (px4_pid, 2026-12-13); limits 1.25x

@@ -13,4 +13,4 @@ disturbances:
 controller:
   type: sa_mppi
   nmpc_guidance: {mode: simtime, rate_hz: 50, latency_s: 0.01}
-gates: {mae_m_max: 0.1, rmse_m_max: 0.12, crash: must_not}
+gates: {mae_m_max: 0.016, rmse_m_max: 0.017, crash: must_not}  # measured MAE 0.0128, RMSE 0.0130 m (sa_mppi, 2026-12-13); limits 1.25x

@@ -7,4 +7,4 @@ disturbances:
   - {type: actuator_noise, std_n: 0.05}
   - {type: process_noise}
 controller: {type: px4_pid}
-gates: {mae_m_max: 0.3, rmse_m_max: 0.35, crash: must_not}
+gates: {mae_m_max: 0.11, rmse_m_max: 0.12, crash: must_not}  # measured MAE 0.0840, RMSE 0.0891 m (px4_pid, 2026-12-13); limits 1.25x

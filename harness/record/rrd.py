@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from harness.core import QUAT
 from harness.flightlog import FlightLog
 from harness.metrics import position_error_m
 
 
-def write_rrd(path: Path, log: FlightLog) -> None:
+def write_rrd(path: Path, log: FlightLog, summary: dict[str, Any] | None = None) -> None:
     """A rerun recording on the `sim_time` timeline: reference and flown paths, the pose,
-    the position error, the collective thrust and the motor thrusts."""
+    the position error, the collective thrust and the motor thrusts; with the summary, also the
+    verdict, the gate limits and the disturbance windows."""
     import numpy as np
     import rerun as rr
 
@@ -46,6 +48,36 @@ def write_rrd(path: Path, log: FlightLog) -> None:
                 )
             for name, values in log.telemetry.items():
                 rec.send_columns(f"plots/telemetry/{name}", indexes=times, columns=rr.Scalars.columns(scalars=values))
+        if summary is not None:
+            log_summary(rec, summary, log.t_s)
         rec.flush()
     finally:
         rec.disconnect()
+
+
+def log_summary(rec: Any, summary: dict[str, Any], t_s: Any) -> None:
+    """The verdict (a text document), the gate limits (constant lines on the error plot) and the
+    disturbance windows (a 0/1 scalar per disturbance) into a recording."""
+    import numpy as np
+    import rerun as rr
+
+    gates = "\n".join(
+        f"| {g['name']} | {g['value']} | {g['limit']} | {'pass' if g['passed'] else 'FAIL'} |" for g in summary["gates"]
+    )
+    head = f"# {summary.get('verdict', '')}\n\n{summary.get('exit_message', '')}\n\n"
+    text = head + f"| gate | value | limit | result |\n|---|---|---|---|\n{gates}\n"
+    rec.log("verdict", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
+    if not len(t_s):
+        return
+    times = [rr.TimeColumn("sim_time", duration=t_s)]
+    for g in summary["gates"]:
+        if g["name"] in ("mae_m", "max_error_m", "rmse_m") and isinstance(g["limit"], float | int):
+            rec.send_columns(
+                f"plots/error_m_gate/{g['name']}", indexes=times,
+                columns=rr.Scalars.columns(scalars=np.full(len(t_s), float(g["limit"]))),
+            )  # fmt: skip
+    for w in summary.get("disturbance_windows", []):
+        on = ((t_s >= w["start_s"]) & (t_s < w["end_s"])).astype(float)
+        rec.send_columns(
+            f"plots/disturbances/{w['index']}_{w['type']}", indexes=times, columns=rr.Scalars.columns(scalars=on)
+        )

@@ -54,13 +54,13 @@ def test_rrd_reads_back(root: Path, tmp_path: Path) -> None:
     assert rows == 100
 
 
-def test_short_circle_passes(root: Path, tmp_path: Path) -> None:
+def test_short_circle_flies(root: Path, tmp_path: Path) -> None:
     code, text = _run(
         "run", str(root / "scenarios" / "circle_wind.yaml"), "--out", str(tmp_path / "c"), "--duration", "4", "-q"
     )
-    assert code == 0, text
+    assert code in (0, 1), text  # the scenario's gates are for the whole 12 s flight
     s = json.loads((tmp_path / "c" / "summary.json").read_text())
-    assert s["mae_m"] < 0.35 and s["controller"] == "px4_pid"
+    assert s["completed"] and s["mae_m"] < 0.2 and s["controller"] == "px4_pid"  # 0.155 m measured over 4 s
 
 
 def test_impossible_gate_exits_1(root: Path, tmp_path: Path) -> None:

@@ -57,7 +57,26 @@ def test_crash_gate_modes() -> None:
     assert not judge(crashed, Gates(crash="must_not")).passed
     assert judge(crashed, Gates(crash="expected")).passed
     assert not judge(fine, Gates(crash="expected")).passed
-    assert judge(crashed, Gates(crash="allowed")).passed
+    # allowed: the crash is no failure, but a flight that ends early passes only under `expected`
+    v = judge(crashed, Gates(crash="allowed"))
+    assert not v.passed and {g.name: g.passed for g in v.gates} == {"crash": True, "whole_flight": False}
+    assert judge(fine, Gates(crash="allowed")).passed
+
+
+@pytest.mark.parametrize(
+    ("status", "code", "word"),
+    [
+        (ExitStatus.COMPLETED, 0, "PASS"),
+        (ExitStatus.DIVERGED, 1, "DIVERGED"),
+        (ExitStatus.CONTROLLER_ERROR, 1, "CONTROLLER ERROR"),
+        (ExitStatus.INTERRUPTED, 130, "INTERRUPTED"),
+        (ExitStatus.TERMINATED, 143, "TERMINATED"),
+    ],
+)
+def test_every_way_a_flight_ends_has_its_exit_code(status: ExitStatus, code: int, word: str) -> None:
+    v = judge(compute_metrics(make_log([(0, 0, 0)] * 4, status)), Gates(crash="allowed"))
+    assert (v.exit_code, v.word) == (code, word)
+    assert v.passed is (status is ExitStatus.COMPLETED)
 
 
 def test_an_interrupted_flight_never_passes() -> None:
