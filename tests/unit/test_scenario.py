@@ -63,7 +63,7 @@ def test_a_list_is_not_a_scenario(tmp_path: Path) -> None:
 def test_duration_is_checked_and_located(tmp_path_factory: pytest.TempPathFactory, duration: float, pad: int) -> None:
     f = tmp_path_factory.mktemp("s") / "s.yaml"
     f.write_text("name: prop\n" + "# comment\n" * pad + f"duration_s: {duration!r}\ntrajectory: {{type: hover}}\n")
-    if 0.005 <= duration <= 3600:  # at least one 10 ms control tick (rounded)
+    if 0 < duration <= 3600 and round(duration * 100) >= 1:  # at least one 10 ms control tick
         assert load_scenario(f).scenario.duration_s == duration
     else:
         with pytest.raises(ScenarioError) as info:
