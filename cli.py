@@ -124,6 +124,9 @@ def run(
     force: Annotated[bool, typer.Option("--force", help="overwrite a non-empty --out folder")] = False,
     view: Annotated[str | None, VIEW_OPTION] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar")] = False,
+    backend: Annotated[str, typer.Option(help="sim (in-process) or mavlink (a PX4 at --connect)")] = "sim",
+    connect: Annotated[str, typer.Option(help="--backend mavlink: MAVSDK URL")] = "udpin://127.0.0.1:14540",
+    mocap: Annotated[str | None, typer.Option(help="--backend mavlink: mocap stream, udpin://HOST:PORT")] = None,
 ) -> None:
     """Fly SCENARIO in simulated time, write the logs and report, exit with the verdict."""
     from harness.scenario_io import ScenarioError, apply_overrides, load_scenario
@@ -156,6 +159,15 @@ def run(
         stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
         out_dir = Path("reports/runs") / f"{scn.name}-{stamp}"
     _check_out_dir(out_dir, force)
+    if backend != "sim":  # the vehicle over MAVLink: harness.mavlink.backend does the run
+        if backend != "mavlink":
+            _fail_input([f"--backend: must be sim or mavlink (got {backend!r})"])
+        from harness.mavlink.backend import run_command
+
+        code, lines = run_command(loaded, overrides, str(scenario), out_dir, device, connect, mocap, sys.argv)
+        for line in lines:
+            (console if code == EXIT_INVALID else out).print(line, highlight=False, soft_wrap=True)
+        raise typer.Exit(code)
     try:
         flight = build(loaded, device=device)
     except FlightBuildError as e:
@@ -263,6 +275,10 @@ def bench_controllers(
     check: Annotated[
         Path | None, typer.Option(help="compare sa_mppi engine steps with a trace from `sampi bench trace`")
     ] = None,
+    realtime_guidance: Annotated[
+        bool, typer.Option(help="sa_mppi with its NMPC process beside it, paced to the wall clock")
+    ] = False,
+    peer: Annotated[bool, typer.Option(help="also time pytorch_mppi (when torch and pytorch_mppi import)")] = True,
 ) -> None:
     """Time each controller's step after a warm-up: median, p99 and max in ms, with K, L, N and
     memory."""
@@ -283,8 +299,11 @@ def bench_controllers(
     unknown = [n for n in names if n not in CONTROLLERS]
     if unknown:
         _fail_input([f"--controller: unknown {', '.join(unknown)} (known: {', '.join(CONTROLLERS)})"])
-    rows = bench.bench_controllers(device=device, names=names, steps=steps)
-    table = Table(title=f"controller step, {device}, {os.cpu_count()} CPUs, {bench.machine()}")
+    rows = bench.bench_controllers(device=device, names=names, steps=steps, realtime_guidance=realtime_guidance)
+    table = Table(
+        title=f"controller step, {device}, {os.cpu_count()} CPUs, load {bench.load()}, {bench.machine()}"
+        + (", sa_mppi with its NMPC process" if realtime_guidance else "")
+    )
     cols = ("controller", "device", "K", "L", "N", "median ms", "p99 ms", "max ms", "engine median", "engine p99",
             "buffers MiB", "RSS MiB")  # fmt: skip
     for col in cols:
@@ -299,12 +318,34 @@ def bench_controllers(
         )  # fmt: skip
     out.print(table)
     result: dict[str, object] = {
-        "command": f"sampi bench controllers --device {device} --steps {steps}",
+        "command": f"sampi bench controllers --device {device} --steps {steps}"
+        + (" --realtime-guidance" if realtime_guidance else ""),
         "date": _dt.datetime.now().isoformat(timespec="seconds"),
         "machine": bench.machine(),
         "cpus": os.cpu_count(),
+        "load": bench.load(),
         "results": bench.as_dicts(rows),
     }
+    ratio = bench.sa_vs_mppi(rows)
+    if ratio is not None:
+        out.print(f"SA-MPPI faster than MPPI by {ratio['median']:.2f}x (median), {ratio['p99']:.2f}x (p99)")
+        result["sa_mppi_speedup"] = ratio
+    if peer:
+        try:
+            peers = bench.bench_peer(device, steps=min(steps, 200))
+        except Exception as e:  # the peer's failure is reported, ours stand
+            peers = []
+            console.print(f"[red]pytorch_mppi failed:[/] {type(e).__name__}: {e}", highlight=False)
+        if peers is None:
+            out.print("pytorch_mppi: not importable here (torch, pytorch_mppi); skipped", highlight=False)
+        else:
+            ours = {r.controller: r.median_ms for r in rows}
+            for p in peers:
+                mine = ours.get(p["ours"])
+                rel = "" if mine is None else f"; {p['ours']} {mine:.3f} ms: {p['median_ms'] / mine:.1f}x ours"
+                text = f"pytorch_mppi {p['label']} on {device}: {p['median_ms']:.3f} ms median{rel}"
+                out.print(text, highlight=False)
+            result["pytorch_mppi"] = peers
     if check is not None:
         import numpy as np
 
@@ -391,6 +432,271 @@ def bench_guidance(
             "results": [r.__dict__ for r in rows],
         }
         json_out.write_text(json.dumps(payload, indent=2) + "\n")
+
+
+@bench_app.command("flight")
+def bench_flight(
+    scenario: Annotated[Path, typer.Argument(help="scenario YAML file")] = Path(
+        "scenarios/star_composite_sa_mppi.yaml"
+    ),
+    duration: Annotated[float | None, typer.Option(help="override duration_s (default 20 s)")] = 20.0,
+    device: Annotated[str, typer.Option(help="cpu or cuda:0 (for the Warp controllers)")] = "cpu",
+    json_out: Annotated[Path | None, typer.Option("--json", help="also write the results as JSON")] = None,
+) -> None:
+    """Fly a scenario in simulated time with its records, as `sampi run` does: the wall time, the
+    real-time factor and where the time goes."""
+    import json
+    import os
+
+    from harness import bench
+    from harness.flight import FlightBuildError
+    from harness.scenario_io import ScenarioError
+
+    if not (device == "cpu" or device.startswith("cuda")):
+        _fail_input([f"--device: must be cpu or cuda[:N] (got {device!r})"])
+    try:
+        r = bench.bench_flight(scenario, duration, device)
+    except ScenarioError as e:
+        _fail_input(e.messages)
+    except FlightBuildError as e:
+        _fail_input([f"{scenario}: {e}"])
+    table = Table(title=f"{r.scenario} ({r.controller}, {r.plant}, {device}), {os.cpu_count()} CPUs, load "
+                  f"{bench.load()}, {bench.machine()}")  # fmt: skip
+    for col in ("part", "s", "share"):
+        table.add_column(col)
+    for part, sec in r.parts_s.items():
+        table.add_row(part, f"{sec:.3f}", f"{100 * sec / r.wall_s:.0f} %")
+    out.print(table)
+    out.print(
+        f"{r.simulated_s:.1f} s simulated in {r.wall_s:.2f} s of wall time (flight {r.fly_s:.2f} s, records "
+        f"{r.records_s:.2f} s): {r.real_time_factor:.2f}x real time; {r.exit_status}; controller step median "
+        f"{r.step_ms['median']:.3f} ms",
+        highlight=False,
+    )
+    if json_out is not None:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        payload = {
+            "command": f"sampi bench flight {scenario} --duration {duration} --device {device}",
+            "date": _dt.datetime.now().isoformat(timespec="seconds"),
+            "machine": bench.machine(),
+            "cpus": os.cpu_count(),
+            "load": bench.load(),
+            "result": r.__dict__,
+        }
+        json_out.write_text(json.dumps(payload, indent=2) + "\n")
+
+
+@bench_app.command("plants")
+def bench_plants(
+    plant: Annotated[list[str] | None, typer.Option(help="plants to time (default: every registered one)")] = None,
+    steps: Annotated[int, typer.Option(min=100, help="timed steps per plant")] = 3000,
+    json_out: Annotated[Path | None, typer.Option("--json", help="also write the results as JSON")] = None,
+    differences: Annotated[bool, typer.Option(help="also measure what each plant makes of wind and a rate step")] = (
+        True
+    ),
+) -> None:
+    """Time one 1 kHz plant step (rate loop, mixer, the plant's physics): median and p99 in ms."""
+    import json
+    import os
+
+    from harness import bench, bench_plants
+    from harness.plants import PLANTS
+
+    names = tuple(plant) if plant else PLANTS.names()
+    bad = [n for n in names if n not in PLANTS]
+    if bad:
+        _fail_input([f"--plant: unknown {', '.join(bad)} (known: {', '.join(PLANTS.names())})"])
+    rows = bench_plants.bench_plants(names, steps)
+    table = Table(title=f"plant step (1 kHz), {os.cpu_count()} CPUs, load {bench_plants.load()}, {bench.machine()}")
+    for col in ("plant", "steps", "median ms", "p99 ms", "max ms", "note"):
+        table.add_column(col)
+    for r in rows:
+        table.add_row(r.plant, str(r.steps), f"{r.median_ms:.3f}", f"{r.p99_ms:.3f}", f"{r.max_ms:.3f}", r.note)
+    out.print(table)
+    diffs = bench_plants.plant_differences() if differences else []
+    if diffs:
+        dt = Table(title="the same air and command on each plant: 3 m/s wind at hover thrust, 2 rad/s roll-rate step")
+        for col in ("plant", "aero", "wind force x N", "wind force z N", "hover rotor speed rad/s", "roll t90 s",
+                    "roll overshoot"):  # fmt: skip
+            dt.add_column(col)
+        for d in diffs:
+            w = "-" if d.hover_rotor_speed_radps is None else f"{d.hover_rotor_speed_radps:.1f}"
+            dt.add_row(d.plant, d.aero, f"{d.drag_x_n:.4f}", f"{d.lift_z_n:.4f}", w, f"{d.roll_t90_s:.3f}",
+                       f"{100 * d.roll_overshoot:.1f} %")  # fmt: skip
+        out.print(dt)
+    if json_out is not None:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        payload = {
+            "differences": [d.__dict__ for d in diffs],
+            "command": f"sampi bench plants --steps {steps} " + " ".join(f"--plant {n}" for n in names),
+            "date": _dt.datetime.now().isoformat(timespec="seconds"),
+            "machine": bench.machine(),
+            "cpus": os.cpu_count(),
+            "load": bench_plants.load(),
+            "results": bench_plants.as_dicts(rows),
+        }
+        json_out.write_text(json.dumps(payload, indent=2) + "\n")
+
+
+@app.command()
+def suite(
+    paths: Annotated[list[Path] | None, typer.Argument(help="scenario YAML files or folders of them")] = None,
+    controllers: Annotated[str | None, typer.Option(help="comma list of controller types (default: each file's)")] = (
+        None
+    ),
+    plants: Annotated[str | None, typer.Option(help="comma list of plant types (default: each file's)")] = None,
+    seeds: Annotated[int | None, typer.Option(help="N seeds: each scenario's seed and the N-1 after it")] = None,
+    seed_list: Annotated[str | None, typer.Option(help="comma list of seeds, e.g. 1,2,3")] = None,
+    sweep: Annotated[list[str] | None, typer.Option(help="key=v1,v2 (a dotted scenario field); repeatable")] = None,
+    duration: Annotated[float | None, typer.Option(help="override every scenario's duration_s")] = None,
+    jobs: Annotated[int, typer.Option(help="worker processes (local) or CPUs of a local Ray instance")] = 2,
+    executor: Annotated[str, typer.Option(help="local or ray")] = "local",
+    ray_address: Annotated[str | None, typer.Option(help="auto, HOST:PORT or ray://HOST:PORT (default: local)")] = None,
+    out_dir: Annotated[Path | None, typer.Option("--out", help="suite folder (default reports/suites/<time>)")] = None,
+    resume: Annotated[bool, typer.Option("--resume", help="go on with --out, skipping its finished runs")] = False,
+    device: Annotated[str, typer.Option(help="cpu or cuda:0 (for the Warp controllers)")] = "cpu",
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress output")] = False,
+) -> None:
+    """Fly the matrix PATH x controllers x plants x seeds x sweeps; write results.jsonl, tables and a report."""
+    from harness.provenance import provenance
+    from harness.suite.commands import prepare
+    from harness.suite.matrix import SuiteInputError
+    from harness.suite.suite import run_suite
+
+    try:
+        prep = prepare(list(paths or []), controllers, plants, seeds, seed_list, sweep, duration, jobs, executor,
+                       ray_address, out_dir, resume, device)  # fmt: skip
+    except SuiteInputError as e:
+        _fail_input(e.messages)
+    bar = Progress(
+        TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} runs"),
+        TimeRemainingColumn(), console=console, disable=quiet or not console.is_terminal,
+    )  # fmt: skip
+    plain = not quiet and not console.is_terminal
+
+    def on_progress(p: Any) -> None:
+        bar.update(task, completed=p.done, description=f"failed {p.failed}")
+        if plain:
+            eta = "-" if p.eta_s is None else str(_dt.timedelta(seconds=round(p.eta_s)))
+            console.print(f"[{p.done}/{p.total}] {p.record.get('verdict')} {p.record['run_id']} (failed {p.failed}, "
+                          f"ETA {eta})", highlight=False, markup=False, soft_wrap=True)  # fmt: skip
+
+    with bar:
+        task = bar.add_task("failed 0", total=len(prep.specs))
+        oc = run_suite(prep.specs, prep.out_dir, prep.executor, resume=resume, device=device,
+                       provenance=provenance(sys.argv), on_progress=on_progress)  # fmt: skip
+    if oc.skipped:
+        out.print(f"resumed: {oc.skipped} of {oc.total} runs were already finished", highlight=False)
+    out.print(f"{oc.ran} runs flown, {oc.failed} did not pass ({oc.errors} raised), {oc.wall_s:.1f} s", highlight=False)
+    out.print(f"wrote {prep.out_dir}/ (results.jsonl, table.md, table.csv, report.md, report.html)", highlight=False)
+    if oc.stopped:
+        console.print(f"{oc.stopped}: {oc.skipped + oc.ran} of {oc.total} runs finished; --resume flies the rest",
+                      highlight=False)  # fmt: skip
+        raise typer.Exit(EXIT_INTERRUPTED if oc.stopped == "interrupted" else EXIT_TERMINATED)
+    raise typer.Exit(EXIT_PASS if oc.passed else EXIT_FAIL)
+
+
+@app.command()
+def gate(
+    baseline: Annotated[Path | None, typer.Option(help="baseline file (default fixtures/baselines/ci.json)")] = None,
+    junit: Annotated[Path | None, typer.Option(help="also write the JUnit XML here")] = None,
+    update_baseline: Annotated[bool, typer.Option("--update-baseline", help="rewrite the baseline's numbers")] = False,
+    out_dir: Annotated[Path | None, typer.Option("--out", help="gate folder (default reports/gate/<time>)")] = None,
+    jobs: Annotated[int, typer.Option(help="worker processes")] = 2,
+) -> None:
+    """Fly the CI subset and compare each metric with the baseline (one-sided); exit 1 on a regression."""
+    from harness.provenance import provenance
+    from harness.suite import gate as g
+    from harness.suite.matrix import SuiteInputError
+
+    try:
+        path, base, specs, out_path = g.prepare_gate(baseline, out_dir, jobs)
+    except SuiteInputError as e:
+        _fail_input(e.messages)
+    console.print(f"gate: {len(specs)} runs from {path}", highlight=False)
+    oc = g.run_gate(path, base, specs, out_path, jobs, update_baseline, provenance(sys.argv))
+    rows = [[f"[red]{c}[/]" if c == "REGRESSION" else c for c in row] for row in g.table_rows(oc.rows)]
+    print_table(f"gate against {path}", g.COLUMNS, rows)
+    if junit is not None:
+        junit.parent.mkdir(parents=True, exist_ok=True)
+        junit.write_bytes(oc.junit)
+    out.print(f"wrote {out_path}/ (gate.md, junit.xml, results.jsonl); {oc.wall_s:.1f} s", highlight=False)
+    if oc.stopped:
+        raise typer.Exit(EXIT_INTERRUPTED if oc.stopped == "interrupted" else EXIT_TERMINATED)
+    if update_baseline:
+        if oc.update_refused:
+            console.print(f"[red]error:[/] --update-baseline: {oc.update_refused}", highlight=False)
+            raise typer.Exit(EXIT_FAIL)
+        out.print(f"updated {path}: " + (f"{len(oc.changes)} values changed" if oc.changes else "nothing changed"),
+                  highlight=False)  # fmt: skip
+        for line in oc.changes:
+            out.print(f"  {line}", highlight=False)
+        raise typer.Exit(EXIT_PASS)
+    bad = sum(r.regressed for r in oc.rows)
+    out.print(f"gate: {'FAIL' if bad else 'PASS'} ({bad} regressions of {len(oc.rows)} metrics)", highlight=False)
+    raise typer.Exit(EXIT_FAIL if bad else EXIT_PASS)
+
+
+@app.command()
+def compare(
+    run_a: Annotated[Path, typer.Argument(help="run folder (summary.json) or suite folder (results.jsonl)")],
+    run_b: Annotated[Path, typer.Argument(help="the same kind of folder, judged against RUN_A")],
+    tolerance: Annotated[float, typer.Option(help="relative tolerance on MAE and RMSE")] = 0.05,
+    tolerance_abs: Annotated[float, typer.Option(help="absolute tolerance on MAE and RMSE, m")] = 0.002,
+    out_dir: Annotated[Path | None, typer.Option("--out", help="plots folder (default reports/compare/<time>)")] = None,
+) -> None:
+    """Metrics of RUN_A and RUN_B side by side, overlaid plots; exit 1 when B is worse beyond the tolerance."""
+    from harness.suite import compare as c
+    from harness.suite.commands import default_out
+    from harness.suite.matrix import SuiteInputError
+    from harness.suite.suite import check_out_dir
+
+    try:
+        if tolerance < 0 or tolerance_abs < 0:
+            raise SuiteInputError(["--tolerance, --tolerance-abs: must be >= 0"])
+        a, b = c.load_side(run_a, "RUN_A"), c.load_side(run_b, "RUN_B")
+        result = c.compare(a, b, tolerance_abs, tolerance)
+        target = out_dir or default_out("reports/compare")
+        check_out_dir(target, resume=False)
+    except SuiteInputError as e:
+        _fail_input(e.messages)
+    plots = c.write(target, a, b, result)
+    print_table(f"A {run_a}  vs  B {run_b}", c.COLUMNS,
+                [[f"[red]{x}[/]" if x == "WORSE" else x for x in row] for row in c.table_rows(result)])  # fmt: skip
+    for side, keys in (("A", result.only_a), ("B", result.only_b)):
+        if keys:
+            out.print(f"only in {side} (not compared): {', '.join(keys)}", highlight=False)
+    out.print(f"wrote {target}/ (compare.md, compare.json, {len(plots)} overlay plots)", highlight=False)
+    out.print(f"verdict: {'B is WORSE than A' if result.worse else 'B is not worse than A'}", highlight=False)
+    raise typer.Exit(EXIT_FAIL if result.worse else EXIT_PASS)
+
+
+@app.command("sim-vehicle")
+def sim_vehicle(
+    connect: Annotated[str, typer.Option(help="where the client listens (PX4 SITL's addressing)")] = (
+        "udpin://127.0.0.1:14540"
+    ),
+    lockstep: Annotated[bool, typer.Option("--lockstep/--realtime", help="paced by setpoints, or the wall clock")] = (
+        False
+    ),
+    scenario: Annotated[Path | None, typer.Option(help="its plant, vehicle and disturbances")] = None,
+    vehicle: Annotated[str | None, typer.Option(help="the plant's vehicle file or name (e.g. px4_sih)")] = None,
+    fault: Annotated[str | None, typer.Option(help="inject a fault (for sampi preflight)")] = None,
+    duration: Annotated[float | None, typer.Option(help="stop after this many wall seconds")] = None,
+    stats: Annotated[Path | None, typer.Option(help="write the counters and events as JSON at the end")] = None,
+    mocap_out: Annotated[str | None, typer.Option(help="send a simulated mocap stream to udpout://HOST:PORT")] = None,
+    mocap_rate: Annotated[float, typer.Option(help="mocap rate, Hz")] = 200.0,
+    mocap_latency: Annotated[float, typer.Option(help="mocap latency, s")] = 0.0,
+    mocap_dropout: Annotated[float, typer.Option(help="mocap dropout probability")] = 0.0,
+) -> None:
+    """Serve our plant as a PX4 over MAVLink 2 (a stand-in for PX4 SITL + SIH)."""
+    from harness.mavlink.sim_vehicle import serve_command
+
+    code, lines = serve_command(connect, lockstep, scenario, vehicle, fault, duration, stats, mocap_out,
+                                mocap_rate, mocap_latency, mocap_dropout)  # fmt: skip
+    for line in lines:
+        (console if code else out).print(line, highlight=False, soft_wrap=True)
+    raise typer.Exit(code)
 
 
 if __name__ == "__main__":

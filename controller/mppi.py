@@ -21,11 +21,10 @@ import numpy as np
 from pydantic import ConfigDict, Field, field_validator
 
 from controller.guidance import GuidanceConfig, make_guidance
-from controller.l1_observer import L1Config, L1Observer
+from controller.l1_observer import L1Config
 from harness.core import (
     CTBR,
     NX,
-    RATE,
     Array,
     Command,
     ControllerConfigBase,
@@ -36,8 +35,6 @@ from harness.core import (
     VehicleParams,
     Wrench,
     attitude_from_acc,
-    lowpass_alpha,
-    rate_loop_torque,
 )
 
 if TYPE_CHECKING:
@@ -67,6 +64,9 @@ class _MPPIConfig(ControllerConfigBase, TrackingCost, RateLoop):
     nmpc_guidance: GuidanceConfig = Field(default_factory=GuidanceConfig)
     output: Literal["ctbr", "wrench"] = "ctbr"
     rate_lpf_hz: float | None = Field(30.0, gt=0, description="first-order low-pass on rate commands (V-D)")
+    cpu_threads: int | None = Field(
+        None, ge=1, le=64, description="CPU device: threads the samples are split over (default: 2 with 2 cores)"
+    )
 
     model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True, allow_inf_nan=False)
 
@@ -109,7 +109,10 @@ def build_engine(cfg: AnyMPPIConfig, params: VehicleParams, device: str, seed: i
         substeps=cfg.substeps, lam=cfg.lambda_, gamma=cfg.gamma, sigma_w=cfg.sigma_w, sigma_u=cfg.sigma_u,
         noise_corr=cfg.noise_corr,
     )  # fmt: skip
-    return MPPIEngine.build(sampler, cfg, cfg, params, device, seed, control_dt_s)
+    return MPPIEngine.build(
+        sampler, cfg, cfg, params, device, seed, control_dt_s, l1=cfg.l1, rate_lpf_hz=cfg.rate_lpf_hz,
+        cpu_threads=cfg.cpu_threads,
+    )  # fmt: skip
 
 
 def reference_states(ref: RefWindow, gravity_mps2: float) -> Array:
@@ -123,8 +126,9 @@ def reference_states(ref: RefWindow, gravity_mps2: float) -> Array:
 
 
 class MPPIController:
-    """Controller protocol around MPPIEngine: the observer, the reference states, the guidance
-    and the outputs."""
+    """Controller protocol around MPPIEngine: the guidance and the outputs. The L1 observer, the
+    reference states of the horizon, the rate loop's torque and the rate filter run on the
+    engine's device, in its captured step (controller/l1_observer.py is their reference)."""
 
     def _resample(self, t_rel: Array, ref_states: Array) -> Array:
         """Reference states at the NMPC's step from the window at the MPPI's step."""
@@ -148,15 +152,9 @@ class MPPIController:
         self.ref_steps = max(cfg.horizon_steps, guidance_steps)
         self.device = device
         self.engine = build_engine(cfg, params, device, seed, control_dt_s)
-        self.observer = L1Observer(params, cfg.l1, control_dt_s) if cfg.observer else None
-        self.alpha_rate = lowpass_alpha(control_dt_s, cfg.rate_lpf_hz)
-        self._rate_f = np.zeros(3)
-        self._last_u = np.array([params.hover_thrust_n, 0.0, 0.0, 0.0])
         self._sigma = np.zeros(6)
         self._min_cost = 0.0
-        self._rate_gain = np.asarray(cfg.rate_gain)
         self._pva = np.zeros((cfg.horizon_steps + 1, 10))
-        self._last_tau = np.zeros(3)
 
     @property
     def guidance_active(self) -> bool:
@@ -183,30 +181,26 @@ class MPPIController:
             self.guidance.close()
 
     def reset(self, t_s: float, state: Array) -> None:
-        self.engine.reset()
+        self.engine.reset(state)
         if self.guidance is not None:
             self.guidance.reset()
-        if self.observer is not None:
-            self.observer.reset(state)
-        self._rate_f = state[10:13].copy()
-        self._last_u = np.array([self.params.hover_thrust_n, 0.0, 0.0, 0.0])
-        self._last_tau = np.zeros(3)
+        self._sigma = np.zeros(6)
 
     def profile_parts(self, state: Array, ref: RefWindow) -> dict[str, Callable[[], object]]:
         """Named callables of the parts of one control step, for `sampi bench profile`."""
         e = self.engine
         n = e.N + 1
         pva = e.pva(ref.pos_w_m[:n], ref.vel_w_mps[:n], ref.acc_w_mps2[:n], ref.yaw_rad[:n])
+        observe = self.cfg.observer
         parts: dict[str, Callable[[], object]] = {
             "update": lambda: self.update(float(ref.t_s[0]), state, ref),
-            "engine_step": lambda: e.step(state, pva, np.zeros(6), None),
+            "engine_step": lambda: e.control(state, pva, None, observe),
             "graph_replay": e.replay,
             "rollout_kernel": e.run_rollouts,
             "reference_states_numpy": lambda: reference_states(ref, self.params.gravity_mps2),
         }
-        obs = self.observer
-        if obs is not None:
-            parts["l1_observer"] = lambda: obs.update(state, self.params.hover_thrust_n, np.zeros(3))
+        if observe:
+            parts["observer_alone"] = lambda: e.observe(state)
         return parts
 
     def buffers_mib(self) -> float:
@@ -219,13 +213,14 @@ class MPPIController:
         return out
 
     def update(self, t_s: float, state: Array, ref: RefWindow) -> Command:
-        if self.observer is not None:
-            self._sigma = self.observer.update(state, float(self._last_u[0]), self._last_tau)
+        e = self.engine
+        observe = self.cfg.observer
         aux = None
         if self.guidance is not None:
             if self.guidance.due(t_s):
+                sigma = e.observe(state) if observe else self._sigma  # the NMPC needs this step's estimate
                 ref_states = reference_states(ref, self.params.gravity_mps2)
-                self.guidance.post(t_s, state, self._resample(ref.t_s - t_s, ref_states), self._sigma)
+                self.guidance.post(t_s, state, self._resample(ref.t_s - t_s, ref_states), sigma)
             aux = self.guidance.latest(t_s, self.cfg.horizon_steps, self.ref_dt_s)
         n = self.cfg.horizon_steps + 1
         pva = self._pva
@@ -233,15 +228,15 @@ class MPPIController:
         pva[:, 3:6] = ref.vel_w_mps[:n]
         pva[:, 6:9] = ref.acc_w_mps2[:n]
         pva[:, 9] = ref.yaw_rad[:n]
-        out = self.engine.step(state, pva, self._sigma, aux)
-        u = out[:4].astype(float)
-        self._last_u = u
-        self._min_cost = float(out[7])
-        # the torque of the rollout's rate loop for the first input: the wrench output, and the
-        # input the observer is told was applied
-        tau = rate_loop_torque(self.params.inertia, self._rate_gain, u[1:], state[RATE])
-        self._last_tau = tau
+        out = e.control(state, pva, aux, observe)
+        if observe:
+            self._sigma = out[OUT_SIGMA : OUT_SIGMA + 6].copy()
+        self._min_cost = float(out[OUT_MIN])
+        thrust = float(out[OUT_U])
         if self.cfg.output == "wrench":
-            return Wrench(float(u[0]), tau)
-        self._rate_f = self._rate_f + self.alpha_rate * (u[1:] - self._rate_f)
-        return CTBR(float(u[0]), self._rate_f.copy())
+            return Wrench(thrust, out[OUT_TAU : OUT_TAU + 3].copy())
+        return CTBR(thrust, out[OUT_RATE_F : OUT_RATE_F + 3].copy())
+
+
+# the engine's float64 output (controller.mppi_kernels.OUT_*; here without importing Warp)
+OUT_U, OUT_MIN, OUT_RATE_F, OUT_TAU, OUT_SIGMA = 0, 7, 8, 11, 14

@@ -1,8 +1,17 @@
 """MPPIEngine: every buffer allocated once; one step is a fixed sequence of kernel launches,
 captured once and replayed: a CUDA graph on CUDA, Warp's CPU capture (replayed in C++, which
-removes the Python launch overhead: 1.2 ms -> 0.5 ms a step for K=100, L=20) on the CPU.
-Per step the host writes the state, the reference, sigma_hat and the guidance into staging
-buffers and reads 8 floats back.
+removes the Python launch overhead) on the CPU.
+
+The whole control step is on the device: the host writes one float64 input buffer (state,
+reference, guidance; one copy on CUDA) and reads one float64 output back (the command, the
+rate-filtered command, the rate loop's torque, sigma_hat, min J). The L1 observer
+(observer_kernel) and the rate filter (command_kernel) are in the captured step, in float64 with
+the host implementations' operations, so either device gives controller/l1_observer.py's numbers.
+
+On the CPU the samples are split into `cpu_threads` ranges (default: two, where the process may
+use two cores); each range's sampling and rollouts (rollout_pair_kernel: two rollouts a thread,
+integrated side by side) is its own captured graph, replayed by its own thread (Warp releases
+the GIL in CPU replays). Every sample and rollout is computed as in one launch, bit for bit.
 
 Shapes: samples (K, N) vec4, costs (K*L,), mean/var/total/weights (K,), nominal/ustar (N,) vec4,
 ref (N+1, nx), states (N+1, nx) of the optimal sequence's rollout.
@@ -10,17 +19,23 @@ ref (N+1, nx), states (N+1, nx) of the optimal sequence's rollout.
 
 from __future__ import annotations
 
+import functools
 import math
+import os
+import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
 
 from controller import mppi_kernels as mk
-from harness.core import NX, Array, RateLoop, TrackingCost, VehicleParams
+from controller.l1_observer import L1Config, L1Observer
+from harness.core import NX, Array, RateLoop, TrackingCost, VehicleParams, lowpass_alpha
 
 CHUNK = 64  # samples per thread in the weighted sum
 PVA = 10  # a reference row: position (3), velocity (3), acceleration (3), yaw
+Op = Callable[[], None]
 
 
 @dataclass(frozen=True)
@@ -41,6 +56,78 @@ class Sampler:
     noise_corr: float = 0.0
 
 
+def default_cpu_threads() -> int:
+    """Two where this process may run on two cores or more, else one."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cores = os.cpu_count() or 1
+    return 2 if cores >= 2 else 1
+
+
+class _Helper:
+    """A thread that runs one job at a time beside the caller (CPU graph replays, which release
+    the GIL). Process-wide: engines share them, one parallel section at a time (_SECTION)."""
+
+    def __init__(self) -> None:
+        self._job: Op | None = None
+        self._error: BaseException | None = None
+        self._go = threading.Semaphore(0)
+        self._done = threading.Semaphore(0)
+        threading.Thread(target=self._loop, name="sampi-mppi-helper", daemon=True).start()
+
+    def _loop(self) -> None:
+        while True:
+            self._go.acquire()
+            try:
+                assert self._job is not None
+                self._job()
+            except BaseException as e:  # handed to the caller in wait()
+                self._error = e
+            self._done.release()
+
+    def start(self, job: Op) -> None:
+        self._job = job
+        self._go.release()
+
+    def wait(self) -> None:
+        self._done.acquire()
+        if self._error is not None:
+            e, self._error = self._error, None
+            raise e
+
+
+_HELPERS: list[_Helper] = []
+_SECTION = threading.Lock()
+
+
+def _helpers(n: int) -> list[_Helper]:
+    while len(_HELPERS) < n:
+        _HELPERS.append(_Helper())
+    return _HELPERS[:n]
+
+
+def _run_ops(ops: list[Op]) -> None:
+    for op in ops:
+        op()
+
+
+def run_parallel(jobs: list[Op]) -> None:
+    """jobs[0] on the calling thread, the others on helper threads; returns when all are done."""
+    if len(jobs) == 1:
+        jobs[0]()
+        return
+    with _SECTION:
+        helpers = _helpers(len(jobs) - 1)
+        for h, job in zip(helpers, jobs[1:], strict=True):
+            h.start(job)
+        try:
+            jobs[0]()
+        finally:
+            for h in helpers:
+                h.wait()
+
+
 class MPPIEngine:
     def __init__(
         self,
@@ -55,36 +142,44 @@ class MPPIEngine:
         seed: int,
         device: str = "cpu",
         shift: float = 1.0,
+        host_par: Array | None = None,
+        hover_thrust_n: float = 0.0,
+        cpu_threads: int | None = None,
     ) -> None:
+        """host_par: the float64 parameters of the observer and the command (mk.PAR_*; zeros:
+        no observer estimates are asked for, no rate filter); hover_thrust_n: the thrust the
+        observer is told was applied before the first step."""
         self.K, self.L, self.N = samples, rollouts, horizon_steps
         self.device = wp.get_device(device)
         self.model, self.cost, self.sampling = model, cost, sampling
         self.lam, self.gamma = float(lam), float(gamma)
         self.shift = float(min(max(shift, 0.0), 1.0))
         self.seed0 = int(seed)
+        self.hover_thrust_n = float(hover_thrust_n)
         d = self.device
         K, L, N = self.K, self.L, self.N
         u_ref = np.array(cost.u_ref, dtype=np.float32)
         self._u_ref = u_ref
-        # device buffers
-        # every per-step input in one buffer, so that CUDA copies it in one transfer:
-        # [aux (N nu) | x0 (nx) | ref_pva ((N+1) 10) | sigma_hat (6) | use_aux (1)]
-        sizes = {"aux": N * 4, "x0": NX, "ref_pva": (N + 1) * PVA, "sigma": 6, "use_aux": 1}
-        offsets, at = {}, 0
+        # every per-step input in one float64 buffer, so that CUDA copies it in one transfer:
+        # [aux (N nu) | x0 (nx) | ref_pva ((N+1) 10) | sigma (6) | use_aux (1) | observe (1)]
+        sizes = {"aux": N * 4, "x0": NX, "ref_pva": (N + 1) * PVA, "sigma": 6, "use_aux": 1, "observe": 1}
+        self._at: dict[str, int] = {}
+        at = 0
         for key, size in sizes.items():
-            offsets[key] = at
+            self._at[key] = at
             at += size
-        self.inputs = wp.zeros(at, dtype=float, device=d)
-
-        def view(key: str, shape: int | tuple[int, ...], dtype: object = float) -> wp.array:
-            return wp.array(ptr=self.inputs.ptr + 4 * offsets[key], shape=shape, dtype=dtype, device=d)
-
-        self.aux = view("aux", N, wp.vec4)
-        self.x0 = view("x0", NX)
-        self.ref_pva = view("ref_pva", (N + 1, PVA))
+        self.inputs = wp.zeros(at, dtype=wp.float64, device=d)
+        # the float32 inputs of the rollouts (unpack_kernel, observer_kernel)
+        self.aux = wp.zeros(N, dtype=wp.vec4, device=d)
+        self.x0 = wp.zeros(NX, dtype=float, device=d)
+        self.ref_pva = wp.zeros((N + 1, PVA), dtype=float, device=d)
+        self.sigma_hat = wp.zeros(6, dtype=float, device=d)
+        self.use_aux = wp.zeros(1, dtype=float, device=d)
         self.ref = wp.zeros((N + 1, NX), dtype=float, device=d)  # filled by reference_kernel
-        self.sigma_hat = view("sigma", 6)
-        self.use_aux = view("use_aux", 1)
+        par: Array = np.zeros(mk.PAR_SIZE) if host_par is None else np.asarray(host_par, dtype=np.float64)
+        self.par: wp.array = wp.array(par, dtype=wp.float64, device=d)
+        self.obs = wp.zeros(mk.OBS_SIZE, dtype=wp.float64, device=d)
+        self.out64 = wp.zeros(mk.OUT_SIZE, dtype=wp.float64, device=d)
         self.seed: wp.array = wp.array([self.seed0], dtype=int, device=d)
         self.nominal: wp.array = wp.array(np.tile(u_ref, (N, 1)), dtype=wp.vec4, device=d)
         self.samples = wp.zeros((K, N), dtype=wp.vec4, device=d)
@@ -104,19 +199,42 @@ class MPPIEngine:
         self.chunks = math.ceil(K / CHUNK)
         # host staging: pinned host buffers on CUDA; on the CPU the device buffers themselves
         if d.is_cuda:
-            self.h_inputs = wp.zeros(at, dtype=float, device="cpu", pinned=True)
-            self.h_out = wp.zeros(8, dtype=float, device="cpu", pinned=True)
+            self.h_inputs = wp.zeros(at, dtype=wp.float64, device="cpu", pinned=True)
+            self.h_out = wp.zeros(mk.OUT_SIZE, dtype=wp.float64, device="cpu", pinned=True)
+            self.h_obs = wp.zeros(mk.OBS_SIZE, dtype=wp.float64, device="cpu", pinned=True)
         else:
-            self.h_inputs, self.h_out = self.inputs, self.out
+            self.h_inputs, self.h_out, self.h_obs = self.inputs, self.out64, self.obs
         inp = self.h_inputs.numpy()
-        self._aux_np = inp[offsets["aux"] : offsets["aux"] + N * 4].reshape(N, 4)
-        self._x0_np = inp[offsets["x0"] : offsets["x0"] + NX]
-        self._ref_np = inp[offsets["ref_pva"] : offsets["ref_pva"] + (N + 1) * PVA].reshape(N + 1, PVA)
-        self._sigma_np = inp[offsets["sigma"] : offsets["sigma"] + 6]
-        self._use_aux_np = inp[offsets["use_aux"] : offsets["use_aux"] + 1]
+        self._in_np = inp
+        self._aux_np = inp[self._at["aux"] : self._at["aux"] + N * 4].reshape(N, 4)
+        self._x0_np = inp[self._at["x0"] : self._at["x0"] + NX]
+        self._ref_np = inp[self._at["ref_pva"] : self._at["ref_pva"] + (N + 1) * PVA].reshape(N + 1, PVA)
+        self._sigma_np = inp[self._at["sigma"] : self._at["sigma"] + 6]
         self._out_np = self.h_out.numpy()
-        self.graph: wp.Graph | None = None
+        self._obs_np = self.h_obs.numpy()
+        # the CPU split: sample ranges [k0, k1), one a thread
+        threads = 1 if d.is_cuda else max(1, min(cpu_threads or default_cpu_threads(), K))
+        self.cpu_threads = threads
+        self._ranges = [(K * j // threads, K * (j + 1) // threads) for j in range(threads)]
+        self._graphs: dict[str, wp.Graph] = {}
+        self._observed = False
         self._steps = 0
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Load the kernels and capture every graph now, not in a flight's first control ticks
+        (a realtime flight would miss their deadlines), then reset: the engine's state after is
+        the new engine's."""
+        x = np.zeros(NX)
+        x[2], x[6] = 1.0, 1.0
+        ref = np.zeros((self.N + 1, PVA))
+        ref[:, 2] = 1.0
+        for early in (False, False, True, True):
+            if early:
+                self.observe(x)
+            self.control(x, ref, None, observe=True)
+        self._steps = 1  # graphs are captured: replay them from the first step
+        self.reset()
 
     @classmethod
     def build(
@@ -128,9 +246,14 @@ class MPPIEngine:
         device: str,
         seed: int,
         control_dt_s: float | None = None,
+        l1: L1Config | None = None,
+        rate_lpf_hz: float | None = None,
+        cpu_threads: int | None = None,
     ) -> MPPIEngine:
         """control_dt_s: the control period, which sets how far the nominal shifts each step
-        (default: one horizon step, as in Eq. 7)."""
+        (default: one horizon step, as in Eq. 7), the observer's sampling time and the rate
+        filter's; l1: the observer's config (default L1Config()); rate_lpf_hz: the low-pass on
+        the rate command (None: none)."""
         dt = cfg.horizon_s / cfg.horizon_steps
         model = mk.Model()
         model.mass = params.mass_kg
@@ -167,79 +290,107 @@ class MPPIEngine:
         smp.corr = cfg.noise_corr
         shift = (control_dt_s or dt) / dt
         return cls(
-            cfg.samples, cfg.rollouts, cfg.horizon_steps, model, cost, smp, cfg.lam, cfg.gamma, seed, device, shift
-        )
+            cfg.samples, cfg.rollouts, cfg.horizon_steps, model, cost, smp, cfg.lam, cfg.gamma, seed, device, shift,
+            host_parameters(params, rate, control_dt_s or dt, l1 or L1Config(), rate_lpf_hz), params.hover_thrust_n,
+            cpu_threads,
+        )  # fmt: skip
 
     # --- the step -----------------------------------------------------------------------------
 
-    def reset(self) -> None:
-        """Nominal back to hover and the seed back to its start: a reset engine repeats itself."""
+    def reset(self, state: Array | None = None) -> None:
+        """Nominal back to hover and the seed back to its start: a reset engine repeats itself.
+        With a state: the observer starts from it (L1Observer.reset), the rate filter at its rates,
+        the last input hover thrust and no torque."""
         self.nominal.assign(np.tile(self._u_ref, (self.N, 1)))
         self.seed.assign(np.array([self.seed0], dtype=np.int32))
-        self._use_aux_np[0] = 0.0
+        self._in_np[self._at["use_aux"]] = 0.0
+        obs = np.zeros(mk.OBS_SIZE)
+        obs[mk.OBS_THRUST] = self.hover_thrust_n
+        if state is not None:
+            x = np.asarray(state, dtype=np.float64)
+            obs[mk.OBS_VHAT : mk.OBS_VHAT + 3] = x[3:6]
+            obs[mk.OBS_WHAT : mk.OBS_WHAT + 3] = x[10:13]
+            obs[mk.OBS_PREV : mk.OBS_PREV + NX] = x
+            obs[mk.OBS_HAVE] = 1.0
+            obs[mk.OBS_RATE_F : mk.OBS_RATE_F + 3] = x[10:13]
+        self.obs.assign(obs)
+        self._observed = False
 
-    def _launch_all(self) -> None:
-        d = self.device
-        K, L, N = self.K, self.L, self.N
-        if d.is_cuda:
-            wp.copy(self.inputs, self.h_inputs)
+    # the launches, grouped as they are captured
+
+    def _op_copy_in(self) -> None:
+        wp.copy(self.inputs, self.h_inputs)
+
+    def _op_copy_out(self) -> None:
+        wp.copy(self.h_out, self.out64)
+
+    def _op_copy_obs(self) -> None:
+        wp.copy(self.h_obs, self.obs)
+
+    def _op_prepare(self, run_observer: bool) -> None:
+        """The inputs, the observer (run_observer), the reference states and the disturbances w."""
+        at = self._at
+        dim = max(1, self.N + 1, self.L * self.N if self.sampling.noise_on else 0)
         wp.launch(
-            mk.reference_kernel, dim=N + 1, inputs=[self.ref_pva, self.model.gravity], outputs=[self.ref], device=d
+            mk.prepare_kernel,
+            dim=dim,
+            inputs=[self.inputs, at["x0"], at["ref_pva"], at["sigma"], at["use_aux"], at["observe"],
+                    int(run_observer), self.par, self.model.gravity, self.seed, self.sampling],
+            outputs=[self.obs, self.sigma_hat, self.aux, self.x0, self.ref_pva, self.use_aux, self.ref, self.w_f,
+                     self.w_t],
+            device=self.device,
+        )  # fmt: skip
+
+    def _op_observer(self) -> None:
+        at = self._at
+        wp.launch(
+            mk.observer_kernel,
+            dim=1,
+            inputs=[self.inputs, at["x0"], at["sigma"], at["observe"], self.par],
+            outputs=[self.obs, self.sigma_hat],
+            device=self.device,
         )
+
+    def _op_samples(self, k0: int, k1: int) -> None:
         wp.launch(
             mk.sample_kernel,
-            dim=K,
-            inputs=[self.nominal, self.aux, self.use_aux, self.seed, self.sampling, L],
+            dim=k1 - k0,
+            inputs=[self.nominal, self.aux, self.use_aux, self.seed, self.sampling, self.L, k0],
             outputs=[self.samples],
-            device=d,
+            device=self.device,
         )
-        if self.sampling.noise_on:
-            wp.launch(
-                mk.disturbance_kernel,
-                dim=(L, N),
-                inputs=[self.seed, self.sampling],
-                outputs=[self.w_f, self.w_t],
-                device=d,
-            )
-        self._launch_rollouts(0, K * L)
-        self._launch_weights(stats=True)
+
+    def _rollout_inputs(self) -> list[object]:
+        return [self.x0, self.ref, self.samples, self.sigma_hat, self.w_f, self.w_t, self.model, self.cost,
+                self.sampling, self.L]  # fmt: skip
+
+    def _op_rollouts(self, k0: int, k1: int) -> None:
+        """Rollouts of samples [k0, k1): one thread each on CUDA, two a thread on the CPU."""
+        r0, r1 = k0 * self.L, k1 * self.L
+        if self.device.is_cuda:
+            self._launch_rollouts(r0, r1 - r0)
+            return
         wp.launch(
-            mk.weighted_sum_kernel,
-            dim=(self.chunks, N),
-            inputs=[self.weights, self.samples, CHUNK],
-            outputs=[self.usum],
-            device=d,
+            mk.rollout_pair_kernel,
+            dim=(r1 - r0 + 1) // 2,
+            inputs=[*self._rollout_inputs(), r0, r1],
+            outputs=[self.costs],
+            device=self.device,
         )
-        wp.launch(
-            mk.finalize_kernel,
-            dim=N,
-            inputs=[self.wsum, self.usum, self.cost, self.shift],
-            outputs=[self.ustar, self.nominal],
-            device=d,
-        )
-        wp.launch(
-            mk.nominal_rollout_kernel,
-            dim=1,
-            inputs=[self.x0, self.ustar, self.sigma_hat, self.min_cost, self.model],
-            outputs=[self.out, self.states],
-            device=d,
-        )
-        wp.launch(mk.advance_seed_kernel, dim=1, inputs=[], outputs=[self.seed], device=d)
-        if d.is_cuda:
-            wp.copy(self.h_out, self.out)
+
+    def _op_part(self, k0: int, k1: int) -> None:
+        self._op_samples(k0, k1)
+        self._op_rollouts(k0, k1)
 
     def _launch_rollouts(self, offset: int, count: int) -> None:
-        """Rollouts [offset, offset + count) of the K*L."""
+        """Rollouts [offset, offset + count) of the K*L, one a thread (rollout_kernel)."""
         wp.launch(
             mk.rollout_kernel,
             dim=count,
-            inputs=[
-                self.x0, self.ref, self.samples, self.sigma_hat, self.w_f, self.w_t,
-                self.model, self.cost, self.sampling, self.L, offset,
-            ],
+            inputs=[*self._rollout_inputs(), offset],
             outputs=[self.costs],
             device=self.device,
-        )  # fmt: skip
+        )
 
     def _launch_weights(self, stats: bool) -> None:
         d = self.device
@@ -261,51 +412,144 @@ class MPPIEngine:
             device=d,
         )
 
+    def _op_post(self) -> None:
+        """The statistics, the weights, U* and the nominal, the optimal rollout, the command."""
+        d = self.device
+        wp.launch(
+            mk.stats_reset_kernel,
+            dim=self.K,
+            inputs=[self.costs, self.L, self.gamma],
+            outputs=[self.mean, self.var, self.total, self.min_cost, self.wsum, self.usum],
+            device=d,
+        )
+        wp.launch(mk.min_kernel, dim=self.K, inputs=[self.total], outputs=[self.min_cost], device=d)
+        wp.launch(
+            mk.weights_kernel,
+            dim=self.K,
+            inputs=[self.total, self.min_cost, self.lam],
+            outputs=[self.weights, self.wsum],
+            device=d,
+        )
+        wp.launch(
+            mk.weighted_sum_kernel,
+            dim=(self.chunks, self.N),
+            inputs=[self.weights, self.samples, CHUNK],
+            outputs=[self.usum],
+            device=d,
+        )
+        wp.launch(
+            mk.final_kernel,
+            dim=1,
+            inputs=[self.inputs, self._at["x0"], self.par, self.wsum, self.usum, self.cost, self.shift, self.x0,
+                    self.sigma_hat, self.min_cost, self.model],
+            outputs=[self.ustar, self.nominal, self.out, self.states, self.obs, self.out64, self.seed],
+            device=d,
+        )  # fmt: skip
+
+    def _stages(self, observe: bool) -> list[list[list[Op]]]:
+        """The step as stages; a stage is a list of jobs run side by side (one thread each), a job
+        a list of launches. observe=False leaves the observer out (observe() ran it)."""
+        cuda = self.device.is_cuda
+        head: list[Op] = [self._op_copy_in] if cuda else []
+        head.append(functools.partial(self._op_prepare, observe))
+        parts: list[list[Op]] = [[functools.partial(self._op_part, k0, k1)] for k0, k1 in self._ranges]
+        tail: list[Op] = [self._op_post] + ([self._op_copy_out] if cuda else [])
+        if len(parts) == 1:
+            return [[head + parts[0] + tail]]  # one graph
+        return [[head], parts, [tail]]
+
+    def _obs_stage(self) -> list[Op]:
+        return [self._op_copy_in, self._op_observer, self._op_copy_obs] if self.device.is_cuda else [self._op_observer]
+
+    def _graph(self, key: str, ops: list[Op]) -> Op:
+        """A job replaying the captured ops (captured on first use, after a first step has loaded
+        the modules; until then the ops are launched directly)."""
+        if self._steps == 0:
+            return functools.partial(_run_ops, ops)
+        if key not in self._graphs:
+            with wp.ScopedCapture(device=self.device) as capture:
+                for op in ops:
+                    op()
+            self._graphs[key] = capture.graph
+        graph = self._graphs[key]
+        return lambda: wp.capture_launch(graph)
+
+    def _run(self, key: str, stages: list[list[list[Op]]]) -> None:
+        for si, stage in enumerate(stages):
+            run_parallel([self._graph(f"{key}/{si}/{ji}", job) for ji, job in enumerate(stage)])
+        if self.device.is_cuda:
+            wp.synchronize_device(self.device)
+
+    def _set_inputs(self, x0: Array, ref: Array | None, aux: Array | None) -> None:
+        self._x0_np[:] = x0
+        if ref is not None:
+            self._ref_np[:] = ref
+        if aux is None:
+            self._in_np[self._at["use_aux"]] = 0.0
+        else:
+            self._aux_np[:] = aux
+            self._in_np[self._at["use_aux"]] = 1.0
+
     @staticmethod
     def pva(pos_w_m: Array, vel_w_mps: Array, acc_w_mps2: Array, yaw_rad: Array) -> Array:
         """A reference (N+1, 10) for step(): positions, velocities, accelerations (N+1, 3), yaws."""
         return np.column_stack([pos_w_m, vel_w_mps, acc_w_mps2, yaw_rad])
 
-    def step(self, x0: Array, ref: Array, sigma_hat: Array, aux: Array | None) -> Array:
-        """One MPPI step. x0 (nx,), ref (N+1, 10) from pva(), sigma_hat (6,), aux (N, nu) or None.
-        Returns (8,): [f_T, tau (3), omega_cmd (3), min J_total]."""
-        self._x0_np[:] = x0
-        self._ref_np[:] = ref
-        self._sigma_np[:] = sigma_hat
-        if aux is None:
-            self._use_aux_np[0] = 0
-        else:
-            self._aux_np[:] = aux
-            self._use_aux_np[0] = 1
-        # captured once (a CUDA graph on CUDA, Warp's CPU capture on the CPU), after the first
-        # step has loaded the modules; replayed every step after
-        if self.graph is None and self._steps > 0:
-            with wp.ScopedCapture(device=self.device) as capture:
-                self._launch_all()
-            self.graph = capture.graph
-        if self.graph is not None:
-            wp.capture_launch(self.graph)
-        else:
-            self._launch_all()
+    def observe(self, x0: Array) -> Array:
+        """The L1 observer's update alone, on the device, for a caller that needs sigma_hat
+        before control() (the guidance): sigma_hat (6,) float64. control() then skips it."""
+        self._set_inputs(x0, None, None)
+        self._in_np[self._at["observe"]] = 1.0
+        stage = self._obs_stage()
+        run_parallel([self._graph("observe", stage)])
         if self.device.is_cuda:
             wp.synchronize_device(self.device)
+        self._observed = True
+        return self._obs_np[mk.OBS_SIG : mk.OBS_SIG + 6].copy()
+
+    def control(self, x0: Array, ref: Array, aux: Array | None, observe: bool) -> Array:
+        """One control step: the observer (observe: with the estimate, else sigma_hat = the last
+        one given to step(), zeros by default; skipped after observe()), the MPPI step, the rate
+        loop's torque and the rate filter. x0 (nx,), ref (N+1, 10) from pva(), aux (N, nu) or
+        None. Returns the float64 output (mk.OUT_SIZE,), a view valid until the next step."""
+        self._set_inputs(x0, ref, aux)
+        self._in_np[self._at["observe"]] = 1.0 if observe else 0.0
+        run_obs = not self._observed
+        self._run("all" if run_obs else "main", self._stages(run_obs))
+        self._observed = False
         self._steps += 1
-        return self._out_np.copy()
+        return self._out_np
+
+    def step(self, x0: Array, ref: Array, sigma_hat: Array, aux: Array | None) -> Array:
+        """One MPPI step with a given sigma_hat (6,) (no observer). x0 (nx,), ref (N+1, 10) from
+        pva(), aux (N, nu) or None. Returns (8,): [f_T, omega_cmd (3) of u*_0, the predicted
+        omega (3), min J_total]."""
+        self._sigma_np[:] = sigma_hat
+        self._observed = False
+        return self.control(x0, ref, aux, observe=False)[:8].copy()
 
     # --- for tests and diagnostics (public; not on the control path) ---------------------------
 
     def run_rollouts(self) -> None:
-        """Launch the rollout kernel alone over all K*L rollouts and wait for it."""
-        self._launch_rollouts(0, self.K * self.L)
+        """The rollouts alone over all K*L (split over the CPU threads as in the step), waited for."""
+        run_parallel([functools.partial(self._op_rollouts, k0, k1) for k0, k1 in self._ranges])
         wp.synchronize_device(self.device)
 
     def replay(self) -> None:
-        """Replay the captured step (graph) alone and wait for it (the last inputs again)."""
-        if self.graph is None:
-            self._launch_all()
-        else:
-            wp.capture_launch(self.graph)
-        wp.synchronize_device(self.device)
+        """Replay the captured step alone and wait for it (the last inputs again)."""
+        self._run("all", self._stages(True))
+
+    def costs_one_launch(self) -> Array:
+        """J^{k,l} (K*L,) of the last step's samples from one launch of rollout_kernel (one
+        rollout a thread): what the split step must equal."""
+        self._launch_rollouts(0, self.K * self.L)
+        return self.costs.numpy().copy()
+
+    def samples_one_launch(self) -> Array:
+        """(K, N, 4) samples from one launch of sample_kernel at the current seed (the next
+        step's, for a test against the split step)."""
+        self._op_samples(0, self.K)
+        return self.samples.numpy().copy()
 
     def buffer_bytes(self) -> int:
         """Bytes of the engine's device buffers."""
@@ -351,3 +595,27 @@ class MPPIEngine:
     def optimal_sequence(self) -> Array:
         """(N, nu) the last U*."""
         return self.ustar.numpy().astype(float)
+
+
+def host_parameters(
+    params: VehicleParams, rate: RateLoop, control_dt_s: float, l1: L1Config, rate_lpf_hz: float | None
+) -> Array:
+    """The float64 parameters of observer_kernel and command_kernel (mk.PAR_*), computed as the
+    host's L1Observer, rate_loop_torque and lowpass_alpha compute them."""
+    ob = L1Observer(params, l1, control_dt_s)
+    par = np.zeros(mk.PAR_SIZE)
+    par[mk.PAR_M] = params.mass_kg
+    par[mk.PAR_G] = params.gravity_mps2
+    par[mk.PAR_J : mk.PAR_J + 3] = params.inertia
+    par[mk.PAR_D : mk.PAR_D + 3] = params.drag_n_per_mps
+    par[mk.PAR_DT] = control_dt_s
+    par[mk.PAR_AV] = l1.a_v
+    par[mk.PAR_AW] = l1.a_omega
+    par[mk.PAR_GV] = ob.gain_v
+    par[mk.PAR_GW] = ob.gain_w
+    par[mk.PAR_AF] = ob.alpha_f
+    par[mk.PAR_AT] = ob.alpha_t
+    par[mk.PAR_ET] = 1.0 if l1.estimate_torque else 0.0
+    par[mk.PAR_JK : mk.PAR_JK + 3] = params.inertia * np.asarray(rate.rate_gain)
+    par[mk.PAR_AR] = lowpass_alpha(control_dt_s, rate_lpf_hz)
+    return par

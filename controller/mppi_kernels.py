@@ -163,13 +163,11 @@ def box_muller(u1: float, u2: float):
     return wp.vec2(r * wp.cos(t), r * wp.sin(t))
 
 
-@wp.kernel
-def disturbance_kernel(
-    seed: wp.array(dtype=int), smp: Sampling, w_f: wp.array2d(dtype=wp.vec3), w_t: wp.array2d(dtype=wp.vec3)
-):
-    """w^l_i (L, N): the residual disturbance of rollout l at step i (Eq. 10), drawn once per step
-    and shared by every sample k."""
-    l, i = wp.tid()
+@wp.func
+def draw_disturbance(
+    seed: wp.array(dtype=int), smp: Sampling, l: int, i: int, w_f: wp.array2d(dtype=wp.vec3),
+    w_t: wp.array2d(dtype=wp.vec3),
+):  # fmt: skip
     rng = wp.rand_init(seed[0], l * w_f.shape[1] + i)
     a = box_muller(wp.randf(rng), wp.randf(rng))
     b = box_muller(wp.randf(rng), wp.randf(rng))
@@ -179,16 +177,35 @@ def disturbance_kernel(
 
 
 @wp.kernel
+def disturbance_kernel(
+    seed: wp.array(dtype=int), smp: Sampling, w_f: wp.array2d(dtype=wp.vec3), w_t: wp.array2d(dtype=wp.vec3)
+):
+    """w^l_i (L, N): the residual disturbance of rollout l at step i (Eq. 10), drawn once per step
+    and shared by every sample k."""
+    l, i = wp.tid()
+    draw_disturbance(seed, smp, l, i, w_f, w_t)
+
+
+@wp.kernel
 def reference_kernel(ref_pva: wp.array2d(dtype=float), gravity: float, ref: wp.array2d(dtype=float)):
     """ref (N+1, 13) from ref_pva (N+1, 10) = [p, v, a, yaw]: position, velocity, the flatness
     attitude (body z along a + g e3, heading yaw; harness.core.rotations.attitude_from_acc) and zero
     rates. Done on the device, in the graph, instead of in numpy on the host."""
     i = wp.tid()
-    f = wp.vec3(ref_pva[i, 6], ref_pva[i, 7], ref_pva[i, 8] + gravity)
+    pv = wp.spatial_vector(ref_pva[i, 0], ref_pva[i, 1], ref_pva[i, 2], ref_pva[i, 3], ref_pva[i, 4], ref_pva[i, 5])
+    reference_row(pv, wp.vec3(ref_pva[i, 6], ref_pva[i, 7], ref_pva[i, 8]), ref_pva[i, 9], gravity, i, ref)
+
+
+@wp.func
+def reference_row(
+    pv: wp.spatial_vector, acc: wp.vec3, yaw: float, gravity: float, i: int, ref: wp.array2d(dtype=float)
+):
+    """Row i of ref (N+1, 13): position and velocity (pv), the flatness attitude from acc and yaw,
+    zero rates."""
+    f = wp.vec3(acc[0], acc[1], acc[2] + gravity)
     z = wp.vec3(0.0, 0.0, 1.0)
     if wp.length(f) > 1.0e-6:
         z = wp.normalize(f)
-    yaw = ref_pva[i, 9]
     x_c = wp.vec3(wp.cos(yaw), wp.sin(yaw), 0.0)
     y = wp.cross(z, x_c)
     if wp.length(y) > 1.0e-6:
@@ -198,7 +215,7 @@ def reference_kernel(ref_pva: wp.array2d(dtype=float), gravity: float, ref: wp.a
     x = wp.cross(y, z)
     q = wp.quat_from_matrix(wp.matrix_from_cols(x, y, z))
     for j in range(6):
-        ref[i, j] = ref_pva[i, j]
+        ref[i, j] = pv[j]
     ref[i, 6] = q[3]
     ref[i, 7] = q[0]
     ref[i, 8] = q[1]
@@ -226,13 +243,15 @@ def sample_kernel(
     seed: wp.array(dtype=int),
     smp: Sampling,
     L: int,
+    offset: int,
     samples: wp.array2d(dtype=wp.vec4),
 ):
     """samples[k, i] (K, N): Eq. (5) and (9). Even k around U_aux when use_aux[0], odd k (or all,
     without guidance) around the nominal. k = 0 and k = 1 carry no noise (the nominal and U_aux).
+    Thread ids start at `offset` (the CPU splits the launch).
     The noise is N(0, Sigma_u) at every step, correlated along the horizon by an AR(1) filter
     eps_i = rho eps_{i-1} + sqrt(1 - rho^2) n_i (rho = smp.corr; 0 gives white noise)."""
-    k = wp.tid()
+    k = wp.tid() + offset
     n_steps = samples.shape[1]
     guided = use_aux[0] != 0.0 and k % 2 == 0
     rng = wp.rand_init(seed[0], L * n_steps + k)
@@ -308,7 +327,19 @@ def stats_kernel(
     total: wp.array(dtype=float),
 ):
     """Eq. (12) and (13): mean, unbiased variance (0 when L = 1) and J_total = mean + gamma var."""
-    k = wp.tid()
+    sample_stats(wp.tid(), costs, L, gamma, mean, var, total)
+
+
+@wp.func
+def sample_stats(
+    k: int,
+    costs: wp.array(dtype=float),
+    L: int,
+    gamma: float,
+    mean: wp.array(dtype=float),
+    var: wp.array(dtype=float),
+    total: wp.array(dtype=float),
+):
     s = float(0.0)
     for l in range(L):
         s += costs[k * L + l]
@@ -385,7 +416,19 @@ def finalize_kernel(
     """Eq. (7): U* = sum_k w_k U^k / sum_k w_k, and the nominal for the next step: U* shifted by
     `shift` horizon steps (control period / step length; 1 gives the paper's
     {u*_1, ..., u*_{N-1}, u_ref}), interpolating linearly, with u_ref past the end."""
-    i = wp.tid()
+    finalize_row(wp.tid(), wsum, usum, c, shift, ustar, nominal)
+
+
+@wp.func
+def finalize_row(
+    i: int,
+    wsum: wp.array(dtype=float),
+    usum: wp.array(dtype=wp.vec4),
+    c: Cost,
+    shift: float,
+    ustar: wp.array(dtype=wp.vec4),
+    nominal: wp.array(dtype=wp.vec4),
+):
     n = ustar.shape[0]
     inv = 1.0 / wsum[0]
     ustar[i] = usum[i] * inv
@@ -414,6 +457,19 @@ def nominal_rollout_kernel(
 ):
     """The optimal sequence's rollout (no w): states (N+1, 13) and out (8,) =
     [f_T, omega_cmd (3) of u*_0, the predicted omega at the end of step 0 (3), min J_total]."""
+    nominal_rollout(x0, ustar, sigma_hat, min_cost, m, out, states)
+
+
+@wp.func
+def nominal_rollout(
+    x0: wp.array(dtype=float),
+    ustar: wp.array(dtype=wp.vec4),
+    sigma_hat: wp.array(dtype=float),
+    min_cost: wp.array(dtype=float),
+    m: Model,
+    out: wp.array(dtype=float),
+    states: wp.array2d(dtype=float),
+):
     p, v, q, w = load_state(x0)
     df = wp.vec3(sigma_hat[0], sigma_hat[1], sigma_hat[2])
     dtau = wp.vec3(sigma_hat[3], sigma_hat[4], sigma_hat[5])
@@ -437,3 +493,376 @@ def nominal_rollout_kernel(
 @wp.kernel
 def advance_seed_kernel(seed: wp.array(dtype=int)):
     seed[0] = seed[0] + 1
+
+
+# --- the CPU split: two rollouts a thread, a range of samples a launch ------------------------
+
+
+@wp.kernel
+def rollout_pair_kernel(
+    x0: wp.array(dtype=float),
+    ref: wp.array2d(dtype=float),
+    samples: wp.array2d(dtype=wp.vec4),
+    sigma_hat: wp.array(dtype=float),
+    w_f: wp.array2d(dtype=wp.vec3),
+    w_t: wp.array2d(dtype=wp.vec3),
+    m: Model,
+    c: Cost,
+    smp: Sampling,
+    L: int,
+    offset: int,
+    end: int,
+    costs: wp.array(dtype=float),
+):
+    """rollout_kernel's costs, two rollouts a thread (offset + 2 tid and the next, below `end`),
+    integrated step by step side by side: the CPU overlaps the two dependency chains (the
+    rollout is latency-bound on one core). The arithmetic of each rollout is rollout_kernel's,
+    so the costs are bit for bit the same."""
+    ta = offset + 2 * wp.tid()
+    tb = wp.min(ta + 1, end - 1)  # an odd count: the last thread does its rollout twice
+    ka = ta // L
+    la = ta - ka * L
+    kb = tb // L
+    lb = tb - kb * L
+    pa, va, qa, wa = load_state(x0)
+    pb, vb, qb, wb = load_state(x0)
+    df_hat = wp.vec3(sigma_hat[0], sigma_hat[1], sigma_hat[2])
+    dt_hat = wp.vec3(sigma_hat[3], sigma_hat[4], sigma_hat[5])
+    h = m.dt / float(m.substeps)
+    n_steps = samples.shape[1]
+    total_a = float(0.0)
+    total_b = float(0.0)
+    for i in range(n_steps):
+        ua = samples[ka, i]
+        ub = samples[kb, i]
+        dfa = df_hat
+        dta = dt_hat
+        dfb = df_hat
+        dtb = dt_hat
+        if smp.noise_on != 0:
+            dfa = dfa + w_f[la, i]
+            dta = dta + w_t[la, i]
+            dfb = dfb + w_f[lb, i]
+            dtb = dtb + w_t[lb, i]
+        for _s in range(m.substeps):
+            pa, va, qa, wa = step_model(pa, va, qa, wa, ua, dfa, dta, h, m)
+            pb, vb, qb, wb = step_model(pb, vb, qb, wb, ub, dfb, dtb, h, m)
+        sca = state_cost(pa, va, qa, wa, ref, i + 1, c)
+        scb = state_cost(pb, vb, qb, wb, ref, i + 1, c)
+        if i == n_steps - 1:
+            sca = sca * (1.0 + c.terminal)
+            scb = scb * (1.0 + c.terminal)
+        total_a += sca + input_cost(ua, c)
+        total_b += scb + input_cost(ub, c)
+    costs[ta] = total_a
+    costs[tb] = total_b
+
+
+# --- the host's work on the device: inputs, the L1 observer, the command ----------------------
+# In float64, with controller/l1_observer.py's and the controller's operations in their order,
+# so that the device gives the host's numbers (tests/unit/test_device_observer.py).
+
+# the float64 input buffer: [aux (N nu) | x0 (nx) | ref_pva ((N+1) 10) | sigma (6) | use_aux | observe]
+# the float64 output: [u*_0 (4) | predicted omega (3) | min J | rate_f (3) | tau (3) | sigma_hat (6)]
+OUT_U, OUT_W, OUT_MIN, OUT_RATE_F, OUT_TAU, OUT_SIGMA, OUT_SIZE = (wp.constant(v) for v in (0, 4, 7, 8, 11, 14, 20))
+# observer state (float64): [v_hat (3) | w_hat (3) | sigma_v (3) | sigma_w (3) | sigma_hat (6) |
+#   prev state (13) | have_prev | last thrust | last tau (3) | rate_f (3)]
+OBS_VHAT, OBS_WHAT, OBS_SV, OBS_SW, OBS_SIG, OBS_PREV, OBS_HAVE, OBS_THRUST, OBS_TAU, OBS_RATE_F, OBS_SIZE = (
+    wp.constant(v) for v in (0, 3, 6, 9, 12, 18, 31, 32, 33, 36, 39)
+)
+# parameters (float64): [mass, g, J (3), drag (3), dt, a_v, a_omega, gain_v, gain_w, alpha_f,
+#   alpha_t, estimate_torque, J K_w (3), alpha_rate]
+PAR_M, PAR_G, PAR_J, PAR_D, PAR_DT, PAR_AV, PAR_AW, PAR_GV, PAR_GW, PAR_AF, PAR_AT, PAR_ET, PAR_JK, PAR_AR = (
+    wp.constant(v) for v in (0, 1, 2, 5, 8, 9, 10, 11, 12, 13, 14, 15, 16, 19)
+)
+PAR_SIZE = wp.constant(20)
+
+
+@wp.func
+def unpack(
+    inputs: wp.array(dtype=wp.float64),
+    x_at: int,
+    ref_at: int,
+    use_aux_at: int,
+    aux: wp.array(dtype=wp.vec4),
+    x0: wp.array(dtype=float),
+    ref_pva: wp.array2d(dtype=float),
+    use_aux: wp.array(dtype=float),
+):
+    """The float32 inputs of the rollouts from the one float64 input buffer (rounded to nearest,
+    as numpy's float64 -> float32 assignment); sigma_hat is observer_kernel's."""
+    for i in range(aux.shape[0]):
+        aux[i] = wp.vec4(
+            float(inputs[4 * i]), float(inputs[4 * i + 1]), float(inputs[4 * i + 2]), float(inputs[4 * i + 3])
+        )
+    for j in range(13):
+        x0[j] = float(inputs[x_at + j])
+    for i in range(ref_pva.shape[0]):
+        for j in range(10):
+            ref_pva[i, j] = float(inputs[ref_at + 10 * i + j])
+    use_aux[0] = float(inputs[use_aux_at])
+
+
+@wp.func
+def rot_f64(qw: wp.float64, qx: wp.float64, qy: wp.float64, qz: wp.float64):
+    """harness.core.quat_to_rot, element by element, in its order."""
+    one = wp.float64(1.0)
+    two = wp.float64(2.0)
+    return wp.mat33d(
+        one - two * (qy * qy + qz * qz), two * (qx * qy - qw * qz), two * (qx * qz + qw * qy),
+        two * (qx * qy + qw * qz), one - two * (qx * qx + qz * qz), two * (qy * qz - qw * qx),
+        two * (qx * qz - qw * qy), two * (qy * qz + qw * qx), one - two * (qx * qx + qy * qy),
+    )  # fmt: skip
+
+
+@wp.func
+def observe(
+    inputs: wp.array(dtype=wp.float64),
+    x_at: int,
+    sigma_at: int,
+    observe_at: int,
+    par: wp.array(dtype=wp.float64),
+    obs: wp.array(dtype=wp.float64),
+    sigma_hat: wp.array(dtype=float),
+):
+    """controller/l1_observer.py's L1Observer.update(x, last thrust, last tau) when the input
+    flag `observe` is set (else sigma_hat stays the input's): the predictor over the last
+    interval with harness.core.dynamics, the piecewise-constant adaptation, the low-pass; sigma_hat
+    (float32, for the rollouts) and obs[OBS_SIG:] (float64)."""
+    if inputs[observe_at] == wp.float64(0.0):
+        for j in range(6):
+            obs[OBS_SIG + j] = inputs[sigma_at + j]
+            sigma_hat[j] = float(inputs[sigma_at + j])
+    elif obs[OBS_HAVE] == wp.float64(0.0):  # the first update resets (L1Observer.update with no prev)
+        for j in range(3):
+            obs[OBS_VHAT + j] = inputs[x_at + 3 + j]
+            obs[OBS_WHAT + j] = inputs[x_at + 10 + j]
+            obs[OBS_SV + j] = wp.float64(0.0)
+            obs[OBS_SW + j] = wp.float64(0.0)
+        for j in range(6):
+            obs[OBS_SIG + j] = wp.float64(0.0)
+        for j in range(13):
+            obs[OBS_PREV + j] = inputs[x_at + j]
+        obs[OBS_HAVE] = wp.float64(1.0)
+        for j in range(6):
+            sigma_hat[j] = float(obs[OBS_SIG + j])
+    else:
+        update_observer(inputs, x_at, par, obs, sigma_hat)
+
+
+@wp.func
+def update_observer(
+    inputs: wp.array(dtype=wp.float64),
+    x_at: int,
+    par: wp.array(dtype=wp.float64),
+    obs: wp.array(dtype=wp.float64),
+    sigma_hat: wp.array(dtype=float),
+):
+    # the model's derivative at the previous state (harness.core.dynamics, still air)
+    vx = obs[OBS_PREV + 3]
+    vy = obs[OBS_PREV + 4]
+    vz = obs[OBS_PREV + 5]
+    wx = obs[OBS_PREV + 10]
+    wy = obs[OBS_PREV + 11]
+    wz = obs[OBS_PREV + 12]
+    r = rot_f64(obs[OBS_PREV + 6], obs[OBS_PREV + 7], obs[OBS_PREV + 8], obs[OBS_PREV + 9])
+    m = par[PAR_M]
+    jx = par[PAR_J]
+    jy = par[PAR_J + 1]
+    jz = par[PAR_J + 2]
+    thrust = obs[OBS_THRUST]
+    fx = -par[PAR_D] * (r[0, 0] * vx + r[1, 0] * vy + r[2, 0] * vz)
+    fy = -par[PAR_D + 1] * (r[0, 1] * vx + r[1, 1] * vy + r[2, 1] * vz)
+    fz = thrust - par[PAR_D + 2] * (r[0, 2] * vx + r[1, 2] * vy + r[2, 2] * vz)
+    acc = wp.vec3d(
+        (r[0, 0] * fx + r[0, 1] * fy + r[0, 2] * fz) / m,
+        (r[1, 0] * fx + r[1, 1] * fy + r[1, 2] * fz) / m,
+        (r[2, 0] * fx + r[2, 1] * fy + r[2, 2] * fz) / m - par[PAR_G],
+    )
+    tx = obs[OBS_TAU]
+    ty = obs[OBS_TAU + 1]
+    tz = obs[OBS_TAU + 2]
+    w_dot = wp.vec3d(
+        (tx - (wy * jz * wz - wz * jy * wy)) / jx,
+        (ty - (wz * jx * wx - wx * jz * wz)) / jy,
+        (tz - (wx * jy * wy - wy * jx * wx)) / jz,
+    )
+    dt = par[PAR_DT]
+    a_v = par[PAR_AV]
+    a_w = par[PAR_AW]
+    err_v = wp.vec3d()
+    err_w = wp.vec3d()
+    for j in range(3):
+        v_hat = obs[OBS_VHAT + j]
+        w_hat = obs[OBS_WHAT + j]
+        v_hat = v_hat + dt * (acc[j] + obs[OBS_SV + j] + a_v * (v_hat - obs[OBS_PREV + 3 + j]))
+        w_hat = w_hat + dt * (w_dot[j] + obs[OBS_SW + j] + a_w * (w_hat - obs[OBS_PREV + 10 + j]))
+        obs[OBS_VHAT + j] = v_hat
+        obs[OBS_WHAT + j] = w_hat
+        err_v[j] = v_hat - inputs[x_at + 3 + j]
+        err_w[j] = w_hat - inputs[x_at + 10 + j]
+        obs[OBS_SV + j] = -par[PAR_GV] * err_v[j]
+        obs[OBS_SW + j] = -par[PAR_GW] * err_w[j]
+    rn = rot_f64(inputs[x_at + 6], inputs[x_at + 7], inputs[x_at + 8], inputs[x_at + 9])
+    bal = wp.vec3d()
+    for j in range(3):
+        bal[j] = obs[OBS_SV + j] + a_v * err_v[j]
+    for j in range(3):
+        force = m * (rn[0, j] * bal[0] + rn[1, j] * bal[1] + rn[2, j] * bal[2])
+        torque = wp.float64(0.0)
+        if par[PAR_ET] != wp.float64(0.0):
+            torque = par[PAR_J + j] * (obs[OBS_SW + j] + a_w * err_w[j])
+        sf = obs[OBS_SIG + j]
+        st = obs[OBS_SIG + 3 + j]
+        obs[OBS_SIG + j] = sf + par[PAR_AF] * (force - sf)
+        obs[OBS_SIG + 3 + j] = st + par[PAR_AT] * (torque - st)
+    for j in range(13):
+        obs[OBS_PREV + j] = inputs[x_at + j]
+    for j in range(6):
+        sigma_hat[j] = float(obs[OBS_SIG + j])
+
+
+@wp.func
+def command(
+    inputs: wp.array(dtype=wp.float64),
+    x_at: int,
+    par: wp.array(dtype=wp.float64),
+    out: wp.array(dtype=float),
+    obs: wp.array(dtype=wp.float64),
+    out64: wp.array(dtype=wp.float64),
+):
+    """The controller's outputs from u*_0 (out): the rate loop's torque for it,
+    tau = (J K_w) (omega_cmd - omega) (harness.core.rate_loop_torque), the low-pass on the rate
+    command, rate_f += alpha (omega_cmd - rate_f); the thrust and torque the observer is told
+    were applied; and the float64 output (OUT_*)."""
+    for j in range(4):
+        out64[OUT_U + j] = wp.float64(out[j])
+    for j in range(3):
+        out64[OUT_W + j] = wp.float64(out[4 + j])
+        w_cmd = wp.float64(out[1 + j])
+        tau = par[PAR_JK + j] * (w_cmd - inputs[x_at + 10 + j])
+        rf = obs[OBS_RATE_F + j]
+        rf = rf + par[PAR_AR] * (w_cmd - rf)
+        obs[OBS_RATE_F + j] = rf
+        obs[OBS_TAU + j] = tau
+        out64[OUT_RATE_F + j] = rf
+        out64[OUT_TAU + j] = tau
+    obs[OBS_THRUST] = wp.float64(out[0])
+    out64[OUT_MIN] = wp.float64(out[7])
+    for j in range(6):
+        out64[OUT_SIGMA + j] = obs[OBS_SIG + j]
+
+
+@wp.kernel
+def observer_kernel(
+    inputs: wp.array(dtype=wp.float64),
+    x_at: int,
+    sigma_at: int,
+    observe_at: int,
+    par: wp.array(dtype=wp.float64),
+    obs: wp.array(dtype=wp.float64),
+    sigma_hat: wp.array(dtype=float),
+):
+    """observe() alone (for a caller that needs sigma_hat before the step)."""
+    observe(inputs, x_at, sigma_at, observe_at, par, obs, sigma_hat)
+
+
+@wp.kernel
+def prepare_kernel(
+    inputs: wp.array(dtype=wp.float64),
+    x_at: int,
+    ref_at: int,
+    sigma_at: int,
+    use_aux_at: int,
+    observe_at: int,
+    run_observer: int,
+    par: wp.array(dtype=wp.float64),
+    gravity: float,
+    seed: wp.array(dtype=int),
+    smp: Sampling,
+    obs: wp.array(dtype=wp.float64),
+    sigma_hat: wp.array(dtype=float),
+    aux: wp.array(dtype=wp.vec4),
+    x0: wp.array(dtype=float),
+    ref_pva: wp.array2d(dtype=float),
+    use_aux: wp.array(dtype=float),
+    ref: wp.array2d(dtype=float),
+    w_f: wp.array2d(dtype=wp.vec3),
+    w_t: wp.array2d(dtype=wp.vec3),
+):
+    """Everything before the sampling in one launch (one graph node on CUDA): thread 0 unpacks
+    the inputs and runs the observer (run_observer), thread i <= N the reference row i
+    (reference_kernel's, from the float32 values of the inputs), thread j < L N the disturbance
+    w^l_i (disturbance_kernel's) when they are drawn."""
+    tid = wp.tid()
+    if tid == 0:
+        unpack(inputs, x_at, ref_at, use_aux_at, aux, x0, ref_pva, use_aux)
+        if run_observer != 0:
+            observe(inputs, x_at, sigma_at, observe_at, par, obs, sigma_hat)
+    n_ref = ref.shape[0]
+    if tid < n_ref:
+        r = ref_at + 10 * tid
+        pv = wp.spatial_vector(
+            float(inputs[r]), float(inputs[r + 1]), float(inputs[r + 2]),
+            float(inputs[r + 3]), float(inputs[r + 4]), float(inputs[r + 5]),
+        )  # fmt: skip
+        acc = wp.vec3(float(inputs[r + 6]), float(inputs[r + 7]), float(inputs[r + 8]))
+        reference_row(pv, acc, float(inputs[r + 9]), gravity, tid, ref)
+    n_steps = w_f.shape[1]
+    if smp.noise_on != 0 and tid < w_f.shape[0] * n_steps:
+        l = tid // n_steps
+        draw_disturbance(seed, smp, l, tid - l * n_steps, w_f, w_t)
+
+
+@wp.kernel
+def final_kernel(
+    inputs: wp.array(dtype=wp.float64),
+    x_at: int,
+    par: wp.array(dtype=wp.float64),
+    wsum: wp.array(dtype=float),
+    usum: wp.array(dtype=wp.vec4),
+    c: Cost,
+    shift: float,
+    x0: wp.array(dtype=float),
+    sigma_hat: wp.array(dtype=float),
+    min_cost: wp.array(dtype=float),
+    m: Model,
+    ustar: wp.array(dtype=wp.vec4),
+    nominal: wp.array(dtype=wp.vec4),
+    out: wp.array(dtype=float),
+    states: wp.array2d(dtype=float),
+    obs: wp.array(dtype=wp.float64),
+    out64: wp.array(dtype=wp.float64),
+    seed: wp.array(dtype=int),
+):
+    """Everything after the weighted sum in one thread (one graph node on CUDA): U* and the next
+    nominal (finalize_kernel's rows), the optimal sequence's rollout (nominal_rollout_kernel's),
+    the command (command()) and the seed's advance."""
+    for i in range(ustar.shape[0]):
+        finalize_row(i, wsum, usum, c, shift, ustar, nominal)
+    nominal_rollout(x0, ustar, sigma_hat, min_cost, m, out, states)
+    command(inputs, x_at, par, out, obs, out64)
+    seed[0] = seed[0] + 1
+
+
+@wp.kernel
+def stats_reset_kernel(
+    costs: wp.array(dtype=float),
+    L: int,
+    gamma: float,
+    mean: wp.array(dtype=float),
+    var: wp.array(dtype=float),
+    total: wp.array(dtype=float),
+    min_cost: wp.array(dtype=float),
+    wsum: wp.array(dtype=float),
+    usum: wp.array(dtype=wp.vec4),
+):
+    """stats_kernel's statistics, and reset_kernel's zeroing by thread 0 (the reductions that read
+    them are later launches)."""
+    k = wp.tid()
+    sample_stats(k, costs, L, gamma, mean, var, total)
+    if k == 0:
+        for i in range(usum.shape[0]):
+            usum[i] = wp.vec4(0.0)
+        min_cost[0] = 3.4e38
+        wsum[0] = 0.0

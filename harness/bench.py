@@ -2,16 +2,21 @@
 
 `bench_controllers` times each controller's whole control step, `update()` as the runner calls
 it (the observer, the reference states, the engine step with its host transfers), after a
-warm-up, on a moving circle reference from a perturbed state. `check_devices` compares one
-engine step on the CPU and on CUDA from the same seed.
+warm-up, on a moving circle reference from a perturbed state; with `realtime_guidance`, sa_mppi
+runs with its NMPC process beside it (paced to the wall clock, as in a realtime flight).
+`engine_trace` / `compare_traces` compare engine steps on the CPU and on CUDA from one seed.
+`bench_flight` times a whole simulated flight and where its time goes.
 """
 
 from __future__ import annotations
 
 import platform
 import resource
+import tempfile
 import time
-from dataclasses import asdict, dataclass
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -25,6 +30,10 @@ DEFAULT_CONTROLLERS = CONTROLLERS.names()
 # In flight sa_mppi's guidance runs in its own process; `bench guidance` times its solve, and the
 # step timed here is the control loop's own work (sampling around U_aux costs the same).
 BENCH_OVERRIDES: dict[str, dict[str, object]] = {"sa_mppi": {"guidance": "off"}}
+# the realtime case: the NMPC in its own process, competing for the same cores
+REALTIME_OVERRIDES: dict[str, dict[str, object]] = {
+    "sa_mppi": {"guidance": "on", "nmpc_guidance": {"mode": "realtime", "rate_hz": 50}}
+}
 
 
 @dataclass(frozen=True)
@@ -44,6 +53,8 @@ class StepTiming:
     buffers_mib: float | None  # the engine's device buffers
     peak_rss_mib: float  # the whole process, after this controller ran
     gpu_mempool_high_mib: float | None
+    guidance: str = "off"  # "realtime": the NMPC process ran beside the timed steps
+    cpu_threads: int | None = None  # the engine's CPU split
 
 
 def _buffers_mib(ctrl: Any) -> float | None:
@@ -79,29 +90,42 @@ def bench_controllers(
     warmup: int = 30,
     params: VehicleParams | None = None,
     seed: int = 0,
+    realtime_guidance: bool = False,
 ) -> list[StepTiming]:
+    """realtime_guidance: sa_mppi with its NMPC process (REALTIME_OVERRIDES), the steps paced at
+    the control rate on the wall clock and timed once the process publishes plans."""
     params = params or load_vehicle("table1")
     traj = make_trajectory(CircleConfig(type="circle", radius_m=1.0, period_s=5.0, ramp_s=0.0))
     out: list[StepTiming] = []
     for name in names:
         entry = CONTROLLERS[name]
-        cfg = entry.config.model_validate({"type": name, **BENCH_OVERRIDES.get(name, {})})
+        rt = realtime_guidance and name in REALTIME_OVERRIDES
+        overrides = REALTIME_OVERRIDES[name] if rt else BENCH_OVERRIDES.get(name, {})
+        cfg = entry.config.model_validate({"type": name, **overrides})
         ctrl = entry.build(cfg, BuildContext(params=params, control_dt_s=0.01, device=device, seed=seed))
         pos0, _, _ = traj.pos_vel_acc(0.0)
         x = hover_state(pos0 + np.array([0.05, -0.05, 0.02]))
         ctrl.reset(0.0, x)
+        if rt:
+            _wait_for_plans(ctrl, traj, x)
         times = []
-        for k in range(warmup + steps):
-            t = 0.01 * k
-            ref = ref_window(traj, t, ctrl.ref_steps, ctrl.ref_dt_s)
-            t0 = time.perf_counter()
-            ctrl.update(t, x, ref)
-            dt = time.perf_counter() - t0
-            if k >= warmup:
-                times.append(dt * 1e3)
+        wall0 = time.monotonic()
+        try:
+            for k in range(warmup + steps):
+                t = 0.01 * k
+                if rt:
+                    time.sleep(max(0.0, wall0 + t - time.monotonic()))
+                ref = ref_window(traj, t, ctrl.ref_steps, ctrl.ref_dt_s)
+                t0 = time.perf_counter()
+                ctrl.update(t, x, ref)
+                dt = time.perf_counter() - t0
+                if k >= warmup:
+                    times.append(dt * 1e3)
+            info = ctrl.info()
+        finally:
+            ctrl.close()
         ms = np.asarray(times)
-        info = ctrl.info()
-        eng = _engine_times(ctrl, x, ref, steps)
+        eng = None if rt else _engine_times(ctrl, x, ref, steps)
         out.append(
             StepTiming(
                 controller=name,
@@ -119,9 +143,23 @@ def bench_controllers(
                 buffers_mib=_buffers_mib(ctrl),
                 peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                 gpu_mempool_high_mib=_gpu_high_mib(device),
+                guidance="realtime" if rt else str(getattr(cfg, "guidance", "off")),
+                cpu_threads=getattr(getattr(ctrl, "engine", None), "cpu_threads", None),
             )
         )
     return out
+
+
+def _wait_for_plans(ctrl: Any, traj: Any, x: Array, timeout_s: float = 60.0) -> None:
+    """Step the controller at the control rate until its guidance process publishes plans."""
+    wall0 = time.monotonic()
+    k = 0
+    while ctrl.guidance.stats.used == 0 and time.monotonic() - wall0 < timeout_s:
+        t = 0.01 * k
+        time.sleep(max(0.0, wall0 + t - time.monotonic()))
+        ctrl.update(t, x, ref_window(traj, t, ctrl.ref_steps, ctrl.ref_dt_s))
+        k += 1
+    ctrl.reset(0.0, x)
 
 
 def engine_trace(device: str, name: str = "sa_mppi", steps: int = 5, seed: int = 0) -> dict[str, Array]:
@@ -230,4 +268,256 @@ def profile_step(name: str = "sa_mppi", device: str = "cpu", repeats: int = 200)
             ts.append((time.perf_counter() - t0) * 1e3)
         out[key] = float(np.median(ts))
     out["rollout_steps"] = float(ctrl.engine.rollout_model_steps())
+    return out
+
+
+# --- a whole flight ----------------------------------------------------------------------------
+
+
+class _Clock:
+    """Seconds spent in the calls it wraps."""
+
+    def __init__(self) -> None:
+        self.s = 0.0
+        self.calls = 0
+
+    def wrap(self, fn: Callable[..., Any]) -> Callable[..., Any]:
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.s += time.perf_counter() - t0
+                self.calls += 1
+
+        return timed
+
+
+class _Timed:
+    """A proxy that times the named methods of the object it wraps and passes the rest on."""
+
+    def __init__(self, inner: Any, clocks: dict[str, _Clock]) -> None:
+        self._inner = inner
+        self._wrapped = {name: clock.wrap(getattr(inner, name)) for name, clock in clocks.items()
+                         if hasattr(inner, name)}  # fmt: skip
+
+    def __getattr__(self, name: str) -> Any:
+        wrapped = self.__dict__.get("_wrapped", {})
+        if name in wrapped:
+            return wrapped[name]
+        return getattr(self.__dict__["_inner"], name)
+
+
+@dataclass(frozen=True)
+class FlightTiming:
+    scenario: str
+    controller: str
+    plant: str
+    device: str
+    simulated_s: float
+    wall_s: float  # the flight and its records
+    real_time_factor: float  # simulated seconds per wall-clock second
+    fly_s: float
+    records_s: float
+    exit_status: str
+    parts_s: dict[str, float] = field(default_factory=dict)  # where the wall time went
+    calls: dict[str, int] = field(default_factory=dict)
+    step_ms: dict[str, float] = field(default_factory=dict)
+    deadlines: dict[str, object] = field(default_factory=dict)
+
+
+def bench_flight(
+    scenario: Path, duration_s: float | None = 20.0, device: str = "cpu", out_dir: Path | None = None
+) -> FlightTiming:
+    """Fly `scenario` (duration overridden) in simulated time as `sampi run` does, write its
+    records (summary, CSV, rerun recording, plots, report) and time it: the wall time, the real-
+    time factor and the parts (plant steps, disturbances, controller updates without the
+    guidance, the guidance's solves and plan lookups, reference windows, the runner's own
+    bookkeeping and logging, the records)."""
+    from harness.flight import build
+    from harness.gates import judge
+    from harness.metrics import compute_metrics
+    from harness.record import summary_dict, write_all
+    from harness.runner import fly
+    from harness.scenario_io import apply_overrides, load_scenario
+
+    loaded, _ = apply_overrides(load_scenario(scenario), duration_s=duration_s)
+    flight = build(loaded, device=device)
+    clocks = {k: _Clock() for k in ("plant", "disturbances", "update", "guidance", "ref_windows")}
+    ctrl = flight.controller
+    guidance = getattr(ctrl, "guidance", None)
+    if guidance is not None:  # its time is taken out of the controller's
+        for name in ("post", "latest"):
+            setattr(guidance, name, clocks["guidance"].wrap(getattr(guidance, name)))
+    flight.plant = _Timed(flight.plant, {"step": clocks["plant"]})
+    flight.disturbances = _Timed(flight.disturbances, {"effect": clocks["disturbances"]})  # type: ignore[assignment]
+    flight.controller = _Timed(ctrl, {"update": clocks["update"]})
+    traj = clocks["ref_windows"]
+    flight.trajectory = _Timed(flight.trajectory, {"window": traj, "pos_vel_acc": traj, "yaw_rad": traj})
+    t0 = time.perf_counter()
+    log = fly(flight)
+    t1 = time.perf_counter()
+    metrics = compute_metrics(log)
+    summary = summary_dict(log, metrics, judge(metrics, loaded.scenario.gates), loaded.scenario.duration_s)
+    with tempfile.TemporaryDirectory() as tmp:
+        write_all(out_dir or Path(tmp), log, summary)
+    t2 = time.perf_counter()
+    fly_s, records_s = t1 - t0, t2 - t1
+    c = {k: v.s for k, v in clocks.items()}
+    parts = {
+        "plant": c["plant"],
+        "disturbances": c["disturbances"],
+        "controller": c["update"] - c["guidance"],
+        "guidance": c["guidance"],
+        "ref_windows": c["ref_windows"],
+        "runner_and_logging": fly_s - c["plant"] - c["disturbances"] - c["update"] - c["ref_windows"],
+        "records": records_s,
+    }
+    return FlightTiming(
+        scenario=loaded.scenario.name,
+        controller=log.controller,
+        plant=log.plant,
+        device=device,
+        simulated_s=log.exit_t_s,
+        wall_s=fly_s + records_s,
+        real_time_factor=log.exit_t_s / (fly_s + records_s),
+        fly_s=fly_s,
+        records_s=records_s,
+        exit_status=log.exit_status.name.lower(),
+        parts_s=parts,
+        calls={k: v.calls for k, v in clocks.items()},
+        step_ms=metrics.step_ms,
+        deadlines=metrics.deadlines,
+    )
+
+
+def load() -> str:
+    """The machine's load averages (1, 5, 15 min), as `uptime` gives them."""
+    import os
+
+    try:
+        return " ".join(f"{v:.2f}" for v in os.getloadavg())
+    except OSError:  # pragma: no cover - no load averages on this OS
+        return "n/a"
+
+
+def sa_vs_mppi(rows: list[StepTiming]) -> dict[str, float] | None:
+    """How many times faster the sa_mppi step is than the mppi step (median, p99), when both ran."""
+    by = {r.controller: r for r in rows}
+    if "sa_mppi" not in by or "mppi" not in by:
+        return None
+    sa, mp = by["sa_mppi"], by["mppi"]
+    return {"median": mp.median_ms / sa.median_ms, "p99": mp.p99_ms / sa.p99_ms, "max": mp.max_ms / sa.max_ms}
+
+
+# --- beside a peer: pytorch_mppi with the same rollout model ------------------------------------
+
+PEER_CASES = (("K = 5000", 5000, 1, "mppi"), ("K = 100 x M = 20", 100, 20, "sa_mppi"))
+
+
+def _torch_model(params: VehicleParams, cfg: Any, torch: Any, dev: Any) -> tuple[Any, Any]:
+    """controller.mppi_kernels.step_model and the tracking cost in torch (float32, batched over
+    rows): the dynamics (state (B, 13), u (B, 4), t) -> state and the running cost -> (B,).
+    Isotropic drag as Table I's; the rollouts' disturbance w^l drawn per row when M > 1."""
+    f32 = torch.float32
+    h = cfg.horizon_s / cfg.horizon_steps
+    gain = torch.tensor(cfg.rate_gain, dtype=f32, device=dev)
+    inertia = torch.tensor(params.inertia_kgm2, dtype=f32, device=dev)
+    decay = torch.exp(-gain * h)
+    inv_jk = 1.0 / (inertia * gain)
+    drag = float(params.drag_n_per_mps[0])
+    m, g = params.mass_kg, params.gravity_mps2
+    std = np.sqrt(np.asarray(cfg.sigma_w))  # [dfz, dtx, dty, dtz, dfx, dfy]
+    w_std_f = torch.tensor([std[4] * m, std[5] * m, std[0] * m], dtype=f32, device=dev)
+    w_std_t = torch.tensor(std[1:4], dtype=f32, device=dev) * inertia
+    noisy = cfg.rollouts > 1
+
+    def qmul(a: Any, b: Any) -> Any:
+        aw, ax, ay, az = a.unbind(-1)
+        bw, bx, by, bz = b.unbind(-1)
+        return torch.stack(
+            [aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+             aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1,
+        )  # fmt: skip
+
+    def rotate(q: Any, v: Any) -> Any:
+        zero = torch.zeros_like(v[..., :1])
+        conj = q * torch.tensor([1.0, -1.0, -1.0, -1.0], dtype=f32, device=dev)
+        return qmul(qmul(q, torch.cat([zero, v], -1)), conj)[..., 1:]
+
+    def dynamics(x: Any, u: Any, t: int) -> Any:
+        p, v, q, w = x[..., 0:3], x[..., 3:6], x[..., 6:10], x[..., 10:13]
+        df = torch.zeros_like(p)
+        dtau = torch.zeros_like(w)
+        if noisy:
+            df = df + torch.randn_like(p) * w_std_f
+            dtau = dtau + torch.randn_like(w) * w_std_t
+        w_ss = u[..., 1:] + inv_jk * (dtau - torch.cross(w, inertia * w, dim=-1))
+        w_new = w_ss + (w - w_ss) * decay
+        hw = (0.25 * h) * (w + w_new)
+        q_new = q + qmul(q, torch.cat([torch.zeros_like(hw[..., :1]), hw], -1))
+        q_new = q_new / q_new.norm(dim=-1, keepdim=True)
+        q_mid = q + q_new
+        q_mid = q_mid / q_mid.norm(dim=-1, keepdim=True)
+        f_b = torch.cat([df[..., :2], df[..., 2:] + u[..., :1]], -1)
+        a = (rotate(q_mid, f_b) - drag * v) / m
+        a = a - torch.tensor([0.0, 0.0, g], dtype=f32, device=dev)
+        v_new = v + h * a
+        p_new = p + (0.5 * h) * (v + v_new)
+        return torch.cat([p_new, v_new, q_new, w_new], -1)
+
+    q_pos = torch.tensor(cfg.q_pos, dtype=f32, device=dev)
+    q_vel = torch.tensor(cfg.q_vel, dtype=f32, device=dev)
+    q_rate = torch.tensor(cfg.q_rate, dtype=f32, device=dev)
+    r = torch.tensor(cfg.r, dtype=f32, device=dev)
+    u_ref = torch.tensor([params.hover_thrust_n, 0.0, 0.0, 0.0], dtype=f32, device=dev)
+    p_ref = torch.tensor([0.0, 0.0, 1.0], dtype=f32, device=dev)
+    q_ref = torch.tensor([1.0, 0.0, 0.0, 0.0], dtype=f32, device=dev)
+
+    def running_cost(x: Any, u: Any, t: int) -> Any:
+        ep = x[..., 0:3] - p_ref
+        d = (x[..., 6:10] * q_ref).sum(-1)
+        du = u - u_ref
+        return ((q_pos * ep * ep).sum(-1) + (q_vel * x[..., 3:6] ** 2).sum(-1) + cfg.q_att * (1.0 - d * d)
+                + (q_rate * x[..., 10:13] ** 2).sum(-1) + (r * du * du).sum(-1))  # fmt: skip
+
+    return dynamics, running_cost
+
+
+def bench_peer(device: str = "cpu", steps: int = 200, warmup: int = 20) -> list[dict[str, Any]] | None:
+    """pytorch_mppi's MPPI.command() with the rollout model of ours (in torch), on `device`, for
+    K = 5000 (as mppi) and K = 100 x M = 20 rollouts (as sa_mppi; rollout_var_cost = gamma):
+    median and p99 ms. None when torch or pytorch_mppi does not import."""
+    try:
+        import torch
+        from pytorch_mppi import MPPI
+    except ImportError:
+        return None
+    params = load_vehicle("table1")
+    dev = torch.device(device)
+    out = []
+    for label, k, m, ours in PEER_CASES:
+        cfg: Any = CONTROLLERS[ours].config.model_validate({"type": ours, **BENCH_OVERRIDES.get(ours, {})})
+        dynamics, running_cost = _torch_model(params, cfg, torch, dev)
+        rl = cfg.rate_limit_radps
+        ctrl = MPPI(
+            dynamics, running_cost, 13, torch.diag(torch.tensor(cfg.sigma_u, dtype=torch.float32) ** 2),
+            num_samples=k, horizon=cfg.horizon_steps, device=dev, lambda_=cfg.lambda_,
+            u_min=torch.tensor([0.0, -rl[0], -rl[1], -rl[2]], dtype=torch.float32),
+            u_max=torch.tensor([params.collective_max_n, *rl], dtype=torch.float32),
+            u_init=torch.tensor([params.hover_thrust_n, 0.0, 0.0, 0.0], dtype=torch.float32),
+            step_dependent_dynamics=True, rollout_samples=m, rollout_var_cost=cfg.gamma if m > 1 else 0.0,
+            rollout_var_discount=1.0,
+        )  # fmt: skip
+        x = torch.tensor(hover_state(np.array([0.05, -0.05, 1.02])), dtype=torch.float32, device=dev)
+        times = []
+        for i in range(warmup + steps):
+            t0 = time.perf_counter()
+            u = ctrl.command(x)
+            u.cpu()  # the command on the host, as ours (and a sync on CUDA)
+            if i >= warmup:
+                times.append((time.perf_counter() - t0) * 1e3)
+        ms = np.asarray(times)
+        out.append({"label": label, "K": k, "M": m, "ours": ours, "device": device,
+                    "median_ms": float(np.median(ms)), "p99_ms": float(np.percentile(ms, 99))})  # fmt: skip
     return out

@@ -16,6 +16,14 @@ scenario's seed fixes every random draw.
 - `actuator_noise`: zero-mean Gaussian noise on each motor's thrust, mapped to a wrench through
   the quad-X allocation.
 - `process_noise`: zero-mean Gaussian force and torque, drawn every plant step.
+- `dryden`: a steady wind with Dryden turbulence on it (MIL-F-8785C, low altitude, the form
+  JSBSim's Milspec model uses): along the mean wind (u), across it (v) and vertical (w), each a
+  first-order Gauss-Markov process with sigma_w = 0.1 W20, sigma_u = sigma_v = sigma_w /
+  (0.177 + 0.000823 h)^0.4, scale lengths L_u = L_v = h / (0.177 + 0.000823 h)^1.2, L_w = h
+  (h in ft, clipped to [10, 1000] ft) and correlation times L_u / V, L_u / (2V), L_w / (2V), V
+  the airspeed; discretized exactly at each step. W20 is the wind speed at 20 ft, given or from
+  the severity (light 15 kt, moderate 30 kt, severe 45 kt). An air velocity, for every plant
+  (the jsbsim plant can instead run JSBSim's own turbulence: its `turbulence` option).
 """
 
 from __future__ import annotations
@@ -23,9 +31,9 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, Field, field_validator
+from pydantic import BaseModel, Field, field_validator, model_validator
 
-from harness.core import POS, Array, Disturbance, Effect, Registry, StrictModel, VehicleParams, allocation_matrix
+from harness.core import POS, VEL, Array, Disturbance, Effect, Registry, StrictModel, VehicleParams, allocation_matrix
 
 Vec3 = tuple[float, float, float]
 
@@ -81,6 +89,23 @@ class ProcessNoiseConfig(_Config):
     type: Literal["process_noise"]
     force_std_n: float = Field(0.02, ge=0)
     torque_std_nm: float = Field(2e-4, ge=0)
+
+
+# MIL-F-8785C (Fig. 11): the wind speed at 20 ft of light, moderate and severe turbulence, m/s.
+DRYDEN_W20_MPS = {"light": 15 * 0.514444, "moderate": 30 * 0.514444, "severe": 45 * 0.514444}
+
+
+class DrydenConfig(_Config):
+    type: Literal["dryden"]
+    mean_wind_w_mps: Vec3 = Field((0.0, 0.0, 0.0), description="the steady wind the turbulence rides on (applied)")
+    severity: Literal["light", "moderate", "severe"] | None = None
+    wind_speed_20ft_mps: float | None = Field(None, ge=0, description="W20 (overrides the severity's)")
+
+    @model_validator(mode="after")
+    def _given(self) -> DrydenConfig:
+        if self.severity is None and self.wind_speed_20ft_mps is None:
+            raise ValueError("give severity (light, moderate, severe) or wind_speed_20ft_mps")
+        return self
 
 
 class Wind:
@@ -163,6 +188,48 @@ class ProcessNoise:
         return Effect(f, tau)
 
 
+class Dryden:
+    """Dryden turbulence (see the module docstring) on a steady mean wind; seeded by `rng`."""
+
+    FT = 0.3048
+
+    def __init__(self, cfg: DrydenConfig, params: VehicleParams, rng: np.random.Generator) -> None:
+        self.start_s = cfg.start_s
+        self.mean = np.asarray(cfg.mean_wind_w_mps, dtype=float)
+        w20 = cfg.wind_speed_20ft_mps
+        self.w20_mps = w20 if w20 is not None else DRYDEN_W20_MPS[cfg.severity or "light"]
+        horiz = np.array([self.mean[0], self.mean[1], 0.0])
+        u = horiz / np.linalg.norm(horiz) if np.linalg.norm(horiz) > 1e-9 else np.array([1.0, 0.0, 0.0])
+        self.axes = np.column_stack([u, np.cross([0.0, 0.0, 1.0], u), [0.0, 0.0, 1.0]])  # world <- (u, v, w)
+        self.rng = rng
+        self.xi: Array | None = None  # (u, v, w) turbulence, m/s
+        self.t_last = 0.0
+
+    def scales(self, height_m: float) -> tuple[Array, Array]:
+        """(sigma (3,) m/s, scale lengths (3,) m of u, v, w) at a height."""
+        h = min(max(height_m / self.FT, 10.0), 1000.0)
+        k = 0.177 + 0.000823 * h
+        sig_w = 0.1 * self.w20_mps
+        sig_u = sig_w / k**0.4
+        l_u = h / k**1.2 * self.FT
+        return np.array([sig_u, sig_u, sig_w]), np.array([l_u, l_u / 2.0, h * self.FT / 2.0])
+
+    def effect(self, t_s: float, state: Array) -> Effect:
+        sigma, length = self.scales(float(state[2]))
+        if self.xi is None:
+            self.xi = sigma * self.rng.standard_normal(3)  # the stationary distribution
+            self.t_last = t_s
+        dt = t_s - self.t_last
+        if dt > 0.0:
+            airspeed = float(np.linalg.norm(state[VEL] - self.mean - self.axes @ self.xi))
+            a = np.exp(-dt * airspeed / length)
+            self.xi = a * self.xi + sigma * np.sqrt(1.0 - a * a) * self.rng.standard_normal(3)
+            self.t_last = t_s
+        if t_s < self.start_s:
+            return Effect()
+        return Effect(air_vel_w_mps=self.mean + self.axes @ self.xi)
+
+
 class Combined:
     """The sum of several disturbances."""
 
@@ -182,6 +249,7 @@ DISTURBANCES.register("fan_gust", FanGustConfig, FanGust, summary="a fan jet (ai
 DISTURBANCES.register("body_force", BodyForceConfig, BodyForce, summary="unmodeled constant body force and torque")
 DISTURBANCES.register("actuator_noise", ActuatorNoiseConfig, ActuatorNoise, summary="Gaussian motor thrust noise")
 DISTURBANCES.register("process_noise", ProcessNoiseConfig, ProcessNoise, summary="Gaussian body force and torque")
+DISTURBANCES.register("dryden", DrydenConfig, Dryden, summary="steady wind with Dryden turbulence (air velocity)")
 
 
 def make_disturbance(cfg: BaseModel, params: VehicleParams, rng: np.random.Generator) -> Disturbance:

@@ -14,6 +14,7 @@ class FlightLog:
     state (T, nx); ref_pos_w_m, ref_vel_w_mps (T, 3); thrust_cmd_n (T,); body_cmd (T, 3) is
     rates (rad/s) for CTBR or torques (N m) for a wrench, named by command_kind; motor_thrusts_n
     (T, 4); step_ms (T,) the controller's wall time; telemetry: name -> (T,).
+    A realtime flight also has tick_late_ms (T,).
     """
 
     scenario: str
@@ -37,6 +38,8 @@ class FlightLog:
     exit_t_s: float = 0.0
     error: str = ""
     planned_s: float = 0.0  # the scenario's duration
+    realtime: bool = False  # paced to the wall clock (realtime guidance)
+    tick_late_ms: Array | None = None  # realtime: (T,) how late each tick started after its wall-clock slot
 
     @property
     def pos_w_m(self) -> Array:

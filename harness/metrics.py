@@ -42,6 +42,26 @@ def step_ms_stats(log: FlightLog) -> dict[str, float]:
     return {k: float("nan") if v is None else v for k, v in percentiles(log.step_ms, (50, 99, 100)).items()}
 
 
+def deadlines(log: FlightLog) -> dict[str, object]:
+    """The control period against the controller's steps: how many took longer (missed), by how
+    much the worst did (worst_lateness_ms, 0 when none), and in realtime flights how late the
+    ticks started behind their wall-clock slots (worst_tick_late_ms)."""
+    period_ms = log.control_dt_s * 1e3
+    steps = log.step_ms
+    out: dict[str, object] = {
+        "period_ms": period_ms,
+        "ticks": int(steps.size),
+        "missed": int(np.count_nonzero(steps > period_ms)),
+        "worst_lateness_ms": float(max(0.0, steps.max() - period_ms)) if steps.size else 0.0,
+        "realtime": log.realtime,
+    }
+    if log.tick_late_ms is not None:
+        late = log.tick_late_ms
+        out["worst_tick_late_ms"] = float(late.max()) if late.size else 0.0
+        out["ticks_late_over_period"] = int(np.count_nonzero(late > period_ms))
+    return out
+
+
 def thrust_smoothness_n(log: FlightLog) -> float:
     """Mean absolute change of the commanded collective thrust per control step, N."""
     return float(np.mean(np.abs(np.diff(log.thrust_cmd_n)))) if log.thrust_cmd_n.size > 1 else 0.0
@@ -66,6 +86,7 @@ class Metrics:
     step_ms: dict[str, float]
     thrust_smoothness_n: float
     motor_smoothness_n: float
+    deadlines: dict[str, object]
 
     @property
     def whole_flight(self) -> bool:
@@ -91,4 +112,5 @@ def compute_metrics(log: FlightLog) -> Metrics:
         step_ms=step_ms_stats(log),
         thrust_smoothness_n=thrust_smoothness_n(log),
         motor_smoothness_n=motor_smoothness_n(log),
+        deadlines=deadlines(log),
     )

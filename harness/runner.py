@@ -85,6 +85,7 @@ def fly(
     body = np.zeros((n_ticks, 3))
     motors = np.zeros((n_ticks, 4))
     step_ms = np.zeros(n_ticks)
+    tick_late_ms = np.zeros(n_ticks) if ctrl.realtime else None
     telemetry: dict[str, Array] = {}
     kind = "ctbr"
     status = ExitStatus.COMPLETED
@@ -102,8 +103,9 @@ def fly(
             wall0 = time.monotonic()
             for k in range(n_ticks):
                 t = k * control_dt
-                if ctrl.realtime:  # pace simulated time to the wall clock for realtime guidance
+                if tick_late_ms is not None:  # pace simulated time to the wall clock for realtime guidance
                     time.sleep(max(0.0, wall0 + t - time.monotonic()))
+                    tick_late_ms[k] = (time.monotonic() - wall0 - t) * 1e3
                 x = plant.state
                 ref = ref_window(traj, t, ctrl.ref_steps, ctrl.ref_dt_s)
                 crash = check_crash(x, ref.pos_w_m[0], scn.limits)
@@ -172,6 +174,8 @@ def fly(
         exit_t_s=n * control_dt,
         error=error,
         planned_s=scn.duration_s,
+        realtime=tick_late_ms is not None,
+        tick_late_ms=None if tick_late_ms is None else tick_late_ms[:n],
     )
 
 

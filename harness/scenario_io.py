@@ -157,7 +157,30 @@ def resolve(path: Path, root: yaml.Node | None, scenario: Scenario) -> LoadedSce
     pv = getattr(scenario.plant, "vehicle", None)
     if pv:
         plant_vehicle = _load_vehicle_file(vehicle_path(pv, path), path, root, ("plant", "vehicle"))
+    scenario = _resolve_plant_files(path, root, scenario)
     return LoadedScenario(path=path, scenario=scenario, vehicle=vehicle, plant_vehicle=plant_vehicle)
+
+
+def _resolve_plant_files(path: Path, root: yaml.Node | None, scenario: Scenario) -> Scenario:
+    """The plant's model files (its config's `model_files`: a RotorPy params file, a JSBSim
+    aircraft) as absolute paths: a name in fixtures/<folder>/ or a path relative to the scenario.
+    A file that is not there is invalid input here; its content is checked when the plant is built."""
+    plant = scenario.plant
+    updates: dict[str, str] = {}
+    for field, (folder, suffix) in getattr(type(plant), "model_files", {}).items():
+        value = str(getattr(plant, field))
+        p = Path(value)
+        if p.suffix == suffix or len(p.parts) > 1:
+            p = p if p.is_absolute() else path.parent / p
+        else:
+            p = fixtures_dir() / folder / f"{value}{suffix}"
+        if not p.is_file():
+            known = ", ".join(sorted(f.stem for f in (fixtures_dir() / folder).glob(f"*{suffix}")))
+            raise ScenarioError([f"{where(path, root, ('plant', field))}: no {folder} file {p} (known names: {known})"])
+        updates[field] = str(p.resolve())
+    if not updates:
+        return scenario
+    return scenario.model_copy(update={"plant": plant.model_copy(update=updates)})
 
 
 def _load_vehicle_file(

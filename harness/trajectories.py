@@ -64,12 +64,27 @@ class StarConfig(_Moving):
 
 def phase_time(t_s: float, ramp_s: float) -> tuple[float, float, float]:
     """(s, s', s'') of the smooth speed ramp (see the module docstring)."""
-    if t_s <= 0.0:
-        return t_s, 0.0 if ramp_s > 0 else 1.0, 0.0
-    if ramp_s <= 0.0 or t_s >= ramp_s:
-        return t_s - 0.5 * ramp_s, 1.0, 0.0
-    u = t_s / ramp_s
-    return ramp_s * (u**3 - 0.5 * u**4), 3 * u**2 - 2 * u**3, (6 * u - 6 * u**2) / ramp_s
+    s, sd, sdd = phase_times(np.array([t_s], dtype=float), ramp_s)
+    return float(s[0]), float(sd[0]), float(sdd[0])
+
+
+def phase_times(t_s: Array, ramp_s: float) -> tuple[Array, Array, Array]:
+    """phase_time at every time of t_s (M,): s, s', s'' (M,) each. The ramp's points (few: the
+    first ramp_s of a flight) are evaluated one by one, with Python's powers."""
+    t = np.asarray(t_s, dtype=float)
+    s = np.where(t <= 0.0, t, t - 0.5 * ramp_s)
+    sd = np.where(t <= 0.0, 0.0 if ramp_s > 0 else 1.0, 1.0)
+    sdd = np.zeros_like(t)
+    if ramp_s > 0.0:
+        for i in np.flatnonzero((t > 0.0) & (t < ramp_s)):
+            u = float(t[i]) / ramp_s
+            s[i] = ramp_s * (u**3 - 0.5 * u**4)
+            sd[i] = 3 * u**2 - 2 * u**3
+            sdd[i] = (6 * u - 6 * u**2) / ramp_s
+    return s, sd, sdd
+
+
+Curves = tuple[tuple[Array, Array], tuple[Array, Array], tuple[Array, Array]]
 
 
 class _Planar:
@@ -81,17 +96,36 @@ class _Planar:
         self.yaw = cfg.yaw_rad
         self.ramp_s = ramp_s
 
-    def curve(self, s: float) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
-        """c(s), c'(s), c''(s) relative to the centre."""
+    def curves(self, s: Array) -> Curves:
+        """c(s), c'(s), c''(s) relative to the centre at the phases s (M,): ((x, y), (x', y'),
+        (x'', y'')), each (M,)."""
         raise NotImplementedError
 
+    def curve(self, s: float) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
+        """c(s), c'(s), c''(s) relative to the centre."""
+        (x, y), (dx, dy), (ddx, ddy) = self.curves(np.array([s], dtype=float))
+        return (float(x[0]), float(y[0])), (float(dx[0]), float(dy[0])), (float(ddx[0]), float(ddy[0]))
+
+    def window(self, t_s: Array) -> tuple[Array, Array, Array, Array]:
+        """Positions, velocities, accelerations (M, 3) and yaws (M,) at the times t_s (M,)."""
+        s, sd, sdd = phase_times(t_s, self.ramp_s)
+        (x, y), (dx, dy), (ddx, ddy) = self.curves(s)
+        m = len(s)
+        pos = np.empty((m, 3))
+        vel = np.zeros((m, 3))
+        acc = np.zeros((m, 3))
+        pos[:, 0] = self.cx + x
+        pos[:, 1] = self.cy + y
+        pos[:, 2] = self.altitude_m
+        vel[:, 0] = dx * sd
+        vel[:, 1] = dy * sd
+        acc[:, 0] = ddx * sd * sd + dx * sdd
+        acc[:, 1] = ddy * sd * sd + dy * sdd
+        return pos, vel, acc, np.full(m, float(self.yaw))
+
     def pos_vel_acc(self, t_s: float) -> tuple[Array, Array, Array]:
-        s, sd, sdd = phase_time(t_s, self.ramp_s)
-        (x, y), (dx, dy), (ddx, ddy) = self.curve(s)
-        pos = np.array([self.cx + x, self.cy + y, self.altitude_m])
-        vel = np.array([dx * sd, dy * sd, 0.0])
-        acc = np.array([ddx * sd * sd + dx * sdd, ddy * sd * sd + dy * sdd, 0.0])
-        return pos, vel, acc
+        pos, vel, acc, _ = self.window(np.array([t_s], dtype=float))
+        return pos[0], vel[0], acc[0]
 
     def yaw_rad(self, t_s: float) -> float:
         return self.yaw
@@ -101,8 +135,9 @@ class Hover(_Planar):
     def __init__(self, cfg: HoverConfig) -> None:
         super().__init__(cfg, 0.0)
 
-    def curve(self, s: float) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
-        return (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)
+    def curves(self, s: Array) -> Curves:
+        z = np.zeros_like(s)
+        return (z, z), (z, z), (z, z)
 
 
 class Circle(_Planar):
@@ -111,9 +146,9 @@ class Circle(_Planar):
         self.r = cfg.radius_m
         self.w = 2 * math.pi / cfg.period_s
 
-    def curve(self, s: float) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
+    def curves(self, s: Array) -> Curves:
         r, w = self.r, self.w
-        c, sn = math.cos(w * s), math.sin(w * s)
+        c, sn = np.cos(w * s), np.sin(w * s)
         return (r * c, r * sn), (-r * w * sn, r * w * c), (-r * w * w * c, -r * w * w * sn)
 
 
@@ -123,10 +158,10 @@ class Lemniscate(_Planar):
         self.a = cfg.size_m
         self.w = 2 * math.pi / cfg.period_s
 
-    def curve(self, s: float) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
+    def curves(self, s: Array) -> Curves:
         a, w = self.a, self.w
-        sn, c = math.sin(w * s), math.cos(w * s)
-        s2, c2 = math.sin(2 * w * s), math.cos(2 * w * s)
+        sn, c = np.sin(w * s), np.cos(w * s)
+        s2, c2 = np.sin(2 * w * s), np.cos(2 * w * s)
         # y = A sin cos = (A/2) sin 2ws
         return (a * sn, 0.5 * a * s2), (a * w * c, a * w * c2), (-a * w * w * sn, -2 * a * w * w * s2)
 
@@ -138,10 +173,10 @@ class Star(_Planar):
         self.d = cfg.sharpness * self.r
         self.w = 2 * math.pi / cfg.period_s
 
-    def curve(self, s: float) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
+    def curves(self, s: Array) -> Curves:
         r, d, w = self.r, self.d, self.w
-        c1, s1 = math.cos(w * s), math.sin(w * s)
-        c4, s4 = math.cos(4 * w * s), math.sin(4 * w * s)
+        c1, s1 = np.cos(w * s), np.sin(w * s)
+        c4, s4 = np.cos(4 * w * s), np.sin(4 * w * s)
         pos = (4 * r * c1 + d * c4, 4 * r * s1 - d * s4)
         vel = (-4 * r * w * s1 - 4 * d * w * s4, 4 * r * w * c1 - 4 * d * w * c4)
         acc = (-4 * r * w * w * c1 - 16 * d * w * w * c4, -4 * r * w * w * s1 + 16 * d * w * w * s4)
@@ -160,8 +195,13 @@ def make_trajectory(cfg: BaseModel) -> Trajectory:
 
 
 def ref_window(traj: Trajectory, t_s: float, steps: int, dt_s: float) -> RefWindow:
-    """The reference at t_s and `steps` points after it, dt_s apart. Shapes (N+1, 3)."""
+    """The reference at t_s and `steps` points after it, dt_s apart. Shapes (N+1, 3). In one
+    vectorized evaluation for the planar shapes (their `window`), point by point otherwise."""
     ts = t_s + dt_s * np.arange(steps + 1, dtype=np.float64)
+    window = getattr(traj, "window", None)
+    if window is not None:
+        pos, vel, acc, yaw = window(ts)
+        return RefWindow(t_s=ts, pos_w_m=pos, vel_w_mps=vel, acc_w_mps2=acc, yaw_rad=yaw)
     pva = [traj.pos_vel_acc(float(t)) for t in ts]
     return RefWindow(
         t_s=ts,

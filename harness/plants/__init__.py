@@ -7,15 +7,15 @@ one module plus one `register` line here.
 from __future__ import annotations
 
 from harness.core import Plant, Registry
-from harness.plants.base import Mismatch, PlantConfigBase, model_differences, plant_params
+from harness.plants.base import Mismatch, PlantBuildError, PlantConfigBase, model_differences, plant_params
+from harness.plants.jsbsim_plant import JSBSimConfig, JSBSimPlant
 from harness.plants.px4_like import PX4LikeConfig, PX4LikePlant
+from harness.plants.rotorpy_plant import RotorPyConfig, RotorPyPlant
 
 PLANTS: Registry[Plant] = Registry("plant")
 PLANTS.register("px4_like", PX4LikeConfig, PX4LikePlant, summary="core rigid body, lagged motors, PX4 rate PID, mixer")
-
-
-class PlantBuildError(Exception):
-    """A plant that cannot be built here (a missing extra, a malformed model file)."""
+PLANTS.register("rotorpy", RotorPyConfig, RotorPyPlant, extra="rotorpy", summary="RotorPy aerodynamics, air-relative")
+PLANTS.register("jsbsim", JSBSimConfig, JSBSimPlant, extra="sim", summary="JSBSim 6-DOF, atmosphere, turbulence")
 
 
 def make_plant(config: PlantConfigBase, params: object) -> Plant:

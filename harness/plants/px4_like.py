@@ -7,6 +7,7 @@ a direct wrench (collective thrust plus body torques) for controllers that outpu
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 import numpy as np
@@ -14,7 +15,6 @@ from pydantic import Field
 
 from harness.core import (
     CTBR,
-    RATE,
     Array,
     Command,
     Effect,
@@ -23,7 +23,6 @@ from harness.core import (
     Wrench,
     allocation_matrix,
     lag_alpha,
-    rk4_step,
 )
 from harness.plants.base import PlantConfigBase
 
@@ -51,6 +50,11 @@ class PX4LikeConfig(PlantConfigBase):
     rate_gains: RateGains = Field(default_factory=RateGains)
 
 
+def _clip(x: float, lo: float, hi: float) -> float:
+    """np.clip for one float: min(max(x, lo), hi)."""
+    return min(max(x, lo), hi)
+
+
 class RateController:
     """PX4-style body-rate PID run at the plant rate. Inputs and outputs in FLU."""
 
@@ -61,20 +65,44 @@ class RateController:
         self.ff = np.asarray(gains.ff)
         self.i_limit = np.asarray(gains.i_limit)
         self.inertia = params.inertia
-        self.integral = np.zeros(3)
-        self.prev_rate: Array | None = None
+        self._gains = tuple(zip(gains.p, gains.i, gains.d, gains.ff, gains.i_limit, params.inertia_kgm2, strict=True))
+        self._integral = [0.0, 0.0, 0.0]
+        self._prev: tuple[float, float, float] | None = None
+
+    @property
+    def integral(self) -> Array:
+        return np.array(self._integral)
+
+    @property
+    def prev_rate(self) -> Array | None:
+        return None if self._prev is None else np.array(self._prev)
 
     def reset(self) -> None:
-        self.integral = np.zeros(3)
-        self.prev_rate = None
+        self._integral = [0.0, 0.0, 0.0]
+        self._prev = None
 
     def update(self, rate_sp_radps: Array, rate_radps: Array, dt_s: float) -> Array:
-        err = rate_sp_radps - rate_radps
-        rate_dot = np.zeros(3) if self.prev_rate is None else (rate_radps - self.prev_rate) / dt_s
-        self.prev_rate = rate_radps.copy()
-        self.integral = np.clip(self.integral + self.i * err * dt_s, -self.i_limit, self.i_limit)
-        acc = self.p * err + self.integral - self.d * rate_dot + self.ff * rate_sp_radps
-        return self.inertia * acc
+        """The torque setpoint (3,), N m."""
+        sp = np.asarray(rate_sp_radps, dtype=float).tolist()
+        rate = np.asarray(rate_radps, dtype=float).tolist()
+        return np.array(self.update3(sp[0], sp[1], sp[2], rate[0], rate[1], rate[2], dt_s))
+
+    def update3(
+        self, sp_x: float, sp_y: float, sp_z: float, w_x: float, w_y: float, w_z: float, dt_s: float
+    ) -> tuple[float, float, float]:
+        """update() on floats (the plants' 1 kHz path; the same operations, per axis)."""
+        prev = self._prev
+        integral = self._integral
+        out = []
+        axes = zip((sp_x, sp_y, sp_z), (w_x, w_y, w_z), self._gains, strict=True)
+        for j, (sp, w, (p, i, d, ff, lim, inertia)) in enumerate(axes):
+            err = sp - w
+            rate_dot = 0.0 if prev is None else (w - prev[j]) / dt_s
+            integ = _clip(integral[j] + i * err * dt_s, -lim, lim)
+            integral[j] = integ
+            out.append(inertia * (p * err + integ - d * rate_dot + ff * sp))
+        self._prev = (w_x, w_y, w_z)
+        return out[0], out[1], out[2]
 
 
 class Mixer:
@@ -89,27 +117,39 @@ class Mixer:
         self.alloc_inv = np.linalg.inv(self.alloc)
         self.t_min = params.motor_thrust_min_n
         self.t_max = params.motor_thrust_max_n
+        self._cols = tuple(tuple(float(v) for v in self.alloc_inv[:, c]) for c in range(4))
 
     def mix(self, thrust_n: float, torque_b_nm: Array) -> Array:
+        tau = np.asarray(torque_b_nm, dtype=float).tolist()
+        return np.array(self.mix4(float(thrust_n), tau[0], tau[1], tau[2]))
+
+    def mix4(self, thrust_n: float, tau_x: float, tau_y: float, tau_z: float) -> list[float]:
+        """mix() on floats (the plants' 1 kHz path; the same operations)."""
         lo, hi = self.t_min, self.t_max
-        base = self.alloc_inv[:, 0] * thrust_n
-        rp = self.alloc_inv[:, 1] * torque_b_nm[0] + self.alloc_inv[:, 2] * torque_b_nm[1]
-        spread = rp.max() - rp.min()
+        c0, c1, c2, c3 = self._cols
+        base = [a * thrust_n for a in c0]
+        rp = [a * tau_x + b * tau_y for a, b in zip(c1, c2, strict=True)]
+        spread = max(rp) - min(rp)
         if spread > hi - lo:  # roll/pitch alone exceed the motor range: scale them down
-            rp *= (hi - lo) / spread
-        m = base + rp
-        if m.max() > hi:
-            m -= m.max() - hi
-        if m.min() < lo:
-            m += lo - m.min()
-        yaw = self.alloc_inv[:, 3] * torque_b_nm[2]
+            f = (hi - lo) / spread
+            rp = [v * f for v in rp]
+        m = [b + r for b, r in zip(base, rp, strict=True)]
+        top = max(m)
+        if top > hi:
+            shift = top - hi
+            m = [v - shift for v in m]
+        bottom = min(m)
+        if bottom < lo:
+            shift = lo - bottom
+            m = [v + shift for v in m]
+        yaw = [a * tau_z for a in c3]
         scale = 1.0
         for mi, yi in zip(m, yaw, strict=True):
             if yi > 0:
                 scale = min(scale, max(hi - mi, 0.0) / yi)
             elif yi < 0:
                 scale = min(scale, max(mi - lo, 0.0) / -yi)
-        return np.clip(m + scale * yaw, lo, hi)
+        return [_clip(mi + scale * yi, lo, hi) for mi, yi in zip(m, yaw, strict=True)]
 
     def wrench(self, motor_thrusts_n: Array) -> Array:
         """[f_T, tau_x, tau_y, tau_z] (4,) produced by the motor thrusts."""
@@ -117,7 +157,12 @@ class Mixer:
 
 
 class PX4LikePlant:
-    """The native plant. Integrates at whatever dt_s the runner steps it (1 kHz by default)."""
+    """The native plant. Integrates at whatever dt_s the runner steps it (1 kHz by default).
+
+    The step runs on Python floats: harness.core's thrust map and its inverse, dynamics and
+    rk4_step written out with their operations in their order (tests/unit/test_plant.py holds
+    them equal), numpy only where its summation order must be kept (the allocation product and
+    the quaternion norm)."""
 
     name = "px4_like"
 
@@ -126,38 +171,140 @@ class PX4LikePlant:
         self.config = config or PX4LikeConfig()
         self.rate_ctrl = RateController(self.config.rate_gains, params)
         self.mixer = Mixer(params)
-        self._state = np.zeros(13)
-        self._motor_cmd = np.zeros(4)  # normalized motor command t in [0, 1], after the lag
+        self._x = [0.0] * 13
+        self._motor_cmd = [0.0] * 4  # normalized motor command t in [0, 1], after the lag
+        self._lag: tuple[float, float] = (float("nan"), 0.0)  # (dt, alpha)
+        c2, c1, c0 = params.thrust_map
+        self._map = (float(c2), float(c1), float(c0), params.motor_thrust_min_n, params.motor_thrust_max_n)
+        jx, jy, jz = params.inertia_kgm2
+        dx, dy, dz = params.drag_n_per_mps
+        self._model = (params.mass_kg, params.gravity_mps2, jx, jy, jz, dx, dy, dz)
 
     @property
     def state(self) -> Array:
-        return self._state.copy()
+        return np.array(self._x)
 
     @property
     def motor_thrusts_n(self) -> Array:
-        return self.params.thrust_from_command(self._motor_cmd)
+        return self.params.thrust_from_command(np.array(self._motor_cmd))
 
     def reset(self, state: Array) -> None:
         """Start at `state` with the motors spun up to hover thrust."""
-        self._state = np.asarray(state, dtype=float).copy()
-        self._motor_cmd = self.params.command_from_thrust(np.full(4, self.params.hover_thrust_n / 4.0))
+        self._x = np.asarray(state, dtype=float).tolist()
+        self._motor_cmd = self.params.command_from_thrust(np.full(4, self.params.hover_thrust_n / 4.0)).tolist()
         self.rate_ctrl.reset()
 
     def info(self) -> dict[str, object]:
         return {"type": self.name, "vehicle": self.params.name}
 
+    def _command(self, thrust_n: float) -> float:
+        """VehicleParams.command_from_thrust on one float."""
+        c2, c1, c0, t_lo, t_hi = self._map
+        thrust = _clip(thrust_n, t_lo, t_hi)
+        disc = math.sqrt(max(c1 * c1 + 4 * c2 * (thrust - c0), 0.0))
+        return _clip(2 * (thrust - c0) / (c1 + disc), 0.0, 1.0)
+
+    def _thrust(self, t: float) -> float:
+        """VehicleParams.thrust_from_command on one float."""
+        c2, c1, c0, t_lo, t_hi = self._map
+        t = _clip(t, 0.0, 1.0)
+        return _clip(c2 * t * t + c1 * t + c0, t_lo, t_hi)
+
     def step(self, dt_s: float, command: Command, effect: Effect) -> None:
+        x = self._x
         if isinstance(command, CTBR):
-            torque_sp = self.rate_ctrl.update(np.asarray(command.rate_b_radps), self._state[RATE], dt_s)
+            sp = np.asarray(command.rate_b_radps, dtype=float).tolist()
+            tau_x, tau_y, tau_z = self.rate_ctrl.update3(sp[0], sp[1], sp[2], x[10], x[11], x[12], dt_s)
         elif isinstance(command, Wrench):
-            torque_sp = np.asarray(command.torque_b_nm, dtype=float)
+            tau_x, tau_y, tau_z = np.asarray(command.torque_b_nm, dtype=float).tolist()
         else:  # pragma: no cover - the type union is closed
             raise TypeError(f"unknown command {command!r}")
-        motor_sp = self.mixer.mix(float(command.thrust_n), torque_sp)
-        cmd_sp = self.params.command_from_thrust(motor_sp)
-        alpha = lag_alpha(dt_s, self.params.motor_tau_s)
-        self._motor_cmd = self._motor_cmd + alpha * (cmd_sp - self._motor_cmd)
-        w = self.mixer.wrench(self.motor_thrusts_n)
-        self._state = rk4_step(
-            self._state, dt_s, w[0], w[1:], self.params, effect.force_b_n, effect.torque_b_nm, effect.air_vel_w_mps
-        )
+        motor_sp = self.mixer.mix4(float(command.thrust_n), tau_x, tau_y, tau_z)
+        if self._lag[0] != dt_s:
+            self._lag = (dt_s, lag_alpha(dt_s, self.params.motor_tau_s))
+        alpha = self._lag[1]
+        self._motor_cmd = [
+            mc + alpha * (self._command(t) - mc) for mc, t in zip(self._motor_cmd, motor_sp, strict=True)
+        ]
+        w = (self.mixer.alloc @ np.array([self._thrust(t) for t in self._motor_cmd])).tolist()
+        self._x = _rk4(
+            x, dt_s, w[0], w[1], w[2], w[3], self._model,
+            effect.force_b_n.tolist(), effect.torque_b_nm.tolist(), effect.air_vel_w_mps.tolist(),
+        )  # fmt: skip
+
+
+def _deriv(
+    s: list[float],
+    thrust: float,
+    tx: float,
+    ty: float,
+    tz: float,
+    model: tuple[float, ...],
+    fd: list[float],
+    td: list[float],
+    air: list[float],
+) -> list[float]:
+    """harness.core.dynamics on floats, operation for operation."""
+    m, g, jx, jy, jz, dx, dy, dz = model
+    vx, vy, vz = s[3], s[4], s[5]
+    rx, ry, rz = vx - air[0], vy - air[1], vz - air[2]
+    qw, qx, qy, qz = s[6], s[7], s[8], s[9]
+    wx, wy, wz = s[10], s[11], s[12]
+    r00 = 1 - 2 * (qy * qy + qz * qz)
+    r01 = 2 * (qx * qy - qw * qz)
+    r02 = 2 * (qx * qz + qw * qy)
+    r10 = 2 * (qx * qy + qw * qz)
+    r11 = 1 - 2 * (qx * qx + qz * qz)
+    r12 = 2 * (qy * qz - qw * qx)
+    r20 = 2 * (qx * qz - qw * qy)
+    r21 = 2 * (qy * qz + qw * qx)
+    r22 = 1 - 2 * (qx * qx + qy * qy)
+    fx = -dx * (r00 * rx + r10 * ry + r20 * rz)
+    fy = -dy * (r01 * rx + r11 * ry + r21 * rz)
+    fz = thrust - dz * (r02 * rx + r12 * ry + r22 * rz)
+    fx += fd[0]
+    fy += fd[1]
+    fz += fd[2]
+    tx += td[0]
+    ty += td[1]
+    tz += td[2]
+    return [
+        vx, vy, vz,
+        (r00 * fx + r01 * fy + r02 * fz) / m,
+        (r10 * fx + r11 * fy + r12 * fz) / m,
+        (r20 * fx + r21 * fy + r22 * fz) / m - g,
+        0.5 * (-qx * wx - qy * wy - qz * wz),
+        0.5 * (qw * wx + qy * wz - qz * wy),
+        0.5 * (qw * wy - qx * wz + qz * wx),
+        0.5 * (qw * wz + qx * wy - qy * wx),
+        (tx - (wy * jz * wz - wz * jy * wy)) / jx,
+        (ty - (wz * jx * wx - wx * jz * wz)) / jy,
+        (tz - (wx * jy * wy - wy * jx * wx)) / jz,
+    ]  # fmt: skip
+
+
+def _rk4(
+    x: list[float],
+    dt_s: float,
+    thrust: float,
+    tx: float,
+    ty: float,
+    tz: float,
+    model: tuple[float, ...],
+    fd: list[float],
+    td: list[float],
+    air: list[float],
+) -> list[float]:
+    """harness.core.rk4_step on floats, operation for operation (the quaternion's norm by numpy's
+    dot, as np.linalg.norm takes it)."""
+    h = 0.5 * dt_s
+    k1 = _deriv(x, thrust, tx, ty, tz, model, fd, td, air)
+    k2 = _deriv([a + h * b for a, b in zip(x, k1)], thrust, tx, ty, tz, model, fd, td, air)  # noqa: B905
+    k3 = _deriv([a + h * b for a, b in zip(x, k2)], thrust, tx, ty, tz, model, fd, td, air)  # noqa: B905
+    k4 = _deriv([a + dt_s * b for a, b in zip(x, k3)], thrust, tx, ty, tz, model, fd, td, air)  # noqa: B905
+    c = dt_s / 6.0
+    xn = [a + c * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]  # noqa: B905
+    q = np.array(xn[6:10])
+    n = float(np.sqrt(q.dot(q)))
+    xn[6:10] = [v / n for v in xn[6:10]]
+    return xn

@@ -29,6 +29,12 @@ def _config_lines(summary: dict[str, Any]) -> list[tuple[str, str]]:
     diffs = plant.pop("model_differences", {}) or {}
     text = f"{summary['plant']}, vehicle {plant.get('vehicle', '?')}"
     text += f" (controllers' model: {plant.get('model_vehicle', '?')})"
+    for key, label in (("params_file", "RotorPy params"), ("aircraft_file", "JSBSim aircraft"), ("aero", "aero")):
+        if plant.get(key):
+            text += f", {label} {Path(str(plant[key])).name if key.endswith('_file') else plant[key]}"
+    turb = plant.get("turbulence")
+    if isinstance(turb, dict):
+        text += f", JSBSim {turb.get('model')} turbulence (W20 {_fmt(turb.get('w20_mps'))} m/s)"
     if diffs:
         text += "; differs from the model in " + ", ".join(
             f"{k} ({_fmt(d.get('model'))} -> {_fmt(d.get('plant'))})" for k, d in diffs.items()

@@ -42,6 +42,7 @@ def summary_dict(
         "exit_status": metrics.exit_status.name.lower(),
         "exit_message": _exit_message(log),
         "step_ms": metrics.step_ms,
+        "deadlines": metrics.deadlines,
         "thrust_smoothness_n": metrics.thrust_smoothness_n,
         "motor_smoothness_n": metrics.motor_smoothness_n,
         "gates": verdict.as_list(),

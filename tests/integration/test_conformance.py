@@ -22,10 +22,11 @@ EXAMPLES: dict[str, dict[str, dict[str, object]]] = {
         "body_force": {"force_b_n": [0.0, 0.0, -1.0]},
         "actuator_noise": {},
         "process_noise": {},
+        "dryden": {"mean_wind_w_mps": [3.0, 0.0, 0.0], "severity": "light"},
     },
     "trajectory": {"hover": {}, "circle": {}, "lemniscate": {}, "star": {}},
     "controller": {name: {} for name in ("px4_pid", "mppi", "l1_mppi", "sa_mppi", "l1_mpc")},
-    "plant": {"px4_like": {}},
+    "plant": {"px4_like": {}, "rotorpy": {}, "jsbsim": {"turbulence": {"severity": "light"}}},
 }
 OVERRIDES = {"mppi": {"samples": 512}, "l1_mppi": {"samples": 512}}  # smaller K: the Protocol, not speed
 

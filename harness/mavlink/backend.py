@@ -1,0 +1,757 @@
+"""`sampi run SCENARIO --backend mavlink --connect URL`: the scenario flown on a PX4 over the wire.
+
+The same build() and the same runner: `VehiclePlant` looks like a plant to `harness.runner.fly`
+(it sends the command and returns the measured state), so the controllers, gates, FlightLog and
+records are the ones of an in-process run.
+
+    MAVSDK (native 4.x)  connection (raw:// over our socket), autopilot type, health, parameters,
+                         arming, hold and land
+    pymavlink            the SET_ATTITUDE_TARGET stream (type_mask 128: body rates and normalized
+                         thrust, attitude ignored), DO_SET_MODE to OFFBOARD, SET_MESSAGE_INTERVAL
+                         and the state at rate (ODOMETRY; ATTITUDE_QUATERNION, LOCAL_POSITION_NED)
+
+One socket: pymavlink owns it and hands every byte to MAVSDK (MAVSDK's raw:// connection), so a
+serial port or a UDP port serves both. Offboard is entered with DO_SET_MODE from the stream's own
+link, not with MAVSDK's Offboard plugin: that plugin re-sends its last setpoint at 20 Hz by
+itself, which would interleave a stale command with the 100 Hz stream (PX4 applies the newest
+message) and, in lockstep, advance the vehicle's clock. So a hung controller here means no
+setpoints at all: PX4's COM_OF_LOSS_T failsafe stands behind our own watchdog.
+
+Time: each control tick waits for the first state whose vehicle time (ODOMETRY.time_usec) is at
+least one control period after the previous tick's, so the flight is paced and logged in the
+vehicle's clock (a lockstep SITL runs as fast as the loop; a real vehicle in real time).
+
+The watchdog (its own thread, in the vehicle's time) aborts on: a controller stall (no new
+command within `stall_periods` control periods), link loss (nothing received for
+`link_timeout_s`), the vehicle leaving OFFBOARD or disarming, our geofence (PX4's GF_MAX_* with a
+margin). Gate breaches (max error, tilt, floor) end the flight in the runner. Every end (the
+scenario completed, a breach, an abort, Ctrl-C, SIGTERM) commands hold, then land, and waits for
+the landing; the logs and report are written in every case.
+"""
+
+from __future__ import annotations
+
+import _thread
+import contextlib
+import json
+import math
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from harness.core import CTBR, NX, POS, QUAT, Array, Command, Controller, Effect, ExitStatus, VehicleParams
+from harness.flightlog import FlightLog
+from harness.mavlink import frames
+from harness.mavlink.link import Link, LinkError, mav, param_name, parse_url, px4_mode_name
+from harness.trajectories import ref_window
+
+S = mav
+TYPE_MASK_RATES_THRUST = 128  # ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+
+
+class BackendError(Exception):
+    """The vehicle cannot be flown (nothing was flown): exit 2, or `exit_code` (1: refused by the
+    preflight checks)."""
+
+    def __init__(self, message: str, exit_code: int = 2) -> None:
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
+class VehicleAbort(Exception):
+    """The watchdog or a geofence ended the flight."""
+
+
+@dataclass
+class BackendOptions:
+    connect: str = "udpin://127.0.0.1:14540"
+    mocap: str | None = None  # udpin://HOST:PORT of a mocap stream (JSON samples, see harness.mavlink.mocap)
+    mocap_forward_hz: float = 50.0
+    heartbeat_timeout_s: float = 5.0
+    command_timeout_s: float = 2.0
+    link_timeout_s: float = 1.0
+    stall_periods: float = 2.0
+    land_timeout_s: float = 30.0
+    approach_speed_mps: float = 0.5
+    settle_s: float = 2.0
+    prestream_s: float = 1.2  # PX4 enters OFFBOARD after > 1 s of setpoints above 2 Hz
+    geofence_margin_m: float = 0.5
+    hang_s: float = 1.0  # after an abort, interrupt a controller that has not returned
+
+
+@dataclass
+class _State:
+    t_us: int = -1
+    x: Array = field(default_factory=lambda: np.full(NX, np.nan))
+    wall: float = 0.0
+
+
+class VehicleLink:
+    """The connection: our socket, MAVSDK on top, a reader thread keeping the latest state."""
+
+    def __init__(self, opt: BackendOptions) -> None:
+        self.opt = opt
+        try:
+            url = parse_url(opt.connect)
+        except LinkError as e:
+            raise BackendError(f"--connect {e}") from None
+        from mavsdk import ComponentType, Configuration, Mavsdk
+
+        cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        self.system_id = int(cfg.system_id)
+        try:
+            self.link = Link(url, self.system_id, 191)
+        except LinkError as e:
+            raise BackendError(f"--connect {e}") from None
+        self.url = url
+        self.mavsdk = Mavsdk(cfg)
+        self.mavsdk.add_any_connection("raw://")
+        self._raw_sub = self.mavsdk.subscribe_raw_bytes_to_be_sent(self.link.write)
+        self.cond = threading.Condition()
+        self.state = _State()
+        self.att_rates_frd = np.zeros(3)
+        self.motors_norm = np.full(4, np.nan)
+        self.mode = "UNKNOWN"
+        self.armed = False
+        self.autopilot_id = -1
+        self.target = (1, 1)
+        self.landed_state = 0
+        self.last_rx_wall = time.monotonic()
+        self.heartbeat_walls: list[float] = []
+        self.statustexts: list[tuple[float, str]] = []
+        self.acks: dict[int, int] = {}
+        self.params: dict[str, float] = {}
+        self.rx: dict[str, int] = {}
+        self.state_times_us: list[int] = []
+        self.mocap: MocapInput | None = None
+        self.listeners: list[Any] = []  # fn(msg, wall) for every message, on the reader thread (preflight)
+        self._stop = threading.Event()
+        self._reader = threading.Thread(target=self._read, name="mavlink-reader", daemon=True)
+        self._reader.start()
+        self.system: Any = None
+
+    def connect(self) -> None:
+        """Wait for a PX4 autopilot; raises BackendError (no heartbeat, not PX4)."""
+        system = self.mavsdk.first_autopilot(self.opt.heartbeat_timeout_s)
+        if system is None:
+            wait = self.opt.heartbeat_timeout_s
+            raise BackendError(f"no heartbeat from an autopilot at {self.url} within {wait:g} s")
+        from mavsdk import Autopilot
+
+        deadline = time.monotonic() + 2.0
+        while self.autopilot_id < 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        mavsdk_says = system.autopilot_type()
+        if self.autopilot_id != S.MAV_AUTOPILOT_PX4 or mavsdk_says not in (Autopilot.PX4, Autopilot.UNKNOWN):
+            raise BackendError(
+                f"the autopilot at {self.url} is not PX4 (HEARTBEAT autopilot {self.autopilot_id}); "
+                "the MAVLink backend speaks PX4's offboard protocol only"
+            )
+        from mavsdk.plugins.action import Action
+        from mavsdk.plugins.param import Param
+        from mavsdk.plugins.telemetry import Telemetry
+
+        self.system = system
+        self.telemetry = Telemetry(system)
+        self.action = Action(system)
+        self.param = Param(system)
+
+    def _read(self) -> None:
+        while not self._stop.is_set():
+            data = self.link.recv_bytes(0.005)
+            if not data:
+                continue
+            with contextlib.suppress(Exception):
+                self.mavsdk.pass_received_raw_bytes(data)
+            for msg in self.link.parse(data):
+                self._on(msg)
+
+    def _on(self, msg: Any) -> None:
+        name = msg.get_type()
+        now = time.monotonic()
+        self.last_rx_wall = now
+        self.rx[name] = self.rx.get(name, 0) + 1
+        for fn in self.listeners:
+            fn(msg, now)
+        if name == "HEARTBEAT":
+            if msg.type in (S.MAV_TYPE_GCS,) or msg.autopilot == S.MAV_AUTOPILOT_INVALID:
+                return
+            self.autopilot_id = int(msg.autopilot)
+            self.target = (msg.get_srcSystem(), msg.get_srcComponent())
+            self.mode = px4_mode_name(msg.custom_mode)
+            self.armed = bool(msg.base_mode & S.MAV_MODE_FLAG_SAFETY_ARMED)
+            self.heartbeat_walls.append(now)
+        elif name == "ODOMETRY":
+            body = msg.child_frame_id == S.MAV_FRAME_BODY_FRD
+            x = frames.state_from_odometry(
+                np.array([msg.x, msg.y, msg.z]), np.array(msg.q), np.array([msg.vx, msg.vy, msg.vz]), body,
+                np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed]),
+            )  # fmt: skip
+            if self.mocap is not None:
+                x = self.mocap.merge(x)
+            with self.cond:
+                if msg.time_usec > self.state.t_us:
+                    self.state = _State(int(msg.time_usec), x, now)
+                    self.state_times_us.append(int(msg.time_usec))
+                self.cond.notify_all()
+        elif name == "EXTENDED_SYS_STATE":
+            self.landed_state = int(msg.landed_state)
+        elif name == "ACTUATOR_OUTPUT_STATUS":
+            self.motors_norm = np.array(msg.actuator[:4], dtype=float)
+        elif name == "COMMAND_ACK":
+            with self.cond:
+                self.acks[int(msg.command)] = int(msg.result)
+                self.cond.notify_all()
+        elif name == "STATUSTEXT":
+            self.statustexts.append((now, str(msg.text)))
+        elif name == "PARAM_VALUE":
+            self.params[param_name(msg.param_id)] = float(msg.param_value)
+
+    # --- commands over our own link ---------------------------------------------------------
+
+    def command(self, command: int, *params: float, timeout_s: float | None = None) -> int:
+        """COMMAND_LONG with up to three tries; the COMMAND_ACK result (-1: no answer)."""
+        p = [*params, *([0.0] * (7 - len(params)))]
+        timeout = timeout_s if timeout_s is not None else self.opt.command_timeout_s
+        for attempt in range(3):
+            with self.cond:
+                self.acks.pop(command, None)
+            self.link.send(self.link.mav.command_long_encode(*self.target, command, attempt, *p))
+            deadline = time.monotonic() + timeout / 3
+            with self.cond:
+                while command not in self.acks:
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        break
+                    self.cond.wait(left)
+                if command in self.acks:
+                    return self.acks[command]
+        return -1
+
+    def set_interval(self, msg_id: int, rate_hz: float) -> bool:
+        return self.command(S.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz) == S.MAV_RESULT_ACCEPTED
+
+    def send_setpoint(self, cmd: Command, params: VehicleParams, t_us: int) -> None:
+        if not isinstance(cmd, CTBR):
+            raise VehicleAbort("the MAVLink backend flies CTBR commands only (this controller gave a wrench)")
+        thrust = frames.thrust_to_normalized(float(cmd.thrust_n), params)
+        rates = np.clip(frames.flu_to_frd(np.asarray(cmd.rate_b_radps, dtype=float)), -29.0, 29.0)
+        msg = self.link.mav.set_attitude_target_encode(
+            (t_us // 1000) & 0xFFFFFFFF, *self.target, TYPE_MASK_RATES_THRUST, [1.0, 0.0, 0.0, 0.0], *rates, thrust
+        )
+        self.link.send(msg)
+
+    def wait_state(self, after_us: int, timeout_s: float) -> _State:
+        """The first state with vehicle time >= after_us; raises VehicleAbort on silence."""
+        deadline = time.monotonic() + timeout_s
+        with self.cond:
+            while self.state.t_us < after_us:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise VehicleAbort(f"link lost: no vehicle state for {timeout_s:g} s")
+                self.cond.wait(left)
+            return self.state
+
+    def read_params(self, names: list[str]) -> dict[str, float]:
+        """Each parameter through MAVSDK's Param plugin; raises BackendError on a timeout."""
+        from mavsdk.plugins.param import ParamError
+
+        out: dict[str, float] = {}
+        for n in names:
+            try:
+                try:
+                    out[n] = float(self.param.get_param_float(n))
+                except ParamError as e:
+                    if "WRONG_TYPE" not in str(e) and "TYPE_MISMATCH" not in str(e):
+                        raise
+                    out[n] = float(self.param.get_param_int(n))
+            except ParamError as e:
+                raise BackendError(f"parameter {n}: {e.result.name.lower()} reading it from the vehicle") from None
+        return out
+
+    def close(self) -> None:
+        self._stop.set()
+        self._reader.join(timeout=1.0)
+        if self.mocap is not None:
+            self.mocap.close()
+        with contextlib.suppress(Exception):
+            self.mavsdk.destroy()
+        self.link.close()
+
+
+class MocapInput:
+    """A motion-capture stream (JSON datagrams {"t_us", "pos_m", "q_wb"} in the mocap's ENU-like
+    world frame) on udpin://HOST:PORT: its pose replaces the vehicle's in the controller's state
+    (velocity and rates stay the vehicle's), and it is forwarded to PX4 as ODOMETRY in
+    MAV_FRAME_LOCAL_FRD, decimated to `forward_hz` (30-50 Hz)."""
+
+    def __init__(self, url: str, link: Link, target: tuple[int, int], forward_hz: float) -> None:
+        u = parse_url(url)
+        if u.scheme != "udpin":
+            raise BackendError(f"--mocap {url}: expected udpin://HOST:PORT")
+        if not 30.0 <= forward_hz <= 50.0:
+            raise BackendError(f"mocap forward rate {forward_hz} Hz: must be within 30-50 Hz")
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind((u.host, u.port))
+        except OSError as e:
+            raise BackendError(f"--mocap {url}: cannot listen: {e.strerror or e}") from None
+        self.sock.settimeout(0.01)
+        self.link, self.target = link, target
+        self.period_s = 1.0 / forward_hz
+        self.latest: tuple[float, Array, Array] | None = None  # (wall, pos, q)
+        self.received = 0
+        self.forwarded = 0
+        self.forward_delay_s: list[float] = []
+        self._next = 0.0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="mocap", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data = self.sock.recv(4096)
+            except (TimeoutError, OSError):
+                continue
+            t_rx = time.monotonic()
+            try:
+                d = json.loads(data)
+                pos, q = np.asarray(d["pos_m"], dtype=float), np.asarray(d["q_wb"], dtype=float)
+                t_us = int(d["t_us"])
+            except (ValueError, KeyError, TypeError):
+                continue
+            if pos.shape != (3,) or q.shape != (4,) or not (np.isfinite(pos).all() and np.isfinite(q).all()):
+                continue
+            self.received += 1
+            self.latest = (t_rx, pos, q / np.linalg.norm(q))
+            if t_rx >= self._next:
+                self._next = max(self._next + self.period_s, t_rx - self.period_s)
+                p_frd, q_frd = frames.mocap_to_local_frd(pos, q)
+                nan21 = [math.nan] + [0.0] * 20
+                msg = self.link.mav.odometry_encode(
+                    t_us, S.MAV_FRAME_LOCAL_FRD, S.MAV_FRAME_BODY_FRD, *p_frd, q_frd, math.nan, math.nan, math.nan,
+                    math.nan, math.nan, math.nan, nan21, nan21, 0, S.MAV_ESTIMATOR_TYPE_MOCAP, 100,
+                )  # fmt: skip
+                self.link.send(msg)
+                self.forwarded += 1
+                self.forward_delay_s.append(time.monotonic() - t_rx)
+
+    def merge(self, x: Array) -> Array:
+        latest = self.latest
+        if latest is None or time.monotonic() - latest[0] > 0.1:
+            return x
+        x = x.copy()
+        x[POS], x[QUAT] = latest[1], latest[2]
+        return x
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=1.0)
+        self.sock.close()
+
+
+class _Approach:
+    """Min-jerk from the take-off point to the scenario's start, then a hold (a Trajectory)."""
+
+    def __init__(self, p0: Array, p1: Array, yaw_rad: float, duration_s: float) -> None:
+        self.p0, self.p1, self.yaw, self.T = p0, p1, yaw_rad, duration_s
+
+    def pos_vel_acc(self, t_s: float) -> tuple[Array, Array, Array]:
+        s = min(max(t_s / self.T, 0.0), 1.0)
+        d = self.p1 - self.p0
+        pos = self.p0 + d * (10 * s**3 - 15 * s**4 + 6 * s**5)
+        vel = d * (30 * s**2 - 60 * s**3 + 30 * s**4) / self.T
+        acc = d * (60 * s - 180 * s**2 + 120 * s**3) / self.T**2
+        return pos, vel, acc
+
+    def yaw_rad(self, t_s: float) -> float:
+        return self.yaw
+
+
+class VehiclePlant:
+    """The vehicle as the runner's plant. reset(x0) flies to x0 with the scenario's controller
+    (arming and OFFBOARD come before); each control tick's first step() sends the command, its last
+    waits for the next state. Raises VehicleAbort when the watchdog or our geofence fired."""
+
+    name = "mavlink"
+
+    def __init__(self, vl: VehicleLink, params: VehicleParams, control_hz: int, plant_hz: int, opt: BackendOptions):
+        self.vl, self.params, self.opt = vl, params, opt
+        self.control_us = round(1e6 / control_hz)
+        self.substeps = plant_hz // control_hz
+        self.controller: Controller | None = None
+        self._k = 0
+        self._tick = _State()
+        self.abort_reason: str | None = None
+        self.abort_t_s: float | None = None
+        self.last_sp_state_us = -1
+        self.setpoints_sent = 0
+        self.t0_us = 0
+        self.tick_us: list[int] = []
+        self.approach_s = 0.0
+        self.start_error_m = math.nan
+        self.geofence: tuple[float, float] | None = None  # (horizontal, vertical) m, with the margin
+        self.events: list[dict[str, object]] = []
+        self.watching = False
+
+    @property
+    def state(self) -> Array:
+        return self._tick.x.copy()
+
+    @property
+    def motor_thrusts_n(self) -> Array:
+        return np.asarray(self.params.thrust_from_command(self.vl.motors_norm), dtype=float)
+
+    def info(self) -> dict[str, object]:
+        return {"type": self.name, "connect": str(self.vl.url), "mocap": self.opt.mocap}
+
+    def event(self, what: str) -> None:
+        t = self._tick.t_us * 1e-6 if self._tick.t_us >= 0 else None
+        self.events.append({"vehicle_t_s": t, "wall": round(time.monotonic(), 3), "what": what})
+
+    def abort(self, reason: str) -> None:
+        if self.abort_reason is None:
+            self.abort_reason = reason
+            self.abort_t_s = self.vl.state.t_us * 1e-6
+            self.event(f"abort: {reason}")
+
+    def _send(self, cmd: Command, tick: _State) -> None:
+        self.vl.send_setpoint(cmd, self.params, tick.t_us)
+        self.last_sp_state_us = tick.t_us
+        self.setpoints_sent += 1
+
+    def _next_tick(self) -> None:
+        timeout = self.opt.link_timeout_s + self.opt.hang_s
+        self._tick = self.vl.wait_state(self._tick.t_us + self.control_us, timeout)
+
+    def stream(self, cmd: Command, duration_s: float) -> None:
+        """Send `cmd` once per state for duration_s of vehicle time (before OFFBOARD)."""
+        self._tick = self.vl.wait_state(0, self.opt.link_timeout_s + self.opt.hang_s)
+        t_end = self._tick.t_us + duration_s * 1e6
+        while self._tick.t_us < t_end:
+            self._send(cmd, self._tick)
+            self._next_tick()
+
+    def reset(self, state: Array) -> None:
+        """Fly from where the vehicle is to state's position (the scenario's start) and settle."""
+        assert self.controller is not None
+        ctrl = self.controller
+        tick = self._tick
+        p0, p1 = tick.x[POS].copy(), np.asarray(state[POS], dtype=float)
+        from harness.core.rotations import quat_to_rot
+
+        r = quat_to_rot(state[QUAT])
+        yaw = math.atan2(r[1, 0], r[0, 0])
+        duration = max(2.0, float(np.linalg.norm(p1 - p0)) / self.opt.approach_speed_mps)
+        traj = _Approach(p0, p1, yaw, duration)
+        ctrl.reset(0.0, tick.x)
+        t_start = tick.t_us
+        self.event(f"approach {p0.round(2).tolist()} -> {p1.round(2).tolist()} in {duration:.1f} s")
+        while True:
+            self._check()
+            t = (self._tick.t_us - t_start) * 1e-6
+            if t >= duration + self.opt.settle_s:
+                break
+            ref = ref_window(traj, t, ctrl.ref_steps, ctrl.ref_dt_s)
+            self._send(ctrl.update(t, self._tick.x, ref), self._tick)
+            self._next_tick()
+        self.approach_s = (self._tick.t_us - t_start) * 1e-6
+        self.start_error_m = float(np.linalg.norm(self._tick.x[POS] - p1))
+        self.t0_us = self._tick.t_us
+        self.event(f"scenario starts, {self.start_error_m:.3f} m from its start point")
+
+    def _check(self) -> None:
+        if self.abort_reason is not None:
+            raise VehicleAbort(self.abort_reason)
+        if self.geofence is not None:
+            x = self._tick.x
+            h, v = self.geofence
+            if (h > 0 and np.linalg.norm(x[:2]) > h) or (v > 0 and x[2] > v):
+                self.abort(f"geofence: at {x[POS].round(2).tolist()} (limits {h:g} m horizontal, {v:g} m up)")
+                raise VehicleAbort(self.abort_reason)
+
+    def step(self, dt_s: float, command: Command, effect: Effect) -> None:
+        k = self._k % self.substeps
+        self._k += 1
+        if k == 0:
+            self._check()
+            self.tick_us.append(self._tick.t_us)
+            self._send(command, self._tick)
+        if k == self.substeps - 1:
+            self._next_tick()
+            self._check()
+
+
+class Watchdog:
+    """Our offboard safety, in the vehicle's time: stall, link loss, OFFBOARD lost, disarmed."""
+
+    def __init__(self, vl: VehicleLink, plant: VehiclePlant, opt: BackendOptions) -> None:
+        self.vl, self.plant, self.opt = vl, plant, opt
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="watchdog", daemon=True)
+        self.fired_wall: float | None = None
+        self.stall_us = int(opt.stall_periods * plant.control_us)
+
+    def start(self) -> Watchdog:
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+
+    def _run(self) -> None:
+        main_done = False
+        while not self._stop.wait(0.002):
+            reason = None
+            now = time.monotonic()
+            t_vehicle = self.vl.state.t_us
+            last = self.plant.last_sp_state_us
+            if last >= 0 and t_vehicle - last > self.stall_us:
+                reason = f"controller stall: no new command for {(t_vehicle - last) / 1e3:.0f} ms of vehicle time"
+            elif now - self.vl.last_rx_wall > self.opt.link_timeout_s:
+                reason = f"link lost: nothing received for {now - self.vl.last_rx_wall:.2f} s"
+            elif self.vl.mode != "OFFBOARD":
+                reason = f"the vehicle left OFFBOARD (now {self.vl.mode})"
+            elif not self.vl.armed:
+                reason = "the vehicle disarmed"
+            if reason is not None and self.fired_wall is None:
+                self.fired_wall = now
+                self.plant.abort(reason)
+                threading.Thread(target=hold_then_nothing, args=(self.vl,), daemon=True).start()
+            if self.fired_wall is not None and not main_done and now - self.fired_wall > self.opt.hang_s:
+                main_done = True
+                if self.plant.watching:  # the controller has not returned: interrupt it
+                    self.plant.event("the controller did not return after the abort: interrupting it")
+                    _thread.interrupt_main()
+
+
+def hold_then_nothing(vl: VehicleLink) -> None:
+    """Command hold now (the end of the run lands)."""
+    with contextlib.suppress(Exception):
+        vl.action.hold()
+
+
+def land_and_wait(vl: VehicleLink, plant: VehiclePlant, timeout_s: float) -> str:
+    """Hold, then land, then wait for the vehicle to report it is on the ground. Never raises."""
+    from mavsdk.plugins.action import ActionError
+
+    notes = []
+    for name in ("hold", "land"):
+        try:
+            getattr(vl.action, name)()
+        except ActionError as e:
+            notes.append(f"{name}: {e.result.name.lower()}")
+        except Exception as e:  # the link may be gone
+            notes.append(f"{name}: {e}")
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if vl.landed_state == S.MAV_LANDED_STATE_ON_GROUND:
+            plant.event("landed")
+            return "landed" + (f" ({'; '.join(notes)})" if notes else "")
+        time.sleep(0.05)
+    plant.event("not landed within the timeout")
+    return f"not on the ground after {timeout_s:g} s" + (f" ({'; '.join(notes)})" if notes else "")
+
+
+PARAMS_READ = [
+    "COM_OF_LOSS_T", "COM_OBL_RC_ACT", "COM_RCL_EXCEPT", "EKF2_EV_CTRL", "MPC_THR_HOVER", "THR_MDL_FAC",
+    "GF_ACTION", "GF_MAX_HOR_DIST", "GF_MAX_VER_DIST",
+]  # fmt: skip
+
+
+@dataclass
+class MavlinkRun:
+    """What the backend adds to the run's summary."""
+
+    log: FlightLog | None
+    backend: dict[str, Any]
+    exit_code: int | None = None  # set when nothing was flown
+
+
+def fly_mavlink(
+    loaded: Any, opt: BackendOptions, device: str = "cpu", preflight_gate: Any = None, controller: Any = None
+) -> MavlinkRun:
+    """Connect, check, arm, enter OFFBOARD, fly the scenario with the runner, land. Raises
+    BackendError when nothing was flown. `preflight_gate(vl) -> None` may raise BackendError;
+    `controller` replaces the scenario's (tests)."""
+    from harness.flight import FlightBuildError, build
+    from harness.runner import fly
+
+    scn = loaded.scenario
+    vl = VehicleLink(opt)
+    try:
+        vl.connect()
+        params = vl.read_params(PARAMS_READ)
+        streams = (S.MAVLINK_MSG_ID_ODOMETRY, S.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, S.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
+        for mid in streams:
+            if not vl.set_interval(mid, scn.rates.control_hz):
+                raise BackendError(f"the vehicle refused SET_MESSAGE_INTERVAL for message {mid}")
+        vl.set_interval(S.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 10.0)
+        if opt.mocap:
+            vl.mocap = MocapInput(opt.mocap, vl.link, vl.target, opt.mocap_forward_hz)
+        if preflight_gate is not None:
+            preflight_gate(vl)
+        vp = loaded.plant_vehicle or loaded.vehicle
+        plant = VehiclePlant(vl, vp, scn.rates.control_hz, scn.rates.plant_hz, opt)
+        h, v = params.get("GF_MAX_HOR_DIST", 0.0), params.get("GF_MAX_VER_DIST", 0.0)
+        plant.geofence = (max(h - opt.geofence_margin_m, 0.0) if h > 0 else 0.0,
+                          max(v - opt.geofence_margin_m, 0.0) if v > 0 else 0.0)  # fmt: skip
+        try:
+            flight = build(loaded, device=device, plant=plant, controller=controller)
+        except FlightBuildError as e:
+            raise BackendError(str(e)) from None
+        plant.controller = flight.controller
+        backend: dict[str, Any] = {"connect": str(vl.url), "params": params, "mocap": opt.mocap}
+        return _fly(vl, plant, flight, fly, backend)
+    finally:
+        vl.close()
+
+
+def _fly(vl: VehicleLink, plant: VehiclePlant, flight: Any, fly: Any, backend: dict[str, Any]) -> MavlinkRun:
+    from mavsdk.plugins.action import ActionError
+
+    opt = plant.opt
+    try:
+        vl.action.arm()
+    except ActionError as e:
+        flight.controller.close()
+        raise BackendError(f"the vehicle refused to arm: {e.result.name.lower()}") from None
+    plant.event("armed")
+    idle = CTBR(0.0, np.zeros(3))
+    watchdog = Watchdog(vl, plant, opt)
+    try:
+        plant.stream(idle, opt.prestream_s)
+        result = vl.command(S.MAV_CMD_DO_SET_MODE, S.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0)
+        if result != S.MAV_RESULT_ACCEPTED:
+            raise BackendError(f"the vehicle refused OFFBOARD (COMMAND_ACK result {result})")
+        plant.event("offboard")
+        deadline = time.monotonic() + opt.command_timeout_s
+        while vl.mode != "OFFBOARD" and time.monotonic() < deadline:
+            plant._send(idle, plant._tick)
+            plant._next_tick()
+        if vl.mode != "OFFBOARD":
+            raise BackendError("the vehicle accepted OFFBOARD but its heartbeat never showed it")
+    except (BackendError, VehicleAbort, KeyboardInterrupt) as e:
+        with contextlib.suppress(Exception):
+            vl.action.disarm()
+        flight.controller.close()
+        if isinstance(e, KeyboardInterrupt):
+            return MavlinkRun(None, backend, exit_code=130)
+        raise BackendError(str(e)) from None
+    watchdog.start()
+    plant.watching = True
+    try:
+        log = fly(flight)
+    except KeyboardInterrupt:  # the watchdog's interrupt landed outside the runner's own handler
+        log = None
+    finally:
+        plant.watching = False
+        watchdog.stop()
+    backend["landing"] = land_and_wait(vl, plant, opt.land_timeout_s)
+    if log is None:
+        raise BackendError("the flight was interrupted before the runner could record it")
+    if plant.abort_reason is not None and log.exit_status in (
+        ExitStatus.CONTROLLER_ERROR, ExitStatus.INTERRUPTED, ExitStatus.COMPLETED
+    ):
+        log.exit_status = ExitStatus.ABORTED
+        log.error = plant.abort_reason
+    n = len(log.t_s)
+    ticks = np.asarray(plant.tick_us[:n], dtype=float)
+    if len(ticks) == n and n:
+        log.telemetry["vehicle_t_s"] = ticks * 1e-6
+        log.telemetry["tick_lag_ms"] = (ticks - plant.t0_us) * 1e-3 - log.t_s * 1e3
+        log.t_s = (ticks - plant.t0_us) * 1e-6
+    backend.update(
+        {
+            "setpoints_sent": plant.setpoints_sent,
+            "approach_s": plant.approach_s,
+            "start_error_m": plant.start_error_m,
+            "abort": plant.abort_reason,
+            "events": plant.events,
+            "statustexts": [t for _, t in vl.statustexts][-50:],
+            "vehicle_t0_s": plant.t0_us * 1e-6,
+        }
+    )
+    return MavlinkRun(log, backend)
+
+
+class PreflightGate(Protocol):
+    """What the run asks of a preflight (harness.preflight.RunGate): check the connected vehicle
+    before arming, raising BackendError(exit_code=1) to refuse; then leave its record in the run
+    folder (preflight.md, preflight.json) and return the block for summary.json."""
+
+    def __call__(self, vl: VehicleLink) -> None: ...
+
+    def write(self, out_dir: Path) -> dict[str, Any]: ...
+
+
+def quiet_mavsdk(into: list[str]) -> None:
+    """MAVSDK's own log goes to `into` (warnings and errors only), not to the console."""
+    from mavsdk import LogLevel, log_subscribe
+
+    def handler(level: Any, message: str, file: str | None, line: int) -> bool:
+        if level >= LogLevel.WARN:
+            into.append(f"{level.name.lower()}: {message}")
+        return True
+
+    log_subscribe(handler)
+
+
+def run_command(
+    loaded: Any,
+    overrides: list[dict[str, Any]],
+    scenario_file: str,
+    out_dir: Any,
+    device: str,
+    connect: str,
+    mocap: str | None,
+    argv: list[str],
+    preflight_gate: PreflightGate | None = None,
+) -> tuple[int, list[str]]:
+    """`sampi run --backend mavlink`: fly, judge, write; returns (exit code, lines to print).
+    Nothing is written when nothing was flown (exit 2). A preflight that refuses (exit 1) leaves
+    its preflight.md / preflight.json in out_dir and nothing else."""
+    from harness.gates import judge
+    from harness.metrics import compute_metrics
+    from harness.provenance import provenance
+    from harness.record import summary_dict, write_all
+
+    mavsdk_log: list[str] = []
+    quiet_mavsdk(mavsdk_log)
+    opt = BackendOptions(connect=connect, mocap=mocap)
+    try:
+        run = fly_mavlink(loaded, opt, device=device, preflight_gate=preflight_gate)
+    except BackendError as e:
+        if preflight_gate is not None and e.exit_code != 2:
+            preflight_gate.write(out_dir)
+            return e.exit_code, [f"error: {e}", f"wrote {out_dir}/ (preflight.md, preflight.json)"]
+        return e.exit_code, [f"error: {e}"]
+    if run.log is None:
+        return run.exit_code or 1, ["interrupted before the flight; the vehicle was disarmed"]
+    log = run.log
+    scn = loaded.scenario
+    metrics = compute_metrics(log)
+    verdict = judge(metrics, scn.gates)
+    run.backend["mavsdk_log"] = mavsdk_log[-50:]
+    extra = {
+        "scenario_file": scenario_file, "device": device, "backend": "mavlink", "mavlink": run.backend,
+        "provenance": provenance(argv, overrides),
+    }  # fmt: skip
+    if preflight_gate is not None:
+        extra["preflight"] = preflight_gate.write(out_dir)
+    summary = summary_dict(log, metrics, verdict, scn.duration_s, extra=extra)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_all(out_dir, log, summary)
+    lines = [f"{g.name}: {g.value} (limit {g.limit}) {'pass' if g.passed else 'FAIL'}" for g in verdict.gates]
+    lines.append(f"{summary['exit_message']}; MAE {metrics.mae_m:.4f} m over {metrics.flown_s:.2f} s (vehicle time)")
+    lines.append(f"landing: {run.backend.get('landing')}")
+    lines.append(f"verdict: {verdict.word}")
+    lines.append(f"wrote {out_dir}/")
+    return verdict.exit_code, lines

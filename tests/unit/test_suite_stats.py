@@ -1,0 +1,91 @@
+"""Pure parts of suites: table statistics and layout, results.jsonl, the gate's one-sided verdicts."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from harness.suite import results
+from harness.suite.compare import _judge
+from harness.suite.gate import compare as gate_compare
+from harness.suite.gate import judge_metric
+from harness.suite.table import cells, layout, markdown, mean_std_ci, t975
+
+
+def test_t_quantiles_match_scipy() -> None:
+    stats = pytest.importorskip("scipy.stats")
+    for df in (1, 2, 5, 10, 29, 30, 35, 50, 90, 200, 10_000):
+        assert abs(t975(df) - stats.t.ppf(0.975, df)) < 2e-3, df
+
+
+def test_mean_std_and_ci() -> None:
+    s = mean_std_ci([1.0, 2.0, 3.0])
+    assert s.n == 3 and s.mean == 2.0 and abs(s.std - 1.0) < 1e-12
+    half = 4.303 / math.sqrt(3)
+    assert abs(s.ci_low - (2 - half)) < 1e-9 and abs(s.ci_high - (2 + half)) < 1e-9
+    one = mean_std_ci([0.5])
+    assert one.mean == 0.5 and math.isnan(one.std) and math.isnan(one.ci_low)
+    assert mean_std_ci([]).n == 0
+
+
+def _rec(scn: str, ctrl: str, seed: int, mae: float | None, cond: str = "wind", crashed: bool = False,
+         status: str = "ok") -> dict[str, object]:  # fmt: skip
+    return {"run_id": f"{scn}-{ctrl}-{seed}", "scenario": scn, "controller": ctrl, "plant": "px4_like", "seed": seed,
+            "sweep": {}, "condition": cond, "status": status, "crashed": crashed,
+            "exit_status": "ground" if crashed else "completed" if status == "ok" else "error",
+            "completed": status == "ok", "passed": status == "ok" and not crashed, "mae_m": mae,
+            "rmse_m": None if mae is None else mae * 1.1}  # fmt: skip
+
+
+def test_best_is_the_lowest_mean_without_a_crash() -> None:
+    recs = [
+        _rec("star_wind", "a", 1, 0.10), _rec("star_wind", "a", 2, 0.12),
+        _rec("star_wind", "b", 1, 0.01), _rec("star_wind", "b", 2, 0.02, crashed=True),  # lower, but one crash
+        _rec("star_wind", "c", 1, 0.08), _rec("star_wind", "c", 2, 0.09),
+        _rec("star_nominal", "a", 1, 0.05, cond="nominal"),
+        _rec("star_nominal", "c", 1, None, "nominal", status="error"),
+    ]  # fmt: skip
+    cs = {(c.column, c.controller): c for c in cells(recs)}
+    assert cs[("star_wind", "c")].best and not cs[("star_wind", "b")].best and not cs[("star_wind", "a")].best
+    assert cs[("star_wind", "b")].crashes == 1 and cs[("star_wind", "b")].mae.n == 1
+    assert cs[("star_nominal", "a")].best and cs[("star_nominal", "c")].errors == 1
+    assert list(layout(cells(recs))) == ["nominal", "wind"]  # the paper's order: Table II, then III
+    md = markdown(recs)
+    assert "**0.0850 ± 0.0071**" in md and "error 1/1" in md and "crash 1/2" in md
+
+
+def test_results_survive_a_cut_line(tmp_path: Path) -> None:
+    path = tmp_path / "results.jsonl"
+    results.append(path, {"run_id": "a", "exit_status": "completed", "mae_m": float("nan")})
+    with path.open("a") as f:
+        f.write('{"run_id": "b", "exit_st')  # a kill mid-write
+    results.append(path, {"run_id": "c", "exit_status": "interrupted"})
+    recs = results.read(path)
+    assert [r["run_id"] for r in recs] == ["a", "c"] and recs[0]["mae_m"] is None
+    assert results.finished(recs) == {"a"}  # an interrupted run is flown again on --resume
+    assert all(json.loads(line) for line in path.read_text().splitlines()[::2])
+
+
+def test_the_gate_is_one_sided() -> None:
+    tol = {"abs": 0.002, "rel": 0.05}
+    assert judge_metric("mae_m", 0.1, 0.104, tol)[0] == "pass"
+    assert judge_metric("mae_m", 0.1, 0.106, tol)[0] == "REGRESSION"
+    assert judge_metric("mae_m", 0.1, 0.01, tol)[0] == "improved"  # never a failure
+    assert judge_metric("mae_m", 0.001, 0.0029, tol)[0] == "pass"  # the absolute floor
+    assert judge_metric("mae_m", 0.1, None, tol)[0] == "REGRESSION"  # the run raised
+    assert judge_metric("crashed", False, True, {})[0] == "REGRESSION"
+    assert judge_metric("crashed", True, False, {})[0] == "improved"
+    assert judge_metric("whole_flight", True, False, {})[0] == "REGRESSION"
+    base = {"runs": [{"id": "x", "metrics": {"mae_m": 0.1}, "tolerances": {"mae_m": {"abs": 0.0, "rel": 0.5}}}]}
+    rows = gate_compare(base, [{"run_id": "x", "status": "ok", "mae_m": 0.14, "exit_status": "completed"}])
+    assert next(r for r in rows if r.metric == "mae_m").verdict == "pass"  # the per-run tolerance applies
+
+
+def test_compare_judges_growth_only() -> None:
+    assert _judge(0.1, 0.2, 0.002, 0.05) == "WORSE"
+    assert _judge(0.1, 0.05, 0.002, 0.05) == "better"
+    assert _judge(0.1, 0.103, 0.002, 0.05) == "same"
+    assert _judge(0.1, None, 0.002, 0.05) == "WORSE"
