@@ -17,8 +17,12 @@ lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/mypy harness controller cli.py
 
+# unit tests, then the regression gate (fixtures/baselines/ci.json; exit 1 on a regression), then
+# the integration tests, so that the log closes on pytest's summary line
 test: lint
-	$(VENV)/bin/pytest
+	$(VENV)/bin/pytest tests/unit
+	rm -rf reports/gate && $(VENV)/bin/sampi gate --out reports/gate/ci --junit reports/gate/junit.xml
+	$(VENV)/bin/pytest tests/integration
 
 test-fast: $(VENV)/.installed
 	$(VENV)/bin/pytest tests/unit

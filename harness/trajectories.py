@@ -183,11 +183,77 @@ class Star(_Planar):
         return pos, vel, acc
 
 
+class SharpStarConfig(_Config):
+    type: Literal["sharp_star"]
+    size_m: float = Field(1.5, gt=0, description="radius of the five tips")
+    inner_ratio: float = Field(
+        0.381966, gt=0, lt=1, description="inner vertex radius / size_m (0.382: a regular pentagram's outline)"
+    )
+    period_s: float = Field(10.0, gt=0, description="one lap of the ten edges")
+
+
+class SharpStar:
+    """The paper's sharp five-pointed star: the ten-edge outline of a pentagram (tips at size_m,
+    inner vertices at inner_ratio size_m), one edge every period_s / 10, each flown with a
+    minimum-jerk profile s(u) = 10u^3 - 15u^4 + 6u^5, so the vehicle comes to rest at every
+    corner (a true corner cannot be flown at speed). Peak speed 1.875 L / T and acceleration
+    5.774 L / T^2 on an edge of length L flown in T = period_s / 10: for the defaults (L = 1.09 m,
+    T = 1 s) 2.04 m/s and 6.29 m/s^2, against the smooth `star`'s 1.6 m/s. Starts at rest on the
+    first tip (on +y of the centre)."""
+
+    def __init__(self, cfg: SharpStarConfig) -> None:
+        angles = np.pi / 2 + np.arange(11) * np.pi / 5
+        radii = np.where(np.arange(11) % 2 == 0, cfg.size_m, cfg.size_m * cfg.inner_ratio)
+        self.vertices = np.column_stack([radii * np.cos(angles), radii * np.sin(angles)])  # (11, 2), closed
+        self.seg_s = cfg.period_s / 10.0
+        self.cx, self.cy = cfg.center_m
+        self.altitude_m = cfg.altitude_m
+        self.yaw = cfg.yaw_rad
+
+    def window(self, t_s: Array) -> tuple[Array, Array, Array, Array]:
+        t = np.maximum(np.asarray(t_s, dtype=float), 0.0)
+        k = np.floor(t / self.seg_s).astype(int)
+        u = t / self.seg_s - k
+        j = k % 10
+        a, b = self.vertices[j], self.vertices[j + 1]
+        d = b - a  # (M, 2)
+        s = u**3 * (10 - 15 * u + 6 * u * u)
+        sd = 30 * u * u * (1 - u) ** 2 / self.seg_s
+        sdd = 60 * u * (1 - u) * (1 - 2 * u) / self.seg_s**2
+        m = len(t)
+        pos = np.empty((m, 3))
+        vel = np.zeros((m, 3))
+        acc = np.zeros((m, 3))
+        pos[:, 0] = self.cx + a[:, 0] + d[:, 0] * s
+        pos[:, 1] = self.cy + a[:, 1] + d[:, 1] * s
+        pos[:, 2] = self.altitude_m
+        vel[:, :2] = d * sd[:, None]
+        acc[:, :2] = d * sdd[:, None]
+        return pos, vel, acc, np.full(m, float(self.yaw))
+
+    def pos_vel_acc(self, t_s: float) -> tuple[Array, Array, Array]:
+        pos, vel, acc, _ = self.window(np.array([t_s], dtype=float))
+        return pos[0], vel[0], acc[0]
+
+    def yaw_rad(self, t_s: float) -> float:
+        return self.yaw
+
+
+def peaks(traj: Trajectory, duration_s: float, dt_s: float = 0.01) -> dict[str, float]:
+    """Peak reference speed (m/s) and acceleration (m/s^2) over [0, duration_s], sampled."""
+    w = ref_window(traj, 0.0, max(1, round(duration_s / dt_s)), dt_s)
+    return {
+        "speed_mps": float(np.linalg.norm(w.vel_w_mps, axis=1).max()),
+        "acc_mps2": float(np.linalg.norm(w.acc_w_mps2, axis=1).max()),
+    }
+
+
 TRAJECTORIES: Registry[Trajectory] = Registry("trajectory")
 TRAJECTORIES.register("hover", HoverConfig, Hover, summary="hold a point")
 TRAJECTORIES.register("circle", CircleConfig, Circle, summary="circle of radius_m")
 TRAJECTORIES.register("lemniscate", LemniscateConfig, Lemniscate, summary="figure eight of half-width size_m")
 TRAJECTORIES.register("star", StarConfig, Star, summary="five-pointed hypotrochoid, tips at size_m")
+TRAJECTORIES.register("sharp_star", SharpStarConfig, SharpStar, summary="pentagram outline, rest at each corner")
 
 
 def make_trajectory(cfg: BaseModel) -> Trajectory:

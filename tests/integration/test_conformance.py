@@ -24,7 +24,7 @@ EXAMPLES: dict[str, dict[str, dict[str, object]]] = {
         "process_noise": {},
         "dryden": {"mean_wind_w_mps": [3.0, 0.0, 0.0], "severity": "light"},
     },
-    "trajectory": {"hover": {}, "circle": {}, "lemniscate": {}, "star": {}},
+    "trajectory": {"hover": {}, "circle": {}, "lemniscate": {}, "star": {}, "sharp_star": {}},
     "controller": {name: {} for name in ("px4_pid", "mppi", "l1_mppi", "sa_mppi", "l1_mpc")},
     "plant": {"px4_like": {}, "rotorpy": {}, "jsbsim": {"turbulence": {"severity": "light"}}},
 }
