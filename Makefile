@@ -1,7 +1,7 @@
 # sampi: the two commands of the README are `make demo` and `make test`.
 VENV ?= .venv
 PY := $(VENV)/bin/python
-EXTRAS ?= warp,nmpc,dev,sim,rotorpy,vehicle
+EXTRAS ?= warp,nmpc,dev,sim,rotorpy,vehicle,cluster
 
 .PHONY: demo test test-fast lint clean
 $(VENV)/.installed: pyproject.toml
