@@ -127,6 +127,12 @@ def run(
     backend: Annotated[str, typer.Option(help="sim (in-process) or mavlink (a PX4 at --connect)")] = "sim",
     connect: Annotated[str, typer.Option(help="--backend mavlink: MAVSDK URL")] = "udpin://127.0.0.1:14540",
     mocap: Annotated[str | None, typer.Option(help="--backend mavlink: mocap stream, udpin://HOST:PORT")] = None,
+    force_preflight: Annotated[
+        bool, typer.Option("--force-preflight", help="--backend mavlink: fly even when a preflight check fails")
+    ] = False,
+    preflight_limits: Annotated[
+        Path | None, typer.Option(help="--backend mavlink: the preflight's thresholds (YAML)")
+    ] = None,
 ) -> None:
     """Fly SCENARIO in simulated time, write the logs and report, exit with the verdict."""
     from harness.scenario_io import ScenarioError, apply_overrides, load_scenario
@@ -163,8 +169,14 @@ def run(
         if backend != "mavlink":
             _fail_input([f"--backend: must be sim or mavlink (got {backend!r})"])
         from harness.mavlink.backend import run_command
+        from harness.preflight import PreflightInputError, RunGate
 
-        code, lines = run_command(loaded, overrides, str(scenario), out_dir, device, connect, mocap, sys.argv)
+        try:
+            gate = RunGate(loaded, str(scenario), device, out_dir, force_preflight, preflight_limits,
+                           echo=lambda line: out.print(line, highlight=False, soft_wrap=True))  # fmt: skip
+        except PreflightInputError as e:
+            _fail_input(str(e).splitlines())
+        code, lines = run_command(loaded, overrides, str(scenario), out_dir, device, connect, mocap, sys.argv, gate)
         for line in lines:
             (console if code == EXIT_INVALID else out).print(line, highlight=False, soft_wrap=True)
         raise typer.Exit(code)
@@ -696,6 +708,35 @@ def sim_vehicle(
                                 mocap_rate, mocap_latency, mocap_dropout)  # fmt: skip
     for line in lines:
         (console if code else out).print(line, highlight=False, soft_wrap=True)
+    raise typer.Exit(code)
+
+
+@app.command()
+def preflight(
+    connect: Annotated[str, typer.Option(help="the vehicle's MAVSDK URL")] = "udpin://127.0.0.1:14540",
+    scenario: Annotated[Path | None, typer.Option(help="the scenario to fly (controller, trajectory, rates)")] = None,
+    vehicle: Annotated[str | None, typer.Option(help="vehicle file or name (default: the scenario's, else table1)")] = (
+        None
+    ),
+    json_file: Annotated[Path | None, typer.Option("--json", help="write the record as JSON here")] = None,
+    md_file: Annotated[Path | None, typer.Option("--md", help="write the record as Markdown here")] = None,
+    limits: Annotated[Path | None, typer.Option(help="thresholds (YAML of PreflightLimits fields)")] = None,
+    device: Annotated[str, typer.Option(help="the controller's device for the deadline check")] = "cpu",
+    mocap: Annotated[str | None, typer.Option(help="mocap stream, udpin://HOST:PORT (checked and forwarded)")] = None,
+    window: Annotated[float | None, typer.Option(help="measuring window, s (default 2)")] = None,
+) -> None:
+    """The checklist before a flight: link, vehicle state, battery, streams, PX4 parameters, this
+    machine. Exit 0 all passed (warnings allowed), 1 a check failed, 2 invalid input."""
+    from harness.preflight import preflight_command
+
+    code, title, columns, rows, lines = preflight_command(connect, scenario, vehicle, json_file, md_file, limits,
+                                                          device, mocap, window)  # fmt: skip
+    if code == EXIT_INVALID:
+        _fail_input([line.removeprefix("error: ") for line in lines])
+    colour = {"FAIL": "[red]FAIL[/]", "WARN": "[yellow]WARN[/]", "pass": "[green]pass[/]"}
+    print_table(title, columns, [[r[0], colour.get(r[1], r[1]), *r[2:]] for r in rows])
+    for line in lines:
+        out.print(line, highlight=False, soft_wrap=True)
     raise typer.Exit(code)
 
 

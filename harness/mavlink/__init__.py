@@ -5,7 +5,8 @@
     sim_vehicle  any plant served as a PX4 over MAVLink (`sampi sim-vehicle`)
     backend      `sampi run --backend mavlink`: MAVSDK + pymavlink, the watchdog
     mocap        a motion-capture stream forwarded to PX4 as ODOMETRY
-    preflight    `sampi preflight`: the checklist before a flight
+
+`sampi preflight` (the checklist before a flight) is harness.preflight, on top of this.
 
 Needs the `vehicle` extra (mavsdk, pymavlink) except for `frames`.
 """

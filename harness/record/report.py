@@ -55,6 +55,17 @@ def _config_lines(summary: dict[str, Any]) -> list[tuple[str, str]]:
     return rows
 
 
+def _preflight_line(summary: dict[str, Any]) -> str | None:
+    """A run with a preflight (`--backend mavlink`): passed, or forced past which checks."""
+    pre = summary.get("preflight")
+    if not isinstance(pre, dict) or "passed" not in pre:
+        return None
+    if pre["passed"]:
+        warned = pre.get("warned") or []
+        return "Preflight passed" + (f" (warnings: {', '.join(warned)})" if warned else "") + "."
+    return f"Preflight FORCED (--force-preflight) past failed checks: {', '.join(pre.get('failed') or [])}."
+
+
 def write_report(out_dir: Path, summary: dict[str, Any], plots: list[str]) -> None:
     """report.md and report.html beside the plots."""
     verdict = _verdict(summary)
@@ -63,6 +74,9 @@ def write_report(out_dir: Path, summary: dict[str, Any], plots: list[str]) -> No
         f"{summary['flown_s']:.2f} of {summary['duration_s']:.2f} s flown: {summary['exit_message']}."
     )
     lines = [f"# {summary['scenario']}: {verdict}", "", head, ""]
+    pre = _preflight_line(summary)
+    if pre:
+        lines += [f"{pre} ([preflight.md](preflight.md))", ""]
     lines += ["| gate | value | limit | result |", "|---|---|---|---|"]
     for g in summary["gates"]:
         note = f" ({g['note']})" if g.get("note") else ""
@@ -113,7 +127,8 @@ def write_report(out_dir: Path, summary: dict[str, Any], plots: list[str]) -> No
         f"<!doctype html><html><head><meta charset='utf-8'><title>{e(summary['scenario'])}: {verdict}</title>"
         f"<style>{style}</style></head><body>"
         f"<h1>{e(summary['scenario'])}</h1><p class='v' style='color:{color}'>{e(verdict)}</p><p>{e(head)}</p>"
-        f"<h2>Gates</h2><table><tr><th>gate</th><th>value</th><th>limit</th><th>result</th></tr>{gate_rows}</table>"
+        + (f"<p>{e(pre)} (<a href='preflight.md'>preflight.md</a>)</p>" if pre else "")
+        + f"<h2>Gates</h2><table><tr><th>gate</th><th>value</th><th>limit</th><th>result</th></tr>{gate_rows}</table>"
         f"<h2>Metrics</h2><table>{metric_rows}</table>"
         f"<h2>Configuration</h2><table>{conf_rows}</table>"
         + (f"<h2>Disturbance windows</h2><table><tr><th>disturbance</th><th>from (s)</th><th>to (s)</th></tr>"

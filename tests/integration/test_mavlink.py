@@ -342,14 +342,15 @@ def test_the_cli_flies_a_subprocess_sim_vehicle_and_refuses_a_malformed_url(tmp_
                             "--stats", str(tmp_path / "stats.json")], cwd=ROOT)  # fmt: skip
     try:
         out = tmp_path / "run"
+        # --force-preflight: the preflight's deadline check is a timing (tests/integration/test_preflight.py)
         r = subprocess.run([*exe, "run", str(ROOT / "scenarios" / "hover.yaml"), "--backend", "mavlink", "--connect",
-                            f"udpin://127.0.0.1:{p}", "--duration", "2", "--out", str(out)],
+                            f"udpin://127.0.0.1:{p}", "--duration", "2", "--out", str(out), "--force-preflight"],
                            cwd=ROOT, capture_output=True, text=True, timeout=60)  # fmt: skip
         assert r.returncode in (0, 1), r.stderr
         summary = json.loads((out / "summary.json").read_text())
         assert summary["backend"] == "mavlink" and summary["exit_status"] == "completed"
         assert summary["mavlink"]["landing"].startswith("landed")
-        assert (out / "trajectory.csv").is_file()
+        assert (out / "trajectory.csv").is_file() and (out / "preflight.md").is_file()
     finally:
         sim.terminate()
         sim.wait(timeout=10)
