@@ -68,17 +68,26 @@ def test_body_force_disturbance_is_rotated_to_world(params: VehicleParams) -> No
 
 
 @settings(max_examples=30, deadline=None)
-@given(
-    st.lists(st.floats(-6.0, 6.0), min_size=3, max_size=3),
-    st.lists(st.floats(-0.01, 0.01), min_size=3, max_size=3),
-)
-def test_quaternion_stays_unit(rates: list[float], torque: list[float]) -> None:
+@given(st.lists(st.floats(-6.0, 6.0), min_size=3, max_size=3))
+def test_torque_free_rotation_keeps_energy_and_world_angular_momentum(rates: list[float]) -> None:
+    """With no torque, 1/2 w^T J w and the world-frame angular momentum R(q) J w are invariants of
+    Euler's equations: a wrong gyroscopic term (w x J w), a wrong quaternion kinematics or a wrong
+    R(q) breaks one of them. (The renormalized quaternion's unit norm guards nothing.)"""
     p = VehicleParams()
     x = hover_state(np.zeros(3))
     x[RATE] = rates
+    j = p.inertia
+
+    def invariants(s: np.ndarray) -> tuple[float, np.ndarray]:
+        w = s[RATE]
+        return 0.5 * float(w @ (j * w)), quat_to_rot(s[QUAT]) @ (j * w)
+
+    e0, h0 = invariants(x)
     for _ in range(300):
-        x = rk4_step(x, 0.001, p.hover_thrust_n, np.array(torque), p)
-    assert abs(np.linalg.norm(x[QUAT]) - 1.0) < 1e-12
+        x = rk4_step(x, 0.001, p.hover_thrust_n, np.zeros(3), p)
+    e1, h1 = invariants(x)
+    assert abs(e1 - e0) <= 1e-6 * max(e0, 1e-9)
+    assert np.allclose(h1, h0, atol=1e-7 * max(1.0, float(np.linalg.norm(h0))))
     assert x.shape == (NX,)
 
 
