@@ -18,21 +18,41 @@ delta_f = m R^T sigma_v and delta_tau = J sigma_omega, each through a first-orde
 from __future__ import annotations
 
 import math
+from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
-from harness.core import QUAT, RATE, VEL, Array, VehicleParams, dynamics, quat_to_rot
+from harness.core import QUAT, RATE, VEL, Array, StrictModel, VehicleParams, dynamics, quat_to_rot
 
 
-class L1Config(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class InputFilterConfig(StrictModel):
+    """L1Quad's filters on the matched estimate for the input augmentation (controller.l1_augment):
+    one first-order filter on thrust, two in cascade on the moments, rad/s."""
 
+    thrust_cutoff_radps: float = Field(30.0, gt=0)
+    moment_cutoff1_radps: float = Field(5.0, gt=0)
+    moment_cutoff2_radps: float = Field(15.0, gt=0)
+
+
+class L1Config(StrictModel):
+    """The observer, and where its estimate goes: `model` feeds sigma_hat into the controller's
+    prediction model (the SA-MPPI way); `input` cancels the matched part at the input after the
+    controller (the cited L1-MPPI and L1-MPC baselines; controller.l1_augment). A bare string
+    `l1: model` or `l1: input` in a scenario sets the mode alone."""
+
+    mode: Literal["model", "input"] = "model"
+    input_filter: InputFilterConfig = Field(default_factory=InputFilterConfig)
     a_v: float = Field(-5.0, lt=0, description="predictor pole on v, 1/s")
     a_omega: float = Field(-10.0, lt=0, description="predictor pole on omega, 1/s")
     force_cutoff_hz: float = Field(3.0, gt=0)
     torque_cutoff_hz: float = Field(3.0, gt=0)
     estimate_torque: bool = True
+
+
+def l1_from_yaml(v: Any) -> Any:
+    """`l1: model` / `l1: input` as shorthand for {mode: ...} (a field validator's helper)."""
+    return {"mode": v} if isinstance(v, str) else v
 
 
 class L1Observer:

@@ -8,10 +8,11 @@ rate-filtered command, the rate loop's torque, sigma_hat, min J). The L1 observe
 (observer_kernel) and the rate filter (command_kernel) are in the captured step, in float64 with
 the host implementations' operations, so either device gives controller/l1_observer.py's numbers.
 
-On the CPU the samples are split into `cpu_threads` ranges (default: two, where the process may
-use two cores); each range's sampling and rollouts (rollout_pair_kernel: two rollouts a thread,
-integrated side by side) is its own captured graph, replayed by its own thread (Warp releases
-the GIL in CPU replays). Every sample and rollout is computed as in one launch, bit for bit.
+On the CPU the samples are split into ranges (two for each of `cpu_threads` threads; default two
+threads where the process may use two cores); each range's sampling and rollouts
+(rollout_pair_kernel: two rollouts a thread, integrated side by side) is its own captured graph,
+replayed by whichever thread is free (Warp releases the GIL in CPU replays). Every sample and
+rollout is computed as in one launch, bit for bit.
 
 Shapes: samples (K, N) vec4, costs (K*L,), mean/var/total/weights (K,), nominal/ustar (N,) vec4,
 ref (N+1, nx), states (N+1, nx) of the optimal sequence's rollout.
@@ -22,6 +23,7 @@ from __future__ import annotations
 import functools
 import math
 import os
+import queue
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -34,6 +36,7 @@ from controller.l1_observer import L1Config, L1Observer
 from harness.core import NX, Array, RateLoop, TrackingCost, VehicleParams, lowpass_alpha
 
 CHUNK = 64  # samples per thread in the weighted sum
+CHUNKS_PER_THREAD = 2  # CPU: sample ranges per thread, taken by whichever thread is free
 PVA = 10  # a reference row: position (3), velocity (3), acceleration (3), yaw
 Op = Callable[[], None]
 
@@ -65,36 +68,47 @@ def default_cpu_threads() -> int:
     return 2 if cores >= 2 else 1
 
 
+class _Round:
+    """One parallel section: jobs claimed one at a time by whichever thread is free (the caller
+    and the helpers), so a helper that the OS does not run in time only leaves its share to the
+    caller instead of stalling the step."""
+
+    def __init__(self, jobs: list[Op]) -> None:
+        self.jobs = jobs
+        self.next = 0
+        self.lock = threading.Lock()
+        self.done = [threading.Event() for _ in jobs]
+        self.error: BaseException | None = None
+
+    def work(self) -> None:
+        while True:
+            with self.lock:
+                i = self.next
+                if i >= len(self.jobs):
+                    return
+                self.next = i + 1
+            try:
+                self.jobs[i]()
+            except BaseException as e:  # handed to the caller
+                self.error = e
+            finally:
+                self.done[i].set()
+
+
 class _Helper:
-    """A thread that runs one job at a time beside the caller (CPU graph replays, which release
-    the GIL). Process-wide: engines share them, one parallel section at a time (_SECTION)."""
+    """A thread that works on the rounds it is handed (CPU graph replays, which release the GIL).
+    Process-wide: engines share them, one parallel section at a time (_SECTION)."""
 
     def __init__(self) -> None:
-        self._job: Op | None = None
-        self._error: BaseException | None = None
-        self._go = threading.Semaphore(0)
-        self._done = threading.Semaphore(0)
+        self._rounds: queue.SimpleQueue[_Round] = queue.SimpleQueue()
         threading.Thread(target=self._loop, name="sampi-mppi-helper", daemon=True).start()
 
     def _loop(self) -> None:
         while True:
-            self._go.acquire()
-            try:
-                assert self._job is not None
-                self._job()
-            except BaseException as e:  # handed to the caller in wait()
-                self._error = e
-            self._done.release()
+            self._rounds.get().work()
 
-    def start(self, job: Op) -> None:
-        self._job = job
-        self._go.release()
-
-    def wait(self) -> None:
-        self._done.acquire()
-        if self._error is not None:
-            e, self._error = self._error, None
-            raise e
+    def start(self, rnd: _Round) -> None:
+        self._rounds.put(rnd)
 
 
 _HELPERS: list[_Helper] = []
@@ -112,20 +126,23 @@ def _run_ops(ops: list[Op]) -> None:
         op()
 
 
-def run_parallel(jobs: list[Op]) -> None:
-    """jobs[0] on the calling thread, the others on helper threads; returns when all are done."""
-    if len(jobs) == 1:
-        jobs[0]()
+def run_parallel(jobs: list[Op], threads: int | None = None) -> None:
+    """The jobs on the calling thread and threads - 1 helpers (default: one thread a job), each
+    taking the next job when free; returns when all are done."""
+    n = min(len(jobs), threads or len(jobs))
+    if n <= 1:
+        for job in jobs:
+            job()
         return
     with _SECTION:
-        helpers = _helpers(len(jobs) - 1)
-        for h, job in zip(helpers, jobs[1:], strict=True):
-            h.start(job)
-        try:
-            jobs[0]()
-        finally:
-            for h in helpers:
-                h.wait()
+        rnd = _Round(jobs)
+        for h in _helpers(n - 1):
+            h.start(rnd)
+        rnd.work()
+        for ev in rnd.done:
+            ev.wait()
+        if rnd.error is not None:
+            raise rnd.error
 
 
 class MPPIEngine:
@@ -215,7 +232,8 @@ class MPPIEngine:
         # the CPU split: sample ranges [k0, k1), one a thread
         threads = 1 if d.is_cuda else max(1, min(cpu_threads or default_cpu_threads(), K))
         self.cpu_threads = threads
-        self._ranges = [(K * j // threads, K * (j + 1) // threads) for j in range(threads)]
+        chunks = 1 if threads == 1 else min(CHUNKS_PER_THREAD * threads, K)
+        self._ranges = [(K * j // chunks, K * (j + 1) // chunks) for j in range(chunks)]
         self._graphs: dict[str, wp.Graph] = {}
         self._observed = False
         self._steps = 0
@@ -476,7 +494,7 @@ class MPPIEngine:
 
     def _run(self, key: str, stages: list[list[list[Op]]]) -> None:
         for si, stage in enumerate(stages):
-            run_parallel([self._graph(f"{key}/{si}/{ji}", job) for ji, job in enumerate(stage)])
+            run_parallel([self._graph(f"{key}/{si}/{ji}", job) for ji, job in enumerate(stage)], self.cpu_threads)
         if self.device.is_cuda:
             wp.synchronize_device(self.device)
 
@@ -532,7 +550,7 @@ class MPPIEngine:
 
     def run_rollouts(self) -> None:
         """The rollouts alone over all K*L (split over the CPU threads as in the step), waited for."""
-        run_parallel([functools.partial(self._op_rollouts, k0, k1) for k0, k1 in self._ranges])
+        run_parallel([functools.partial(self._op_rollouts, k0, k1) for k0, k1 in self._ranges], self.cpu_threads)
         wp.synchronize_device(self.device)
 
     def replay(self) -> None:

@@ -11,6 +11,7 @@ SIGTERM end the flight early and keep what was flown (INTERRUPTED / TERMINATED).
 from __future__ import annotations
 
 import contextlib
+import gc
 import signal
 import threading
 import time
@@ -100,6 +101,10 @@ def fly(
             x0 = hover_state(pos0, traj.yaw_rad(0.0))
             plant.reset(x0)
             ctrl.reset(0.0, x0)
+            # what exists now (modules, models, graphs) is never collected: the collector's full
+            # passes then scan only what the flight allocates (a realtime tick stays short)
+            gc.collect()
+            gc.freeze()
             wall0 = time.monotonic()
             for k in range(n_ticks):
                 t = k * control_dt
@@ -149,6 +154,7 @@ def fly(
         status = ExitStatus.CONTROLLER_ERROR
         error = f"{type(e).__name__}: {e}"
     finally:
+        gc.unfreeze()
         info = ctrl.info()
         ctrl.close()
     n = k

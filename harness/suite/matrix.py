@@ -74,7 +74,7 @@ def condition_of(scn: Scenario) -> str:
     """The paper's condition of a scenario, from its disturbances: composite (wind and an
     unmodeled body force), wind, force, or nominal (noise only)."""
     types = {d.type for d in scn.disturbances}
-    windy = bool(types & {"wind", "fan_gust"})
+    windy = bool(types & {"wind", "fan_gust", "dryden"})
     if windy and "body_force" in types:
         return "composite"
     if windy:

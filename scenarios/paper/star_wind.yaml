@@ -1,17 +1,23 @@
-# The paper suite (sampi suite scenarios/paper --controllers ...): star, wind. The controller
-# below (SA-MPPI, NMPC guidance in simtime mode) is the default; --controllers replaces it.
-# Plant px4_like for now (the fidelity work moves the paper suite to rotorpy).
+# The paper suite (issue: the paper's claims, tested honestly). One file a cell of Tables II/III:
+#   sampi suite scenarios/paper --controllers mppi,l1_mppi,l1_mpc,sa_mppi --seeds 10 --jobs 2
+# The controllers predict with the Table I model; the plant is RotorPy's aerodynamics (rotor
+# drag, induced inflow, translational lift, blade flapping, parasitic drag on the air-relative
+# velocity) flying a vehicle that differs from the model: 10 % heavier, 10 % more inertia, motors
+# 30 % slower (mismatch below). Nominal noise: 0.05 N per motor (actuator_noise) and 0.02 N /
+# 2e-4 N m per plant step (process_noise). Wind: 3 m/s from the west as air velocity, with light
+# Dryden turbulence on it. Composite: the wind plus an unmodeled constant 2 N force along body -z
+# (a quarter of the weight). The controller below (SA-MPPI, simtime guidance) is the default.
 name: star_wind
 description: >
-  Paper Table III, wind: a steady 3 m/s wind from the west. The vehicle flies the aggressive 1.5 m star in 8 s at 1 m.
-duration_s: 9.5
+  Paper Table III, wind: 3 m/s from the west with light Dryden turbulence. The vehicle flies the sharp five-pointed star (pentagram outline, tips at 1.5 m, one edge a second, at rest at each corner; peak 2.04 m/s, 6.29 m/s^2).
+duration_s: 10.5
 seed: 302
-plant: {type: px4_like}
-trajectory: {type: star, size_m: 1.5, period_s: 8.0, sharpness: 0.6, altitude_m: 1.0, ramp_s: 1.0}
+plant: {type: rotorpy, params: table1, aero: full, mismatch: {mass: 1.10, inertia: 1.10, motor_tau: 1.30}}
+trajectory: {type: sharp_star, size_m: 1.5, period_s: 10.0, altitude_m: 1.0}
 disturbances:
-  - {type: wind, vel_w_mps: [3.0, 0.0, 0.0]}
+  - {type: dryden, mean_wind_w_mps: [3.0, 0.0, 0.0], severity: light}
   - {type: actuator_noise, std_n: 0.05}
-  - {type: process_noise}
+  - {type: process_noise, force_std_n: 0.02, torque_std_nm: 2.0e-4}
 controller:
   type: sa_mppi
   nmpc_guidance: {mode: simtime, rate_hz: 50, latency_s: 0.01}

@@ -38,12 +38,13 @@ def test_the_matrix_is_the_product_in_order(paper: Path) -> None:
 
 
 def test_seed_list_and_sweep_values_reach_the_scenario(paper: Path) -> None:
-    sweeps = parse_sweeps(["controller.gamma=0,0.05", "disturbances[0].vel_w_mps=[1,0,0],[5,0,0]"])
+    sweeps = parse_sweeps(["controller.gamma=0,0.05", "disturbances[0].mean_wind_w_mps=[1,0,0],[5,0,0]"])
     runs = expand([paper / "star_composite.yaml"], seed_list=[3, 9], sweeps=sweeps)
     assert len(runs) == 2 * 2 * 2
-    got = {(r.seed, r.loaded.scenario.controller.gamma, r.loaded.scenario.disturbances[0].vel_w_mps) for r in runs}
+    got = {(r.seed, r.loaded.scenario.controller.gamma, r.loaded.scenario.disturbances[0].mean_wind_w_mps)
+           for r in runs}  # fmt: skip
     assert (9, 0.05, (5.0, 0.0, 0.0)) in got and (3, 0.0, (1.0, 0.0, 0.0)) in got
-    assert runs[0].meta()["sweep"] == {"controller.gamma": 0, "disturbances[0].vel_w_mps": [1, 0, 0]}
+    assert runs[0].meta()["sweep"] == {"controller.gamma": 0, "disturbances[0].mean_wind_w_mps": [1, 0, 0]}
 
 
 def test_a_sweep_key_that_is_not_a_field_is_named(paper: Path) -> None:
@@ -87,7 +88,7 @@ def test_a_folder_stands_for_its_scenarios(paper: Path) -> None:
     runs = expand([paper])
     assert len(runs) == 9
     assert {condition_of(r.loaded.scenario) for r in runs} == {"nominal", "wind", "composite"}
-    assert {r.loaded.scenario.trajectory.type for r in runs} == {"circle", "lemniscate", "star"}
+    assert {r.loaded.scenario.trajectory.type for r in runs} == {"circle", "lemniscate", "sharp_star"}
 
 
 def test_parsing_helpers() -> None:

@@ -1,20 +1,18 @@
-# Ablation: SA-MPPI without its NMPC guidance (samples around its own nominal only), on the
-# paper's composite star. Fly it beside ../star_composite.yaml (the same scenario, guidance on):
-#   sampi suite scenarios/paper/star_composite.yaml scenarios/paper/ablations/star_composite_guidance_off.yaml --seeds 5
-# or sweep the switch on one file: --sweep controller.guidance=on,off
+# Ablation (Fig. 6): SA-MPPI without its NMPC guidance (samples around its own nominal only), on
+# the paper's composite star, the conditions of ../star_composite.yaml:
+#   sampi suite scenarios/paper/star_composite.yaml scenarios/paper/ablations/star_composite_guidance_off.yaml --seeds 10
 name: star_composite_guidance_off
 description: >
-  Ablation of the guidance: the composite star (3 m/s wind plus an unmodeled 2 N force along
-  body -z) flown by SA-MPPI with guidance off.
-duration_s: 9.5
+  Ablation of the guidance: the composite star flown by SA-MPPI with guidance off.
+duration_s: 10.5
 seed: 303
-plant: {type: px4_like}
-trajectory: {type: star, size_m: 1.5, period_s: 8.0, sharpness: 0.6, altitude_m: 1.0, ramp_s: 1.0}
+plant: {type: rotorpy, params: table1, aero: full, mismatch: {mass: 1.10, inertia: 1.10, motor_tau: 1.30}}
+trajectory: {type: sharp_star, size_m: 1.5, period_s: 10.0, altitude_m: 1.0}
 disturbances:
-  - {type: wind, vel_w_mps: [3.0, 0.0, 0.0]}
+  - {type: dryden, mean_wind_w_mps: [3.0, 0.0, 0.0], severity: light}
   - {type: body_force, force_b_n: [0.0, 0.0, -2.0]}
   - {type: actuator_noise, std_n: 0.05}
-  - {type: process_noise}
+  - {type: process_noise, force_std_n: 0.02, torque_std_nm: 2.0e-4}
 controller:
   type: sa_mppi
   guidance: "off"

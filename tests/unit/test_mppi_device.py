@@ -1,0 +1,95 @@
+"""The MPPI engine's device-side host work and its CPU split: the L1 observer, the rate loop's
+torque and the rate filter of the captured step (float64 kernels) give controller/l1_observer.py's
+and the host formulas' numbers; the samples and rollouts split over threads (two rollouts a
+thread) are bit for bit one launch's."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+wp = pytest.importorskip("warp")
+
+from controller.l1_observer import L1Config, L1Observer  # noqa: E402
+from controller.mppi import L1MPPIConfig, SAMPPIConfig, build_engine  # noqa: E402
+from controller.mppi_engine import MPPIEngine  # noqa: E402
+from controller.mppi_kernels import OUT_RATE_F, OUT_SIGMA, OUT_TAU, OUT_U  # noqa: E402
+from harness.core import RATE, VehicleParams, hover_state, lowpass_alpha, rate_loop_torque  # noqa: E402
+
+
+def _ref(pos: np.ndarray, n: int = 11) -> np.ndarray:
+    return MPPIEngine.pva(np.tile(pos, (n, 1)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n))
+
+
+def _states(steps: int, seed: int) -> list[np.ndarray]:
+    """A wandering state sequence (not a flight: the observer only needs states and inputs)."""
+    rng = np.random.default_rng(seed)
+    x = hover_state(np.array([0.1, -0.2, 1.0]), yaw_rad=0.4)
+    out = []
+    for _ in range(steps):
+        x = x.copy()
+        x[0:3] += rng.normal(0, 0.01, 3)
+        x[3:6] += rng.normal(0, 0.05, 3)
+        q = x[6:10] + rng.normal(0, 0.01, 4)
+        x[6:10] = q / np.linalg.norm(q)
+        x[10:13] = rng.normal(0, 0.3, 3)
+        out.append(x)
+    return out
+
+
+CUDA = pytest.mark.skipif(not wp.is_cuda_available(), reason="no CUDA device")
+
+
+@pytest.mark.parametrize("device", ["cpu", pytest.param("cuda:0", marks=CUDA)])
+@pytest.mark.parametrize("estimate_torque", [True, False])
+def test_device_observer_and_rate_filter_equal_the_host(estimate_torque: bool, device: str) -> None:
+    params = VehicleParams(drag_n_per_mps=(0.1, 0.25, 0.05))
+    l1 = L1Config(a_v=-4.0, a_omega=-12.0, force_cutoff_hz=5.0, torque_cutoff_hz=2.0, estimate_torque=estimate_torque)
+    cfg = L1MPPIConfig(samples=16, l1=l1, rate_lpf_hz=20.0)
+    dt = 0.01
+    engine = build_engine(cfg, params, device, seed=1, control_dt_s=dt)
+    xs = _states(40, seed=2)
+    engine.reset(xs[0])
+    host = L1Observer(params, l1, dt)
+    host.reset(xs[0])
+    gain = np.asarray(cfg.rate_gain)
+    alpha = lowpass_alpha(dt, cfg.rate_lpf_hz)
+    rate_f = xs[0][RATE].copy()
+    last_u0, last_tau = params.hover_thrust_n, np.zeros(3)
+    ref = _ref(np.array([0.1, -0.2, 1.0]))
+    for k, x in enumerate(xs):
+        want_sigma = host.update(x, last_u0, last_tau).copy()
+        if k % 3 == 1:  # the guidance's path: the observer alone first, then the step without it
+            early = engine.observe(x)
+            np.testing.assert_allclose(early, want_sigma, rtol=1e-12, atol=1e-15)
+        out = engine.control(x, ref, None, observe=True).copy()
+        np.testing.assert_allclose(out[OUT_SIGMA : OUT_SIGMA + 6], want_sigma, rtol=1e-12, atol=1e-15)
+        u = out[OUT_U : OUT_U + 4]
+        tau = rate_loop_torque(params.inertia, gain, u[1:], x[RATE])
+        rate_f = rate_f + alpha * (u[1:] - rate_f)
+        np.testing.assert_allclose(out[OUT_TAU : OUT_TAU + 3], tau, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(out[OUT_RATE_F : OUT_RATE_F + 3], rate_f, rtol=1e-12, atol=1e-15)
+        last_u0, last_tau = float(u[0]), tau
+    assert np.abs(host.sigma_hat).max() > 1e-3  # the sequence did excite the observer
+
+
+@pytest.mark.parametrize(("samples", "rollouts"), [(7, 3), (100, 20), (9, 1)])
+def test_split_samples_and_rollouts_equal_one_launch(samples: int, rollouts: int) -> None:
+    params = VehicleParams()
+    cfg = SAMPPIConfig(samples=samples, rollouts=rollouts, guidance="off")
+    engines = {t: build_engine(cfg.model_copy(update={"cpu_threads": t}), params, "cpu", 5, 0.01) for t in (1, 2, 3)}
+    x = hover_state(np.array([0.05, -0.05, 1.02]))
+    ref = _ref(np.array([0.0, 0.0, 1.0]))
+    aux = np.tile([params.hover_thrust_n + 0.2, 0.1, -0.1, 0.0], (cfg.horizon_steps, 1))
+    outs: dict[int, list[np.ndarray]] = {t: [] for t in engines}
+    for step in range(4):
+        for t, e in engines.items():
+            next_samples = e.samples_one_launch()
+            outs[t].append(e.step(x, ref, np.zeros(6), aux if step >= 2 else None))
+            snap = e.snapshot()
+            if step < 2:  # with no guidance before or now, the samples are the nominal's and the seed's
+                assert np.array_equal(snap["samples"], next_samples)
+            assert np.array_equal(snap["costs"], e.costs_one_launch())
+    for t in (2, 3):
+        assert all(np.array_equal(a, b) for a, b in zip(outs[1], outs[t], strict=True))
+    assert engines[2].cpu_threads == 2 and engines[3].cpu_threads == 3
