@@ -21,7 +21,8 @@ import numpy as np
 from pydantic import ConfigDict, Field, field_validator
 
 from controller.guidance import GuidanceConfig, make_guidance
-from controller.l1_observer import L1Config
+from controller.l1_augment import L1InputAugmentation
+from controller.l1_observer import L1Config, l1_from_yaml
 from harness.core import (
     CTBR,
     NX,
@@ -51,6 +52,13 @@ class _MPPIConfig(ControllerConfigBase, TrackingCost, RateLoop):
     horizon_s: float = Field(1.0, gt=0)
     substeps: int = Field(1, ge=1, le=20, description="integration substeps per horizon step")
     lambda_: float = Field(1e-4, gt=0, alias="lambda", description="temperature")
+    cost_scale: Literal["raw", "spread"] = Field(
+        "spread",
+        description="raw: Eq. (6) on the cost as computed (with lambda = 1e-4 against costs of order 1-30, a "
+        "hard argmin); spread: each step's cost normalized so that the average sample's excess over the best is "
+        "spread_excess cost units, on which the paper's lambda acts",
+    )
+    spread_excess: float = Field(1e-3, gt=0, description="spread: the average sample's normalized excess cost")
     gamma: float = Field(0.0, ge=0, description="sensitivity weight, Eq. (13)")
     # Sigma_w over [dfz, dtx, dty, dtz, dfx, dfy] (variances), paper V-A-2, read in acceleration
     # units as L1Quad's sigma: (m/s^2)^2 for forces / m, (rad/s^2)^2 for torques / J. Read as
@@ -67,6 +75,11 @@ class _MPPIConfig(ControllerConfigBase, TrackingCost, RateLoop):
     cpu_threads: int | None = Field(
         None, ge=1, le=64, description="CPU device: threads the samples are split over (default: 2 with 2 cores)"
     )
+    diagnostics: bool = Field(
+        True,
+        description="per-step ESS, winning sample's origin and the variance term's effect in telemetry (read from "
+        "the engine's buffers: free on the CPU device, a K-float readback a step on CUDA, so off for GPU timing)",
+    )
 
     model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True, allow_inf_nan=False)
 
@@ -76,14 +89,24 @@ class _MPPIConfig(ControllerConfigBase, TrackingCost, RateLoop):
         """YAML 1.1 reads a bare on/off as a boolean."""
         return {True: "on", False: "off"}.get(v, v) if isinstance(v, bool) else v
 
+    @field_validator("l1", mode="before")
+    @classmethod
+    def _l1_shorthand(cls, v: object) -> object:
+        return l1_from_yaml(v)
+
 
 class MPPIConfig(_MPPIConfig):
     type: Literal["mppi"] = "mppi"
 
 
 class L1MPPIConfig(_MPPIConfig):
+    """L1-MPPI as cited (Pravitra et al.): MPPI on the nominal model with the L1 adaptive
+    augmentation after it (controller.l1_augment); `l1: model` feeds the estimate into the
+    rollouts instead (the variant the tables used before)."""
+
     type: Literal["l1_mppi"] = "l1_mppi"
     observer: bool = True
+    l1: L1Config = Field(default_factory=lambda: L1Config(mode="input"))
 
 
 class SAMPPIConfig(_MPPIConfig):
@@ -107,7 +130,7 @@ def build_engine(cfg: AnyMPPIConfig, params: VehicleParams, device: str, seed: i
     sampler = Sampler(
         samples=cfg.samples, rollouts=cfg.rollouts, horizon_steps=cfg.horizon_steps, horizon_s=cfg.horizon_s,
         substeps=cfg.substeps, lam=cfg.lambda_, gamma=cfg.gamma, sigma_w=cfg.sigma_w, sigma_u=cfg.sigma_u,
-        noise_corr=cfg.noise_corr,
+        noise_corr=cfg.noise_corr, spread_tau=cfg.spread_excess / cfg.lambda_ if cfg.cost_scale == "spread" else None,
     )  # fmt: skip
     return MPPIEngine.build(
         sampler, cfg, cfg, params, device, seed, control_dt_s, l1=cfg.l1, rate_lpf_hz=cfg.rate_lpf_hz,
@@ -152,9 +175,17 @@ class MPPIController:
         self.ref_steps = max(cfg.horizon_steps, guidance_steps)
         self.device = device
         self.engine = build_engine(cfg, params, device, seed, control_dt_s)
+        self.l1_mode = cfg.l1.mode if cfg.observer else "off"
+        self._observe = self.l1_mode == "model"  # the engine's observer feeds its rollouts
+        self.augment = (
+            L1InputAugmentation(params, cfg.l1, np.asarray(cfg.rate_gain), control_dt_s)
+            if self.l1_mode == "input"
+            else None
+        )
         self._sigma = np.zeros(6)
         self._min_cost = 0.0
         self._pva = np.zeros((cfg.horizon_steps + 1, 10))
+        self._diag = SampleDiagnostics(self.engine, cfg.samples) if cfg.diagnostics else None
 
     @property
     def guidance_active(self) -> bool:
@@ -168,12 +199,15 @@ class MPPIController:
             "lambda": self.cfg.lambda_,
             "gamma": self.cfg.gamma,
             "observer": self.cfg.observer,
+            "l1": self.l1_mode,
             "output": self.cfg.output,
             "device": self.device,
             "guidance": {"requested": self.cfg.guidance, "active": self.guidance_active},
         }
         if self.guidance is not None:
             info["guidance"] = {"requested": "on", "active": True, **self.guidance.stats.summary()}
+        if self._diag is not None:
+            info["samples"] = self._diag.summary()
         return info
 
     def close(self) -> None:
@@ -184,6 +218,10 @@ class MPPIController:
         self.engine.reset(state)
         if self.guidance is not None:
             self.guidance.reset()
+        if self.augment is not None:
+            self.augment.reset(state)
+        if self._diag is not None:
+            self._diag.reset()
         self._sigma = np.zeros(6)
 
     def profile_parts(self, state: Array, ref: RefWindow) -> dict[str, Callable[[], object]]:
@@ -191,7 +229,7 @@ class MPPIController:
         e = self.engine
         n = e.N + 1
         pva = e.pva(ref.pos_w_m[:n], ref.vel_w_mps[:n], ref.acc_w_mps2[:n], ref.yaw_rad[:n])
-        observe = self.cfg.observer
+        observe = self._observe
         parts: dict[str, Callable[[], object]] = {
             "update": lambda: self.update(float(ref.t_s[0]), state, ref),
             "engine_step": lambda: e.control(state, pva, None, observe),
@@ -208,13 +246,18 @@ class MPPIController:
 
     def telemetry(self) -> dict[str, float]:
         names = ("sigma_fx_n", "sigma_fy_n", "sigma_fz_n", "sigma_tx_nm", "sigma_ty_nm", "sigma_tz_nm")
-        out = {n: float(v) for n, v in zip(names, self._sigma, strict=True)}
+        sigma = self.augment.sigma_raw if self.augment is not None else self._sigma
+        out = {n: float(v) for n, v in zip(names, sigma, strict=True)}
         out["min_cost"] = self._min_cost
+        if self._diag is not None:
+            out.update(self._diag.last)
         return out
 
     def update(self, t_s: float, state: Array, ref: RefWindow) -> Command:
         e = self.engine
-        observe = self.cfg.observer
+        observe = self._observe
+        if self.augment is not None:
+            self.augment.update(state)
         aux = None
         if self.guidance is not None:
             if self.guidance.due(t_s):
@@ -232,10 +275,76 @@ class MPPIController:
         if observe:
             self._sigma = out[OUT_SIGMA : OUT_SIGMA + 6].copy()
         self._min_cost = float(out[OUT_MIN])
+        if self._diag is not None:
+            self._diag.record(guided=aux is not None)
         thrust = float(out[OUT_U])
         if self.cfg.output == "wrench":
             return Wrench(thrust, out[OUT_TAU : OUT_TAU + 3].copy())
-        return CTBR(thrust, out[OUT_RATE_F : OUT_RATE_F + 3].copy())
+        cmd = CTBR(thrust, out[OUT_RATE_F : OUT_RATE_F + 3].copy())
+        if self.augment is not None:
+            cmd = self.augment.augment(cmd, state, out[OUT_TAU : OUT_TAU + 3])
+        return cmd
+
+
+ORIGINS = ("guided_plan", "nominal", "noisy_guided", "noisy_nominal")
+
+
+class SampleDiagnostics:
+    """What the importance weights did at each step, from the engine's buffers after the step:
+
+    - ess: the effective sample size (sum w)^2 / sum w^2 of Eq. (6)'s weights, in samples (1: the
+      weighted mean is the argmin; K: a plain average);
+    - winner origin: the sample of largest weight is the guidance plan itself (k = 0), the
+      previous plan (k = 1), or a noisy sample around either (even k around U_aux, odd around the
+      nominal; without guidance every sample is around the nominal);
+    - variance_changed: the sample that minimises mean + gamma var is not the one that minimises
+      the mean alone (the sensitivity term changed the choice; 0 with L = 1 or gamma = 0).
+    """
+
+    def __init__(self, engine: MPPIEngine, samples: int) -> None:
+        self.engine = engine
+        self.K = samples
+        self.last: dict[str, float] = {}
+        self.reset()
+
+    def reset(self) -> None:
+        self.ess: list[float] = []
+        self.origins = dict.fromkeys(ORIGINS, 0)
+        self.changed = 0
+        self.steps = 0
+
+    def record(self, guided: bool) -> None:
+        views = self.engine.sample_views()
+        w, mean, total = views["weights"], views["mean"], views["total"]
+        s1 = float(w.sum())
+        s2 = float((w * w).sum())
+        ess = s1 * s1 / s2 if s2 > 0 else float("nan")
+        best = int(np.argmax(w))
+        if best == 0 and guided:
+            origin = "guided_plan"
+        elif best <= 1:
+            origin = "nominal"
+        elif guided and best % 2 == 0:
+            origin = "noisy_guided"
+        else:
+            origin = "noisy_nominal"
+        changed = int(np.argmin(mean)) != int(np.argmin(total))
+        self.ess.append(ess)
+        self.origins[origin] += 1
+        self.changed += changed
+        self.steps += 1
+        self.last = {"ess": ess, "ess_frac": ess / self.K, "winner": float(best), "variance_changed": float(changed)}
+
+    def summary(self) -> dict[str, object]:
+        ess = np.asarray(self.ess, dtype=float)
+        pct = {f"p{q}": float(np.percentile(ess, q)) for q in (10, 90)} if ess.size else {}
+        return {
+            "ess": {"median": float(np.median(ess)) if ess.size else None, **pct, "of_K": self.K},
+            "ess_frac_median": float(np.median(ess)) / self.K if ess.size else None,
+            "winner_origin": {k: v / self.steps for k, v in self.origins.items()} if self.steps else {},
+            "variance_changed_frac": self.changed / self.steps if self.steps else None,
+            "steps": self.steps,
+        }
 
 
 # the engine's float64 output (controller.mppi_kernels.OUT_*; here without importing Warp)

@@ -57,6 +57,7 @@ class Sampler:
     sigma_w: tuple[float, ...]
     sigma_u: tuple[float, ...]
     noise_corr: float = 0.0
+    spread_tau: float | None = None  # None: Eq. (6) on the raw cost; see MPPIEngine
 
 
 def default_cpu_threads() -> int:
@@ -162,14 +163,18 @@ class MPPIEngine:
         host_par: Array | None = None,
         hover_thrust_n: float = 0.0,
         cpu_threads: int | None = None,
+        spread_tau: float | None = None,
     ) -> None:
-        """host_par: the float64 parameters of the observer and the command (mk.PAR_*; zeros:
+        """spread_tau: None, Eq. (6) on the raw cost; else on the spread-normalized cost (the
+        average sample's excess cost is spread_tau temperatures).
+        host_par: the float64 parameters of the observer and the command (mk.PAR_*; zeros:
         no observer estimates are asked for, no rate filter); hover_thrust_n: the thrust the
         observer is told was applied before the first step."""
         self.K, self.L, self.N = samples, rollouts, horizon_steps
         self.device = wp.get_device(device)
         self.model, self.cost, self.sampling = model, cost, sampling
         self.lam, self.gamma = float(lam), float(gamma)
+        self.spread_tau = None if spread_tau is None else float(spread_tau)
         self.shift = float(min(max(shift, 0.0), 1.0))
         self.seed0 = int(seed)
         self.hover_thrust_n = float(hover_thrust_n)
@@ -237,6 +242,8 @@ class MPPIEngine:
         self._graphs: dict[str, wp.Graph] = {}
         self._observed = False
         self._steps = 0
+        self._views: dict[str, Array] | None = None
+        self.tsum = wp.zeros(1, dtype=float, device=d)
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -310,7 +317,7 @@ class MPPIEngine:
         return cls(
             cfg.samples, cfg.rollouts, cfg.horizon_steps, model, cost, smp, cfg.lam, cfg.gamma, seed, device, shift,
             host_parameters(params, rate, control_dt_s or dt, l1 or L1Config(), rate_lpf_hz), params.hover_thrust_n,
-            cpu_threads,
+            cpu_threads, cfg.spread_tau,
         )  # fmt: skip
 
     # --- the step -----------------------------------------------------------------------------
@@ -441,13 +448,24 @@ class MPPIEngine:
             device=d,
         )
         wp.launch(mk.min_kernel, dim=self.K, inputs=[self.total], outputs=[self.min_cost], device=d)
-        wp.launch(
-            mk.weights_kernel,
-            dim=self.K,
-            inputs=[self.total, self.min_cost, self.lam],
-            outputs=[self.weights, self.wsum],
-            device=d,
-        )
+        if self.spread_tau is None:
+            wp.launch(
+                mk.weights_kernel,
+                dim=self.K,
+                inputs=[self.total, self.min_cost, self.lam],
+                outputs=[self.weights, self.wsum],
+                device=d,
+            )
+        else:
+            wp.launch(mk.zero1_kernel, dim=1, inputs=[], outputs=[self.tsum], device=d)
+            wp.launch(mk.sum_kernel, dim=self.K, inputs=[self.total], outputs=[self.tsum], device=d)
+            wp.launch(
+                mk.weights_spread_kernel,
+                dim=self.K,
+                inputs=[self.total, self.min_cost, self.tsum, self.spread_tau],
+                outputs=[self.weights, self.wsum],
+                device=d,
+            )
         wp.launch(
             mk.weighted_sum_kernel,
             dim=(self.chunks, self.N),
@@ -584,6 +602,16 @@ class MPPIEngine:
             "costs": self.costs.numpy().copy(),
             "weights": self.weights.numpy().copy(),
         }
+
+    def sample_views(self) -> dict[str, Array]:
+        """The last step's weights, mean costs and total costs (K,) each: views of the device
+        buffers on the CPU device (no copy), copies read back on CUDA."""
+        if self._views is None or self.device.is_cuda:
+            views = {"weights": self.weights.numpy(), "mean": self.mean.numpy(), "total": self.total.numpy()}
+            if self.device.is_cuda:
+                return views
+            self._views = views
+        return self._views
 
     def weights_of(self, total_costs: Array) -> Array:
         """Normalized Eq. (6) weights (K,) for given J_total (K,)."""

@@ -374,6 +374,34 @@ def min_kernel(total: wp.array(dtype=float), min_cost: wp.array(dtype=float)):
 
 
 @wp.kernel
+def zero1_kernel(a: wp.array(dtype=float)):
+    a[0] = 0.0
+
+
+@wp.kernel
+def sum_kernel(total: wp.array(dtype=float), tsum: wp.array(dtype=float)):
+    wp.atomic_add(tsum, 0, total[wp.tid()])
+
+
+@wp.kernel
+def weights_spread_kernel(
+    total: wp.array(dtype=float),
+    min_cost: wp.array(dtype=float),
+    tsum: wp.array(dtype=float),
+    tau: float,
+    weights: wp.array(dtype=float),
+    wsum: wp.array(dtype=float),
+):
+    """Eq. (6) on the spread-normalized cost: exp(-tau (J - J_min) / (mean J - J_min)), so the
+    average sample's excess cost is tau temperatures whatever the cost's scale."""
+    k = wp.tid()
+    spread = wp.max(tsum[0] / float(total.shape[0]) - min_cost[0], 1.0e-12)
+    w = wp.exp(-tau * (total[k] - min_cost[0]) / spread)
+    weights[k] = w
+    wp.atomic_add(wsum, 0, w)
+
+
+@wp.kernel
 def weights_kernel(
     total: wp.array(dtype=float),
     min_cost: wp.array(dtype=float),

@@ -1,6 +1,8 @@
 """Behaviour pinned across refactors: these flights give the trajectory.csv recorded before the
 layers change (fixtures/golden/, written by `sampi run SCENARIO --duration D` on the code before
-it), to the CSV's printed precision (6 significant digits)."""
+it), to the CSV's printed precision (6 significant digits). The mppi and sa_mppi files were
+regenerated once, deliberately, when Eq. (6) moved to the spread-normalized cost (the fidelity
+issue: with the raw cost lambda = 1e-4 made the weights a hard argmin)."""
 
 from __future__ import annotations
 
