@@ -75,10 +75,11 @@ class _MPPIConfig(ControllerConfigBase, TrackingCost, RateLoop):
     cpu_threads: int | None = Field(
         None, ge=1, le=64, description="CPU device: threads the samples are split over (default: 2 with 2 cores)"
     )
-    diagnostics: bool = Field(
-        True,
-        description="per-step ESS, winning sample's origin and the variance term's effect in telemetry (read from "
-        "the engine's buffers: free on the CPU device, a K-float readback a step on CUDA, so off for GPU timing)",
+    diagnostics: bool | None = Field(
+        None,
+        description="per-step ESS, winning sample's origin and the variance term's effect in telemetry, read from "
+        "the engine's buffers: free on the CPU device, three K-float readbacks a step on CUDA; default (None): on "
+        "for the CPU device, off on CUDA",
     )
 
     model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True, allow_inf_nan=False)
@@ -185,7 +186,8 @@ class MPPIController:
         self._sigma = np.zeros(6)
         self._min_cost = 0.0
         self._pva = np.zeros((cfg.horizon_steps + 1, 10))
-        self._diag = SampleDiagnostics(self.engine, cfg.samples) if cfg.diagnostics else None
+        diag = cfg.diagnostics if cfg.diagnostics is not None else not device.startswith("cuda")
+        self._diag = SampleDiagnostics(self.engine, cfg.samples) if diag else None
 
     @property
     def guidance_active(self) -> bool:

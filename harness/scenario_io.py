@@ -48,10 +48,19 @@ class LoadedScenario(BaseModel):
 
 
 def fixtures_dir() -> Path:
+    """SAMPI_FIXTURES, else the installed `sampi_fixtures` package (a wheel or an editable
+    install), else the checkout's fixtures/ beside harness/ (code run from a source tree on
+    PYTHONPATH, uninstalled, as on the GPU machine)."""
     env = os.environ.get("SAMPI_FIXTURES")
     if env:
         return Path(env)
-    return Path(str(resources.files("sampi_fixtures")))
+    try:
+        return Path(str(resources.files("sampi_fixtures")))
+    except ModuleNotFoundError:
+        checkout = Path(__file__).resolve().parent.parent / "fixtures"
+        if (checkout / "vehicles").is_dir():
+            return checkout
+        raise
 
 
 def known_vehicles() -> list[str]:
