@@ -172,8 +172,9 @@ def test_observer_converges_to_a_constant_force_and_torque(params: VehicleParams
 runner = CliRunner()
 
 
-# MAE measured on these flights (2026-12-14, CPU, spread-normalized costs, l1_mppi with the input augmentation); the bound is 1.5x, so a regression fails while
-# floating-point differences between machines do not. The scenarios' own gates are px4_pid's.
+# MAE measured on these flights (2026-12-14, CPU, spread-normalized costs, l1_mppi with the input
+# augmentation); the bound is 1.5x, so a regression fails while floating-point differences between
+# machines do not. The scenarios' own gates are px4_pid's.
 MAE_BOUND_M = {
     ("mppi", "hover"): 1.5 * 0.0096, ("mppi", "circle_nominal"): 1.5 * 0.0138,
     ("l1_mppi", "hover"): 1.5 * 0.0095, ("l1_mppi", "circle_nominal"): 1.5 * 0.0144,
