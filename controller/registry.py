@@ -49,7 +49,6 @@ def build_controller(cfg: ControllerConfigBase, ctx: BuildContext) -> Controller
     try:
         return entry.build(cfg, ctx)
     except ImportError as e:
-        hint = f" (install the '{entry.extra}' extra: pip install -e '.[{entry.extra}]')" if entry.extra else ""
-        raise ControllerBuildError(f"controller {cfg.type} needs {e.name or e}{hint}") from None
+        raise ControllerBuildError(entry.missing("controller", e)) from None
     except ValueError as e:  # Warp's answer to a device it does not have
         raise ControllerBuildError(f"controller {cfg.type} on device {ctx.device!r}: {e}") from None

@@ -24,6 +24,11 @@ class Entry(Generic[T]):
     extra: str = ""  # the optional-dependency extra its builder needs ("" for none)
     summary: str = ""
 
+    def missing(self, role: str, exc: ImportError) -> str:
+        """What a user reads when the builder's import failed: the module and the extra to install."""
+        hint = f" (install the '{self.extra}' extra: pip install -e '.[{self.extra}]')" if self.extra else ""
+        return f"{role} {self.name} needs {exc.name or exc}{hint}"
+
 
 class Registry(Generic[T]):
     """Entries of one role, in registration order."""

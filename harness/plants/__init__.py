@@ -23,8 +23,7 @@ def make_plant(config: PlantConfigBase, params: object) -> Plant:
     try:
         return entry.build(params, config)
     except ImportError as e:
-        hint = f" (install the '{entry.extra}' extra: pip install -e '.[{entry.extra}]')" if entry.extra else ""
-        raise PlantBuildError(f"plant {config.type} needs {e.name or e}{hint}") from None
+        raise PlantBuildError(entry.missing("plant", e)) from None
 
 
 __all__ = [
