@@ -75,6 +75,18 @@ def _plain(text: str) -> str:
 EXIT_PASS, EXIT_FAIL, EXIT_INVALID, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 130, 143
 
 
+def _exit_now(code: int) -> None:
+    """Exit at once after a stopped suite: everything is written and flushed, and the worker pool's
+    management thread, whose workers were terminated, can otherwise hold the interpreter's exit
+    (seen once: a --jobs 2 suite of Warp controllers that printed its summary after Ctrl-C and did
+    not exit; not reproduced in a test)."""
+    import os
+
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 def _fail_input(messages: list[str]) -> None:
     for m in messages:
         console.print(f"[red]error:[/] {m}", highlight=False, soft_wrap=True)
@@ -604,7 +616,7 @@ def suite(
     if oc.stopped:
         console.print(f"{oc.stopped}: {oc.skipped + oc.ran} of {oc.total} runs finished; --resume flies the rest",
                       highlight=False)  # fmt: skip
-        raise typer.Exit(EXIT_INTERRUPTED if oc.stopped == "interrupted" else EXIT_TERMINATED)
+        _exit_now(EXIT_INTERRUPTED if oc.stopped == "interrupted" else EXIT_TERMINATED)
     raise typer.Exit(EXIT_PASS if oc.passed else EXIT_FAIL)
 
 
@@ -634,7 +646,7 @@ def gate(
         junit.write_bytes(oc.junit)
     out.print(f"wrote {out_path}/ (gate.md, junit.xml, results.jsonl); {oc.wall_s:.1f} s", highlight=False)
     if oc.stopped:
-        raise typer.Exit(EXIT_INTERRUPTED if oc.stopped == "interrupted" else EXIT_TERMINATED)
+        _exit_now(EXIT_INTERRUPTED if oc.stopped == "interrupted" else EXIT_TERMINATED)
     if update_baseline:
         if oc.update_refused:
             console.print(f"[red]error:[/] --update-baseline: {oc.update_refused}", highlight=False)

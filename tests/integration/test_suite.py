@@ -105,6 +105,32 @@ def test_a_killed_suite_keeps_its_runs_and_resume_skips_them(root: Path, tmp_pat
     assert ids[: len(kept)] == kept and len(ids) == 8 and len(set(ids)) == 8  # none flown twice
 
 
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_an_interrupted_suite_exits_with_its_code_and_keeps_its_runs(
+    root: Path, tmp_path: Path, sig: signal.Signals, code: int
+) -> None:
+    """Ctrl-C (to the driver) or SIGTERM: the finished runs stay, the tables are written, and the
+    process exits with 130 or 143. (A hang at exit was seen once, with --jobs 2 and Warp
+    controllers; this small suite does not reproduce it, so this test does not guard that fix.)"""
+    out = tmp_path / "i"
+    cmd = [sys.executable, "-m", "cli", "suite", str(root / "scenarios" / "hover.yaml"), "--seed-list",
+           "1,2,3,4,5,6,7,8", "--duration", "1.5", "--jobs", "1", "--out", str(out), "-q"]  # fmt: skip
+    proc = subprocess.Popen(cmd, cwd=root, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            if (out / "results.jsonl").is_file() and (out / "results.jsonl").read_text().count("\n") >= 1:
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, "the suite finished before it could be stopped"
+        proc.send_signal(sig)
+        assert proc.wait(timeout=60) == code
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert 1 <= len(_records(out)) < 8 and (out / "table.md").is_file()
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
