@@ -26,7 +26,8 @@ def main(suite: Path) -> None:
         frac = np.array([float(r["ess_frac_median"]) for r in rs])  # type: ignore[arg-type]
         origin = {k: np.mean([float(r["winner_origin"][k]) for r in rs]) for k in rs[0]["winner_origin"]}  # type: ignore[index]
         changed = np.mean([float(r["variance_changed_frac"]) for r in rs])  # type: ignore[arg-type]
-        print(f"| {ctrl} | {len(rs)} | {np.median(frac):.3f} | {np.percentile(frac, 10):.3f}-{np.percentile(frac, 90):.3f} | "
+        spread = f"{np.percentile(frac, 10):.3f}-{np.percentile(frac, 90):.3f}"
+        print(f"| {ctrl} | {len(rs)} | {np.median(frac):.3f} | {spread} | "
               f"{origin['guided_plan']:.2f} | {origin['nominal']:.2f} | {origin['noisy_guided']:.2f} | "
               f"{origin['noisy_nominal']:.2f} | {changed:.3f} |")
 
