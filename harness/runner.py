@@ -99,12 +99,14 @@ def fly(
             pos0, _, _ = traj.pos_vel_acc(0.0)
 
             x0 = hover_state(pos0, traj.yaw_rad(0.0))
-            plant.reset(x0)
-            ctrl.reset(0.0, x0)
             # what exists now (modules, models, graphs) is never collected: the collector's full
-            # passes then scan only what the flight allocates (a realtime tick stays short)
+            # passes then scan only what the flight allocates (a realtime tick stays short). Done
+            # before the plant's reset, which for a vehicle over MAVLink arms it and starts the
+            # setpoint stream (a 50 ms collection there reads as a controller stall)
             gc.collect()
             gc.freeze()
+            plant.reset(x0)
+            ctrl.reset(0.0, x0)
             wall0 = time.monotonic()
             for k in range(n_ticks):
                 t = k * control_dt
