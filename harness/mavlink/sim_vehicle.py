@@ -153,7 +153,8 @@ class SimOptions:
     fault: str | None = None
     system_id: int = 1
     component_id: int = 1  # MAV_COMP_ID_AUTOPILOT1
-    idle_s: float = 0.25  # lockstep: wall time without a setpoint before the clock runs on the wall
+    idle_s: float = 1.0  # lockstep: wall time without a setpoint before the clock runs on the wall (long enough
+    # that a loaded machine pausing the client for a few hundred ms does not read as a controller stall)
     mocap_out: str | None = None  # udpout://HOST:PORT: a simulated mocap stream of the true state
     mocap_rate_hz: float = 200.0
     mocap_latency_s: float = 0.0

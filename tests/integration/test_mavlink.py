@@ -303,7 +303,9 @@ def test_a_controller_stall_triggers_our_watchdog(port: int, tmp_path: Path) -> 
 
     loaded, _ = apply_overrides(load_scenario(ROOT / "scenarios" / "hover.yaml"), duration_s=3.0)
     ctrl = _Staller(PX4PID(PX4PIDConfig(), loaded.vehicle, 0.01), hang_s=0.6)
-    v = _lockstep(loaded, port)
+    # the vehicle's clock runs on after 0.25 s without a setpoint (the default waits 1 s, longer
+    # than this 0.6 s stall, so that a loaded machine's pauses do not read as stalls)
+    v = _lockstep(loaded, port, idle_s=0.25)
     try:
         run = fly_mavlink(loaded, BackendOptions(connect=f"udpin://127.0.0.1:{port}"), controller=ctrl)
     finally:
