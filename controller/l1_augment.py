@@ -20,16 +20,10 @@ rate-loop model tau = J K_w (omega_cmd - omega), so omega_cmd - tau_filtered / (
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from controller.l1_observer import InputFilterConfig, L1Config, L1Observer
-from harness.core import CTBR, Array, VehicleParams
-
-
-def _alpha(dt_s: float, cutoff_radps: float) -> float:
-    return 1.0 - math.exp(-cutoff_radps * dt_s)
+from harness.core import CTBR, Array, VehicleParams, lag_alpha
 
 
 class L1InputAugmentation:
@@ -39,14 +33,14 @@ class L1InputAugmentation:
     def __init__(self, params: VehicleParams, observer: L1Config, rate_gain: Array, dt_s: float) -> None:
         cfg: InputFilterConfig = observer.input_filter
         # the observer without its own output filter: L1Quad's filters below take its place
-        raw = observer.model_copy(update={"force_cutoff_hz": 1e6, "torque_cutoff_hz": 1e6})
+        raw = observer.model_copy(update={"force_cutoff_hz": None, "torque_cutoff_hz": None})
         self.observer = L1Observer(params, raw, dt_s)
         self.params = params
         self.cfg = cfg
         self.gain = np.asarray(rate_gain, dtype=float)
-        self.a_thrust = _alpha(dt_s, cfg.thrust_cutoff_radps)
-        self.a_m1 = _alpha(dt_s, cfg.moment_cutoff1_radps)
-        self.a_m2 = _alpha(dt_s, cfg.moment_cutoff2_radps)
+        self.a_thrust = lag_alpha(dt_s, 1.0 / cfg.thrust_cutoff_radps)
+        self.a_m1 = lag_alpha(dt_s, 1.0 / cfg.moment_cutoff1_radps)
+        self.a_m2 = lag_alpha(dt_s, 1.0 / cfg.moment_cutoff2_radps)
         self.sigma_raw = np.zeros(6)
         self.fz_f = 0.0
         self.tau_f1 = np.zeros(3)

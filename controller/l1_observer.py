@@ -23,7 +23,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field
 
-from harness.core import QUAT, RATE, VEL, Array, StrictModel, VehicleParams, dynamics, quat_to_rot
+from harness.core import QUAT, RATE, VEL, Array, StrictModel, VehicleParams, dynamics, lowpass_alpha, quat_to_rot
 
 
 class InputFilterConfig(StrictModel):
@@ -45,8 +45,8 @@ class L1Config(StrictModel):
     input_filter: InputFilterConfig = Field(default_factory=InputFilterConfig)
     a_v: float = Field(-5.0, lt=0, description="predictor pole on v, 1/s")
     a_omega: float = Field(-10.0, lt=0, description="predictor pole on omega, 1/s")
-    force_cutoff_hz: float = Field(3.0, gt=0)
-    torque_cutoff_hz: float = Field(3.0, gt=0)
+    force_cutoff_hz: float | None = Field(3.0, gt=0, description="output filter; None: unfiltered")
+    torque_cutoff_hz: float | None = Field(3.0, gt=0, description="output filter; None: unfiltered")
     estimate_torque: bool = True
 
 
@@ -65,8 +65,8 @@ class L1Observer:
         self.dt_s = dt_s
         self.gain_v = _adaptation_gain(cfg.a_v, dt_s)
         self.gain_w = _adaptation_gain(cfg.a_omega, dt_s)
-        self.alpha_f = 1.0 - math.exp(-2 * math.pi * cfg.force_cutoff_hz * dt_s)
-        self.alpha_t = 1.0 - math.exp(-2 * math.pi * cfg.torque_cutoff_hz * dt_s)
+        self.alpha_f = lowpass_alpha(dt_s, cfg.force_cutoff_hz)
+        self.alpha_t = lowpass_alpha(dt_s, cfg.torque_cutoff_hz)
         self.sigma_hat = np.zeros(6)
         self._v_hat = np.zeros(3)
         self._w_hat = np.zeros(3)
