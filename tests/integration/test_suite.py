@@ -77,18 +77,25 @@ def test_workers_are_reused_and_stay_small(suite_dir: Path) -> None:
     assert max(r["worker"]["peak_rss_mib"] for r in recs) < 1024
 
 
-def test_a_killed_suite_keeps_its_runs_and_resume_skips_them(root: Path, tmp_path: Path) -> None:
-    out = tmp_path / "k"
+def _suite_with_runs_done(root: Path, out: Path, runs: int) -> subprocess.Popen[bytes]:
+    """An 8-run hover suite in its own session, once `runs` of its runs are in results.jsonl."""
     cmd = [sys.executable, "-m", "cli", "suite", str(root / "scenarios" / "hover.yaml"), "--seed-list",
            "1,2,3,4,5,6,7,8", "--duration", "1.5", "--jobs", "1", "--out", str(out), "-q"]  # fmt: skip
     proc = subprocess.Popen(cmd, cwd=root, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        if (out / "results.jsonl").is_file() and (out / "results.jsonl").read_text().count("\n") >= runs:
+            break
+        time.sleep(0.05)
+    if proc.poll() is not None:
+        raise AssertionError("the suite finished before it could be stopped")
+    return proc
+
+
+def test_a_killed_suite_keeps_its_runs_and_resume_skips_them(root: Path, tmp_path: Path) -> None:
+    out = tmp_path / "k"
+    proc = _suite_with_runs_done(root, out, 2)
     try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and proc.poll() is None:
-            if (out / "results.jsonl").is_file() and (out / "results.jsonl").read_text().count("\n") >= 2:
-                break
-            time.sleep(0.05)
-        assert proc.poll() is None, "the suite finished before it could be killed"
         os.killpg(proc.pid, signal.SIGKILL)  # the driver, its forkserver and workers (this test's processes)
         proc.wait(timeout=30)
     finally:
@@ -113,16 +120,8 @@ def test_an_interrupted_suite_exits_with_its_code_and_keeps_its_runs(
     process exits with 130 or 143. (A hang at exit was seen once, with --jobs 2 and Warp
     controllers; this small suite does not reproduce it, so this test does not guard that fix.)"""
     out = tmp_path / "i"
-    cmd = [sys.executable, "-m", "cli", "suite", str(root / "scenarios" / "hover.yaml"), "--seed-list",
-           "1,2,3,4,5,6,7,8", "--duration", "1.5", "--jobs", "1", "--out", str(out), "-q"]  # fmt: skip
-    proc = subprocess.Popen(cmd, cwd=root, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = _suite_with_runs_done(root, out, 1)
     try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and proc.poll() is None:
-            if (out / "results.jsonl").is_file() and (out / "results.jsonl").read_text().count("\n") >= 1:
-                break
-            time.sleep(0.05)
-        assert proc.poll() is None, "the suite finished before it could be stopped"
         proc.send_signal(sig)
         assert proc.wait(timeout=60) == code
     finally:
