@@ -21,7 +21,6 @@ import numpy as np
 from pydantic import ConfigDict, Field, field_validator
 
 from controller.guidance import GuidanceConfig, make_guidance
-from controller.l1_augment import L1InputAugmentation
 from controller.l1_observer import L1Config, l1_from_yaml
 from harness.core import (
     CTBR,
@@ -135,7 +134,7 @@ def build_engine(cfg: AnyMPPIConfig, params: VehicleParams, device: str, seed: i
     )  # fmt: skip
     return MPPIEngine.build(
         sampler, cfg, cfg, params, device, seed, control_dt_s, l1=cfg.l1, rate_lpf_hz=cfg.rate_lpf_hz,
-        cpu_threads=cfg.cpu_threads,
+        cpu_threads=cfg.cpu_threads, augment=cfg.observer and cfg.l1.mode == "input",
     )  # fmt: skip
 
 
@@ -177,13 +176,12 @@ class MPPIController:
         self.device = device
         self.engine = build_engine(cfg, params, device, seed, control_dt_s)
         self.l1_mode = cfg.l1.mode if cfg.observer else "off"
-        self._observe = self.l1_mode == "model"  # the engine's observer feeds its rollouts
-        self.augment = (
-            L1InputAugmentation(params, cfg.l1, np.asarray(cfg.rate_gain), control_dt_s)
-            if self.l1_mode == "input"
-            else None
-        )
-        self._sigma = np.zeros(6)
+        self._observe = self.l1_mode == "model"  # the engine's observer feeds its rollouts (and the guidance)
+        # input: the engine's observer and L1 input augmentation cancel the matched estimate after
+        # the MPPI step (controller/l1_augment.py's L1InputAugmentation, on the device)
+        self._augment = self.l1_mode == "input"
+        self._sigma = np.zeros(6)  # the estimate in the rollouts and the guidance (zeros unless model)
+        self._sigma_est = np.zeros(6)  # the observer's estimate (telemetry)
         self._min_cost = 0.0
         self._pva = np.zeros((cfg.horizon_steps + 1, 10))
         diag = cfg.diagnostics if cfg.diagnostics is not None else not device.startswith("cuda")
@@ -220,18 +218,17 @@ class MPPIController:
         self.engine.reset(state)
         if self.guidance is not None:
             self.guidance.reset()
-        if self.augment is not None:
-            self.augment.reset(state)
         if self._diag is not None:
             self._diag.reset()
         self._sigma = np.zeros(6)
+        self._sigma_est = np.zeros(6)
 
     def profile_parts(self, state: Array, ref: RefWindow) -> dict[str, Callable[[], object]]:
         """Named callables of the parts of one control step, for `sampi bench profile`."""
         e = self.engine
         n = e.N + 1
         pva = e.pva(ref.pos_w_m[:n], ref.vel_w_mps[:n], ref.acc_w_mps2[:n], ref.yaw_rad[:n])
-        observe = self._observe
+        observe = self.l1_mode != "off"
         parts: dict[str, Callable[[], object]] = {
             "update": lambda: self.update(float(ref.t_s[0]), state, ref),
             "engine_step": lambda: e.control(state, pva, None, observe),
@@ -248,8 +245,7 @@ class MPPIController:
 
     def telemetry(self) -> dict[str, float]:
         names = ("sigma_fx_n", "sigma_fy_n", "sigma_fz_n", "sigma_tx_nm", "sigma_ty_nm", "sigma_tz_nm")
-        sigma = self.augment.sigma_raw if self.augment is not None else self._sigma
-        out = {n: float(v) for n, v in zip(names, sigma, strict=True)}
+        out = {n: float(v) for n, v in zip(names, self._sigma_est, strict=True)}
         out["min_cost"] = self._min_cost
         if self._diag is not None:
             out.update(self._diag.last)
@@ -258,8 +254,6 @@ class MPPIController:
     def update(self, t_s: float, state: Array, ref: RefWindow) -> Command:
         e = self.engine
         observe = self._observe
-        if self.augment is not None:
-            self.augment.update(state)
         aux = None
         if self.guidance is not None:
             if self.guidance.due(t_s):
@@ -273,19 +267,22 @@ class MPPIController:
         pva[:, 3:6] = ref.vel_w_mps[:n]
         pva[:, 6:9] = ref.acc_w_mps2[:n]
         pva[:, 9] = ref.yaw_rad[:n]
-        out = e.control(state, pva, aux, observe)
+        out = e.control(state, pva, aux, self.l1_mode != "off")
+        if self.l1_mode != "off":
+            self._sigma_est = out[OUT_SIGMA : OUT_SIGMA + 6].copy()
         if observe:
-            self._sigma = out[OUT_SIGMA : OUT_SIGMA + 6].copy()
+            self._sigma = self._sigma_est
         self._min_cost = float(out[OUT_MIN])
         if self._diag is not None:
             self._diag.record(guided=aux is not None)
+        if self._augment:  # [thrust, rates (3), torque (3)] with the matched estimate cancelled
+            if self.cfg.output == "wrench":
+                return Wrench(float(out[OUT_AUG]), out[OUT_AUG + 4 : OUT_AUG + 7].copy())
+            return CTBR(float(out[OUT_AUG]), out[OUT_AUG + 1 : OUT_AUG + 4].copy())
         thrust = float(out[OUT_U])
         if self.cfg.output == "wrench":
             return Wrench(thrust, out[OUT_TAU : OUT_TAU + 3].copy())
-        cmd = CTBR(thrust, out[OUT_RATE_F : OUT_RATE_F + 3].copy())
-        if self.augment is not None:
-            cmd = self.augment.augment(cmd, state, out[OUT_TAU : OUT_TAU + 3])
-        return cmd
+        return CTBR(thrust, out[OUT_RATE_F : OUT_RATE_F + 3].copy())
 
 
 ORIGINS = ("guided_plan", "nominal", "noisy_guided", "noisy_nominal")
@@ -350,4 +347,4 @@ class SampleDiagnostics:
 
 
 # the engine's float64 output (controller.mppi_kernels.OUT_*; here without importing Warp)
-OUT_U, OUT_MIN, OUT_RATE_F, OUT_TAU, OUT_SIGMA = 0, 7, 8, 11, 14
+OUT_U, OUT_MIN, OUT_RATE_F, OUT_TAU, OUT_SIGMA, OUT_AUG = 0, 7, 8, 11, 14, 20

@@ -32,10 +32,12 @@ import numpy as np
 import warp as wp
 
 from controller import mppi_kernels as mk
+from controller.l1_augment import L1InputAugmentation
 from controller.l1_observer import L1Config, L1Observer
 from harness.core import NX, Array, RateLoop, TrackingCost, VehicleParams, lowpass_alpha
 
-CHUNK = 64  # samples per thread in the weighted sum
+CHUNK = 64  # CPU: samples a partial sum in the weighted sum
+POST_BLOCK_MAX = 256  # CUDA: threads of post_kernel's one block
 CHUNKS_PER_THREAD = 2  # CPU: sample ranges per thread, taken by whichever thread is free
 PVA = 10  # a reference row: position (3), velocity (3), acceleration (3), yaw
 Op = Callable[[], None]
@@ -218,7 +220,10 @@ class MPPIEngine:
         self.ustar = wp.zeros(N, dtype=wp.vec4, device=d)
         self.states = wp.zeros((N + 1, NX), dtype=float, device=d)
         self.out = wp.zeros(8, dtype=float, device=d)
-        self.chunks = math.ceil(K / CHUNK)
+        # post_kernel's block: on CUDA a lane per sample up to POST_BLOCK_MAX, each adding one
+        # sample at a time (coalesced); on the CPU one lane, adding CHUNK samples at a time
+        self.post_block = min(POST_BLOCK_MAX, 32 * math.ceil(K / 32)) if self.device.is_cuda else 1
+        self.post_chunk = 1 if self.device.is_cuda else CHUNK
         # host staging: pinned host buffers on CUDA; on the CPU the device buffers themselves
         if d.is_cuda:
             self.h_inputs = wp.zeros(at, dtype=wp.float64, device="cpu", pinned=True)
@@ -274,11 +279,14 @@ class MPPIEngine:
         l1: L1Config | None = None,
         rate_lpf_hz: float | None = None,
         cpu_threads: int | None = None,
+        augment: bool = False,
     ) -> MPPIEngine:
         """control_dt_s: the control period, which sets how far the nominal shifts each step
         (default: one horizon step, as in Eq. 7), the observer's sampling time and the rate
         filter's; l1: the observer's config (default L1Config()); rate_lpf_hz: the low-pass on
-        the rate command (None: none)."""
+        the rate command (None: none); augment: the observer's estimate is cancelled at the input
+        (the L1 input augmentation, its command in the output's OUT_AUG part) instead of fed to
+        the rollouts."""
         dt = cfg.horizon_s / cfg.horizon_steps
         model = mk.Model()
         model.mass = params.mass_kg
@@ -316,7 +324,8 @@ class MPPIEngine:
         shift = (control_dt_s or dt) / dt
         return cls(
             cfg.samples, cfg.rollouts, cfg.horizon_steps, model, cost, smp, cfg.lam, cfg.gamma, seed, device, shift,
-            host_parameters(params, rate, control_dt_s or dt, l1 or L1Config(), rate_lpf_hz), params.hover_thrust_n,
+            host_parameters(params, rate, control_dt_s or dt, l1 or L1Config(), rate_lpf_hz, augment),
+            params.hover_thrust_n,
             cpu_threads, cfg.spread_tau,
         )  # fmt: skip
 
@@ -355,7 +364,7 @@ class MPPIEngine:
     def _op_prepare(self, run_observer: bool) -> None:
         """The inputs, the observer (run_observer), the reference states and the disturbances w."""
         at = self._at
-        dim = max(1, self.N + 1, self.L * self.N if self.sampling.noise_on else 0)
+        dim = max(13, self.N + 1, self.L * self.N if self.sampling.noise_on else 0)
         wp.launch(
             mk.prepare_kernel,
             dim=dim,
@@ -438,48 +447,19 @@ class MPPIEngine:
         )
 
     def _op_post(self) -> None:
-        """The statistics, the weights, U* and the nominal, the optimal rollout, the command."""
-        d = self.device
-        wp.launch(
-            mk.stats_reset_kernel,
-            dim=self.K,
-            inputs=[self.costs, self.L, self.gamma],
-            outputs=[self.mean, self.var, self.total, self.min_cost, self.wsum, self.usum],
-            device=d,
-        )
-        wp.launch(mk.min_kernel, dim=self.K, inputs=[self.total], outputs=[self.min_cost], device=d)
-        if self.spread_tau is None:
-            wp.launch(
-                mk.weights_kernel,
-                dim=self.K,
-                inputs=[self.total, self.min_cost, self.lam],
-                outputs=[self.weights, self.wsum],
-                device=d,
-            )
-        else:
-            wp.launch(mk.zero1_kernel, dim=1, inputs=[], outputs=[self.tsum], device=d)
-            wp.launch(mk.sum_kernel, dim=self.K, inputs=[self.total], outputs=[self.tsum], device=d)
-            wp.launch(
-                mk.weights_spread_kernel,
-                dim=self.K,
-                inputs=[self.total, self.min_cost, self.tsum, self.spread_tau],
-                outputs=[self.weights, self.wsum],
-                device=d,
-            )
-        wp.launch(
-            mk.weighted_sum_kernel,
-            dim=(self.chunks, self.N),
-            inputs=[self.weights, self.samples, CHUNK],
-            outputs=[self.usum],
-            device=d,
-        )
-        wp.launch(
-            mk.final_kernel,
-            dim=1,
-            inputs=[self.inputs, self._at["x0"], self.par, self.wsum, self.usum, self.cost, self.shift, self.x0,
-                    self.sigma_hat, self.min_cost, self.model],
-            outputs=[self.ustar, self.nominal, self.out, self.states, self.obs, self.out64, self.seed],
-            device=d,
+        """The statistics, the weights, U* and the nominal, the optimal rollout, the command: one
+        block (post_kernel)."""
+        spread = self.spread_tau is not None
+        wp.launch_tiled(
+            mk.post_kernel,
+            dim=[1],
+            inputs=[self.costs, self.L, self.gamma, self.lam, self.spread_tau if spread else 0.0, int(spread),
+                    self.post_chunk, self.samples, self.inputs, self._at["x0"], self.par, self.cost, self.shift,
+                    self.x0, self.sigma_hat, self.model],
+            outputs=[self.mean, self.var, self.total, self.weights, self.min_cost, self.wsum, self.tsum, self.usum,
+                     self.ustar, self.nominal, self.out, self.states, self.obs, self.out64, self.seed],
+            block_dim=self.post_block,
+            device=self.device,
         )  # fmt: skip
 
     def _stages(self, observe: bool) -> list[list[list[Op]]]:
@@ -644,11 +624,19 @@ class MPPIEngine:
 
 
 def host_parameters(
-    params: VehicleParams, rate: RateLoop, control_dt_s: float, l1: L1Config, rate_lpf_hz: float | None
+    params: VehicleParams,
+    rate: RateLoop,
+    control_dt_s: float,
+    l1: L1Config,
+    rate_lpf_hz: float | None,
+    augment: bool = False,
 ) -> Array:
-    """The float64 parameters of observer_kernel and command_kernel (mk.PAR_*), computed as the
-    host's L1Observer, rate_loop_torque and lowpass_alpha compute them."""
-    ob = L1Observer(params, l1, control_dt_s)
+    """The float64 parameters of the observer and the command (mk.PAR_*), computed as the host's
+    L1Observer, rate_loop_torque and lowpass_alpha compute them; augment: the estimate is
+    cancelled at the input (L1InputAugmentation's observer, without its own filter, and its
+    filters) instead of fed to the rollouts."""
+    aug = L1InputAugmentation(params, l1, np.asarray(rate.rate_gain), control_dt_s) if augment else None
+    ob = aug.observer if aug is not None else L1Observer(params, l1, control_dt_s)
     par = np.zeros(mk.PAR_SIZE)
     par[mk.PAR_M] = params.mass_kg
     par[mk.PAR_G] = params.gravity_mps2
@@ -664,4 +652,10 @@ def host_parameters(
     par[mk.PAR_ET] = 1.0 if l1.estimate_torque else 0.0
     par[mk.PAR_JK : mk.PAR_JK + 3] = params.inertia * np.asarray(rate.rate_gain)
     par[mk.PAR_AR] = lowpass_alpha(control_dt_s, rate_lpf_hz)
+    if aug is not None:
+        par[mk.PAR_AUG] = 1.0
+        par[mk.PAR_A_FZ] = aug.a_thrust
+        par[mk.PAR_A_M1] = aug.a_m1
+        par[mk.PAR_A_M2] = aug.a_m2
+        par[mk.PAR_FMAX] = params.collective_max_n
     return par

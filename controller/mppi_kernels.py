@@ -258,10 +258,16 @@ def sample_kernel(
     rho = smp.corr
     c = wp.sqrt(1.0 - rho * rho)
     eps = wp.vec4(0.0)
+    base_next = nominal[0]
+    if guided:
+        base_next = aux[0]
     for i in range(n_steps):
-        base = nominal[i]
+        base = base_next
+        # the next step's mean, loaded before this step's store (which it would wait for)
+        i_next = wp.min(i + 1, n_steps - 1)
+        base_next = nominal[i_next]
         if guided:
-            base = aux[i]
+            base_next = aux[i_next]
         u = base
         if k >= 2:
             a = box_muller(wp.randf(rng), wp.randf(rng))
@@ -356,6 +362,7 @@ def sample_stats(
     if not wp.isfinite(t):
         t = 3.0e38
     total[k] = t
+    return t
 
 
 @wp.kernel
@@ -383,6 +390,12 @@ def sum_kernel(total: wp.array(dtype=float), tsum: wp.array(dtype=float)):
     wp.atomic_add(tsum, 0, total[wp.tid()])
 
 
+@wp.func
+def spread_of(total_sum: float, min_cost: float, n: int):
+    """mean J - J_min over the n samples: the cost scale of the spread-normalized Eq. (6)."""
+    return wp.max(total_sum / float(n) - min_cost, 1.0e-12)
+
+
 @wp.kernel
 def weights_spread_kernel(
     total: wp.array(dtype=float),
@@ -395,8 +408,7 @@ def weights_spread_kernel(
     """Eq. (6) on the spread-normalized cost: exp(-tau (J - J_min) / (mean J - J_min)), so the
     average sample's excess cost is tau temperatures whatever the cost's scale."""
     k = wp.tid()
-    spread = wp.max(tsum[0] / float(total.shape[0]) - min_cost[0], 1.0e-12)
-    w = wp.exp(-tau * (total[k] - min_cost[0]) / spread)
+    w = wp.exp(-tau * (total[k] - min_cost[0]) / spread_of(tsum[0], min_cost[0], total.shape[0]))
     weights[k] = w
     wp.atomic_add(wsum, 0, w)
 
@@ -591,23 +603,31 @@ def rollout_pair_kernel(
 # so that the device gives the host's numbers (tests/unit/test_device_observer.py).
 
 # the float64 input buffer: [aux (N nu) | x0 (nx) | ref_pva ((N+1) 10) | sigma (6) | use_aux | observe]
-# the float64 output: [u*_0 (4) | predicted omega (3) | min J | rate_f (3) | tau (3) | sigma_hat (6)]
-OUT_U, OUT_W, OUT_MIN, OUT_RATE_F, OUT_TAU, OUT_SIGMA, OUT_SIZE = (wp.constant(v) for v in (0, 4, 7, 8, 11, 14, 20))
-# observer state (float64): [v_hat (3) | w_hat (3) | sigma_v (3) | sigma_w (3) | sigma_hat (6) |
-#   prev state (13) | have_prev | last thrust | last tau (3) | rate_f (3)]
-OBS_VHAT, OBS_WHAT, OBS_SV, OBS_SW, OBS_SIG, OBS_PREV, OBS_HAVE, OBS_THRUST, OBS_TAU, OBS_RATE_F, OBS_SIZE = (
-    wp.constant(v) for v in (0, 3, 6, 9, 12, 18, 31, 32, 33, 36, 39)
+# the float64 output: [u*_0 (4) | predicted omega (3) | min J | rate_f (3) | tau (3) | sigma_hat (6) |
+#   the L1 input augmentation's command: thrust, rates (3), torque (3)]
+OUT_U, OUT_W, OUT_MIN, OUT_RATE_F, OUT_TAU, OUT_SIGMA, OUT_AUG, OUT_SIZE = (
+    wp.constant(v) for v in (0, 4, 7, 8, 11, 14, 20, 27)
 )
+# observer state (float64): [v_hat (3) | w_hat (3) | sigma_v (3) | sigma_w (3) | sigma_hat (6) |
+#   prev state (13) | have_prev | last thrust | last tau (3) | rate_f (3) | the augmentation's filters:
+#   f_z (1), moments first stage (3), moments (3)]
+OBS_VHAT, OBS_WHAT, OBS_SV, OBS_SW, OBS_SIG, OBS_PREV, OBS_HAVE, OBS_THRUST, OBS_TAU, OBS_RATE_F = (
+    wp.constant(v) for v in (0, 3, 6, 9, 12, 18, 31, 32, 33, 36)
+)
+OBS_FZ, OBS_M1, OBS_M2, OBS_SIZE = (wp.constant(v) for v in (39, 40, 43, 46))
 # parameters (float64): [mass, g, J (3), drag (3), dt, a_v, a_omega, gain_v, gain_w, alpha_f,
-#   alpha_t, estimate_torque, J K_w (3), alpha_rate]
+#   alpha_t, estimate_torque, J K_w (3), alpha_rate, augment (1: the estimate is cancelled at the
+#   input, not fed to the rollouts), the augmentation's filter gains (thrust, moments 1 and 2),
+#   the collective thrust limit]
 PAR_M, PAR_G, PAR_J, PAR_D, PAR_DT, PAR_AV, PAR_AW, PAR_GV, PAR_GW, PAR_AF, PAR_AT, PAR_ET, PAR_JK, PAR_AR = (
     wp.constant(v) for v in (0, 1, 2, 5, 8, 9, 10, 11, 12, 13, 14, 15, 16, 19)
 )
-PAR_SIZE = wp.constant(20)
+PAR_AUG, PAR_A_FZ, PAR_A_M1, PAR_A_M2, PAR_FMAX, PAR_SIZE = (wp.constant(v) for v in (20, 21, 22, 23, 24, 25))
 
 
 @wp.func
 def unpack(
+    tid: int,
     inputs: wp.array(dtype=wp.float64),
     x_at: int,
     ref_at: int,
@@ -617,18 +637,19 @@ def unpack(
     ref_pva: wp.array2d(dtype=float),
     use_aux: wp.array(dtype=float),
 ):
-    """The float32 inputs of the rollouts from the one float64 input buffer (rounded to nearest,
-    as numpy's float64 -> float32 assignment); sigma_hat is observer_kernel's."""
-    for i in range(aux.shape[0]):
-        aux[i] = wp.vec4(
-            float(inputs[4 * i]), float(inputs[4 * i + 1]), float(inputs[4 * i + 2]), float(inputs[4 * i + 3])
-        )
-    for j in range(13):
-        x0[j] = float(inputs[x_at + j])
-    for i in range(ref_pva.shape[0]):
+    """Thread tid's share of the float32 inputs of the rollouts from the one float64 input
+    buffer (rounded to nearest, as numpy's float64 -> float32 assignment): aux row tid, x0[tid],
+    ref_pva row tid, use_aux on thread 0; sigma_hat is observe()'s."""
+    if tid < aux.shape[0]:
+        a = 4 * tid
+        aux[tid] = wp.vec4(float(inputs[a]), float(inputs[a + 1]), float(inputs[a + 2]), float(inputs[a + 3]))
+    if tid < 13:
+        x0[tid] = float(inputs[x_at + tid])
+    if tid < ref_pva.shape[0]:
         for j in range(10):
-            ref_pva[i, j] = float(inputs[ref_at + 10 * i + j])
-    use_aux[0] = float(inputs[use_aux_at])
+            ref_pva[tid, j] = float(inputs[ref_at + 10 * tid + j])
+    if tid == 0:
+        use_aux[0] = float(inputs[use_aux_at])
 
 
 @wp.func
@@ -656,7 +677,8 @@ def observe(
     """controller/l1_observer.py's L1Observer.update(x, last thrust, last tau) when the input
     flag `observe` is set (else sigma_hat stays the input's): the predictor over the last
     interval with harness.core.dynamics, the piecewise-constant adaptation, the low-pass; sigma_hat
-    (float32, for the rollouts) and obs[OBS_SIG:] (float64)."""
+    (float32, for the rollouts; the input's when the estimate is cancelled at the input instead,
+    PAR_AUG) and obs[OBS_SIG:] (float64)."""
     if inputs[observe_at] == wp.float64(0.0):
         for j in range(6):
             obs[OBS_SIG + j] = inputs[sigma_at + j]
@@ -676,6 +698,14 @@ def observe(
             sigma_hat[j] = float(obs[OBS_SIG + j])
     else:
         update_observer(inputs, x_at, par, obs, sigma_hat)
+    if par[PAR_AUG] != wp.float64(0.0):  # the estimate goes to the input, not to the rollouts
+        for j in range(6):
+            sigma_hat[j] = float(inputs[sigma_at + j])
+
+
+@wp.func
+def load3d(a: wp.array(dtype=wp.float64), at: int):
+    return wp.vec3d(a[at], a[at + 1], a[at + 2])
 
 
 @wp.func
@@ -686,68 +716,91 @@ def update_observer(
     obs: wp.array(dtype=wp.float64),
     sigma_hat: wp.array(dtype=float),
 ):
-    # the model's derivative at the previous state (harness.core.dynamics, still air)
-    vx = obs[OBS_PREV + 3]
-    vy = obs[OBS_PREV + 4]
-    vz = obs[OBS_PREV + 5]
+    """L1Observer.update in its operations' order. Every value is loaded before the first store
+    (a load after a store to a buffer that might alias it waits for the store: one round trip
+    to memory each)."""
+    # loads: the previous state, the parameters, the observer's state, the measured state
+    vp = load3d(obs, OBS_PREV + 3)
     wx = obs[OBS_PREV + 10]
     wy = obs[OBS_PREV + 11]
     wz = obs[OBS_PREV + 12]
     r = rot_f64(obs[OBS_PREV + 6], obs[OBS_PREV + 7], obs[OBS_PREV + 8], obs[OBS_PREV + 9])
     m = par[PAR_M]
+    g = par[PAR_G]
     jx = par[PAR_J]
     jy = par[PAR_J + 1]
     jz = par[PAR_J + 2]
-    thrust = obs[OBS_THRUST]
-    fx = -par[PAR_D] * (r[0, 0] * vx + r[1, 0] * vy + r[2, 0] * vz)
-    fy = -par[PAR_D + 1] * (r[0, 1] * vx + r[1, 1] * vy + r[2, 1] * vz)
-    fz = thrust - par[PAR_D + 2] * (r[0, 2] * vx + r[1, 2] * vy + r[2, 2] * vz)
-    acc = wp.vec3d(
-        (r[0, 0] * fx + r[0, 1] * fy + r[0, 2] * fz) / m,
-        (r[1, 0] * fx + r[1, 1] * fy + r[1, 2] * fz) / m,
-        (r[2, 0] * fx + r[2, 1] * fy + r[2, 2] * fz) / m - par[PAR_G],
-    )
-    tx = obs[OBS_TAU]
-    ty = obs[OBS_TAU + 1]
-    tz = obs[OBS_TAU + 2]
-    w_dot = wp.vec3d(
-        (tx - (wy * jz * wz - wz * jy * wy)) / jx,
-        (ty - (wz * jx * wx - wx * jz * wz)) / jy,
-        (tz - (wx * jy * wy - wy * jx * wx)) / jz,
-    )
+    dr = load3d(par, PAR_D)
     dt = par[PAR_DT]
     a_v = par[PAR_AV]
     a_w = par[PAR_AW]
+    gain_v = par[PAR_GV]
+    gain_w = par[PAR_GW]
+    alpha_f = par[PAR_AF]
+    alpha_t = par[PAR_AT]
+    est_torque = par[PAR_ET]
+    thrust = obs[OBS_THRUST]
+    tau = load3d(obs, OBS_TAU)
+    v_hat = load3d(obs, OBS_VHAT)
+    w_hat = load3d(obs, OBS_WHAT)
+    s_v = load3d(obs, OBS_SV)
+    s_w = load3d(obs, OBS_SW)
+    sig_f = load3d(obs, OBS_SIG)
+    sig_t = load3d(obs, OBS_SIG + 3)
+    x = wp.vector(dtype=wp.float64, length=13)
+    for j in range(13):
+        x[j] = inputs[x_at + j]
+    # the model's derivative at the previous state (harness.core.dynamics, still air)
+    vx = vp[0]
+    vy = vp[1]
+    vz = vp[2]
+    fx = -dr[0] * (r[0, 0] * vx + r[1, 0] * vy + r[2, 0] * vz)
+    fy = -dr[1] * (r[0, 1] * vx + r[1, 1] * vy + r[2, 1] * vz)
+    fz = thrust - dr[2] * (r[0, 2] * vx + r[1, 2] * vy + r[2, 2] * vz)
+    acc = wp.vec3d(
+        (r[0, 0] * fx + r[0, 1] * fy + r[0, 2] * fz) / m,
+        (r[1, 0] * fx + r[1, 1] * fy + r[1, 2] * fz) / m,
+        (r[2, 0] * fx + r[2, 1] * fy + r[2, 2] * fz) / m - g,
+    )
+    w_dot = wp.vec3d(
+        (tau[0] - (wy * jz * wz - wz * jy * wy)) / jx,
+        (tau[1] - (wz * jx * wx - wx * jz * wz)) / jy,
+        (tau[2] - (wx * jy * wy - wy * jx * wx)) / jz,
+    )
+    wp_prev = wp.vec3d(wx, wy, wz)
     err_v = wp.vec3d()
     err_w = wp.vec3d()
     for j in range(3):
-        v_hat = obs[OBS_VHAT + j]
-        w_hat = obs[OBS_WHAT + j]
-        v_hat = v_hat + dt * (acc[j] + obs[OBS_SV + j] + a_v * (v_hat - obs[OBS_PREV + 3 + j]))
-        w_hat = w_hat + dt * (w_dot[j] + obs[OBS_SW + j] + a_w * (w_hat - obs[OBS_PREV + 10 + j]))
-        obs[OBS_VHAT + j] = v_hat
-        obs[OBS_WHAT + j] = w_hat
-        err_v[j] = v_hat - inputs[x_at + 3 + j]
-        err_w[j] = w_hat - inputs[x_at + 10 + j]
-        obs[OBS_SV + j] = -par[PAR_GV] * err_v[j]
-        obs[OBS_SW + j] = -par[PAR_GW] * err_w[j]
-    rn = rot_f64(inputs[x_at + 6], inputs[x_at + 7], inputs[x_at + 8], inputs[x_at + 9])
+        v_hat[j] = v_hat[j] + dt * (acc[j] + s_v[j] + a_v * (v_hat[j] - vp[j]))
+        w_hat[j] = w_hat[j] + dt * (w_dot[j] + s_w[j] + a_w * (w_hat[j] - wp_prev[j]))
+        err_v[j] = v_hat[j] - x[3 + j]
+        err_w[j] = w_hat[j] - x[10 + j]
+        s_v[j] = -gain_v * err_v[j]
+        s_w[j] = -gain_w * err_w[j]
+    rn = rot_f64(x[6], x[7], x[8], x[9])
     bal = wp.vec3d()
     for j in range(3):
-        bal[j] = obs[OBS_SV + j] + a_v * err_v[j]
+        bal[j] = s_v[j] + a_v * err_v[j]
+    jv = wp.vec3d(jx, jy, jz)
     for j in range(3):
         force = m * (rn[0, j] * bal[0] + rn[1, j] * bal[1] + rn[2, j] * bal[2])
         torque = wp.float64(0.0)
-        if par[PAR_ET] != wp.float64(0.0):
-            torque = par[PAR_J + j] * (obs[OBS_SW + j] + a_w * err_w[j])
-        sf = obs[OBS_SIG + j]
-        st = obs[OBS_SIG + 3 + j]
-        obs[OBS_SIG + j] = sf + par[PAR_AF] * (force - sf)
-        obs[OBS_SIG + 3 + j] = st + par[PAR_AT] * (torque - st)
+        if est_torque != wp.float64(0.0):
+            torque = jv[j] * (s_w[j] + a_w * err_w[j])
+        sig_f[j] = sig_f[j] + alpha_f * (force - sig_f[j])
+        sig_t[j] = sig_t[j] + alpha_t * (torque - sig_t[j])
+    # stores
+    for j in range(3):
+        obs[OBS_VHAT + j] = v_hat[j]
+        obs[OBS_WHAT + j] = w_hat[j]
+        obs[OBS_SV + j] = s_v[j]
+        obs[OBS_SW + j] = s_w[j]
+        obs[OBS_SIG + j] = sig_f[j]
+        obs[OBS_SIG + 3 + j] = sig_t[j]
+        sigma_hat[j] = float(sig_f[j])
+        sigma_hat[3 + j] = float(sig_t[j])
     for j in range(13):
-        obs[OBS_PREV + j] = inputs[x_at + j]
-    for j in range(6):
-        sigma_hat[j] = float(obs[OBS_SIG + j])
+        obs[OBS_PREV + j] = x[j]
 
 
 @wp.func
@@ -779,6 +832,33 @@ def command(
     out64[OUT_MIN] = wp.float64(out[7])
     for j in range(6):
         out64[OUT_SIGMA + j] = obs[OBS_SIG + j]
+    if par[PAR_AUG] != wp.float64(0.0):
+        augment(par, obs, out64)
+
+
+@wp.func
+def augment(par: wp.array(dtype=wp.float64), obs: wp.array(dtype=wp.float64), out64: wp.array(dtype=wp.float64)):
+    """controller/l1_augment.py's L1InputAugmentation (its update()'s filters, then augment()), in
+    its operations' order: L1Quad's filters on the matched estimate (f_z, the moments), the
+    command with them cancelled (thrust - f_z clipped to [0, f_max], rates - tau_f / (J K_w), and
+    torque - tau_f for a wrench output) into out64[OUT_AUG:], and the observer told that input."""
+    fz = obs[OBS_FZ]
+    fz = fz + par[PAR_A_FZ] * (obs[OBS_SIG + 2] - fz)
+    obs[OBS_FZ] = fz
+    thrust = wp.clamp(out64[OUT_U] - fz, wp.float64(0.0), par[PAR_FMAX])
+    obs[OBS_THRUST] = thrust
+    out64[OUT_AUG] = thrust
+    for j in range(3):
+        m1 = obs[OBS_M1 + j]
+        m1 = m1 + par[PAR_A_M1] * (obs[OBS_SIG + 3 + j] - m1)
+        m2 = obs[OBS_M2 + j]
+        m2 = m2 + par[PAR_A_M2] * (m1 - m2)
+        obs[OBS_M1 + j] = m1
+        obs[OBS_M2 + j] = m2
+        out64[OUT_AUG + 1 + j] = out64[OUT_RATE_F + j] - m2 / par[PAR_JK + j]
+        tau = out64[OUT_TAU + j] - m2
+        out64[OUT_AUG + 4 + j] = tau
+        obs[OBS_TAU + j] = tau
 
 
 @wp.kernel
@@ -818,15 +898,15 @@ def prepare_kernel(
     w_f: wp.array2d(dtype=wp.vec3),
     w_t: wp.array2d(dtype=wp.vec3),
 ):
-    """Everything before the sampling in one launch (one graph node on CUDA): thread 0 unpacks
-    the inputs and runs the observer (run_observer), thread i <= N the reference row i
+    """Everything before the sampling in one launch (one graph node on CUDA): every thread its
+    share of the inputs (unpack), thread 0 the observer (run_observer), thread i <= N the
+    reference row i
     (reference_kernel's, from the float32 values of the inputs), thread j < L N the disturbance
     w^l_i (disturbance_kernel's) when they are drawn."""
     tid = wp.tid()
-    if tid == 0:
-        unpack(inputs, x_at, ref_at, use_aux_at, aux, x0, ref_pva, use_aux)
-        if run_observer != 0:
-            observe(inputs, x_at, sigma_at, observe_at, par, obs, sigma_hat)
+    unpack(tid, inputs, x_at, ref_at, use_aux_at, aux, x0, ref_pva, use_aux)
+    if tid == 0 and run_observer != 0:
+        observe(inputs, x_at, sigma_at, observe_at, par, obs, sigma_hat)
     n_ref = ref.shape[0]
     if tid < n_ref:
         r = ref_at + 10 * tid
@@ -843,18 +923,31 @@ def prepare_kernel(
 
 
 @wp.kernel
-def final_kernel(
+def post_kernel(
+    costs: wp.array(dtype=float),
+    L: int,
+    gamma: float,
+    lam: float,
+    spread_tau: float,
+    use_spread: int,
+    chunk: int,
+    samples: wp.array2d(dtype=wp.vec4),
     inputs: wp.array(dtype=wp.float64),
     x_at: int,
     par: wp.array(dtype=wp.float64),
-    wsum: wp.array(dtype=float),
-    usum: wp.array(dtype=wp.vec4),
     c: Cost,
     shift: float,
     x0: wp.array(dtype=float),
     sigma_hat: wp.array(dtype=float),
-    min_cost: wp.array(dtype=float),
     m: Model,
+    mean: wp.array(dtype=float),
+    var: wp.array(dtype=float),
+    total: wp.array(dtype=float),
+    weights: wp.array(dtype=float),
+    min_cost: wp.array(dtype=float),
+    wsum: wp.array(dtype=float),
+    tsum: wp.array(dtype=float),
+    usum: wp.array(dtype=wp.vec4),
     ustar: wp.array(dtype=wp.vec4),
     nominal: wp.array(dtype=wp.vec4),
     out: wp.array(dtype=float),
@@ -863,34 +956,56 @@ def final_kernel(
     out64: wp.array(dtype=wp.float64),
     seed: wp.array(dtype=int),
 ):
-    """Everything after the weighted sum in one thread (one graph node on CUDA): U* and the next
-    nominal (finalize_kernel's rows), the optimal sequence's rollout (nominal_rollout_kernel's),
-    the command (command()) and the seed's advance."""
+    """Everything after the rollouts in one block (launch_tiled, dim 1; one graph node on CUDA):
+    Eq. (12)-(13) per sample (sample_stats), J_min and sum J (tile reductions), Eq. (6)'s weights
+    (lambda, or the spread-normalized temperature spread_tau when use_spread), the weighted sum
+    of Eq. (7) over chunks of `chunk` samples, then on lane 0 U* and the next nominal
+    (finalize_row), the optimal sequence's rollout (nominal_rollout), the command (command()) and
+    the seed's advance. The lanes stride over the samples (and chunks); on the CPU the block is
+    one lane, which visits them in order: the sums are the separate kernels' atomics in their
+    order, bit for bit."""
+    _blk, lane = wp.tid()
+    nb = wp.block_dim()
+    K = total.shape[0]
+    lmin = float(3.4e38)
+    lsum = float(0.0)
+    for k in range(lane, K, nb):
+        t = sample_stats(k, costs, L, gamma, mean, var, total)
+        lmin = wp.min(lmin, t)
+        lsum += t
+    mn = wp.tile_min(wp.tile(lmin))[0]
+    ts = wp.tile_sum(wp.tile(lsum))[0]
+    spread = spread_of(ts, mn, K)
+    lw = float(0.0)
+    for k in range(lane, K, nb):
+        w = float(0.0)
+        if use_spread != 0:
+            w = wp.exp(-spread_tau * (total[k] - mn) / spread)
+        else:
+            w = wp.exp(-(total[k] - mn) / lam)
+        weights[k] = w
+        lw += w
+    ws = wp.tile_sum(wp.tile(lw))[0]
+    n_chunks = (K + chunk - 1) // chunk
     for i in range(ustar.shape[0]):
-        finalize_row(i, wsum, usum, c, shift, ustar, nominal)
-    nominal_rollout(x0, ustar, sigma_hat, min_cost, m, out, states)
-    command(inputs, x_at, par, out, obs, out64)
-    seed[0] = seed[0] + 1
-
-
-@wp.kernel
-def stats_reset_kernel(
-    costs: wp.array(dtype=float),
-    L: int,
-    gamma: float,
-    mean: wp.array(dtype=float),
-    var: wp.array(dtype=float),
-    total: wp.array(dtype=float),
-    min_cost: wp.array(dtype=float),
-    wsum: wp.array(dtype=float),
-    usum: wp.array(dtype=wp.vec4),
-):
-    """stats_kernel's statistics, and reset_kernel's zeroing by thread 0 (the reductions that read
-    them are later launches)."""
-    k = wp.tid()
-    sample_stats(k, costs, L, gamma, mean, var, total)
-    if k == 0:
-        for i in range(usum.shape[0]):
-            usum[i] = wp.vec4(0.0)
-        min_cost[0] = 3.4e38
-        wsum[0] = 0.0
+        acc = wp.vec4(0.0)
+        for ch in range(lane, n_chunks, nb):
+            part = wp.vec4(0.0)
+            k0 = ch * chunk
+            for j in range(chunk):
+                k = k0 + j
+                if k < K:
+                    part += weights[k] * samples[k, i]
+            acc += part
+        u_i = wp.tile_sum(wp.tile(acc, preserve_type=True))[0]
+        if lane == 0:
+            usum[i] = u_i
+    if lane == 0:
+        min_cost[0] = mn
+        tsum[0] = ts
+        wsum[0] = ws
+        for i in range(ustar.shape[0]):
+            finalize_row(i, wsum, usum, c, shift, ustar, nominal)
+        nominal_rollout(x0, ustar, sigma_hat, min_cost, m, out, states)
+        command(inputs, x_at, par, out, obs, out64)
+        seed[0] = seed[0] + 1

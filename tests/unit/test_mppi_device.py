@@ -1,7 +1,7 @@
 """The MPPI engine's device-side host work and its CPU split: the L1 observer, the rate loop's
-torque and the rate filter of the captured step (float64 kernels) give controller/l1_observer.py's
-and the host formulas' numbers; the samples and rollouts split over threads (two rollouts a
-thread) are bit for bit one launch's."""
+torque, the rate filter and the L1 input augmentation of the captured step (float64 kernels) give
+controller/l1_observer.py's, controller/l1_augment.py's and the host formulas' numbers; the
+samples and rollouts split over threads (two rollouts a thread) are bit for bit one launch's."""
 
 from __future__ import annotations
 
@@ -10,11 +10,12 @@ import pytest
 
 wp = pytest.importorskip("warp")
 
-from controller.l1_observer import L1Config, L1Observer  # noqa: E402
+from controller.l1_augment import L1InputAugmentation  # noqa: E402
+from controller.l1_observer import InputFilterConfig, L1Config, L1Observer  # noqa: E402
 from controller.mppi import L1MPPIConfig, SAMPPIConfig, build_engine  # noqa: E402
 from controller.mppi_engine import MPPIEngine  # noqa: E402
-from controller.mppi_kernels import OUT_RATE_F, OUT_SIGMA, OUT_TAU, OUT_U  # noqa: E402
-from harness.core import RATE, VehicleParams, hover_state, lowpass_alpha, rate_loop_torque  # noqa: E402
+from controller.mppi_kernels import OUT_AUG, OUT_RATE_F, OUT_SIGMA, OUT_TAU, OUT_U  # noqa: E402
+from harness.core import CTBR, RATE, VehicleParams, hover_state, lowpass_alpha, rate_loop_torque  # noqa: E402
 
 
 def _ref(pos: np.ndarray, n: int = 11) -> np.ndarray:
@@ -71,6 +72,36 @@ def test_device_observer_and_rate_filter_equal_the_host(estimate_torque: bool, d
         np.testing.assert_allclose(out[OUT_RATE_F : OUT_RATE_F + 3], rate_f, rtol=1e-12, atol=1e-15)
         last_u0, last_tau = float(u[0]), tau
     assert np.abs(host.sigma_hat).max() > 1e-3  # the sequence did excite the observer
+
+
+@pytest.mark.parametrize("device", ["cpu", pytest.param("cuda:0", marks=CUDA)])
+def test_device_input_augmentation_equals_the_host(device: str) -> None:
+    """l1_mppi's L1 augmentation at the input in the captured step: the raw estimate, L1Quad's
+    filters and the cancelled command are L1InputAugmentation's, and the rollouts get no estimate."""
+    params = VehicleParams(drag_n_per_mps=(0.1, 0.25, 0.05))
+    filt = InputFilterConfig(thrust_cutoff_radps=40.0, moment_cutoff1_radps=8.0, moment_cutoff2_radps=20.0)
+    l1 = L1Config(mode="input", a_v=-4.0, a_omega=-12.0, input_filter=filt)
+    cfg = L1MPPIConfig(samples=16, l1=l1, rate_lpf_hz=20.0)
+    dt = 0.01
+    engine = build_engine(cfg, params, device, seed=1, control_dt_s=dt)
+    host = L1InputAugmentation(params, l1, np.asarray(cfg.rate_gain), dt)
+    xs = _states(40, seed=3)
+    engine.reset(xs[0])
+    host.reset(xs[0])
+    ref = _ref(np.array([0.1, -0.2, 1.0]))
+    for x in xs:
+        host.update(x)
+        out = engine.control(x, ref, None, observe=True).copy()
+        np.testing.assert_allclose(out[OUT_SIGMA : OUT_SIGMA + 6], host.sigma_raw, rtol=1e-12, atol=1e-15)
+        assert not engine.sigma_hat.numpy().any()  # the estimate is not in the rollouts
+        tau = out[OUT_TAU : OUT_TAU + 3]
+        want = host.augment(CTBR(float(out[OUT_U]), out[OUT_RATE_F : OUT_RATE_F + 3]), x, tau)
+        np.testing.assert_allclose(out[OUT_AUG], want.thrust_n, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(out[OUT_AUG + 1 : OUT_AUG + 4], want.rate_b_radps, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(out[OUT_AUG + 4 : OUT_AUG + 7], tau - host.tau_f, rtol=1e-12, atol=1e-15)
+    # the sequence did excite the filters, and the command differs from the baseline's
+    assert abs(host.fz_f) > 1e-3 and np.abs(host.tau_f).max() > 1e-4
+    assert abs(out[OUT_AUG] - out[OUT_U]) > 1e-4
 
 
 @pytest.mark.parametrize(("samples", "rollouts"), [(7, 3), (100, 20), (9, 1)])
