@@ -4,9 +4,15 @@ removes the Python launch overhead) on the CPU.
 
 The whole control step is on the device: the host writes one float64 input buffer (state,
 reference, guidance; one copy on CUDA) and reads one float64 output back (the command, the
-rate-filtered command, the rate loop's torque, sigma_hat, min J). The L1 observer
-(observer_kernel) and the rate filter (command_kernel) are in the captured step, in float64 with
-the host implementations' operations, so either device gives controller/l1_observer.py's numbers.
+rate-filtered command, the rate loop's torque, sigma_hat, min J, the L1 input augmentation's
+command). The L1 observer, the rate filter and the input augmentation are in the captured step
+(prepare_kernel and post_kernel), in float64 with the host implementations' operations, so either
+device gives controller/l1_observer.py's and controller/l1_augment.py's numbers.
+
+A step is four launches: prepare_kernel (the inputs, the observer, the reference states, the
+disturbances w), sample_kernel, rollout_kernel, post_kernel (one block: the statistics, the
+weights, the weighted sum, U*, the optimal rollout and the command); on CUDA with the input copy
+before and the output copy after, six graph nodes.
 
 On the CPU the samples are split into ranges (two for each of `cpu_threads` threads; default two
 threads where the process may use two cores); each range's sampling and rollouts
