@@ -45,7 +45,9 @@ def step_ms_stats(log: FlightLog) -> dict[str, float]:
 def deadlines(log: FlightLog) -> dict[str, object]:
     """The control period against the controller's steps: how many took longer (missed), by how
     much the worst did (worst_lateness_ms, 0 when none), and in realtime flights how late the
-    ticks started behind their wall-clock slots (worst_tick_late_ms)."""
+    ticks started behind their wall-clock slots (worst_tick_late_ms); the flight times of the
+    longest step and of the latest tick (worst_step_at_s, worst_tick_late_at_s), to find them in
+    the recording."""
     period_ms = log.control_dt_s * 1e3
     steps = log.step_ms
     out: dict[str, object] = {
@@ -53,11 +55,13 @@ def deadlines(log: FlightLog) -> dict[str, object]:
         "ticks": int(steps.size),
         "missed": int(np.count_nonzero(steps > period_ms)),
         "worst_lateness_ms": float(max(0.0, steps.max() - period_ms)) if steps.size else 0.0,
+        "worst_step_at_s": float(log.t_s[int(np.argmax(steps))]) if steps.size else None,
         "realtime": log.realtime,
     }
     if log.tick_late_ms is not None:
         late = log.tick_late_ms
         out["worst_tick_late_ms"] = float(late.max()) if late.size else 0.0
+        out["worst_tick_late_at_s"] = float(log.t_s[int(np.argmax(late))]) if late.size else None
         out["ticks_late_over_period"] = int(np.count_nonzero(late > period_ms))
     return out
 

@@ -30,6 +30,7 @@ def test_steps_over_the_period_are_counted_with_the_worst_lateness() -> None:
     assert d["period_ms"] == pytest.approx(10.0)
     assert d["missed"] == 1  # 10.0 ms is on time
     assert d["worst_lateness_ms"] == pytest.approx(2.5)
+    assert d["worst_step_at_s"] == pytest.approx(0.01)  # the second tick
     assert d["realtime"] is False and "worst_tick_late_ms" not in d
     assert compute_metrics(log).deadlines == d
 
@@ -39,4 +40,5 @@ def test_a_flight_on_time_has_no_lateness_and_realtime_ticks_are_reported() -> N
     d = deadlines(log)
     assert d["missed"] == 0 and d["worst_lateness_ms"] == 0.0
     assert d["worst_tick_late_ms"] == pytest.approx(11.0)
+    assert d["worst_tick_late_at_s"] == pytest.approx(0.02) and d["worst_step_at_s"] == pytest.approx(0.03)
     assert d["ticks_late_over_period"] == 1
