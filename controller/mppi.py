@@ -183,7 +183,7 @@ class MPPIController:
         self._sigma = np.zeros(6)  # the estimate in the rollouts and the guidance (zeros unless model)
         self._sigma_est = np.zeros(6)  # the observer's estimate (telemetry)
         self._min_cost = 0.0
-        self._pva = np.zeros((cfg.horizon_steps + 1, 10))
+        self._pva = self.engine.ref_buffer  # written in place each step
         diag = cfg.diagnostics if cfg.diagnostics is not None else not device.startswith("cuda")
         self._diag = SampleDiagnostics(self.engine, cfg.samples) if diag else None
 
@@ -267,7 +267,7 @@ class MPPIController:
         pva[:, 3:6] = ref.vel_w_mps[:n]
         pva[:, 6:9] = ref.acc_w_mps2[:n]
         pva[:, 9] = ref.yaw_rad[:n]
-        out = e.control(state, pva, aux, self.l1_mode != "off")
+        out = e.control(state, None, aux, self.l1_mode != "off")
         if self.l1_mode != "off":
             self._sigma_est = out[OUT_SIGMA : OUT_SIGMA + 6].copy()
         if observe:

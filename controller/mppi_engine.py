@@ -251,6 +251,7 @@ class MPPIEngine:
         chunks = 1 if threads == 1 else min(CHUNKS_PER_THREAD * threads, K)
         self._ranges = [(K * j // chunks, K * (j + 1) // chunks) for j in range(chunks)]
         self._graphs: dict[str, wp.Graph] = {}
+        self._plans: dict[str, list[list[Op]]] = {}
         self._observed = False
         self._steps = 0
         self._views: dict[str, Array] | None = None
@@ -496,9 +497,20 @@ class MPPIEngine:
         graph = self._graphs[key]
         return lambda: wp.capture_launch(graph)
 
-    def _run(self, key: str, stages: list[list[list[Op]]]) -> None:
-        for si, stage in enumerate(stages):
-            run_parallel([self._graph(f"{key}/{si}/{ji}", job) for ji, job in enumerate(stage)], self.cpu_threads)
+    def _run(self, key: str, observe: bool) -> None:
+        """The step's stages (_stages(observe)), as replays once they are captured: the list of
+        replays is built once per key, so a step does no Python work that scales with its size."""
+        plan = self._plans.get(key)
+        if plan is None:
+            stages = self._stages(observe)
+            plan = [[self._graph(f"{key}/{si}/{ji}", job) for ji, job in enumerate(st)] for si, st in enumerate(stages)]
+            if self._steps > 0:  # before, the launches ran directly (the modules were loading)
+                self._plans[key] = plan
+        for stage in plan:
+            if len(stage) == 1:
+                stage[0]()
+            else:
+                run_parallel(stage, self.cpu_threads)
         if self.device.is_cuda:
             wp.synchronize_device(self.device)
 
@@ -511,6 +523,12 @@ class MPPIEngine:
         else:
             self._aux_np[:] = aux
             self._in_np[self._at["use_aux"]] = 1.0
+
+    @property
+    def ref_buffer(self) -> Array:
+        """(N+1, 10) the reference rows of the input buffer itself (pva()'s layout): a caller
+        may write them in place and pass ref=None to control()."""
+        return self._ref_np
 
     @staticmethod
     def pva(pos_w_m: Array, vel_w_mps: Array, acc_w_mps2: Array, yaw_rad: Array) -> Array:
@@ -529,15 +547,16 @@ class MPPIEngine:
         self._observed = True
         return self._obs_np[mk.OBS_SIG : mk.OBS_SIG + 6].copy()
 
-    def control(self, x0: Array, ref: Array, aux: Array | None, observe: bool) -> Array:
+    def control(self, x0: Array, ref: Array | None, aux: Array | None, observe: bool) -> Array:
         """One control step: the observer (observe: with the estimate, else sigma_hat = the last
         one given to step(), zeros by default; skipped after observe()), the MPPI step, the rate
-        loop's torque and the rate filter. x0 (nx,), ref (N+1, 10) from pva(), aux (N, nu) or
-        None. Returns the float64 output (mk.OUT_SIZE,), a view valid until the next step."""
+        loop's torque and the rate filter. x0 (nx,), ref (N+1, 10) from pva() (None: ref_buffer
+        as written), aux (N, nu) or None. Returns the float64 output (mk.OUT_SIZE,), a view valid
+        until the next step."""
         self._set_inputs(x0, ref, aux)
         self._in_np[self._at["observe"]] = 1.0 if observe else 0.0
         run_obs = not self._observed
-        self._run("all" if run_obs else "main", self._stages(run_obs))
+        self._run("all" if run_obs else "main", run_obs)
         self._observed = False
         self._steps += 1
         return self._out_np
@@ -559,7 +578,7 @@ class MPPIEngine:
 
     def replay(self) -> None:
         """Replay the captured step alone and wait for it (the last inputs again)."""
-        self._run("all", self._stages(True))
+        self._run("all", True)
 
     def costs_one_launch(self) -> Array:
         """J^{k,l} (K*L,) of the last step's samples from one launch of rollout_kernel (one
