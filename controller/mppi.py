@@ -116,7 +116,10 @@ class SAMPPIConfig(_MPPIConfig):
     observer: bool = True
     guidance: Literal["on", "off"] = "on"
     gamma: float = Field(
-        0.02, ge=0, description="sensitivity weight; scaled to this cost (gamma = 1 made hover 5x worse)"
+        0.0,
+        ge=0,
+        description="sensitivity weight of Eq. (13); 0 by default: the Fig. 7 sweep on the paper scenarios "
+        "(reports/paper) found every gamma > 0 slightly worse (0.03 mm at 0.02, 0.8 mm at 2)",
     )
 
 

@@ -211,7 +211,8 @@ def test_mppi_config_defaults_are_the_papers() -> None:
     c = MPPIConfig()
     assert (c.lambda_, c.horizon_s, c.horizon_steps) == (1e-4, 1.0, 10)
     assert c.sigma_w == (0.1, 0.01, 0.01, 0.01, 0.1, 0.1)
-    assert SAMPPIConfig().observer and SAMPPIConfig().gamma > 0
+    # the paper gives no gamma; the default is the Fig. 7 sweep's choice (reports/paper/README.md)
+    assert SAMPPIConfig().observer and SAMPPIConfig().gamma == 0.0
     assert MPPIConfig.model_validate({"lambda": 0.5}).lambda_ == 0.5
 
 
