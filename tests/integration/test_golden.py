@@ -2,7 +2,8 @@
 layers change (fixtures/golden/, written by `sampi run SCENARIO --duration D` on the code before
 it), to the CSV's printed precision (6 significant digits). The mppi and sa_mppi files were
 regenerated once, deliberately, when Eq. (6) moved to the spread-normalized cost (the fidelity
-issue: with the raw cost lambda = 1e-4 made the weights a hard argmin)."""
+issue: with the raw cost lambda = 1e-4 made the weights a hard argmin), and the sa_mppi file once
+more when SA-MPPI's default gamma went from 0.02 to 0 (the Fig. 7 sweep, reports/paper)."""
 
 from __future__ import annotations
 
