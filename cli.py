@@ -510,6 +510,42 @@ def bench_flight(
         json_out.write_text(json.dumps(payload, indent=2) + "\n")
 
 
+@bench_app.command("jitter")
+def bench_jitter(
+    seconds: Annotated[float, typer.Option(min=0.1, help="how long to run the loop")] = 60.0,
+    period_ms: Annotated[float, typer.Option(min=1.0, help="the loop's period")] = 10.0,
+    work_ms: Annotated[float, typer.Option(min=0.0, help="busy work in each tick")] = 1.5,
+    json_out: Annotated[Path | None, typer.Option("--json", help="also write the result as JSON")] = None,
+) -> None:
+    """How late a bare paced loop's ticks start on this machine (what the OS and the machine add
+    to every realtime flight, with no controller in it): lateness median, p99, max, in ms."""
+    import json
+    import os
+
+    from harness import bench
+
+    if work_ms >= period_ms:
+        _fail_input([f"--work-ms {work_ms}: must be shorter than --period-ms {period_ms}"])
+    j = bench.bench_jitter(seconds, period_ms / 1e3, work_ms)
+    print_table(
+        f"paced loop, {os.cpu_count()} CPUs, load {bench.load()}, {bench.machine()}",
+        ("ticks", "period ms", "work ms", "late median ms", "late p99 ms", "late max ms", "max at s", "late > period"),
+        [[str(j.ticks), f"{j.period_ms:g}", f"{j.work_ms:g}", f"{j.median_ms:.3f}", f"{j.p99_ms:.3f}",
+          f"{j.max_ms:.2f}", f"{j.max_at_s:.2f}", str(j.over_period)]],
+    )  # fmt: skip
+    if json_out is not None:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        payload = {
+            "command": f"sampi bench jitter --seconds {seconds:g} --period-ms {period_ms:g} --work-ms {work_ms:g}",
+            "date": _dt.datetime.now().isoformat(timespec="seconds"),
+            "machine": bench.machine(),
+            "cpus": os.cpu_count(),
+            "load": bench.load(),
+            "result": j.__dict__,
+        }
+        json_out.write_text(json.dumps(payload, indent=2) + "\n")
+
+
 @bench_app.command("plants")
 def bench_plants(
     plant: Annotated[list[str] | None, typer.Option(help="plants to time (default: every registered one)")] = None,

@@ -521,3 +521,43 @@ def bench_peer(device: str = "cpu", steps: int = 200, warmup: int = 20) -> list[
         out.append({"label": label, "K": k, "M": m, "ours": ours, "device": device,
                     "median_ms": float(np.median(ms)), "p99_ms": float(np.percentile(ms, 99))})  # fmt: skip
     return out
+
+
+# --- the machine's own pauses ------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Jitter:
+    """How late a paced loop's ticks started: ticks, period and work per tick (ms), the lateness
+    median / p99 / max (ms), when the latest tick was (s from the start), and how many ticks
+    started later than one period."""
+
+    ticks: int
+    period_ms: float
+    work_ms: float
+    median_ms: float
+    p99_ms: float
+    max_ms: float
+    max_at_s: float
+    over_period: int
+
+
+def bench_jitter(seconds: float = 60.0, period_s: float = 0.01, work_ms: float = 1.5) -> Jitter:
+    """A bare loop paced as the runner paces a realtime flight (sleep to the tick's wall-clock slot,
+    then `work_ms` of busy work): what the machine and the OS add to every realtime flight, with
+    no controller, plant or guidance process in it."""
+    n = max(1, round(seconds / period_s))
+    late = np.zeros(n)
+    t0 = time.monotonic()
+    for k in range(n):
+        time.sleep(max(0.0, t0 + k * period_s - time.monotonic()))
+        late[k] = (time.monotonic() - t0 - k * period_s) * 1e3
+        end = time.perf_counter() + work_ms * 1e-3
+        while time.perf_counter() < end:
+            pass
+    worst = int(np.argmax(late))
+    return Jitter(
+        ticks=n, period_ms=period_s * 1e3, work_ms=work_ms, median_ms=float(np.median(late)),
+        p99_ms=float(np.percentile(late, 99)), max_ms=float(late[worst]), max_at_s=worst * period_s,
+        over_period=int(np.count_nonzero(late > period_s * 1e3)),
+    )  # fmt: skip
