@@ -1,7 +1,8 @@
 # Ablation (Fig. 7): the sensitivity weight gamma of SA-MPPI (Eq. 13) on the paper's composite
 # star, the conditions of ../star_composite.yaml. The file flies gamma = 0; the sweep draws MAE,
 # RMSE and crashes against gamma:
-#   sampi suite scenarios/paper/ablations/star_composite_gamma.yaml --sweep controller.gamma=0,0.5,1,2,5 --seeds 10
+#   sampi suite scenarios/paper/ablations/star_composite_gamma.yaml --sweep controller.gamma=0,0.02,0.1,0.5,2 --seeds 10
+# (reports/paper/gamma: every gamma > 0 came out slightly worse; SA-MPPI's default gamma is 0 for it)
 name: star_composite_gamma
 description: >
   Ablation of the sensitivity term: the composite star flown by SA-MPPI with gamma = 0 (sweep
