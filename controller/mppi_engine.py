@@ -12,7 +12,10 @@ device gives controller/l1_observer.py's and controller/l1_augment.py's numbers.
 A step is four launches: prepare_kernel (the inputs, the observer, the reference states, the
 disturbances w), sample_kernel, rollout_kernel, post_kernel (one block: the statistics, the
 weights, the weighted sum, U*, the optimal rollout and the command); on CUDA with the input copy
-before and the output copy after, six graph nodes.
+before and the output copy after, six graph nodes. On CUDA with K > POST_ONE_BLOCK_MAX_K the one
+block is slower than grid-wide kernels (measured: 105 us for K = 5000), so post_kernel's work runs
+as those (_op_post_grid: the statistics, J_min, sum J, the weights and the weighted sum a thread a
+sample with atomics, then final_kernel), twelve graph nodes.
 
 On the CPU the samples are split into ranges (two for each of `cpu_threads` threads; default two
 threads where the process may use two cores); each range's sampling and rollouts
@@ -43,7 +46,11 @@ from controller.l1_observer import L1Config, L1Observer
 from harness.core import NX, Array, RateLoop, TrackingCost, VehicleParams, lowpass_alpha
 
 CHUNK = 64  # CPU: samples a partial sum in the weighted sum
-POST_BLOCK_MAX = 256  # CUDA: threads of post_kernel's one block
+POST_BLOCK_MAX = 256  # CUDA: threads of post_kernel's one block (512 asks for too many registers)
+# CUDA: the largest K for post_kernel's one block. Measured on an H100 (BENCHMARKS.md): the one
+# block took 28 us for K = 100 (the grid-wide kernels about 70 us) and 105 us for K = 5000 (its
+# 256 lanes 20 samples each; the grid-wide kernels about 65-95 us)
+POST_ONE_BLOCK_MAX_K = 1024
 CHUNKS_PER_THREAD = 2  # CPU: sample ranges per thread, taken by whichever thread is free
 PVA = 10  # a reference row: position (3), velocity (3), acceleration (3), yaw
 Op = Callable[[], None]
@@ -455,7 +462,10 @@ class MPPIEngine:
 
     def _op_post(self) -> None:
         """The statistics, the weights, U* and the nominal, the optimal rollout, the command: one
-        block (post_kernel)."""
+        block (post_kernel); on CUDA for K > POST_ONE_BLOCK_MAX_K, grid-wide kernels (_op_post_grid)."""
+        if self.device.is_cuda and self.K > POST_ONE_BLOCK_MAX_K:
+            self._op_post_grid()
+            return
         spread = self.spread_tau is not None
         wp.launch_tiled(
             mk.post_kernel,
@@ -467,6 +477,52 @@ class MPPIEngine:
                      self.ustar, self.nominal, self.out, self.states, self.obs, self.out64, self.seed],
             block_dim=self.post_block,
             device=self.device,
+        )  # fmt: skip
+
+    def _op_post_grid(self) -> None:
+        """_op_post's work as grid-wide launches (a thread a sample, atomics for the sums), then
+        one thread for U*, the optimal rollout and the command (final_kernel)."""
+        d = self.device
+        wp.launch(
+            mk.stats_reset_kernel,
+            dim=self.K,
+            inputs=[self.costs, self.L, self.gamma],
+            outputs=[self.mean, self.var, self.total, self.min_cost, self.wsum, self.usum],
+            device=d,
+        )
+        wp.launch(mk.min_kernel, dim=self.K, inputs=[self.total], outputs=[self.min_cost], device=d)
+        if self.spread_tau is None:
+            wp.launch(
+                mk.weights_kernel,
+                dim=self.K,
+                inputs=[self.total, self.min_cost, self.lam],
+                outputs=[self.weights, self.wsum],
+                device=d,
+            )
+        else:
+            wp.launch(mk.zero1_kernel, dim=1, inputs=[], outputs=[self.tsum], device=d)
+            wp.launch(mk.sum_kernel, dim=self.K, inputs=[self.total], outputs=[self.tsum], device=d)
+            wp.launch(
+                mk.weights_spread_kernel,
+                dim=self.K,
+                inputs=[self.total, self.min_cost, self.tsum, self.spread_tau],
+                outputs=[self.weights, self.wsum],
+                device=d,
+            )
+        wp.launch(
+            mk.weighted_sum_kernel,
+            dim=(math.ceil(self.K / CHUNK), self.N),
+            inputs=[self.weights, self.samples, CHUNK],
+            outputs=[self.usum],
+            device=d,
+        )
+        wp.launch(
+            mk.final_kernel,
+            dim=1,
+            inputs=[self.inputs, self._at["x0"], self.par, self.wsum, self.usum, self.cost, self.shift, self.x0,
+                    self.sigma_hat, self.min_cost, self.model],
+            outputs=[self.ustar, self.nominal, self.out, self.states, self.obs, self.out64, self.seed],
+            device=d,
         )  # fmt: skip
 
     def _stages(self, observe: bool) -> list[list[list[Op]]]:

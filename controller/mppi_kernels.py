@@ -1009,3 +1009,58 @@ def post_kernel(
         nominal_rollout(x0, ustar, sigma_hat, min_cost, m, out, states)
         command(inputs, x_at, par, out, obs, out64)
         seed[0] = seed[0] + 1
+
+
+@wp.kernel
+def final_kernel(
+    inputs: wp.array(dtype=wp.float64),
+    x_at: int,
+    par: wp.array(dtype=wp.float64),
+    wsum: wp.array(dtype=float),
+    usum: wp.array(dtype=wp.vec4),
+    c: Cost,
+    shift: float,
+    x0: wp.array(dtype=float),
+    sigma_hat: wp.array(dtype=float),
+    min_cost: wp.array(dtype=float),
+    m: Model,
+    ustar: wp.array(dtype=wp.vec4),
+    nominal: wp.array(dtype=wp.vec4),
+    out: wp.array(dtype=float),
+    states: wp.array2d(dtype=float),
+    obs: wp.array(dtype=wp.float64),
+    out64: wp.array(dtype=wp.float64),
+    seed: wp.array(dtype=int),
+):
+    """Everything after the weighted sum in one thread (on CUDA for a large K, where post_kernel's
+    one block would be slower than the grid-wide kernels before it): U* and the next
+    nominal (finalize_kernel's rows), the optimal sequence's rollout (nominal_rollout_kernel's),
+    the command (command()) and the seed's advance."""
+    for i in range(ustar.shape[0]):
+        finalize_row(i, wsum, usum, c, shift, ustar, nominal)
+    nominal_rollout(x0, ustar, sigma_hat, min_cost, m, out, states)
+    command(inputs, x_at, par, out, obs, out64)
+    seed[0] = seed[0] + 1
+
+
+@wp.kernel
+def stats_reset_kernel(
+    costs: wp.array(dtype=float),
+    L: int,
+    gamma: float,
+    mean: wp.array(dtype=float),
+    var: wp.array(dtype=float),
+    total: wp.array(dtype=float),
+    min_cost: wp.array(dtype=float),
+    wsum: wp.array(dtype=float),
+    usum: wp.array(dtype=wp.vec4),
+):
+    """stats_kernel's statistics, and reset_kernel's zeroing by thread 0 (the reductions that read
+    them are later launches)."""
+    k = wp.tid()
+    sample_stats(k, costs, L, gamma, mean, var, total)
+    if k == 0:
+        for i in range(usum.shape[0]):
+            usum[i] = wp.vec4(0.0)
+        min_cost[0] = 3.4e38
+        wsum[0] = 0.0
