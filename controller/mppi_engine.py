@@ -237,6 +237,9 @@ class MPPIEngine:
         # sample at a time (coalesced); on the CPU one lane, adding CHUNK samples at a time
         self.post_block = min(POST_BLOCK_MAX, 32 * math.ceil(K / 32)) if self.device.is_cuda else 1
         self.post_chunk = 1 if self.device.is_cuda else CHUNK
+        # the grid-wide kernels instead of the one block (CUDA, a large K; either works on either
+        # device: tests/unit/test_mppi_device.py holds them equal on the CPU)
+        self.post_grid = self.device.is_cuda and K > POST_ONE_BLOCK_MAX_K
         # host staging: pinned host buffers on CUDA; on the CPU the device buffers themselves
         if d.is_cuda:
             self.h_inputs = wp.zeros(at, dtype=wp.float64, device="cpu", pinned=True)
@@ -463,7 +466,7 @@ class MPPIEngine:
     def _op_post(self) -> None:
         """The statistics, the weights, U* and the nominal, the optimal rollout, the command: one
         block (post_kernel); on CUDA for K > POST_ONE_BLOCK_MAX_K, grid-wide kernels (_op_post_grid)."""
-        if self.device.is_cuda and self.K > POST_ONE_BLOCK_MAX_K:
+        if self.post_grid:
             self._op_post_grid()
             return
         spread = self.spread_tau is not None

@@ -124,3 +124,29 @@ def test_split_samples_and_rollouts_equal_one_launch(samples: int, rollouts: int
     for t in (2, 3):
         assert all(np.array_equal(a, b) for a, b in zip(outs[1], outs[t], strict=True))
     assert engines[2].cpu_threads == 2 and engines[3].cpu_threads == 3
+
+
+@pytest.mark.parametrize("name", ["l1_mppi", "sa_mppi"])
+def test_grid_wide_post_kernels_equal_the_one_block(name: str) -> None:
+    """CUDA runs the step's end as grid-wide kernels for a large K (_op_post_grid) and as one
+    block otherwise (post_kernel): on the CPU both add in the same order, so they agree bit for
+    bit, the L1 input augmentation (l1_mppi) and the nested rollouts' statistics (sa_mppi) included."""
+    params = VehicleParams()
+    cfg: L1MPPIConfig | SAMPPIConfig
+    if name == "l1_mppi":
+        cfg = L1MPPIConfig(samples=150, rate_lpf_hz=20.0)
+    else:
+        cfg = SAMPPIConfig(samples=40, rollouts=5, gamma=0.3, guidance="off")
+    block, grid = (build_engine(cfg, params, "cpu", seed=4, control_dt_s=0.01) for _ in range(2))
+    grid.post_grid = True
+    grid._graphs.clear()
+    grid._plans.clear()
+    xs = _states(8, seed=5)
+    for e in (block, grid):
+        e.reset(xs[0])
+    ref = _ref(np.array([0.1, -0.2, 1.0]))
+    for x in xs:
+        a = block.control(x, ref, None, observe=True).copy()
+        b = grid.control(x, ref, None, observe=True).copy()
+        assert np.array_equal(a, b)
+        assert np.array_equal(block.weights.numpy(), grid.weights.numpy())
