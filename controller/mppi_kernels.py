@@ -391,6 +391,15 @@ def sum_kernel(total: wp.array(dtype=float), tsum: wp.array(dtype=float)):
 
 
 @wp.func
+def eq6_weight(total: float, min_cost: float, lam: float, tau: float, spread: float, use_spread: int):
+    """Eq. (6)'s unnormalized weight with the minimum subtracted, in (0, 1]: exp(-(J - J_min) /
+    lambda), or on the spread-normalized cost exp(-tau (J - J_min) / spread) (use_spread)."""
+    if use_spread != 0:
+        return wp.exp(-tau * (total - min_cost) / spread)
+    return wp.exp(-(total - min_cost) / lam)
+
+
+@wp.func
 def spread_of(total_sum: float, min_cost: float, n: int):
     """mean J - J_min over the n samples: the cost scale of the spread-normalized Eq. (6)."""
     return wp.max(total_sum / float(n) - min_cost, 1.0e-12)
@@ -408,7 +417,7 @@ def weights_spread_kernel(
     """Eq. (6) on the spread-normalized cost: exp(-tau (J - J_min) / (mean J - J_min)), so the
     average sample's excess cost is tau temperatures whatever the cost's scale."""
     k = wp.tid()
-    w = wp.exp(-tau * (total[k] - min_cost[0]) / spread_of(tsum[0], min_cost[0], total.shape[0]))
+    w = eq6_weight(total[k], min_cost[0], 0.0, tau, spread_of(tsum[0], min_cost[0], total.shape[0]), 1)
     weights[k] = w
     wp.atomic_add(wsum, 0, w)
 
@@ -423,7 +432,7 @@ def weights_kernel(
 ):
     """Unnormalized Eq. (6) with the minimum subtracted: exp(-(J - J_min) / lambda) in (0, 1]."""
     k = wp.tid()
-    w = wp.exp(-(total[k] - min_cost[0]) / lam)
+    w = eq6_weight(total[k], min_cost[0], lam, 0.0, 1.0, 0)
     weights[k] = w
     wp.atomic_add(wsum, 0, w)
 
@@ -978,11 +987,7 @@ def post_kernel(
     spread = spread_of(ts, mn, K)
     lw = float(0.0)
     for k in range(lane, K, nb):
-        w = float(0.0)
-        if use_spread != 0:
-            w = wp.exp(-spread_tau * (total[k] - mn) / spread)
-        else:
-            w = wp.exp(-(total[k] - mn) / lam)
+        w = eq6_weight(total[k], mn, lam, spread_tau, spread, use_spread)
         weights[k] = w
         lw += w
     ws = wp.tile_sum(wp.tile(lw))[0]
