@@ -302,10 +302,11 @@ def test_a_controller_stall_triggers_our_watchdog(port: int, tmp_path: Path) -> 
     from controller.px4_pid import PX4PID, PX4PIDConfig
 
     loaded, _ = apply_overrides(load_scenario(ROOT / "scenarios" / "hover.yaml"), duration_s=3.0)
-    ctrl = _Staller(PX4PID(PX4PIDConfig(), loaded.vehicle, 0.01), hang_s=0.6)
-    # the vehicle's clock runs on after 0.25 s without a setpoint (the default waits 1 s, longer
-    # than this 0.6 s stall, so that a loaded machine's pauses do not read as stalls)
-    v = _lockstep(loaded, port, idle_s=0.25)
+    ctrl = _Staller(PX4PID(PX4PIDConfig(), loaded.vehicle, 0.01), hang_s=1.5)
+    # the vehicle's clock runs on after 0.6 s without a setpoint (the default waits 1 s): shorter
+    # than this 1.5 s stall, longer than the pauses of a loaded CI machine before the first tick
+    # (0.25 s read as a stall at t = 0 in a fresh-clone run beside other tests)
+    v = _lockstep(loaded, port, idle_s=0.6)
     try:
         run = fly_mavlink(loaded, BackendOptions(connect=f"udpin://127.0.0.1:{port}"), controller=ctrl)
     finally:
