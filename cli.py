@@ -49,6 +49,30 @@ def _main(
     """Hardware-in-the-loop test harness and flight-ops CLI for agile quadrotor flight (SA-MPPI)."""
 
 
+def _bench_record(command: str, **fields: object) -> dict[str, object]:
+    """A bench result as BENCHMARKS.md wants it: the command, the date, the machine, its CPUs and
+    load, then the bench's own fields."""
+    import os
+
+    from harness import bench
+
+    return {
+        "command": command,
+        "date": _dt.datetime.now().isoformat(timespec="seconds"),
+        "machine": bench.machine(),
+        "cpus": os.cpu_count(),
+        "load": bench.load(),
+        **fields,
+    }
+
+
+def _write_json(path: Path, payload: dict[str, object]) -> None:
+    import json
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(payload, indent=2) + "\n")
+
+
 def print_table(title: str, columns: tuple[str, ...] | list[str], rows: list[list[str]]) -> None:
     """A rich table on a terminal; tab-free plain text lines (title, header, rows) otherwise."""
     if out.is_terminal:
@@ -306,7 +330,6 @@ def bench_controllers(
 ) -> None:
     """Time each controller's step after a warm-up: median, p99 and max in ms, with K, L, N and
     memory."""
-    import json
     import os
 
     from controller.registry import CONTROLLERS
@@ -341,15 +364,11 @@ def bench_controllers(
             "-" if r.buffers_mib is None else f"{r.buffers_mib:.2f}", f"{r.peak_rss_mib:.0f}",
         )  # fmt: skip
     out.print(table)
-    result: dict[str, object] = {
-        "command": f"sampi bench controllers --device {device} --steps {steps}"
+    result = _bench_record(
+        f"sampi bench controllers --device {device} --steps {steps}"
         + (" --realtime-guidance" if realtime_guidance else ""),
-        "date": _dt.datetime.now().isoformat(timespec="seconds"),
-        "machine": bench.machine(),
-        "cpus": os.cpu_count(),
-        "load": bench.load(),
-        "results": bench.as_dicts(rows),
-    }
+        results=bench.as_dicts(rows),
+    )
     ratio = bench.sa_vs_mppi(rows)
     if ratio is not None:
         out.print(f"SA-MPPI faster than MPPI by {ratio['median']:.2f}x (median), {ratio['p99']:.2f}x (p99)")
@@ -378,8 +397,7 @@ def bench_controllers(
         out.print(f"sa_mppi engine on {device} vs the trace {check}: {diff}", highlight=False)
         result["trace_comparison"] = {"trace": str(check), **diff}
     if json_out is not None:
-        json_out.parent.mkdir(parents=True, exist_ok=True)
-        json_out.write_text(json.dumps(result, indent=2) + "\n")
+        _write_json(json_out, result)
 
 
 @bench_app.command("profile")
@@ -427,7 +445,6 @@ def bench_guidance(
     json_out: Annotated[Path | None, typer.Option("--json", help="also write the results as JSON")] = None,
 ) -> None:
     """Time the NMPC guidance solve (2.0 s horizon, 20 steps): median and p99 in ms."""
-    import json
     import os
 
     from controller.nmpc import SOLVERS
@@ -447,15 +464,8 @@ def bench_guidance(
         )
     out.print(table)
     if json_out is not None:
-        json_out.parent.mkdir(parents=True, exist_ok=True)
-        payload = {
-            "command": f"sampi bench guidance --solves {solves} " + " ".join(f"--solver {n}" for n in names),
-            "date": _dt.datetime.now().isoformat(timespec="seconds"),
-            "machine": bench.machine(),
-            "cpus": os.cpu_count(),
-            "results": [r.__dict__ for r in rows],
-        }
-        json_out.write_text(json.dumps(payload, indent=2) + "\n")
+        command = f"sampi bench guidance --solves {solves} " + " ".join(f"--solver {n}" for n in names)
+        _write_json(json_out, _bench_record(command, results=[r.__dict__ for r in rows]))
 
 
 @bench_app.command("flight")
@@ -469,7 +479,6 @@ def bench_flight(
 ) -> None:
     """Fly a scenario in simulated time with its records, as `sampi run` does: the wall time, the
     real-time factor and where the time goes."""
-    import json
     import os
 
     from harness import bench
@@ -498,16 +507,8 @@ def bench_flight(
         highlight=False,
     )
     if json_out is not None:
-        json_out.parent.mkdir(parents=True, exist_ok=True)
-        payload = {
-            "command": f"sampi bench flight {scenario} --duration {duration} --device {device}",
-            "date": _dt.datetime.now().isoformat(timespec="seconds"),
-            "machine": bench.machine(),
-            "cpus": os.cpu_count(),
-            "load": bench.load(),
-            "result": r.__dict__,
-        }
-        json_out.write_text(json.dumps(payload, indent=2) + "\n")
+        command = f"sampi bench flight {scenario} --duration {duration} --device {device}"
+        _write_json(json_out, _bench_record(command, result=r.__dict__))
 
 
 @bench_app.command("jitter")
@@ -519,7 +520,6 @@ def bench_jitter(
 ) -> None:
     """How late a bare paced loop's ticks start on this machine (what the OS and the machine add
     to every realtime flight, with no controller in it): lateness median, p99, max, in ms."""
-    import json
     import os
 
     from harness import bench
@@ -534,16 +534,8 @@ def bench_jitter(
           f"{j.max_ms:.2f}", f"{j.max_at_s:.2f}", str(j.over_period)]],
     )  # fmt: skip
     if json_out is not None:
-        json_out.parent.mkdir(parents=True, exist_ok=True)
-        payload = {
-            "command": f"sampi bench jitter --seconds {seconds:g} --period-ms {period_ms:g} --work-ms {work_ms:g}",
-            "date": _dt.datetime.now().isoformat(timespec="seconds"),
-            "machine": bench.machine(),
-            "cpus": os.cpu_count(),
-            "load": bench.load(),
-            "result": j.__dict__,
-        }
-        json_out.write_text(json.dumps(payload, indent=2) + "\n")
+        command = f"sampi bench jitter --seconds {seconds:g} --period-ms {period_ms:g} --work-ms {work_ms:g}"
+        _write_json(json_out, _bench_record(command, result=j.__dict__))
 
 
 @bench_app.command("plants")
@@ -556,7 +548,6 @@ def bench_plants(
     ),
 ) -> None:
     """Time one 1 kHz plant step (rate loop, mixer, the plant's physics): median and p99 in ms."""
-    import json
     import os
 
     from harness import bench, bench_plants
@@ -585,17 +576,11 @@ def bench_plants(
                        f"{100 * d.roll_overshoot:.1f} %")  # fmt: skip
         out.print(dt)
     if json_out is not None:
-        json_out.parent.mkdir(parents=True, exist_ok=True)
-        payload = {
-            "differences": [d.__dict__ for d in diffs],
-            "command": f"sampi bench plants --steps {steps} " + " ".join(f"--plant {n}" for n in names),
-            "date": _dt.datetime.now().isoformat(timespec="seconds"),
-            "machine": bench.machine(),
-            "cpus": os.cpu_count(),
-            "load": bench_plants.load(),
-            "results": bench_plants.as_dicts(rows),
-        }
-        json_out.write_text(json.dumps(payload, indent=2) + "\n")
+        command = f"sampi bench plants --steps {steps} " + " ".join(f"--plant {n}" for n in names)
+        _write_json(
+            json_out,
+            _bench_record(command, differences=[d.__dict__ for d in diffs], results=bench_plants.as_dicts(rows)),
+        )
 
 
 @app.command()

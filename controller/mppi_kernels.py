@@ -1009,11 +1009,8 @@ def post_kernel(
         min_cost[0] = mn
         tsum[0] = ts
         wsum[0] = ws
-        for i in range(ustar.shape[0]):
-            finalize_row(i, wsum, usum, c, shift, ustar, nominal)
-        nominal_rollout(x0, ustar, sigma_hat, min_cost, m, out, states)
-        command(inputs, x_at, par, out, obs, out64)
-        seed[0] = seed[0] + 1
+        finish_step(inputs, x_at, par, wsum, usum, c, shift, x0, sigma_hat, min_cost, m, ustar, nominal, out,
+                    states, obs, out64, seed)  # fmt: skip
 
 
 @wp.kernel
@@ -1041,6 +1038,33 @@ def final_kernel(
     one block would be slower than the grid-wide kernels before it): U* and the next
     nominal (finalize_kernel's rows), the optimal sequence's rollout (nominal_rollout_kernel's),
     the command (command()) and the seed's advance."""
+    finish_step(inputs, x_at, par, wsum, usum, c, shift, x0, sigma_hat, min_cost, m, ustar, nominal, out, states,
+                obs, out64, seed)  # fmt: skip
+
+
+@wp.func
+def finish_step(
+    inputs: wp.array(dtype=wp.float64),
+    x_at: int,
+    par: wp.array(dtype=wp.float64),
+    wsum: wp.array(dtype=float),
+    usum: wp.array(dtype=wp.vec4),
+    c: Cost,
+    shift: float,
+    x0: wp.array(dtype=float),
+    sigma_hat: wp.array(dtype=float),
+    min_cost: wp.array(dtype=float),
+    m: Model,
+    ustar: wp.array(dtype=wp.vec4),
+    nominal: wp.array(dtype=wp.vec4),
+    out: wp.array(dtype=float),
+    states: wp.array2d(dtype=float),
+    obs: wp.array(dtype=wp.float64),
+    out64: wp.array(dtype=wp.float64),
+    seed: wp.array(dtype=int),
+):
+    """One thread, after the weighted sum: U* and the next nominal (finalize_row), the optimal
+    sequence's rollout (nominal_rollout), the command (command()) and the seed's advance."""
     for i in range(ustar.shape[0]):
         finalize_row(i, wsum, usum, c, shift, ustar, nominal)
     nominal_rollout(x0, ustar, sigma_hat, min_cost, m, out, states)
