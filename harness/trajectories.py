@@ -87,13 +87,32 @@ def phase_times(t_s: Array, ramp_s: float) -> tuple[Array, Array, Array]:
 Curves = tuple[tuple[Array, Array], tuple[Array, Array], tuple[Array, Array]]
 
 
-class _Planar:
-    """A planar curve c(s) and its derivatives, flown at a fixed altitude in phase time."""
+class _FixedAltitude:
+    """A path in the horizontal plane at a fixed altitude and yaw: the centre, the altitude, the
+    single-time lookups from window(), which a subclass defines."""
 
-    def __init__(self, cfg: _Config, ramp_s: float) -> None:
+    def __init__(self, cfg: _Config) -> None:
         self.cx, self.cy = cfg.center_m
         self.altitude_m = cfg.altitude_m
         self.yaw = cfg.yaw_rad
+
+    def window(self, t_s: Array) -> tuple[Array, Array, Array, Array]:
+        """Positions, velocities, accelerations (M, 3) and yaws (M,) at the times t_s (M,)."""
+        raise NotImplementedError
+
+    def pos_vel_acc(self, t_s: float) -> tuple[Array, Array, Array]:
+        pos, vel, acc, _ = self.window(np.array([t_s], dtype=float))
+        return pos[0], vel[0], acc[0]
+
+    def yaw_rad(self, t_s: float) -> float:
+        return self.yaw
+
+
+class _Planar(_FixedAltitude):
+    """A planar curve c(s) and its derivatives, flown at a fixed altitude in phase time."""
+
+    def __init__(self, cfg: _Config, ramp_s: float) -> None:
+        super().__init__(cfg)
         self.ramp_s = ramp_s
 
     def curves(self, s: Array) -> Curves:
@@ -122,13 +141,6 @@ class _Planar:
         acc[:, 0] = ddx * sd * sd + dx * sdd
         acc[:, 1] = ddy * sd * sd + dy * sdd
         return pos, vel, acc, np.full(m, float(self.yaw))
-
-    def pos_vel_acc(self, t_s: float) -> tuple[Array, Array, Array]:
-        pos, vel, acc, _ = self.window(np.array([t_s], dtype=float))
-        return pos[0], vel[0], acc[0]
-
-    def yaw_rad(self, t_s: float) -> float:
-        return self.yaw
 
 
 class Hover(_Planar):
@@ -192,7 +204,7 @@ class SharpStarConfig(_Config):
     period_s: float = Field(10.0, gt=0, description="one lap of the ten edges")
 
 
-class SharpStar:
+class SharpStar(_FixedAltitude):
     """The paper's sharp five-pointed star: the ten-edge outline of a pentagram (tips at size_m,
     inner vertices at inner_ratio size_m), one edge every period_s / 10, each flown with a
     minimum-jerk profile s(u) = 10u^3 - 15u^4 + 6u^5, so the vehicle comes to rest at every
@@ -206,9 +218,7 @@ class SharpStar:
         radii = np.where(np.arange(11) % 2 == 0, cfg.size_m, cfg.size_m * cfg.inner_ratio)
         self.vertices = np.column_stack([radii * np.cos(angles), radii * np.sin(angles)])  # (11, 2), closed
         self.seg_s = cfg.period_s / 10.0
-        self.cx, self.cy = cfg.center_m
-        self.altitude_m = cfg.altitude_m
-        self.yaw = cfg.yaw_rad
+        super().__init__(cfg)
 
     def window(self, t_s: Array) -> tuple[Array, Array, Array, Array]:
         t = np.maximum(np.asarray(t_s, dtype=float), 0.0)
@@ -230,13 +240,6 @@ class SharpStar:
         vel[:, :2] = d * sd[:, None]
         acc[:, :2] = d * sdd[:, None]
         return pos, vel, acc, np.full(m, float(self.yaw))
-
-    def pos_vel_acc(self, t_s: float) -> tuple[Array, Array, Array]:
-        pos, vel, acc, _ = self.window(np.array([t_s], dtype=float))
-        return pos[0], vel[0], acc[0]
-
-    def yaw_rad(self, t_s: float) -> float:
-        return self.yaw
 
 
 def peaks(traj: Trajectory, duration_s: float, dt_s: float = 0.01) -> dict[str, float]:
