@@ -443,22 +443,26 @@ class MPPIEngine:
             device=self.device,
         )
 
-    def _launch_weights(self, stats: bool) -> None:
+    def _launch_min_and_weights(self, spread: bool) -> None:
+        """J_min, then Eq. (6)'s unnormalized weights and their sum (min_cost, wsum zeroed before),
+        a thread a sample: on the raw cost with lambda, or spread-normalized (spread)."""
         d = self.device
-        if stats:
+        wp.launch(mk.min_kernel, dim=self.K, inputs=[self.total], outputs=[self.min_cost], device=d)
+        if not spread:
             wp.launch(
-                mk.stats_kernel,
+                mk.weights_kernel,
                 dim=self.K,
-                inputs=[self.costs, self.L, self.gamma],
-                outputs=[self.mean, self.var, self.total],
+                inputs=[self.total, self.min_cost, self.lam],
+                outputs=[self.weights, self.wsum],
                 device=d,
             )
-        wp.launch(mk.reset_kernel, dim=self.N, inputs=[], outputs=[self.min_cost, self.wsum, self.usum], device=d)
-        wp.launch(mk.min_kernel, dim=self.K, inputs=[self.total], outputs=[self.min_cost], device=d)
+            return
+        wp.launch(mk.zero1_kernel, dim=1, inputs=[], outputs=[self.tsum], device=d)
+        wp.launch(mk.sum_kernel, dim=self.K, inputs=[self.total], outputs=[self.tsum], device=d)
         wp.launch(
-            mk.weights_kernel,
+            mk.weights_spread_kernel,
             dim=self.K,
-            inputs=[self.total, self.min_cost, self.lam],
+            inputs=[self.total, self.min_cost, self.tsum, self.spread_tau],
             outputs=[self.weights, self.wsum],
             device=d,
         )
@@ -493,25 +497,7 @@ class MPPIEngine:
             outputs=[self.mean, self.var, self.total, self.min_cost, self.wsum, self.usum],
             device=d,
         )
-        wp.launch(mk.min_kernel, dim=self.K, inputs=[self.total], outputs=[self.min_cost], device=d)
-        if self.spread_tau is None:
-            wp.launch(
-                mk.weights_kernel,
-                dim=self.K,
-                inputs=[self.total, self.min_cost, self.lam],
-                outputs=[self.weights, self.wsum],
-                device=d,
-            )
-        else:
-            wp.launch(mk.zero1_kernel, dim=1, inputs=[], outputs=[self.tsum], device=d)
-            wp.launch(mk.sum_kernel, dim=self.K, inputs=[self.total], outputs=[self.tsum], device=d)
-            wp.launch(
-                mk.weights_spread_kernel,
-                dim=self.K,
-                inputs=[self.total, self.min_cost, self.tsum, self.spread_tau],
-                outputs=[self.weights, self.wsum],
-                device=d,
-            )
+        self._launch_min_and_weights(self.spread_tau is not None)
         wp.launch(
             mk.weighted_sum_kernel,
             dim=(math.ceil(self.K / CHUNK), self.N),
@@ -678,9 +664,13 @@ class MPPIEngine:
         return self._views
 
     def weights_of(self, total_costs: Array) -> Array:
-        """Normalized Eq. (6) weights (K,) for given J_total (K,)."""
+        """Normalized Eq. (6) weights (K,) for given J_total (K,), on the raw cost with lambda (what
+        the weights do to a cost scale; the step itself may use the spread-normalized cost)."""
         self.total.assign(np.asarray(total_costs, dtype=np.float32))
-        self._launch_weights(stats=False)
+        wp.launch(
+            mk.reset_kernel, dim=self.N, inputs=[], outputs=[self.min_cost, self.wsum, self.usum], device=self.device
+        )
+        self._launch_min_and_weights(spread=False)
         wp.launch(
             mk.normalize_weights_kernel, dim=self.K, inputs=[self.wsum], outputs=[self.weights], device=self.device
         )
