@@ -183,8 +183,8 @@ class MPPIController:
         # input: the engine's observer and L1 input augmentation cancel the matched estimate after
         # the MPPI step (controller/l1_augment.py's L1InputAugmentation, on the device)
         self._augment = self.l1_mode == "input"
-        self._sigma = np.zeros(6)  # the estimate in the rollouts and the guidance (zeros unless model)
-        self._sigma_est = np.zeros(6)  # the observer's estimate (telemetry)
+        self._engine_observes = self.l1_mode != "off"  # model or input: the engine's observer runs
+        self._sigma_est = np.zeros(6)  # the observer's last estimate (telemetry)
         self._min_cost = 0.0
         self._pva = self.engine.ref_buffer  # written in place each step
         diag = cfg.diagnostics if cfg.diagnostics is not None else not device.startswith("cuda")
@@ -223,15 +223,14 @@ class MPPIController:
             self.guidance.reset()
         if self._diag is not None:
             self._diag.reset()
-        self._sigma = np.zeros(6)
-        self._sigma_est = np.zeros(6)
+        self._sigma_est[:] = 0.0
 
     def profile_parts(self, state: Array, ref: RefWindow) -> dict[str, Callable[[], object]]:
         """Named callables of the parts of one control step, for `sampi bench profile`."""
         e = self.engine
         n = e.N + 1
         pva = e.pva(ref.pos_w_m[:n], ref.vel_w_mps[:n], ref.acc_w_mps2[:n], ref.yaw_rad[:n])
-        observe = self.l1_mode != "off"
+        observe = self._engine_observes
         parts: dict[str, Callable[[], object]] = {
             "update": lambda: self.update(float(ref.t_s[0]), state, ref),
             "engine_step": lambda: e.control(state, pva, None, observe),
@@ -260,7 +259,8 @@ class MPPIController:
         aux = None
         if self.guidance is not None:
             if self.guidance.due(t_s):
-                sigma = e.observe(state) if observe else self._sigma  # the NMPC needs this step's estimate
+                # the NMPC needs this step's estimate in model mode; otherwise none enters a model
+                sigma = e.observe(state) if observe else _NO_ESTIMATE
                 ref_states = reference_states(ref, self.params.gravity_mps2)
                 self.guidance.post(t_s, state, self._resample(ref.t_s - t_s, ref_states), sigma)
             aux = self.guidance.latest(t_s, self.cfg.horizon_steps, self.ref_dt_s)
@@ -270,11 +270,9 @@ class MPPIController:
         pva[:, 3:6] = ref.vel_w_mps[:n]
         pva[:, 6:9] = ref.acc_w_mps2[:n]
         pva[:, 9] = ref.yaw_rad[:n]
-        out = e.control(state, None, aux, self.l1_mode != "off")
-        if self.l1_mode != "off":
-            self._sigma_est = out[OUT_SIGMA : OUT_SIGMA + 6].copy()
-        if observe:
-            self._sigma = self._sigma_est
+        out = e.control(state, None, aux, self._engine_observes)
+        if self._engine_observes:
+            self._sigma_est[:] = out[OUT_SIGMA : OUT_SIGMA + 6]
         self._min_cost = float(out[OUT_MIN])
         if self._diag is not None:
             self._diag.record(guided=aux is not None)
@@ -348,6 +346,8 @@ class SampleDiagnostics:
             "steps": self.steps,
         }
 
+
+_NO_ESTIMATE = np.zeros(6)  # sigma_hat for the guidance when the estimate is not in the models
 
 # the engine's float64 output (controller.mppi_kernels.OUT_*; here without importing Warp)
 OUT_U, OUT_MIN, OUT_RATE_F, OUT_TAU, OUT_SIGMA, OUT_AUG = 0, 7, 8, 11, 14, 20
