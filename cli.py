@@ -406,7 +406,8 @@ def bench_profile(
     device: Annotated[str, typer.Option(help="cpu or cuda:0")] = "cpu",
     repeats: Annotated[int, typer.Option(min=10)] = 200,
 ) -> None:
-    """Median ms of the parts of one control step (where the time goes)."""
+    """Median ms of the parts of one control step (where the time goes); on CUDA also the device
+    time of each launch and of the whole graph."""
     from harness import bench
 
     if controller not in ("mppi", "l1_mppi", "sa_mppi"):
@@ -419,6 +420,9 @@ def bench_profile(
         f"rollout kernel per model step: {res['rollout_kernel'] / steps * 1e6:.1f} ns ({steps:.0f} steps)",
         highlight=False,
     )
+    if device.startswith("cuda"):  # where the device time of the step goes, launch by launch
+        for key, ms in bench.launch_times(controller, device).items():
+            out.print(f"device {key[:40]:40s} {ms * 1e3:8.2f} us", highlight=False)
 
 
 @bench_app.command("trace")

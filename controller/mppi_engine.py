@@ -47,9 +47,10 @@ from harness.core import NX, Array, RateLoop, TrackingCost, VehicleParams, lowpa
 
 CHUNK = 64  # CPU: samples a partial sum in the weighted sum
 POST_BLOCK_MAX = 256  # CUDA: threads of post_kernel's one block (512 asks for too many registers)
-# CUDA: the largest K for post_kernel's one block. Measured on an H100 (BENCHMARKS.md): the one
-# block took 28 us for K = 100 (the grid-wide kernels about 70 us) and 105 us for K = 5000 (its
-# 256 lanes 20 samples each; the grid-wide kernels about 65-95 us)
+# CUDA: the largest K for post_kernel's one block. Measured on an H100 (BENCHMARKS.md, launch by
+# launch with their timing overhead): the one block took 28 us for K = 100 against about 70 for
+# the grid-wide launches, and 105 us for K = 5000 (256 lanes, 20 samples each) against about 95.
+# 1024 lies between; the crossing itself is not measured.
 POST_ONE_BLOCK_MAX_K = 1024
 CHUNKS_PER_THREAD = 2  # CPU: sample ranges per thread, taken by whichever thread is free
 PVA = 10  # a reference row: position (3), velocity (3), acceleration (3), yaw
@@ -636,6 +637,30 @@ class MPPIEngine:
         step's, for a test against the split step)."""
         self._op_samples(0, self.K)
         return self.samples.numpy().copy()
+
+    def launch_times_ms(self, steps: int = 50) -> dict[str, float]:
+        """CUDA: the device time of each launch and copy of one step, the step's launches run one
+        by one (not as the graph; Warp's activity timing, so each carries a few us of event
+        overhead), and of the whole captured graph: median ms over `steps`, keyed
+        "NN name" in the step's order and "graph". Empty on the CPU (no device timing there)."""
+        if not self.device.is_cuda:
+            return {}
+        ops = [op for stage in self._stages(True) for job in stage for op in job]
+        per: dict[str, list[float]] = {}
+        for _ in range(steps):
+            wp.timing_begin(cuda_filter=wp.TIMING_KERNEL | wp.TIMING_MEMCPY)
+            for op in ops:
+                op()
+            for i, r in enumerate(wp.timing_end()):
+                per.setdefault(f"{i:02d} {r.name}", []).append(r.elapsed)
+        self.replay()
+        wp.timing_begin(cuda_filter=wp.TIMING_GRAPH)
+        for _ in range(steps):
+            self.replay()
+        graph = [r.elapsed for r in wp.timing_end()]
+        out = {k: float(np.median(v)) for k, v in per.items()}
+        out["graph"] = float(np.median(graph)) if graph else float("nan")
+        return out
 
     def buffer_bytes(self) -> int:
         """Bytes of the engine's device buffers."""

@@ -271,6 +271,23 @@ def profile_step(name: str = "sa_mppi", device: str = "cpu", repeats: int = 200)
     return out
 
 
+def launch_times(name: str = "sa_mppi", device: str = "cuda:0", steps: int = 50) -> dict[str, float]:
+    """CUDA: median device ms of each launch of one control step and of its graph
+    (MPPIEngine.launch_times_ms), for the controller built as profile_step builds it."""
+    params = load_vehicle("table1")
+    cfg = CONTROLLERS[name].config.model_validate({"type": name, **BENCH_OVERRIDES.get(name, {})})
+    ctrl: Any = CONTROLLERS[name].build(cfg, BuildContext(params=params, control_dt_s=0.01, device=device, seed=0))
+    traj = make_trajectory(CircleConfig(type="circle", radius_m=1.0, period_s=5.0, ramp_s=0.0))
+    x = hover_state(traj.pos_vel_acc(0.0)[0] + np.array([0.05, -0.05, 0.02]))
+    ctrl.reset(0.0, x)
+    ref = ref_window(traj, 0.0, ctrl.ref_steps, ctrl.ref_dt_s)
+    for _ in range(10):
+        ctrl.update(0.0, x, ref)
+    times: dict[str, float] = ctrl.engine.launch_times_ms(steps)
+    ctrl.close()
+    return times
+
+
 # --- a whole flight ----------------------------------------------------------------------------
 
 
