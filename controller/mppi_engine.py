@@ -481,7 +481,7 @@ class MPPIEngine:
             inputs=[self.costs, self.L, self.gamma, self.lam, self.spread_tau if spread else 0.0, int(spread),
                     self.post_chunk, self.samples, self.inputs, self._at["x0"], self.par, self.cost, self.shift,
                     self.x0, self.sigma_hat, self.model],
-            outputs=[self.mean, self.var, self.total, self.weights, self.min_cost, self.wsum, self.tsum, self.usum,
+            outputs=[self.mean, self.var, self.total, self.weights, self.min_cost, self.wsum, self.usum,
                      self.ustar, self.nominal, self.out, self.states, self.obs, self.out64, self.seed],
             block_dim=self.post_block,
             device=self.device,

@@ -955,7 +955,6 @@ def post_kernel(
     weights: wp.array(dtype=float),
     min_cost: wp.array(dtype=float),
     wsum: wp.array(dtype=float),
-    tsum: wp.array(dtype=float),
     usum: wp.array(dtype=wp.vec4),
     ustar: wp.array(dtype=wp.vec4),
     nominal: wp.array(dtype=wp.vec4),
@@ -1007,7 +1006,6 @@ def post_kernel(
             usum[i] = u_i
     if lane == 0:
         min_cost[0] = mn
-        tsum[0] = ts
         wsum[0] = ws
         finish_step(inputs, x_at, par, wsum, usum, c, shift, x0, sigma_hat, min_cost, m, ustar, nominal, out,
                     states, obs, out64, seed)  # fmt: skip
