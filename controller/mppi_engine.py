@@ -19,9 +19,10 @@ sample with atomics, then final_kernel), twelve graph nodes.
 
 On the CPU the samples are split into ranges (two for each of `cpu_threads` threads; default two
 threads where the process may use two cores); each range's sampling and rollouts
-(rollout_pair_kernel: two rollouts a thread, integrated side by side) is its own captured graph,
-replayed by whichever thread is free (Warp releases the GIL in CPU replays). Every sample and
-rollout is computed as in one launch, bit for bit.
+(controller/mppi_lanes.py: eight rollouts a thread in the vector registers) is its own captured
+graph, replayed by whichever thread is free (Warp releases the GIL in CPU replays). Every sample
+and rollout is computed as in one launch, bit for bit; the lanes kernel's costs are
+rollout_kernel's to float32 rounding.
 
 Shapes: samples (K, N) vec4, costs (K*L,), mean/var/total/weights (K,), nominal/ustar (N,) vec4,
 ref (N+1, nx), states (N+1, nx) of the optimal sequence's rollout.
@@ -41,6 +42,7 @@ import numpy as np
 import warp as wp
 
 from controller import mppi_kernels as mk
+from controller import mppi_lanes
 from controller.l1_augment import L1InputAugmentation
 from controller.l1_observer import L1Config, L1Observer
 from harness.core import NX, Array, RateLoop, TrackingCost, VehicleParams, lowpass_alpha
@@ -417,14 +419,15 @@ class MPPIEngine:
                 self.sampling, self.L]  # fmt: skip
 
     def _op_rollouts(self, k0: int, k1: int) -> None:
-        """Rollouts of samples [k0, k1): one thread each on CUDA, two a thread on the CPU."""
+        """Rollouts of samples [k0, k1): one a thread on CUDA (rollout_kernel), LANES a thread on
+        the CPU (mppi_lanes.rollout_lanes_kernel)."""
         r0, r1 = k0 * self.L, k1 * self.L
         if self.device.is_cuda:
             self._launch_rollouts(r0, r1 - r0)
             return
         wp.launch(
-            mk.rollout_pair_kernel,
-            dim=(r1 - r0 + 1) // 2,
+            mppi_lanes.rollout_lanes_kernel,
+            dim=(r1 - r0 + mppi_lanes.LANES - 1) // mppi_lanes.LANES,
             inputs=[*self._rollout_inputs(), r0, r1],
             outputs=[self.costs],
             device=self.device,
@@ -627,8 +630,15 @@ class MPPIEngine:
         self._run("all", True)
 
     def costs_one_launch(self) -> Array:
-        """J^{k,l} (K*L,) of the last step's samples from one launch of rollout_kernel (one
-        rollout a thread): what the split step must equal."""
+        """J^{k,l} (K*L,) of the last step's samples from one launch over all K*L (the CPU's
+        lanes kernel, CUDA's rollout_kernel): what the split step must equal."""
+        self._op_rollouts(0, self.K)
+        wp.synchronize_device(self.device)
+        return self.costs.numpy().copy()
+
+    def costs_scalar(self) -> Array:
+        """J^{k,l} (K*L,) of the last step's samples from rollout_kernel (a thread a rollout, the
+        scalar model of mppi_kernels) on this device: what the CPU's lanes kernel computes."""
         self._launch_rollouts(0, self.K * self.L)
         return self.costs.numpy().copy()
 

@@ -547,66 +547,6 @@ def advance_seed_kernel(seed: wp.array(dtype=int)):
 # --- the CPU split: two rollouts a thread, a range of samples a launch ------------------------
 
 
-@wp.kernel
-def rollout_pair_kernel(
-    x0: wp.array(dtype=float),
-    ref: wp.array2d(dtype=float),
-    samples: wp.array2d(dtype=wp.vec4),
-    sigma_hat: wp.array(dtype=float),
-    w_f: wp.array2d(dtype=wp.vec3),
-    w_t: wp.array2d(dtype=wp.vec3),
-    m: Model,
-    c: Cost,
-    smp: Sampling,
-    L: int,
-    offset: int,
-    end: int,
-    costs: wp.array(dtype=float),
-):
-    """rollout_kernel's costs, two rollouts a thread (offset + 2 tid and the next, below `end`),
-    integrated step by step side by side: the CPU overlaps the two dependency chains (the
-    rollout is latency-bound on one core). The arithmetic of each rollout is rollout_kernel's,
-    so the costs are bit for bit the same."""
-    ta = offset + 2 * wp.tid()
-    tb = wp.min(ta + 1, end - 1)  # an odd count: the last thread does its rollout twice
-    ka = ta // L
-    la = ta - ka * L
-    kb = tb // L
-    lb = tb - kb * L
-    pa, va, qa, wa = load_state(x0)
-    pb, vb, qb, wb = load_state(x0)
-    df_hat = wp.vec3(sigma_hat[0], sigma_hat[1], sigma_hat[2])
-    dt_hat = wp.vec3(sigma_hat[3], sigma_hat[4], sigma_hat[5])
-    h = m.dt / float(m.substeps)
-    n_steps = samples.shape[1]
-    total_a = float(0.0)
-    total_b = float(0.0)
-    for i in range(n_steps):
-        ua = samples[ka, i]
-        ub = samples[kb, i]
-        dfa = df_hat
-        dta = dt_hat
-        dfb = df_hat
-        dtb = dt_hat
-        if smp.noise_on != 0:
-            dfa = dfa + w_f[la, i]
-            dta = dta + w_t[la, i]
-            dfb = dfb + w_f[lb, i]
-            dtb = dtb + w_t[lb, i]
-        for _s in range(m.substeps):
-            pa, va, qa, wa = step_model(pa, va, qa, wa, ua, dfa, dta, h, m)
-            pb, vb, qb, wb = step_model(pb, vb, qb, wb, ub, dfb, dtb, h, m)
-        sca = state_cost(pa, va, qa, wa, ref, i + 1, c)
-        scb = state_cost(pb, vb, qb, wb, ref, i + 1, c)
-        if i == n_steps - 1:
-            sca = sca * (1.0 + c.terminal)
-            scb = scb * (1.0 + c.terminal)
-        total_a += sca + input_cost(ua, c)
-        total_b += scb + input_cost(ub, c)
-    costs[ta] = total_a
-    costs[tb] = total_b
-
-
 # --- the host's work on the device: inputs, the L1 observer, the command ----------------------
 # In float64, with controller/l1_observer.py's and the controller's operations in their order,
 # so that the device gives the host's numbers (tests/unit/test_device_observer.py).

@@ -1,0 +1,63 @@
+"""The CPU's rollouts eight at a time (controller/mppi_lanes.py) compute rollout_kernel's costs (a
+thread a rollout, mppi_kernels' scalar model) to float32 rounding: with and without the nested
+disturbances, with isotropic and per-axis drag (the second rotation), with substeps, for counts
+that are not a multiple of the lanes and for a range that starts and ends inside a group."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+wp = pytest.importorskip("warp")
+
+from controller import mppi_lanes  # noqa: E402
+from controller.mppi import SAMPPIConfig, build_engine  # noqa: E402
+from controller.mppi_engine import MPPIEngine  # noqa: E402
+from harness.core import VehicleParams, hover_state  # noqa: E402
+
+CASES = {
+    "nested, isotropic drag": (VehicleParams(), {"samples": 100, "rollouts": 20}),
+    "per-axis drag, 3 substeps": (VehicleParams(drag_n_per_mps=(0.1, 0.25, 0.05)), {"samples": 7, "rollouts": 3,
+                                                                                    "substeps": 3}),
+    "no disturbances (L = 1)": (VehicleParams(drag_n_per_mps=(0.2, 0.1, 0.3)), {"samples": 13, "rollouts": 1}),
+}  # fmt: skip
+
+
+def _engine(params: VehicleParams, over: dict[str, int]) -> MPPIEngine:
+    cfg = SAMPPIConfig(guidance="off", **over)  # type: ignore[arg-type]
+    e = build_engine(cfg, params, "cpu", seed=3, control_dt_s=0.01)
+    n = e.N + 1
+    t = np.linspace(0.0, 1.0, n)
+    pos = np.stack([0.5 * np.sin(2 * t), 0.3 * t, 1.0 + 0.1 * t], axis=1)
+    ref = MPPIEngine.pva(pos, np.gradient(pos, axis=0) * 10, np.zeros((n, 3)), 0.3 * t)
+    x = hover_state(np.array([0.05, -0.05, 1.02]), yaw_rad=0.2)
+    x[3:6] = [0.4, -0.2, 0.1]
+    x[10:13] = [0.5, -0.8, 0.3]  # spinning: the gyroscopic and rate-loop terms matter
+    e.step(x, ref, np.array([0.1, -0.2, 0.3, 0.01, -0.02, 0.005]), None)
+    return e
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_lanes_equal_the_scalar_rollouts(case: str) -> None:
+    e = _engine(*CASES[case])
+    scalar = e.costs_scalar()
+    lanes = e.costs_one_launch()
+    assert np.isfinite(scalar).all() and np.ptp(scalar) > 0
+    np.testing.assert_allclose(lanes, scalar, rtol=2e-6, atol=0)
+
+
+def test_a_range_inside_the_groups_writes_only_its_rollouts() -> None:
+    e = _engine(*CASES["nested, isotropic drag"])
+    want = e.costs_scalar()
+    e.costs.fill_(-1.0)
+    begin, end = 5, 5 + 3 * mppi_lanes.LANES + 2  # neither end on a group's edge
+    wp.launch(
+        mppi_lanes.rollout_lanes_kernel,
+        dim=(end - begin + mppi_lanes.LANES - 1) // mppi_lanes.LANES,
+        inputs=[*e._rollout_inputs(), begin, end],
+        outputs=[e.costs],
+        device="cpu",
+    )
+    got = e.costs.numpy()
+    np.testing.assert_allclose(got[begin:end], want[begin:end], rtol=2e-6, atol=0)
+    assert (got[:begin] == -1.0).all() and (got[end:] == -1.0).all()
