@@ -126,8 +126,12 @@ class SAMPPIConfig(_MPPIConfig):
 AnyMPPIConfig = MPPIConfig | L1MPPIConfig | SAMPPIConfig
 
 
-def build_engine(cfg: AnyMPPIConfig, params: VehicleParams, device: str, seed: int, control_dt_s: float) -> MPPIEngine:
-    """The Warp engine for a config (imports Warp)."""
+def build_engine(
+    cfg: AnyMPPIConfig, params: VehicleParams, device: str, seed: int, control_dt_s: float,
+    fused_sampling: bool | None = None, post_partials: bool | None = None,
+) -> MPPIEngine:  # fmt: skip
+    """The Warp engine for a config (imports Warp); fused_sampling, post_partials: the step's
+    launches (MPPIEngine(); default: the device's)."""
     from controller.mppi_engine import MPPIEngine, Sampler
 
     sampler = Sampler(
@@ -137,7 +141,8 @@ def build_engine(cfg: AnyMPPIConfig, params: VehicleParams, device: str, seed: i
     )  # fmt: skip
     return MPPIEngine.build(
         sampler, cfg, cfg, params, device, seed, control_dt_s, l1=cfg.l1, rate_lpf_hz=cfg.rate_lpf_hz,
-        cpu_threads=cfg.cpu_threads, augment=cfg.observer and cfg.l1.mode == "input",
+        cpu_threads=cfg.cpu_threads, augment=cfg.observer and cfg.l1.mode == "input", fused_sampling=fused_sampling,
+        post_partials=post_partials,
     )  # fmt: skip
 
 

@@ -11,11 +11,12 @@ device gives controller/l1_observer.py's and controller/l1_augment.py's numbers.
 
 A step is four launches: prepare_kernel (the inputs, the observer, the reference states, the
 disturbances w), sample_kernel, rollout_kernel, post_kernel (one block: the statistics, the
-weights, the weighted sum, U*, the optimal rollout and the command); on CUDA with the input copy
-before and the output copy after, six graph nodes. On CUDA with K > POST_ONE_BLOCK_MAX_K the one
-block is slower than grid-wide kernels (measured: 105 us for K = 5000), so post_kernel's work runs
-as those (_op_post_grid: the statistics, J_min, sum J, the weights and the weighted sum a thread a
-sample with atomics, then final_kernel), twelve graph nodes.
+weights, the weighted sum, U*, the optimal rollout and the command). On CUDA the sampling is in
+the rollout launch (sample_rollout_kernel: each rollout's thread draws its sample), and the input
+copy before and the output copy after make five graph nodes. On CUDA with K >
+POST_ONE_BLOCK_MAX_K the one block is slow (measured: 105 us for K = 5000, a lane taking 20
+samples in turn), so post_kernel's work runs over blocks of POST_BLOCK_MAX samples in three
+launches (partials_kernel, block_weights_kernel, combine_kernel): seven graph nodes.
 
 On the CPU the samples are split into ranges (two for each of `cpu_threads` threads; default two
 threads where the process may use two cores); each range's sampling and rollouts
@@ -182,9 +183,16 @@ class MPPIEngine:
         hover_thrust_n: float = 0.0,
         cpu_threads: int | None = None,
         spread_tau: float | None = None,
+        fused_sampling: bool | None = None,
+        post_partials: bool | None = None,
     ) -> None:
         """spread_tau: None, Eq. (6) on the raw cost; else on the spread-normalized cost (the
         average sample's excess cost is spread_tau temperatures).
+        fused_sampling: each rollout thread draws its sample (sample_rollout_kernel) rather than a
+        sample_kernel launch before the rollouts; default: on CUDA. post_partials: the step's end
+        as three launches over blocks of samples (partials_kernel, block_weights_kernel,
+        combine_kernel) rather than post_kernel's one block; default: on CUDA for K >
+        POST_ONE_BLOCK_MAX_K. Either choice gives the same step (tests/unit/test_mppi_device.py).
         host_par: the float64 parameters of the observer and the command (mk.PAR_*; zeros:
         no observer estimates are asked for, no rate filter); hover_thrust_n: the thrust the
         observer is told was applied before the first step."""
@@ -240,9 +248,16 @@ class MPPIEngine:
         # sample at a time (coalesced); on the CPU one lane, adding CHUNK samples at a time
         self.post_block = min(POST_BLOCK_MAX, 32 * math.ceil(K / 32)) if self.device.is_cuda else 1
         self.post_chunk = 1 if self.device.is_cuda else CHUNK
-        # the grid-wide kernels instead of the one block (CUDA, a large K; either works on either
-        # device: tests/unit/test_mppi_device.py holds them equal on the CPU)
-        self.post_grid = self.device.is_cuda and K > POST_ONE_BLOCK_MAX_K
+        cuda = self.device.is_cuda
+        self.fused_sampling = cuda if fused_sampling is None else bool(fused_sampling)
+        self.post_partials = cuda and K > POST_ONE_BLOCK_MAX_K if post_partials is None else bool(post_partials)
+        # the partials' blocks: POST_BLOCK_MAX samples each on CUDA, one on the CPU (block width 1)
+        self.part_block = POST_BLOCK_MAX if cuda else 1
+        n_parts = math.ceil(K / self.part_block) if self.post_partials else 1
+        self.part_min = wp.zeros(n_parts, dtype=float, device=d)
+        self.part_sum = wp.zeros(n_parts, dtype=float, device=d)
+        self.part_w = wp.zeros(n_parts, dtype=float, device=d)
+        self.part_u = wp.zeros((n_parts, N), dtype=wp.vec4, device=d)
         # host staging: pinned host buffers on CUDA; on the CPU the device buffers themselves
         if d.is_cuda:
             self.h_inputs = wp.zeros(at, dtype=wp.float64, device="cpu", pinned=True)
@@ -268,7 +283,6 @@ class MPPIEngine:
         self._observed = False
         self._steps = 0
         self._views: dict[str, Array] | None = None
-        self.tsum = wp.zeros(1, dtype=float, device=d)
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -300,13 +314,15 @@ class MPPIEngine:
         rate_lpf_hz: float | None = None,
         cpu_threads: int | None = None,
         augment: bool = False,
+        fused_sampling: bool | None = None,
+        post_partials: bool | None = None,
     ) -> MPPIEngine:
         """control_dt_s: the control period, which sets how far the nominal shifts each step
         (default: one horizon step, as in Eq. 7), the observer's sampling time and the rate
         filter's; l1: the observer's config (default L1Config()); rate_lpf_hz: the low-pass on
         the rate command (None: none); augment: the observer's estimate is cancelled at the input
         (the L1 input augmentation, its command in the output's OUT_AUG part) instead of fed to
-        the rollouts."""
+        the rollouts. fused_sampling, post_partials: the step's launches (MPPIEngine())."""
         dt = cfg.horizon_s / cfg.horizon_steps
         model = mk.Model()
         model.mass = params.mass_kg
@@ -346,7 +362,7 @@ class MPPIEngine:
             cfg.samples, cfg.rollouts, cfg.horizon_steps, model, cost, smp, cfg.lam, cfg.gamma, seed, device, shift,
             host_parameters(params, rate, control_dt_s or dt, l1 or L1Config(), rate_lpf_hz, augment),
             params.hover_thrust_n,
-            cpu_threads, cfg.spread_tau,
+            cpu_threads, cfg.spread_tau, fused_sampling, post_partials,
         )  # fmt: skip
 
     # --- the step -----------------------------------------------------------------------------
@@ -434,6 +450,17 @@ class MPPIEngine:
         )
 
     def _op_part(self, k0: int, k1: int) -> None:
+        """Samples [k0, k1) and their rollouts: two launches, or one (fused_sampling, all K)."""
+        if self.fused_sampling and (k0, k1) == (0, self.K):
+            wp.launch(
+                mk.sample_rollout_kernel,
+                dim=self.K * self.L,
+                inputs=[self.nominal, self.aux, self.use_aux, self.seed, self.x0, self.ref, self.sigma_hat, self.w_f,
+                        self.w_t, self.model, self.cost, self.sampling, self.L],
+                outputs=[self.samples, self.costs],
+                device=self.device,
+            )  # fmt: skip
+            return
         self._op_samples(k0, k1)
         self._op_rollouts(k0, k1)
 
@@ -447,74 +474,70 @@ class MPPIEngine:
             device=self.device,
         )
 
-    def _launch_min_and_weights(self, spread: bool) -> None:
-        """J_min, then Eq. (6)'s unnormalized weights and their sum (min_cost, wsum zeroed before),
-        a thread a sample: on the raw cost with lambda, or spread-normalized (spread)."""
+    def _launch_min_and_weights(self) -> None:
+        """J_min, then Eq. (6)'s unnormalized weights on the raw cost with lambda and their sum
+        (min_cost, wsum zeroed before), a thread a sample (weights_of)."""
         d = self.device
         wp.launch(mk.min_kernel, dim=self.K, inputs=[self.total], outputs=[self.min_cost], device=d)
-        if not spread:
-            wp.launch(
-                mk.weights_kernel,
-                dim=self.K,
-                inputs=[self.total, self.min_cost, self.lam],
-                outputs=[self.weights, self.wsum],
-                device=d,
-            )
-            return
-        wp.launch(mk.zero1_kernel, dim=1, inputs=[], outputs=[self.tsum], device=d)
-        wp.launch(mk.sum_kernel, dim=self.K, inputs=[self.total], outputs=[self.tsum], device=d)
         wp.launch(
-            mk.weights_spread_kernel,
+            mk.weights_kernel,
             dim=self.K,
-            inputs=[self.total, self.min_cost, self.tsum, self.spread_tau],
+            inputs=[self.total, self.min_cost, self.lam],
             outputs=[self.weights, self.wsum],
             device=d,
         )
 
     def _op_post(self) -> None:
         """The statistics, the weights, U* and the nominal, the optimal rollout, the command: one
-        block (post_kernel); on CUDA for K > POST_ONE_BLOCK_MAX_K, grid-wide kernels (_op_post_grid)."""
-        if self.post_grid:
-            self._op_post_grid()
-            return
+        block (post_kernel), or three launches over blocks of samples (post_partials)."""
         spread = self.spread_tau is not None
+        tau = self.spread_tau if self.spread_tau is not None else 0.0
+        if self.post_partials:
+            self._op_post_partials(spread, tau)
+            return
         wp.launch_tiled(
             mk.post_kernel,
             dim=[1],
-            inputs=[self.costs, self.L, self.gamma, self.lam, self.spread_tau if spread else 0.0, int(spread),
-                    self.post_chunk, self.samples, self.inputs, self._at["x0"], self.par, self.cost, self.shift,
-                    self.x0, self.sigma_hat, self.model],
+            inputs=[self.costs, self.L, self.gamma, self.lam, tau, int(spread), self.post_chunk, self.samples,
+                    self.inputs, self._at["x0"], self.par, self.cost, self.shift, self.x0, self.sigma_hat,
+                    self.model],
             outputs=[self.mean, self.var, self.total, self.weights, self.min_cost, self.wsum, self.usum,
                      self.ustar, self.nominal, self.out, self.states, self.obs, self.out64, self.seed],
             block_dim=self.post_block,
             device=self.device,
         )  # fmt: skip
 
-    def _op_post_grid(self) -> None:
-        """_op_post's work as grid-wide launches (a thread a sample, atomics for the sums), then
-        one thread for U*, the optimal rollout and the command (final_kernel)."""
+    def _op_post_partials(self, spread: bool, tau: float) -> None:
+        """_op_post's work over blocks of part_block samples: each block's statistics, min and sum
+        J (partials_kernel), each block's weights and weighted sums from the global J_min and sum J
+        (block_weights_kernel), then one block for the sums, U*, the optimal rollout and the
+        command (combine_kernel)."""
         d = self.device
-        wp.launch(
-            mk.stats_reset_kernel,
-            dim=self.K,
+        blocks = [self.part_min.shape[0]]
+        wp.launch_tiled(
+            mk.partials_kernel,
+            dim=blocks,
             inputs=[self.costs, self.L, self.gamma],
-            outputs=[self.mean, self.var, self.total, self.min_cost, self.wsum, self.usum],
+            outputs=[self.mean, self.var, self.total, self.part_min, self.part_sum],
+            block_dim=self.part_block,
             device=d,
         )
-        self._launch_min_and_weights(self.spread_tau is not None)
-        wp.launch(
-            mk.weighted_sum_kernel,
-            dim=(math.ceil(self.K / CHUNK), self.N),
-            inputs=[self.weights, self.samples, CHUNK],
-            outputs=[self.usum],
+        wp.launch_tiled(
+            mk.block_weights_kernel,
+            dim=blocks,
+            inputs=[self.total, self.part_min, self.part_sum, self.lam, tau, int(spread), self.samples],
+            outputs=[self.weights, self.part_w, self.part_u],
+            block_dim=self.part_block,
             device=d,
         )
-        wp.launch(
-            mk.final_kernel,
-            dim=1,
-            inputs=[self.inputs, self._at["x0"], self.par, self.wsum, self.usum, self.cost, self.shift, self.x0,
-                    self.sigma_hat, self.min_cost, self.model],
-            outputs=[self.ustar, self.nominal, self.out, self.states, self.obs, self.out64, self.seed],
+        wp.launch_tiled(
+            mk.combine_kernel,
+            dim=[1],
+            inputs=[self.part_min, self.part_w, self.part_u, self.inputs, self._at["x0"], self.par, self.cost,
+                    self.shift, self.x0, self.sigma_hat, self.model],
+            outputs=[self.min_cost, self.wsum, self.usum, self.ustar, self.nominal, self.out, self.states, self.obs,
+                     self.out64, self.seed],
+            block_dim=32 if d.is_cuda else 1,
             device=d,
         )  # fmt: skip
 
@@ -705,7 +728,7 @@ class MPPIEngine:
         wp.launch(
             mk.reset_kernel, dim=self.N, inputs=[], outputs=[self.min_cost, self.wsum, self.usum], device=self.device
         )
-        self._launch_min_and_weights(spread=False)
+        self._launch_min_and_weights()
         wp.launch(
             mk.normalize_weights_kernel, dim=self.K, inputs=[self.wsum], outputs=[self.weights], device=self.device
         )

@@ -235,6 +235,28 @@ def store_state(states: wp.array2d(dtype=float), row: int, p: wp.vec3, v: wp.vec
     states[row, 6] = q[3]
 
 
+@wp.func
+def noisy_input(rng: wp.uint32, i: int, base: wp.vec4, eps: wp.vec4, smp: Sampling):
+    """Step i of a noisy sample around `base`: the AR(1) noise eps_i = rho eps_{i-1} + sqrt(1 -
+    rho^2) n_i (eps_0 = n_0), n_i ~ N(0, I) from four uniforms of rng. Returns u = base + Sigma_u
+    eps_i, eps_i and the advanced random state (a wp.func advances a copy: the caller keeps it)."""
+    a = box_muller(wp.randf(rng), wp.randf(rng))
+    b = box_muller(wp.randf(rng), wp.randf(rng))
+    n = wp.vec4(a[0], a[1], b[0], b[1])
+    e = n
+    if i > 0:
+        e = smp.corr * eps + wp.sqrt(1.0 - smp.corr * smp.corr) * n
+    return base + wp.cw_mul(smp.sigma, e), e, rng
+
+
+@wp.func
+def sample_mean(guided: bool, i: int, nominal: wp.array(dtype=wp.vec4), aux: wp.array(dtype=wp.vec4)):
+    """The mean of sample step i: the guidance's U_aux (guided) or the nominal."""
+    if guided:
+        return aux[i]
+    return nominal[i]
+
+
 @wp.kernel
 def sample_kernel(
     nominal: wp.array(dtype=wp.vec4),
@@ -255,30 +277,38 @@ def sample_kernel(
     n_steps = samples.shape[1]
     guided = use_aux[0] != 0.0 and k % 2 == 0
     rng = wp.rand_init(seed[0], L * n_steps + k)
-    rho = smp.corr
-    c = wp.sqrt(1.0 - rho * rho)
     eps = wp.vec4(0.0)
-    base_next = nominal[0]
-    if guided:
-        base_next = aux[0]
+    base_next = sample_mean(guided, 0, nominal, aux)
     for i in range(n_steps):
         base = base_next
         # the next step's mean, loaded before this step's store (which it would wait for)
-        i_next = wp.min(i + 1, n_steps - 1)
-        base_next = nominal[i_next]
-        if guided:
-            base_next = aux[i_next]
+        base_next = sample_mean(guided, wp.min(i + 1, n_steps - 1), nominal, aux)
         u = base
         if k >= 2:
-            a = box_muller(wp.randf(rng), wp.randf(rng))
-            b = box_muller(wp.randf(rng), wp.randf(rng))
-            n = wp.vec4(a[0], a[1], b[0], b[1])
-            if i == 0:
-                eps = n
-            else:
-                eps = rho * eps + c * n
-            u = base + wp.cw_mul(smp.sigma, eps)
+            u, eps, rng = noisy_input(rng, i, base, eps, smp)
         samples[k, i] = wp.max(wp.min(u, smp.hi), smp.lo)
+
+
+@wp.func
+def rollout_step(
+    p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3, u: wp.vec4, df_hat: wp.vec3, dt_hat: wp.vec3, l: int, i: int,
+    n_steps: int, w_f: wp.array2d(dtype=wp.vec3), w_t: wp.array2d(dtype=wp.vec3), ref: wp.array2d(dtype=float),
+    m: Model, c: Cost, smp: Sampling,
+):  # fmt: skip
+    """Horizon step i of rollout l under input u (Eq. 10, disturbance sigma_hat + w^l_i): the
+    state after it and the step's cost (Eq. 11; the last step's state cost times 1 + terminal)."""
+    df = df_hat
+    dtau = dt_hat
+    if smp.noise_on != 0:
+        df = df + w_f[l, i]
+        dtau = dtau + w_t[l, i]
+    h = m.dt / float(m.substeps)
+    for _s in range(m.substeps):
+        p, v, q, w = step_model(p, v, q, w, u, df, dtau, h, m)
+    sc = state_cost(p, v, q, w, ref, i + 1, c)
+    if i == n_steps - 1:
+        sc = sc * (1.0 + c.terminal)
+    return p, v, q, w, sc + input_cost(u, c)
 
 
 @wp.kernel
@@ -304,22 +334,57 @@ def rollout_kernel(
     p, v, q, w = load_state(x0)
     df_hat = wp.vec3(sigma_hat[0], sigma_hat[1], sigma_hat[2])
     dt_hat = wp.vec3(sigma_hat[3], sigma_hat[4], sigma_hat[5])
-    h = m.dt / float(m.substeps)
     n_steps = samples.shape[1]
     total = float(0.0)
     for i in range(n_steps):
         u = samples[k, i]
-        df = df_hat
-        dtau = dt_hat
-        if smp.noise_on != 0:
-            df = df + w_f[l, i]
-            dtau = dtau + w_t[l, i]
-        for _s in range(m.substeps):
-            p, v, q, w = step_model(p, v, q, w, u, df, dtau, h, m)
-        sc = state_cost(p, v, q, w, ref, i + 1, c)
-        if i == n_steps - 1:
-            sc = sc * (1.0 + c.terminal)
-        total += sc + input_cost(u, c)
+        p, v, q, w, sc = rollout_step(p, v, q, w, u, df_hat, dt_hat, l, i, n_steps, w_f, w_t, ref, m, c, smp)
+        total += sc
+    costs[tid] = total
+
+
+@wp.kernel
+def sample_rollout_kernel(
+    nominal: wp.array(dtype=wp.vec4),
+    aux: wp.array(dtype=wp.vec4),
+    use_aux: wp.array(dtype=float),
+    seed: wp.array(dtype=int),
+    x0: wp.array(dtype=float),
+    ref: wp.array2d(dtype=float),
+    sigma_hat: wp.array(dtype=float),
+    w_f: wp.array2d(dtype=wp.vec3),
+    w_t: wp.array2d(dtype=wp.vec3),
+    m: Model,
+    c: Cost,
+    smp: Sampling,
+    L: int,
+    samples: wp.array2d(dtype=wp.vec4),
+    costs: wp.array(dtype=float),
+):
+    """sample_kernel and rollout_kernel in one launch (CUDA: one graph node less): the thread of
+    rollout (k, l) draws sample k itself, step by step, as sample_kernel does (the L threads of a
+    sample draw the same numbers; l = 0 stores them for the weighted sum), and rolls it out.
+    Samples and costs are the two kernels', bit for bit."""
+    tid = wp.tid()
+    k = tid // L
+    l = tid - k * L
+    n_steps = samples.shape[1]
+    guided = use_aux[0] != 0.0 and k % 2 == 0
+    rng = wp.rand_init(seed[0], L * n_steps + k)
+    eps = wp.vec4(0.0)
+    p, v, q, w = load_state(x0)
+    df_hat = wp.vec3(sigma_hat[0], sigma_hat[1], sigma_hat[2])
+    dt_hat = wp.vec3(sigma_hat[3], sigma_hat[4], sigma_hat[5])
+    total = float(0.0)
+    for i in range(n_steps):
+        u = sample_mean(guided, i, nominal, aux)
+        if k >= 2:
+            u, eps, rng = noisy_input(rng, i, u, eps, smp)
+        u = wp.max(wp.min(u, smp.hi), smp.lo)
+        if l == 0:
+            samples[k, i] = u
+        p, v, q, w, sc = rollout_step(p, v, q, w, u, df_hat, dt_hat, l, i, n_steps, w_f, w_t, ref, m, c, smp)
+        total += sc
     costs[tid] = total
 
 
@@ -380,16 +445,6 @@ def min_kernel(total: wp.array(dtype=float), min_cost: wp.array(dtype=float)):
     wp.atomic_min(min_cost, 0, total[k])
 
 
-@wp.kernel
-def zero1_kernel(a: wp.array(dtype=float)):
-    a[0] = 0.0
-
-
-@wp.kernel
-def sum_kernel(total: wp.array(dtype=float), tsum: wp.array(dtype=float)):
-    wp.atomic_add(tsum, 0, total[wp.tid()])
-
-
 @wp.func
 def eq6_weight(total: float, min_cost: float, lam: float, tau: float, spread: float, use_spread: int):
     """Eq. (6)'s unnormalized weight with the minimum subtracted, in (0, 1]: exp(-(J - J_min) /
@@ -406,23 +461,6 @@ def spread_of(total_sum: float, min_cost: float, n: int):
 
 
 @wp.kernel
-def weights_spread_kernel(
-    total: wp.array(dtype=float),
-    min_cost: wp.array(dtype=float),
-    tsum: wp.array(dtype=float),
-    tau: float,
-    weights: wp.array(dtype=float),
-    wsum: wp.array(dtype=float),
-):
-    """Eq. (6) on the spread-normalized cost: exp(-tau (J - J_min) / (mean J - J_min)), so the
-    average sample's excess cost is tau temperatures whatever the cost's scale."""
-    k = wp.tid()
-    w = eq6_weight(total[k], min_cost[0], 0.0, tau, spread_of(tsum[0], min_cost[0], total.shape[0]), 1)
-    weights[k] = w
-    wp.atomic_add(wsum, 0, w)
-
-
-@wp.kernel
 def weights_kernel(
     total: wp.array(dtype=float),
     min_cost: wp.array(dtype=float),
@@ -435,22 +473,6 @@ def weights_kernel(
     w = eq6_weight(total[k], min_cost[0], lam, 0.0, 1.0, 0)
     weights[k] = w
     wp.atomic_add(wsum, 0, w)
-
-
-@wp.kernel
-def weighted_sum_kernel(
-    weights: wp.array(dtype=float), samples: wp.array2d(dtype=wp.vec4), chunk: int, usum: wp.array(dtype=wp.vec4)
-):
-    """usum[i] += sum over a chunk of k of w_k U^k_i (chunks keep atomics few)."""
-    c, i = wp.tid()
-    n_samples = samples.shape[0]
-    acc = wp.vec4(0.0)
-    k0 = c * chunk
-    for j in range(chunk):
-        k = k0 + j
-        if k < n_samples:
-            acc += weights[k] * samples[k, i]
-    wp.atomic_add(usum, i, acc)
 
 
 @wp.kernel
@@ -951,35 +973,6 @@ def post_kernel(
                     states, obs, out64, seed)  # fmt: skip
 
 
-@wp.kernel
-def final_kernel(
-    inputs: wp.array(dtype=wp.float64),
-    x_at: int,
-    par: wp.array(dtype=wp.float64),
-    wsum: wp.array(dtype=float),
-    usum: wp.array(dtype=wp.vec4),
-    c: Cost,
-    shift: float,
-    x0: wp.array(dtype=float),
-    sigma_hat: wp.array(dtype=float),
-    min_cost: wp.array(dtype=float),
-    m: Model,
-    ustar: wp.array(dtype=wp.vec4),
-    nominal: wp.array(dtype=wp.vec4),
-    out: wp.array(dtype=float),
-    states: wp.array2d(dtype=float),
-    obs: wp.array(dtype=wp.float64),
-    out64: wp.array(dtype=wp.float64),
-    seed: wp.array(dtype=int),
-):
-    """Everything after the weighted sum in one thread (on CUDA for a large K, where post_kernel's
-    one block would be slower than the grid-wide kernels before it): U* and the next
-    nominal (finalize_kernel's rows), the optimal sequence's rollout (nominal_rollout_kernel's),
-    the command (command()) and the seed's advance."""
-    finish_step(inputs, x_at, par, wsum, usum, c, shift, x0, sigma_hat, min_cost, m, ustar, nominal, out, states,
-                obs, out64, seed)  # fmt: skip
-
-
 @wp.func
 def finish_step(
     inputs: wp.array(dtype=wp.float64),
@@ -1010,24 +1003,127 @@ def finish_step(
     seed[0] = seed[0] + 1
 
 
+# --- the step's end for a large K on CUDA: three launches of several blocks, then one ----------
+# (post_kernel's one block is slower there: a lane would take K / 256 samples one after another)
+
+
 @wp.kernel
-def stats_reset_kernel(
+def partials_kernel(
     costs: wp.array(dtype=float),
     L: int,
     gamma: float,
     mean: wp.array(dtype=float),
     var: wp.array(dtype=float),
     total: wp.array(dtype=float),
+    part_min: wp.array(dtype=float),
+    part_sum: wp.array(dtype=float),
+):
+    """Stage 1 of 3 (launch_tiled, B blocks): Eq. (12)-(13) for sample k = block * lanes + lane
+    (sample_stats), and each block's min and sum of J_total (tile reductions)."""
+    blk, lane = wp.tid()
+    k = blk * wp.block_dim() + lane
+    t_min = float(3.4e38)
+    t_sum = float(0.0)
+    if k < total.shape[0]:
+        t = sample_stats(k, costs, L, gamma, mean, var, total)
+        t_min = t
+        t_sum = t
+    mn = wp.tile_min(wp.tile(t_min))[0]
+    ts = wp.tile_sum(wp.tile(t_sum))[0]
+    if lane == 0:
+        part_min[blk] = mn
+        part_sum[blk] = ts
+
+
+@wp.kernel
+def block_weights_kernel(
+    total: wp.array(dtype=float),
+    part_min: wp.array(dtype=float),
+    part_sum: wp.array(dtype=float),
+    lam: float,
+    spread_tau: float,
+    use_spread: int,
+    samples: wp.array2d(dtype=wp.vec4),
+    weights: wp.array(dtype=float),
+    part_w: wp.array(dtype=float),
+    part_u: wp.array2d(dtype=wp.vec4),
+):
+    """Stage 2 of 3 (launch_tiled, B blocks): every block reduces the B partials to J_min and
+    sum J (the same values in every block), then Eq. (6)'s weight of its samples (eq6_weight), the
+    block's sum of the weights and of w_k U^k_i for each step i (tile reductions)."""
+    blk, lane = wp.tid()
+    nb = wp.block_dim()
+    K = total.shape[0]
+    lmin = float(3.4e38)
+    lsum = float(0.0)
+    for j in range(lane, part_min.shape[0], nb):
+        lmin = wp.min(lmin, part_min[j])
+        lsum += part_sum[j]
+    mn = wp.tile_min(wp.tile(lmin))[0]
+    ts = wp.tile_sum(wp.tile(lsum))[0]
+    spread = spread_of(ts, mn, K)
+    k = blk * nb + lane
+    w = float(0.0)
+    if k < K:
+        w = eq6_weight(total[k], mn, lam, spread_tau, spread, use_spread)
+        weights[k] = w
+    ws = wp.tile_sum(wp.tile(w))[0]
+    if lane == 0:
+        part_w[blk] = ws
+    for i in range(samples.shape[1]):
+        uw = wp.vec4(0.0)
+        if k < K:
+            uw = w * samples[k, i]
+        u_i = wp.tile_sum(wp.tile(uw, preserve_type=True))[0]
+        if lane == 0:
+            part_u[blk, i] = u_i
+
+
+@wp.kernel
+def combine_kernel(
+    part_min: wp.array(dtype=float),
+    part_w: wp.array(dtype=float),
+    part_u: wp.array2d(dtype=wp.vec4),
+    inputs: wp.array(dtype=wp.float64),
+    x_at: int,
+    par: wp.array(dtype=wp.float64),
+    c: Cost,
+    shift: float,
+    x0: wp.array(dtype=float),
+    sigma_hat: wp.array(dtype=float),
+    m: Model,
     min_cost: wp.array(dtype=float),
     wsum: wp.array(dtype=float),
     usum: wp.array(dtype=wp.vec4),
+    ustar: wp.array(dtype=wp.vec4),
+    nominal: wp.array(dtype=wp.vec4),
+    out: wp.array(dtype=float),
+    states: wp.array2d(dtype=float),
+    obs: wp.array(dtype=wp.float64),
+    out64: wp.array(dtype=wp.float64),
+    seed: wp.array(dtype=int),
 ):
-    """stats_kernel's statistics, and reset_kernel's zeroing by thread 0 (the reductions that read
-    them are later launches)."""
-    k = wp.tid()
-    sample_stats(k, costs, L, gamma, mean, var, total)
-    if k == 0:
-        for i in range(usum.shape[0]):
-            usum[i] = wp.vec4(0.0)
-        min_cost[0] = 3.4e38
-        wsum[0] = 0.0
+    """Stage 3 of 3 (launch_tiled, one block): J_min, sum w and sum w U_i from the B blocks'
+    partials, then on lane 0 post_kernel's end (finish_step)."""
+    _blk, lane = wp.tid()
+    nb = wp.block_dim()
+    n_parts = part_min.shape[0]
+    lmin = float(3.4e38)
+    lw = float(0.0)
+    for j in range(lane, n_parts, nb):
+        lmin = wp.min(lmin, part_min[j])
+        lw += part_w[j]
+    mn = wp.tile_min(wp.tile(lmin))[0]
+    ws = wp.tile_sum(wp.tile(lw))[0]
+    for i in range(ustar.shape[0]):
+        acc = wp.vec4(0.0)
+        for j in range(lane, n_parts, nb):
+            acc += part_u[j, i]
+        u_i = wp.tile_sum(wp.tile(acc, preserve_type=True))[0]
+        if lane == 0:
+            usum[i] = u_i
+    if lane == 0:
+        min_cost[0] = mn
+        wsum[0] = ws
+        finish_step(inputs, x_at, par, wsum, usum, c, shift, x0, sigma_hat, min_cost, m, ustar, nominal, out,
+                    states, obs, out64, seed)  # fmt: skip

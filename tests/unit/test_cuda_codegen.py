@@ -41,5 +41,6 @@ def test_the_kernels_compile_for_the_gpu(root: Path, tmp_path: Path, arch: int, 
     ptx = list(tmp_path.glob(f"*.sm{arch}.ptx"))
     assert len(ptx) == 1, proc.stdout
     text = ptx[0].read_text()
-    for kernel in ("prepare_kernel", "sample_kernel", "rollout_kernel", "post_kernel"):
+    for kernel in ("prepare_kernel", "sample_kernel", "rollout_kernel", "post_kernel", "sample_rollout_kernel",
+                   "partials_kernel", "block_weights_kernel", "combine_kernel"):
         assert f".entry {kernel}" in text or f"{kernel}_" in text, kernel

@@ -127,26 +127,61 @@ def test_split_samples_and_rollouts_equal_one_launch(samples: int, rollouts: int
 
 
 @pytest.mark.parametrize("name", ["l1_mppi", "sa_mppi"])
-def test_grid_wide_post_kernels_equal_the_one_block(name: str) -> None:
-    """CUDA runs the step's end as grid-wide kernels for a large K (_op_post_grid) and as one
-    block otherwise (post_kernel): on the CPU both add in the same order, so they agree bit for
-    bit, the L1 input augmentation (l1_mppi) and the nested rollouts' statistics (sa_mppi) included."""
+def test_block_partials_equal_the_one_block(name: str) -> None:
+    """CUDA runs the step's end over blocks of samples for a large K (post_partials: three
+    launches) and as one block otherwise (post_kernel): the same step, the L1 input augmentation
+    (l1_mppi) and the nested rollouts' statistics (sa_mppi) included. On the CPU (blocks of one
+    sample) the first step's J_total, J_min and weights are bit for bit; the weighted sums add in
+    another order, so U* and with it the next steps' samples differ by float32 rounding."""
     params = VehicleParams()
     cfg: L1MPPIConfig | SAMPPIConfig
     if name == "l1_mppi":
         cfg = L1MPPIConfig(samples=150, rate_lpf_hz=20.0)
     else:
         cfg = SAMPPIConfig(samples=40, rollouts=5, gamma=0.3, guidance="off")
-    block, grid = (build_engine(cfg, params, "cpu", seed=4, control_dt_s=0.01) for _ in range(2))
-    grid.post_grid = True
-    grid._graphs.clear()
-    grid._plans.clear()
+    block, parts = (build_engine(cfg, params, "cpu", 4, 0.01, post_partials=p) for p in (False, True))
+    assert parts.part_min.shape[0] == cfg.samples and block.part_min.shape[0] == 1
     xs = _states(8, seed=5)
-    for e in (block, grid):
+    for e in (block, parts):
         e.reset(xs[0])
     ref = _ref(np.array([0.1, -0.2, 1.0]))
-    for x in xs:
+    for step, x in enumerate(xs):
         a = block.control(x, ref, None, observe=True).copy()
-        b = grid.control(x, ref, None, observe=True).copy()
-        assert np.array_equal(a, b)
-        assert np.array_equal(block.weights.numpy(), grid.weights.numpy())
+        b = parts.control(x, ref, None, observe=True).copy()
+        np.testing.assert_allclose(b, a, rtol=1e-3, atol=1e-5)
+        if step == 0:
+            assert np.array_equal(block.total.numpy(), parts.total.numpy())
+            assert np.array_equal(block.weights.numpy(), parts.weights.numpy())
+            assert block.min_cost.numpy()[0] == parts.min_cost.numpy()[0]
+        # a wrong J_min, sum or block would be off by far more than the rounding's 1e-4
+        np.testing.assert_allclose(parts.weights.numpy(), block.weights.numpy(), rtol=1e-2, atol=1e-6)
+        np.testing.assert_allclose(parts.wsum.numpy(), block.wsum.numpy(), rtol=1e-3)
+        np.testing.assert_allclose(parts.usum.numpy(), block.usum.numpy(), rtol=1e-3, atol=1e-4)
+        np.testing.assert_allclose(parts.nominal.numpy(), block.nominal.numpy(), rtol=1e-3, atol=1e-5)
+
+
+@pytest.mark.parametrize(("samples", "rollouts"), [(9, 1), (12, 4)])
+def test_fused_sampling_draws_and_rolls_out_as_the_two_kernels(samples: int, rollouts: int) -> None:
+    """CUDA draws each rollout's sample in its own thread (sample_rollout_kernel): the samples are
+    sample_kernel's and the costs rollout_kernel's on them, guided or not, to float32 rounding
+    (Warp's CPU compile fuses multiply-adds, and not in the same places in the two kernels)."""
+    params = VehicleParams()
+    cfg = SAMPPIConfig(samples=samples, rollouts=rollouts, guidance="off", cpu_threads=1)
+    fused = build_engine(cfg, params, "cpu", 6, 0.01, fused_sampling=True)
+    two = build_engine(cfg, params, "cpu", 6, 0.01, fused_sampling=False)
+    x = hover_state(np.array([0.05, -0.05, 1.02]))
+    ref = _ref(np.array([0.0, 0.0, 1.0]))
+    aux = np.tile([params.hover_thrust_n + 0.2, 0.1, -0.1, 0.0], (cfg.horizon_steps, 1))
+    for step in range(4):
+        # this step's samples from sample_kernel, before the step draws them (the step before
+        # gave the same guidance, so the same inputs, except at step 2 where it starts)
+        want_samples = fused.samples_one_launch()
+        u_aux = aux if step >= 2 else None
+        fused.step(x, ref, np.zeros(6), u_aux)
+        if step != 2:
+            np.testing.assert_allclose(fused.samples.numpy(), want_samples, rtol=1e-6, atol=1e-7)
+        np.testing.assert_allclose(fused.costs.numpy(), fused.costs_scalar(), rtol=2e-6)
+        two.step(x, ref, np.zeros(6), u_aux)
+        if step == 0:  # the same engines: the same step (later, their nominals part by rounding)
+            np.testing.assert_allclose(fused.costs.numpy(), two.costs.numpy(), rtol=2e-6)
+        assert np.ptp(fused.costs.numpy()) > 0 and np.ptp(fused.samples.numpy()[2:, :, 0]) > 0.1
