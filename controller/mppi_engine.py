@@ -49,11 +49,12 @@ from controller.l1_observer import L1Config, L1Observer
 from harness.core import NX, Array, RateLoop, TrackingCost, VehicleParams, lowpass_alpha
 
 CHUNK = 64  # CPU: samples a partial sum in the weighted sum
-POST_BLOCK_MAX = 256  # CUDA: threads of post_kernel's one block (512 asks for too many registers)
+# CUDA: threads of post_kernel's one block and of the partials' blocks (512 asks for too many registers)
+POST_BLOCK_MAX = 256
 # CUDA: the largest K for post_kernel's one block. Measured on an H100 (BENCHMARKS.md, launch by
 # launch with their timing overhead): the one block took 28 us for K = 100 against about 70 for
-# the grid-wide launches, and 105 us for K = 5000 (256 lanes, 20 samples each) against about 95.
-# 1024 lies between; the crossing itself is not measured.
+# the grid-wide launches before the block partials, and 105 us for K = 5000 (256 lanes, 20
+# samples each) against about 95. 1024 lies between; the crossing itself is not measured.
 POST_ONE_BLOCK_MAX_K = 1024
 CHUNKS_PER_THREAD = 2  # CPU: sample ranges per thread, taken by whichever thread is free
 PVA = 10  # a reference row: position (3), velocity (3), acceleration (3), yaw
