@@ -515,6 +515,7 @@ class MPPIEngine:
         command (combine_kernel)."""
         d = self.device
         blocks = [self.part_min.shape[0]]
+        assert blocks[0] * self.part_block >= self.K, "the partials were sized for another block"
         wp.launch_tiled(
             mk.partials_kernel,
             dim=blocks,

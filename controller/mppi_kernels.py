@@ -566,9 +566,6 @@ def advance_seed_kernel(seed: wp.array(dtype=int)):
     seed[0] = seed[0] + 1
 
 
-# --- the CPU split: two rollouts a thread, a range of samples a launch ------------------------
-
-
 # --- the host's work on the device: inputs, the L1 observer, the command ----------------------
 # In float64, with controller/l1_observer.py's and the controller's operations in their order,
 # so that the device gives the host's numbers (tests/unit/test_device_observer.py).

@@ -2,9 +2,11 @@
 state_cost, input_cost) written over LANES rollouts at once, every state component a LANES-vector
 (structure of arrays), so that the compiler puts the lanes in one vector register.
 
-A module of its own because it is compiled with LLVM's loop and SLP vectorizers on (Warp's CPU
-compile leaves them off; this module's options turn them on): the scalar kernels of mppi_kernels
-get slower with them (their vec3 arithmetic vectorizes badly), this one several times faster.
+A module of its own because it is compiled without the cap that Warp's default CPU flags put on
+LLVM's SLP vectorizer (-mllvm=-slp-recursion-max-depth=4, which keeps the 8-wide expressions
+scalar: 0.52 against 0.26 ms for sa_mppi's 2000 rollouts on one core); the scalar kernels of
+mppi_kernels keep the default (without the cap their vec3 arithmetic vectorizes badly and runs
+about twice as slow).
 
 The arithmetic is rollout_kernel's, operation for operation, but the compiler fuses multiplies and
 adds differently in the two forms, so the costs agree to float32 rounding (a few 1e-7 relative:
@@ -25,18 +27,23 @@ VL = wp.types.vector(length=LANES, dtype=float)
 VI = wp.types.vector(length=LANES, dtype=int)
 NL = wp.constant(LANES)
 
-wp.set_module_options({"enable_backward": False, "cpu_compiler_flags": "-march=native -vectorize-loops -vectorize-slp"})
+# Warp's default CPU flags without the SLP vectorizer's depth cap (Warp 1.19's default:
+# "-march=native -mllvm=-inline-threshold=9000 -mllvm=-inline-cold-callsite-threshold=3000
+# -mllvm=-slp-recursion-max-depth=4")
+CPU_FLAGS = " ".join(f for f in (wp.config.cpu_compiler_flags or "-march=native").split() if "slp-recursion" not in f)
+wp.set_module_options({"enable_backward": False, "cpu_compiler_flags": CPU_FLAGS})
 
 
 @wp.func
 def v_normalize(x: VL, y: VL, z: VL, w: VL):
-    """wp.normalize of LANES quaternions: q / |q|, the identity where |q| <= 1e-6 (Warp's kEps)."""
+    """wp.normalize of LANES quaternions: q / |q|, the identity where |q| is not above Warp's
+    kEps (0 in Warp 1.19: a zero or NaN quaternion)."""
     n2 = wp.cw_mul(x, x) + wp.cw_mul(y, y) + wp.cw_mul(z, z) + wp.cw_mul(w, w)
     inv = VL()
     ident = VL()
     for j in range(NL):
         length = wp.sqrt(n2[j])
-        ok = length > 1.0e-6
+        ok = length > 0.0
         inv[j] = wp.where(ok, 1.0 / length, 0.0)
         ident[j] = wp.where(ok, 0.0, 1.0)
     return wp.cw_mul(x, inv), wp.cw_mul(y, inv), wp.cw_mul(z, inv), wp.cw_mul(w, inv) + ident

@@ -1,7 +1,8 @@
 """The MPPI engine's device-side host work and its CPU split: the L1 observer, the rate loop's
 torque, the rate filter and the L1 input augmentation of the captured step (float64 kernels) give
 controller/l1_observer.py's, controller/l1_augment.py's and the host formulas' numbers; the
-samples and rollouts split over threads (two rollouts a thread) are bit for bit one launch's."""
+samples and rollouts split over threads are bit for bit one launch's; CUDA's launch choices (the
+sampling in the rollout launch, the step's end over blocks of samples) give the same step."""
 
 from __future__ import annotations
 
@@ -126,21 +127,24 @@ def test_split_samples_and_rollouts_equal_one_launch(samples: int, rollouts: int
     assert engines[2].cpu_threads == 2 and engines[3].cpu_threads == 3
 
 
+@pytest.mark.parametrize("device", ["cpu", pytest.param("cuda:0", marks=CUDA)])
 @pytest.mark.parametrize("name", ["l1_mppi", "sa_mppi"])
-def test_block_partials_equal_the_one_block(name: str) -> None:
+def test_block_partials_equal_the_one_block(name: str, device: str) -> None:
     """CUDA runs the step's end over blocks of samples for a large K (post_partials: three
     launches) and as one block otherwise (post_kernel): the same step, the L1 input augmentation
     (l1_mppi) and the nested rollouts' statistics (sa_mppi) included. On the CPU (blocks of one
     sample) the first step's J_total, J_min and weights are bit for bit; the weighted sums add in
-    another order, so U* and with it the next steps' samples differ by float32 rounding."""
+    another order, so U* and with it the next steps' samples differ by float32 rounding. On CUDA
+    K is not a multiple of the blocks (lanes past K)."""
     params = VehicleParams()
+    cuda = device != "cpu"
     cfg: L1MPPIConfig | SAMPPIConfig
     if name == "l1_mppi":
-        cfg = L1MPPIConfig(samples=150, rate_lpf_hz=20.0)
+        cfg = L1MPPIConfig(samples=1300 if cuda else 150, rate_lpf_hz=20.0)
     else:
-        cfg = SAMPPIConfig(samples=40, rollouts=5, gamma=0.3, guidance="off")
-    block, parts = (build_engine(cfg, params, "cpu", 4, 0.01, post_partials=p) for p in (False, True))
-    assert parts.part_min.shape[0] == cfg.samples and block.part_min.shape[0] == 1
+        cfg = SAMPPIConfig(samples=600 if cuda else 40, rollouts=5, gamma=0.3, guidance="off")
+    block, parts = (build_engine(cfg, params, device, 4, 0.01, post_partials=p) for p in (False, True))
+    assert parts.part_min.shape[0] == -(-cfg.samples // parts.part_block) and block.part_min.shape[0] == 1
     xs = _states(8, seed=5)
     for e in (block, parts):
         e.reset(xs[0])
@@ -151,8 +155,9 @@ def test_block_partials_equal_the_one_block(name: str) -> None:
         np.testing.assert_allclose(b, a, rtol=1e-3, atol=1e-5)
         if step == 0:
             assert np.array_equal(block.total.numpy(), parts.total.numpy())
-            assert np.array_equal(block.weights.numpy(), parts.weights.numpy())
             assert block.min_cost.numpy()[0] == parts.min_cost.numpy()[0]
+            if not cuda:  # CUDA's sums of J (the spread) add in another order
+                assert np.array_equal(block.weights.numpy(), parts.weights.numpy())
         # a wrong J_min, sum or block would be off by far more than the rounding's 1e-4
         np.testing.assert_allclose(parts.weights.numpy(), block.weights.numpy(), rtol=1e-2, atol=1e-6)
         np.testing.assert_allclose(parts.wsum.numpy(), block.wsum.numpy(), rtol=1e-3)
@@ -160,28 +165,43 @@ def test_block_partials_equal_the_one_block(name: str) -> None:
         np.testing.assert_allclose(parts.nominal.numpy(), block.nominal.numpy(), rtol=1e-3, atol=1e-5)
 
 
-@pytest.mark.parametrize(("samples", "rollouts"), [(9, 1), (12, 4)])
-def test_fused_sampling_draws_and_rolls_out_as_the_two_kernels(samples: int, rollouts: int) -> None:
+@pytest.mark.parametrize("device", ["cpu", pytest.param("cuda:0", marks=CUDA)])
+@pytest.mark.parametrize(
+    ("samples", "rollouts", "sigma_u"), [(9, 1, None), (12, 4, None), (10, 3, (20.0, 9.0, 9.0, 9.0))]
+)
+def test_fused_sampling_draws_and_rolls_out_as_the_two_kernels(
+    samples: int, rollouts: int, sigma_u: tuple[float, float, float, float] | None, device: str
+) -> None:
     """CUDA draws each rollout's sample in its own thread (sample_rollout_kernel): the samples are
-    sample_kernel's and the costs rollout_kernel's on them, guided or not, to float32 rounding
-    (Warp's CPU compile fuses multiply-adds, and not in the same places in the two kernels)."""
+    sample_kernel's and the costs rollout_kernel's on them, guided or not, clamped to the input
+    limits (the wide sigma_u case); on the CPU bit for bit, on CUDA to float32 rounding (nvcc
+    may fuse multiply-adds differently in the two kernels)."""
     params = VehicleParams()
-    cfg = SAMPPIConfig(samples=samples, rollouts=rollouts, guidance="off", cpu_threads=1)
-    fused = build_engine(cfg, params, "cpu", 6, 0.01, fused_sampling=True)
-    two = build_engine(cfg, params, "cpu", 6, 0.01, fused_sampling=False)
+    over = {} if sigma_u is None else {"sigma_u": sigma_u}
+    cfg = SAMPPIConfig(samples=samples, rollouts=rollouts, guidance="off", cpu_threads=1, **over)  # type: ignore[arg-type]
+    fused = build_engine(cfg, params, device, 6, 0.01, fused_sampling=True)
+    two = build_engine(cfg, params, device, 6, 0.01, fused_sampling=False)
     x = hover_state(np.array([0.05, -0.05, 1.02]))
     ref = _ref(np.array([0.0, 0.0, 1.0]))
     aux = np.tile([params.hover_thrust_n + 0.2, 0.1, -0.1, 0.0], (cfg.horizon_steps, 1))
+    same = np.array_equal if device == "cpu" else lambda a, b: np.allclose(a, b, rtol=2e-6, atol=1e-7)
+    hi = np.array([params.collective_max_n, *[np.inf] * 3])
     for step in range(4):
         # this step's samples from sample_kernel, before the step draws them (the step before
         # gave the same guidance, so the same inputs, except at step 2 where it starts)
         want_samples = fused.samples_one_launch()
+        fused.samples.fill_(float("nan"))  # the step must write every sample itself
         u_aux = aux if step >= 2 else None
         fused.step(x, ref, np.zeros(6), u_aux)
+        got_samples, got_costs = fused.samples.numpy().copy(), fused.costs.numpy().copy()
+        assert np.isfinite(got_samples).all()
         if step != 2:
-            np.testing.assert_allclose(fused.samples.numpy(), want_samples, rtol=1e-6, atol=1e-7)
-        np.testing.assert_allclose(fused.costs.numpy(), fused.costs_scalar(), rtol=2e-6)
+            assert same(got_samples, want_samples)
+        assert same(got_costs, fused.costs_scalar())
         two.step(x, ref, np.zeros(6), u_aux)
         if step == 0:  # the same engines: the same step (later, their nominals part by rounding)
-            np.testing.assert_allclose(fused.costs.numpy(), two.costs.numpy(), rtol=2e-6)
-        assert np.ptp(fused.costs.numpy()) > 0 and np.ptp(fused.samples.numpy()[2:, :, 0]) > 0.1
+            assert same(got_samples, two.samples.numpy())
+            np.testing.assert_allclose(got_costs, two.costs.numpy(), rtol=2e-6)
+        assert np.ptp(got_costs) > 0 and np.ptp(got_samples[2:, :, 0]) > 0.1
+        if sigma_u is not None:  # the clamp is exercised: samples at the thrust limit and at 0
+            assert (got_samples[..., 0] == 0.0).any() and (got_samples[..., 0] == hi[0]).any()

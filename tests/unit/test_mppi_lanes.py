@@ -1,7 +1,8 @@
 """The CPU's rollouts eight at a time (controller/mppi_lanes.py) compute rollout_kernel's costs (a
 thread a rollout, mppi_kernels' scalar model) to float32 rounding: with and without the nested
 disturbances, with isotropic and per-axis drag (the second rotation), with substeps, for counts
-that are not a multiple of the lanes and for a range that starts and ends inside a group."""
+that are not a multiple of the lanes and for a range that starts and ends inside a group, with
+per-axis cost weights (an axis mixed up in the cost shows)."""
 
 from __future__ import annotations
 
@@ -17,13 +18,16 @@ from harness.core import VehicleParams, hover_state  # noqa: E402
 
 CASES = {
     "nested, isotropic drag": (VehicleParams(), {"samples": 100, "rollouts": 20}),
-    "per-axis drag, 3 substeps": (VehicleParams(drag_n_per_mps=(0.1, 0.25, 0.05)), {"samples": 7, "rollouts": 3,
-                                                                                    "substeps": 3}),
+    "per-axis drag and weights, 3 substeps": (
+        VehicleParams(drag_n_per_mps=(0.1, 0.25, 0.05)),
+        {"samples": 7, "rollouts": 3, "substeps": 3, "q_pos": (20.0, 30.0, 45.0), "q_vel": (1.0, 2.0, 3.5),
+         "q_rate": (0.05, 0.2, 0.6), "r": (0.01, 0.03, 0.08, 0.2)},
+    ),
     "no disturbances (L = 1)": (VehicleParams(drag_n_per_mps=(0.2, 0.1, 0.3)), {"samples": 13, "rollouts": 1}),
 }  # fmt: skip
 
 
-def _engine(params: VehicleParams, over: dict[str, int]) -> MPPIEngine:
+def _engine(params: VehicleParams, over: dict[str, object]) -> MPPIEngine:
     cfg = SAMPPIConfig(guidance="off", **over)  # type: ignore[arg-type]
     e = build_engine(cfg, params, "cpu", seed=3, control_dt_s=0.01)
     n = e.N + 1
