@@ -247,7 +247,8 @@ class MPPIEngine:
         self.out = wp.zeros(8, dtype=float, device=d)
         # post_kernel's block: on CUDA a lane per sample up to POST_BLOCK_MAX, each adding one
         # sample at a time (coalesced); on the CPU one lane, adding CHUNK samples at a time
-        self.post_block = min(POST_BLOCK_MAX, 32 * math.ceil(K / 32)) if self.device.is_cuda else 1
+        # (at least two warps: the end of the step runs the optimal rollout on the second)
+        self.post_block = min(POST_BLOCK_MAX, max(64, 32 * math.ceil(K / 32))) if self.device.is_cuda else 1
         self.post_chunk = 1 if self.device.is_cuda else CHUNK
         cuda = self.device.is_cuda
         self.fused_sampling = cuda if fused_sampling is None else bool(fused_sampling)
@@ -539,7 +540,7 @@ class MPPIEngine:
                     self.shift, self.x0, self.sigma_hat, self.model],
             outputs=[self.min_cost, self.wsum, self.usum, self.ustar, self.nominal, self.out, self.states, self.obs,
                      self.out64, self.seed],
-            block_dim=32 if d.is_cuda else 1,
+            block_dim=64 if d.is_cuda else 1,  # two warps (finish_lanes)
             device=d,
         )  # fmt: skip
 

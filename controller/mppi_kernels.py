@@ -528,37 +528,50 @@ def nominal_rollout_kernel(
 ):
     """The optimal sequence's rollout (no w): states (N+1, 13) and out (8,) =
     [f_T, omega_cmd (3) of u*_0, the predicted omega at the end of step 0 (3), min J_total]."""
-    nominal_rollout(x0, ustar, sigma_hat, min_cost, m, out, states)
+    optimal_rollout(x0, ustar, sigma_hat, m, states)
+    first_step_out(x0, ustar[0], sigma_hat, min_cost[0], m, out)
 
 
 @wp.func
-def nominal_rollout(
+def optimal_rollout(
     x0: wp.array(dtype=float),
     ustar: wp.array(dtype=wp.vec4),
     sigma_hat: wp.array(dtype=float),
-    min_cost: wp.array(dtype=float),
     m: Model,
-    out: wp.array(dtype=float),
     states: wp.array2d(dtype=float),
 ):
+    """The optimal sequence's rollout (no w): states (N+1, 13)."""
     p, v, q, w = load_state(x0)
     df = wp.vec3(sigma_hat[0], sigma_hat[1], sigma_hat[2])
     dtau = wp.vec3(sigma_hat[3], sigma_hat[4], sigma_hat[5])
     h = m.dt / float(m.substeps)
-    n_steps = ustar.shape[0]
     for j in range(13):
         states[0, j] = x0[j]
-    for i in range(n_steps):
+    for i in range(ustar.shape[0]):
         for _s in range(m.substeps):
             p, v, q, w = step_model(p, v, q, w, ustar[i], df, dtau, h, m)
         store_state(states, i + 1, p, v, q, w)
-    u0 = ustar[0]
+
+
+@wp.func
+def first_step_out(
+    x0: wp.array(dtype=float), u0: wp.vec4, sigma_hat: wp.array(dtype=float), min_cost: float, m: Model,
+    out: wp.array(dtype=float),
+):  # fmt: skip
+    """out (8,) = [f_T, omega_cmd (3) of u*_0, the predicted omega at the end of step 0 (3), min
+    J_total]: the first step of optimal_rollout again (the same operations, so states[1]'s rates)."""
+    p, v, q, w = load_state(x0)
+    df = wp.vec3(sigma_hat[0], sigma_hat[1], sigma_hat[2])
+    dtau = wp.vec3(sigma_hat[3], sigma_hat[4], sigma_hat[5])
+    h = m.dt / float(m.substeps)
+    for _s in range(m.substeps):
+        p, v, q, w = step_model(p, v, q, w, u0, df, dtau, h, m)
     for j in range(4):
         out[j] = u0[j]
-    out[4] = states[1, 10]
-    out[5] = states[1, 11]
-    out[6] = states[1, 12]
-    out[7] = min_cost[0]
+    out[4] = w[0]
+    out[5] = w[1]
+    out[6] = w[2]
+    out[7] = min_cost
 
 
 @wp.kernel
@@ -926,11 +939,11 @@ def post_kernel(
     """Everything after the rollouts in one block (launch_tiled, dim 1; one graph node on CUDA):
     Eq. (12)-(13) per sample (sample_stats), J_min and sum J (tile reductions), Eq. (6)'s weights
     (lambda, or the spread-normalized temperature spread_tau when use_spread), the weighted sum
-    of Eq. (7) over chunks of `chunk` samples, then on lane 0 U* and the next nominal
-    (finalize_row), the optimal sequence's rollout (nominal_rollout), the command (command()) and
-    the seed's advance. The lanes stride over the samples (and chunks); on the CPU the block is
-    one lane, which visits them in order: the sums are the separate kernels' atomics in their
-    order, bit for bit."""
+    of Eq. (7) over chunks of `chunk` samples, then U* and the next nominal a row a lane
+    (finish_rows), the optimal sequence's rollout beside the command and the seed's advance
+    (finish_lanes). The lanes stride over the samples (and chunks); on the CPU the block is one
+    lane, which visits them in order: the sums are the separate kernels' atomics in their order,
+    bit for bit."""
     _blk, lane = wp.tid()
     nb = wp.block_dim()
     K = total.shape[0]
@@ -966,38 +979,40 @@ def post_kernel(
     if lane == 0:
         min_cost[0] = mn
         wsum[0] = ws
-        finish_step(inputs, x_at, par, wsum, usum, c, shift, x0, sigma_hat, min_cost, m, ustar, nominal, out,
-                    states, obs, out64, seed)  # fmt: skip
+    wp.tile_sum(wp.tile(float(0.0)))  # a barrier: the block sees usum and wsum
+    finish_rows(lane, nb, wsum, usum, c, shift, ustar, nominal)
+    wp.tile_sum(wp.tile(float(0.0)))  # a barrier: the block sees U*
+    finish_lanes(lane, nb, inputs, x_at, par, x0, sigma_hat, mn, m, ustar, out, states, obs, out64, seed)
 
 
 @wp.func
-def finish_step(
-    inputs: wp.array(dtype=wp.float64),
-    x_at: int,
-    par: wp.array(dtype=wp.float64),
-    wsum: wp.array(dtype=float),
-    usum: wp.array(dtype=wp.vec4),
-    c: Cost,
-    shift: float,
-    x0: wp.array(dtype=float),
-    sigma_hat: wp.array(dtype=float),
-    min_cost: wp.array(dtype=float),
-    m: Model,
-    ustar: wp.array(dtype=wp.vec4),
-    nominal: wp.array(dtype=wp.vec4),
-    out: wp.array(dtype=float),
-    states: wp.array2d(dtype=float),
-    obs: wp.array(dtype=wp.float64),
-    out64: wp.array(dtype=wp.float64),
-    seed: wp.array(dtype=int),
-):
-    """One thread, after the weighted sum: U* and the next nominal (finalize_row), the optimal
-    sequence's rollout (nominal_rollout), the command (command()) and the seed's advance."""
-    for i in range(ustar.shape[0]):
+def finish_rows(
+    lane: int, nb: int, wsum: wp.array(dtype=float), usum: wp.array(dtype=wp.vec4), c: Cost, shift: float,
+    ustar: wp.array(dtype=wp.vec4), nominal: wp.array(dtype=wp.vec4),
+):  # fmt: skip
+    """After the weighted sum (wsum, usum stored and the block synchronized): U* and the next
+    nominal, row i on lane i mod nb (finalize_row)."""
+    for i in range(lane, ustar.shape[0], nb):
         finalize_row(i, wsum, usum, c, shift, ustar, nominal)
-    nominal_rollout(x0, ustar, sigma_hat, min_cost, m, out, states)
-    command(inputs, x_at, par, out, obs, out64)
-    seed[0] = seed[0] + 1
+
+
+@wp.func
+def finish_lanes(
+    lane: int, nb: int, inputs: wp.array(dtype=wp.float64), x_at: int, par: wp.array(dtype=wp.float64),
+    x0: wp.array(dtype=float), sigma_hat: wp.array(dtype=float), min_cost: float, m: Model,
+    ustar: wp.array(dtype=wp.vec4), out: wp.array(dtype=float), states: wp.array2d(dtype=float),
+    obs: wp.array(dtype=wp.float64), out64: wp.array(dtype=wp.float64), seed: wp.array(dtype=int),
+):  # fmt: skip
+    """After finish_rows (U* stored and the block synchronized), side by side: the optimal
+    sequence's rollout (optimal_rollout) on lane min(32, nb - 1), a warp of its own when the
+    block has two; on lane 0 the output from u*_0 and its first step (first_step_out), the command
+    (command()) and the seed's advance. With one lane (the CPU) lane 0 does both, in that order."""
+    if lane == wp.min(32, nb - 1):
+        optimal_rollout(x0, ustar, sigma_hat, m, states)
+    if lane == 0:
+        first_step_out(x0, ustar[0], sigma_hat, min_cost, m, out)
+        command(inputs, x_at, par, out, obs, out64)
+        seed[0] = seed[0] + 1
 
 
 # --- the step's end for a large K on CUDA: three launches of several blocks, then one ----------
@@ -1101,7 +1116,7 @@ def combine_kernel(
     seed: wp.array(dtype=int),
 ):
     """Stage 3 of 3 (launch_tiled, one block): J_min, sum w and sum w U_i from the B blocks'
-    partials, then on lane 0 post_kernel's end (finish_step)."""
+    partials, then post_kernel's end (finish_rows, finish_lanes)."""
     _blk, lane = wp.tid()
     nb = wp.block_dim()
     n_parts = part_min.shape[0]
@@ -1122,5 +1137,7 @@ def combine_kernel(
     if lane == 0:
         min_cost[0] = mn
         wsum[0] = ws
-        finish_step(inputs, x_at, par, wsum, usum, c, shift, x0, sigma_hat, min_cost, m, ustar, nominal, out,
-                    states, obs, out64, seed)  # fmt: skip
+    wp.tile_sum(wp.tile(float(0.0)))  # a barrier: the block sees usum and wsum
+    finish_rows(lane, nb, wsum, usum, c, shift, ustar, nominal)
+    wp.tile_sum(wp.tile(float(0.0)))  # a barrier: the block sees U*
+    finish_lanes(lane, nb, inputs, x_at, par, x0, sigma_hat, mn, m, ustar, out, states, obs, out64, seed)
