@@ -501,12 +501,25 @@ def finalize_row(
     nominal: wp.array(dtype=wp.vec4),
 ):
     n = ustar.shape[0]
-    inv = 1.0 / wsum[0]
-    ustar[i] = usum[i] * inv
-    a = usum[i] * inv
-    b = c.u_ref
+    b_sum = wp.vec4(0.0)
     if i < n - 1:
-        b = usum[i + 1] * inv
+        b_sum = usum[i + 1]
+    finalize_values(i, usum[i], b_sum, wsum[0], c, shift, ustar, nominal)
+
+
+@wp.func
+def finalize_values(
+    i: int, a_sum: wp.vec4, b_sum: wp.vec4, w_sum: float, c: Cost, shift: float, ustar: wp.array(dtype=wp.vec4),
+    nominal: wp.array(dtype=wp.vec4),
+):  # fmt: skip
+    """finalize_row from the sums themselves: a_sum = sum_k w_k U^k_i, b_sum the same of row i + 1
+    (unused for the last row), w_sum = sum_k w_k."""
+    inv = 1.0 / w_sum
+    ustar[i] = a_sum * inv
+    a = a_sum * inv
+    b = c.u_ref
+    if i < ustar.shape[0] - 1:
+        b = b_sum * inv
     nominal[i] = a + shift * (b - a)
 
 
@@ -1116,28 +1129,29 @@ def combine_kernel(
     seed: wp.array(dtype=int),
 ):
     """Stage 3 of 3 (launch_tiled, one block): J_min, sum w and sum w U_i from the B blocks'
-    partials, then post_kernel's end (finish_rows, finish_lanes)."""
+    partials, U* and the next nominal a row a lane (finalize_values), then post_kernel's end
+    (finish_lanes)."""
     _blk, lane = wp.tid()
     nb = wp.block_dim()
     n_parts = part_min.shape[0]
-    lmin = float(3.4e38)
-    lw = float(0.0)
-    for j in range(lane, n_parts, nb):
-        lmin = wp.min(lmin, part_min[j])
-        lw += part_w[j]
-    mn = wp.tile_min(wp.tile(lmin))[0]
-    ws = wp.tile_sum(wp.tile(lw))[0]
-    for i in range(ustar.shape[0]):
-        acc = wp.vec4(0.0)
-        for j in range(lane, n_parts, nb):
-            acc += part_u[j, i]
-        u_i = wp.tile_sum(wp.tile(acc, preserve_type=True))[0]
-        if lane == 0:
-            usum[i] = u_i
+    n_steps = ustar.shape[0]
+    # every lane reduces the few partials itself, in order (no tile reductions: B is small)
+    mn = float(3.4e38)
+    ws = float(0.0)
+    for j in range(n_parts):
+        mn = wp.min(mn, part_min[j])
+        ws += part_w[j]
+    for i in range(lane, n_steps, nb):  # row i on lane i mod nb: its sum and the next row's
+        a_sum = wp.vec4(0.0)
+        b_sum = wp.vec4(0.0)
+        for j in range(n_parts):
+            a_sum += part_u[j, i]
+            if i < n_steps - 1:
+                b_sum += part_u[j, i + 1]
+        usum[i] = a_sum
+        finalize_values(i, a_sum, b_sum, ws, c, shift, ustar, nominal)
     if lane == 0:
         min_cost[0] = mn
         wsum[0] = ws
-    wp.tile_sum(wp.tile(float(0.0)))  # a barrier: the block sees usum and wsum
-    finish_rows(lane, nb, wsum, usum, c, shift, ustar, nominal)
     wp.tile_sum(wp.tile(float(0.0)))  # a barrier: the block sees U*
     finish_lanes(lane, nb, inputs, x_at, par, x0, sigma_hat, mn, m, ustar, out, states, obs, out64, seed)
