@@ -245,11 +245,12 @@ class MPPIEngine:
         self.ustar = wp.zeros(N, dtype=wp.vec4, device=d)
         self.states = wp.zeros((N + 1, NX), dtype=float, device=d)
         self.out = wp.zeros(8, dtype=float, device=d)
-        # post_kernel's block: on CUDA a lane per sample up to POST_BLOCK_MAX, each adding one
-        # sample at a time (coalesced); on the CPU one lane, adding CHUNK samples at a time
-        # (at least two warps: the end of the step runs the optimal rollout on the second)
+        # post_kernel's block: on CUDA a lane per sample up to POST_BLOCK_MAX (at least two warps:
+        # the end of the step runs the optimal rollout on the second); on the CPU one lane
         self.post_block = min(POST_BLOCK_MAX, max(64, 32 * math.ceil(K / 32))) if self.device.is_cuda else 1
-        self.post_chunk = 1 if self.device.is_cuda else CHUNK
+        # the weighted sum's chunks: on CUDA enough for a (row, chunk) pair a lane, on the CPU CHUNK
+        self.post_chunk = math.ceil(K / max(1, self.post_block // N)) if self.device.is_cuda else CHUNK
+        self.chunk_u = wp.zeros((math.ceil(K / self.post_chunk), N), dtype=wp.vec4, device=d)
         cuda = self.device.is_cuda
         self.fused_sampling = cuda if fused_sampling is None else bool(fused_sampling)
         self.post_partials = cuda and K > POST_ONE_BLOCK_MAX_K if post_partials is None else bool(post_partials)
@@ -504,7 +505,7 @@ class MPPIEngine:
                     self.inputs, self._at["x0"], self.par, self.cost, self.shift, self.x0, self.sigma_hat,
                     self.model],
             outputs=[self.mean, self.var, self.total, self.weights, self.min_cost, self.wsum, self.usum,
-                     self.ustar, self.nominal, self.out, self.states, self.obs, self.out64, self.seed],
+                     self.ustar, self.nominal, self.out, self.states, self.obs, self.out64, self.seed, self.chunk_u],
             block_dim=self.post_block,
             device=self.device,
         )  # fmt: skip

@@ -948,11 +948,13 @@ def post_kernel(
     obs: wp.array(dtype=wp.float64),
     out64: wp.array(dtype=wp.float64),
     seed: wp.array(dtype=int),
+    chunk_u: wp.array2d(dtype=wp.vec4),
 ):
     """Everything after the rollouts in one block (launch_tiled, dim 1; one graph node on CUDA):
     Eq. (12)-(13) per sample (sample_stats), J_min and sum J (tile reductions), Eq. (6)'s weights
     (lambda, or the spread-normalized temperature spread_tau when use_spread), the weighted sum
-    of Eq. (7) over chunks of `chunk` samples, then U* and the next nominal a row a lane
+    of Eq. (7) over chunks of `chunk` samples (chunk_u (K / chunk, N): a chunk's sum, a lane
+    each), then U* and the next nominal a row a lane
     (finish_rows), the optimal sequence's rollout beside the command and the seed's advance
     (finish_lanes). The lanes stride over the samples (and chunks); on the CPU the block is one
     lane, which visits them in order: the sums are the separate kernels' atomics in their order,
@@ -975,20 +977,26 @@ def post_kernel(
         weights[k] = w
         lw += w
     ws = wp.tile_sum(wp.tile(lw))[0]
-    n_chunks = (K + chunk - 1) // chunk
-    for i in range(ustar.shape[0]):
+    # the weighted sum: a lane a (row, chunk) pair (the block sees the weights: tile_sum above
+    # was a barrier), then a lane a row over its chunks, in order
+    n_steps = ustar.shape[0]
+    n_chunks = chunk_u.shape[0]
+    for t in range(lane, n_chunks * n_steps, nb):
+        i = t // n_chunks
+        ch = t - i * n_chunks
+        part = wp.vec4(0.0)
+        k0 = ch * chunk
+        for j in range(chunk):
+            k = k0 + j
+            if k < K:
+                part += weights[k] * samples[k, i]
+        chunk_u[ch, i] = part
+    wp.tile_sum(wp.tile(float(0.0)))  # a barrier: the block sees the chunks' sums
+    for i in range(lane, n_steps, nb):
         acc = wp.vec4(0.0)
-        for ch in range(lane, n_chunks, nb):
-            part = wp.vec4(0.0)
-            k0 = ch * chunk
-            for j in range(chunk):
-                k = k0 + j
-                if k < K:
-                    part += weights[k] * samples[k, i]
-            acc += part
-        u_i = wp.tile_sum(wp.tile(acc, preserve_type=True))[0]
-        if lane == 0:
-            usum[i] = u_i
+        for ch in range(n_chunks):
+            acc += chunk_u[ch, i]
+        usum[i] = acc
     if lane == 0:
         min_cost[0] = mn
         wsum[0] = ws
