@@ -45,20 +45,18 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from harness.core import (
-    CTBR,
     ROTOR_SPIN,
     Array,
     Command,
     Effect,
     StrictModel,
     VehicleParams,
-    Wrench,
     lag_alpha,
     quat_from_rot,
     quat_to_rot,
 )
 from harness.plants.base import PlantBuildError, PlantConfigBase, model_file
-from harness.plants.px4_like import Mixer, RateController, RateGains
+from harness.plants.px4_like import RateFrontEnd, RateGains
 
 FT_M = 0.3048  # metres a foot
 N_PER_LBF = 4.4482216152605
@@ -279,8 +277,7 @@ class JSBSimPlant:
         node("external_reactions/disturbance_moment/magnitude-lbsft").set_double_value(1.0)
         for axis, d in zip("xyz", params.drag_n_per_mps, strict=True):
             self.fdm[f"sampi/drag-{axis}-n_per_mps"] = d
-        self.rate_ctrl = RateController(self.config.rate_gains, params)
-        self.mixer = Mixer(params)
+        self.front = RateFrontEnd(self.config.rate_gains, params)
         self._yaw_per_n = ROTOR_SPIN * params.torque_constant_m / NM_PER_LBFFT  # FRD z moment, lbf ft per N
         self._motor_cmd = np.zeros(4)
         self._dt = 0.0
@@ -365,7 +362,7 @@ class JSBSimPlant:
         self._p0[2] = 0.0  # the altitude is JSBSim's own (h-sl), carried by the ECEF radius
         self._ecef0 = np.array([n.get_double_value() for n in self._ecef]) * FT_M
         self._ecef0[0] -= x[2]  # the ECEF point of the ENU origin's height: x_ecef = R + h
-        self.rate_ctrl.reset()
+        self.front.reset()
         self._x = self._read_state()
 
     def info(self) -> dict[str, object]:
@@ -380,13 +377,7 @@ class JSBSimPlant:
         if dt_s != self._dt:
             self.fdm.set_dt(dt_s)
             self._dt = dt_s
-        if isinstance(command, CTBR):
-            torque_sp = self.rate_ctrl.update(np.asarray(command.rate_b_radps), self._x[10:13].copy(), dt_s)
-        elif isinstance(command, Wrench):
-            torque_sp = np.asarray(command.torque_b_nm, dtype=float)
-        else:  # pragma: no cover - the type union is closed
-            raise TypeError(f"unknown command {command!r}")
-        motor_sp = self.mixer.mix(float(command.thrust_n), torque_sp)
+        motor_sp = self.front.motor_thrusts(command, self._x[10:13], dt_s)
         cmd_sp = self.params.command_from_thrust(motor_sp)
         self._motor_cmd = self._motor_cmd + lag_alpha(dt_s, self.params.motor_tau_s) * (cmd_sp - self._motor_cmd)
         self._set_forces(self.motor_thrusts_n, effect)

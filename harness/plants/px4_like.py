@@ -156,6 +156,29 @@ class Mixer:
         return self.alloc @ motor_thrusts_n
 
 
+class RateFrontEnd:
+    """PX4's front end of a rotor-level plant (rotorpy, jsbsim): the body-rate PID for a CTBR
+    command, or the torque as given for a wrench, then the quad-X mixer: a command -> four motor
+    thrusts (4,), N. The native plant runs the same two parts on floats (update3, mix4)."""
+
+    def __init__(self, gains: RateGains, params: VehicleParams) -> None:
+        self.rate_ctrl = RateController(gains, params)
+        self.mixer = Mixer(params)
+
+    def reset(self) -> None:
+        self.rate_ctrl.reset()
+
+    def motor_thrusts(self, command: Command, rate_b_radps: Array, dt_s: float) -> Array:
+        """The motor thrusts (4,) for a command at the body rates rate_b_radps (3,)."""
+        if isinstance(command, CTBR):
+            torque_sp = self.rate_ctrl.update(np.asarray(command.rate_b_radps), np.array(rate_b_radps), dt_s)
+        elif isinstance(command, Wrench):
+            torque_sp = np.asarray(command.torque_b_nm, dtype=float)
+        else:  # pragma: no cover - the type union is closed
+            raise TypeError(f"unknown command {command!r}")
+        return self.mixer.mix(float(command.thrust_n), torque_sp)
+
+
 class PX4LikePlant:
     """The native plant. Integrates at whatever dt_s the runner steps it (1 kHz by default).
 

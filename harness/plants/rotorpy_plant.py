@@ -50,7 +50,6 @@ import numpy as np
 from pydantic import Field, field_validator, model_validator
 
 from harness.core import (
-    CTBR,
     ROTOR_SPIN,
     Array,
     Command,
@@ -58,11 +57,10 @@ from harness.core import (
     StrictModel,
     Vec3,
     VehicleParams,
-    Wrench,
     rotor_positions_b_m,
 )
 from harness.plants.base import PlantBuildError, PlantConfigBase, load_yaml_model, model_file
-from harness.plants.px4_like import Mixer, RateController, RateGains
+from harness.plants.px4_like import RateFrontEnd, RateGains
 
 
 class RotorPyParams(StrictModel):
@@ -161,8 +159,7 @@ class RotorPyPlant:
         self.w_max = float(self.quad_params["rotor_speed_max"])
         self.w_hover = math.sqrt(params.hover_thrust_n / (4.0 * self.k_eta))
         self._inertia_diag = tuple(float(j) for j in params.inertia_kgm2)
-        self.rate_ctrl = RateController(self.config.rate_gains, params)
-        self.mixer = Mixer(params)
+        self.front = RateFrontEnd(self.config.rate_gains, params)
         self._s = np.zeros(20)  # RotorPy's layout: x, v, q (x, y, z, w), w, wind, rotor speeds
         self._s[9] = 1.0
 
@@ -188,7 +185,7 @@ class RotorPyPlant:
         s[10:13] = x[10:13]
         s[16:20] = self.w_hover
         self._s = s
-        self.rate_ctrl.reset()
+        self.front.reset()
 
     def info(self) -> dict[str, object]:
         q = self.quad_params
@@ -247,13 +244,7 @@ class RotorPyPlant:
 
     def rotor_speed_command(self, command: Command, dt_s: float) -> Array:
         """The rate loop and mixer: the command -> four rotor speed commands (4,), rad/s."""
-        if isinstance(command, CTBR):
-            torque_sp = self.rate_ctrl.update(np.asarray(command.rate_b_radps), self._s[10:13].copy(), dt_s)
-        elif isinstance(command, Wrench):
-            torque_sp = np.asarray(command.torque_b_nm, dtype=float)
-        else:  # pragma: no cover - the type union is closed
-            raise TypeError(f"unknown command {command!r}")
-        thrusts = self.mixer.mix(float(command.thrust_n), torque_sp)
+        thrusts = self.front.motor_thrusts(command, self._s[10:13], dt_s)
         return np.clip(np.sqrt(np.maximum(thrusts, 0.0) / self.k_eta), self.w_min, self.w_max)
 
     def step(self, dt_s: float, command: Command, effect: Effect) -> None:
