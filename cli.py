@@ -347,23 +347,22 @@ def bench_controllers(
     if unknown:
         _fail_input([f"--controller: unknown {', '.join(unknown)} (known: {', '.join(CONTROLLERS)})"])
     rows = bench.bench_controllers(device=device, names=names, steps=steps, realtime_guidance=realtime_guidance)
-    table = Table(
-        title=f"controller step, {device}, {os.cpu_count()} CPUs, load {bench.load()}, {bench.machine()}"
-        + (", sa_mppi with its NMPC process" if realtime_guidance else "")
+    title = f"controller step, {device}, {os.cpu_count()} CPUs, load {bench.load()}, {bench.machine()}" + (
+        ", sa_mppi with its NMPC process" if realtime_guidance else ""
     )
     cols = ("controller", "device", "K", "L", "N", "median ms", "p99 ms", "max ms", "engine median", "engine p99",
             "buffers MiB", "RSS MiB")  # fmt: skip
-    for col in cols:
-        table.add_column(col)
-    for r in rows:
-        table.add_row(
+    table_rows = [
+        [
             r.controller, r.device, str(r.K or "-"), str(r.L or "-"), str(r.N or "-"),
             f"{r.median_ms:.3f}", f"{r.p99_ms:.3f}", f"{r.max_ms:.3f}",
             "-" if r.engine_median_ms is None else f"{r.engine_median_ms:.3f}",
             "-" if r.engine_p99_ms is None else f"{r.engine_p99_ms:.3f}",
             "-" if r.buffers_mib is None else f"{r.buffers_mib:.2f}", f"{r.peak_rss_mib:.0f}",
-        )  # fmt: skip
-    out.print(table)
+        ]
+        for r in rows
+    ]  # fmt: skip
+    print_table(title, cols, table_rows)
     result = _bench_record(
         f"sampi bench controllers --device {device} --steps {steps}"
         + (" --realtime-guidance" if realtime_guidance else ""),
@@ -459,14 +458,12 @@ def bench_guidance(
     if bad:
         _fail_input([f"--solver: unknown {', '.join(bad)} (known: {', '.join(SOLVERS)})"])
     rows = bench.bench_guidance(names, solves)
-    table = Table(title=f"NMPC solve, {os.cpu_count()} CPUs, {bench.machine()}")
-    for col in ("solver", "solves", "median ms", "p99 ms", "max ms", "failures"):
-        table.add_column(col)
-    for r in rows:
-        table.add_row(
-            r.solver, str(r.solves), f"{r.median_ms:.2f}", f"{r.p99_ms:.2f}", f"{r.max_ms:.2f}", str(r.failures)
-        )
-    out.print(table)
+    print_table(
+        f"NMPC solve, {os.cpu_count()} CPUs, {bench.machine()}",
+        ("solver", "solves", "median ms", "p99 ms", "max ms", "failures"),
+        [[r.solver, str(r.solves), f"{r.median_ms:.2f}", f"{r.p99_ms:.2f}", f"{r.max_ms:.2f}", str(r.failures)]
+         for r in rows],
+    )  # fmt: skip
     if json_out is not None:
         command = f"sampi bench guidance --solves {solves} " + " ".join(f"--solver {n}" for n in names)
         _write_json(json_out, _bench_record(command, results=[r.__dict__ for r in rows]))
@@ -497,13 +494,12 @@ def bench_flight(
         _fail_input(e.messages)
     except FlightBuildError as e:
         _fail_input([f"{scenario}: {e}"])
-    table = Table(title=f"{r.scenario} ({r.controller}, {r.plant}, {device}), {os.cpu_count()} CPUs, load "
-                  f"{bench.load()}, {bench.machine()}")  # fmt: skip
-    for col in ("part", "s", "share"):
-        table.add_column(col)
-    for part, sec in r.parts_s.items():
-        table.add_row(part, f"{sec:.3f}", f"{100 * sec / r.wall_s:.0f} %")
-    out.print(table)
+    print_table(
+        f"{r.scenario} ({r.controller}, {r.plant}, {device}), {os.cpu_count()} CPUs, load {bench.load()}, "
+        f"{bench.machine()}",
+        ("part", "s", "share"),
+        [[part, f"{sec:.3f}", f"{100 * sec / r.wall_s:.0f} %"] for part, sec in r.parts_s.items()],
+    )
     out.print(
         f"{r.simulated_s:.1f} s simulated in {r.wall_s:.2f} s of wall time (flight {r.fly_s:.2f} s, records "
         f"{r.records_s:.2f} s): {r.real_time_factor:.2f}x real time; {r.exit_status}; controller step median "
@@ -562,23 +558,21 @@ def bench_plants(
     if bad:
         _fail_input([f"--plant: unknown {', '.join(bad)} (known: {', '.join(PLANTS.names())})"])
     rows = bench_plants.bench_plants(names, steps)
-    table = Table(title=f"plant step (1 kHz), {os.cpu_count()} CPUs, load {bench_plants.load()}, {bench.machine()}")
-    for col in ("plant", "steps", "median ms", "p99 ms", "max ms", "note"):
-        table.add_column(col)
-    for r in rows:
-        table.add_row(r.plant, str(r.steps), f"{r.median_ms:.3f}", f"{r.p99_ms:.3f}", f"{r.max_ms:.3f}", r.note)
-    out.print(table)
+    print_table(
+        f"plant step (1 kHz), {os.cpu_count()} CPUs, load {bench_plants.load()}, {bench.machine()}",
+        ("plant", "steps", "median ms", "p99 ms", "max ms", "note"),
+        [[r.plant, str(r.steps), f"{r.median_ms:.3f}", f"{r.p99_ms:.3f}", f"{r.max_ms:.3f}", r.note] for r in rows],
+    )
     diffs = bench_plants.plant_differences() if differences else []
     if diffs:
-        dt = Table(title="the same air and command on each plant: 3 m/s wind at hover thrust, 2 rad/s roll-rate step")
-        for col in ("plant", "aero", "wind force x N", "wind force z N", "hover rotor speed rad/s", "roll t90 s",
-                    "roll overshoot"):  # fmt: skip
-            dt.add_column(col)
-        for d in diffs:
-            w = "-" if d.hover_rotor_speed_radps is None else f"{d.hover_rotor_speed_radps:.1f}"
-            dt.add_row(d.plant, d.aero, f"{d.drag_x_n:.4f}", f"{d.lift_z_n:.4f}", w, f"{d.roll_t90_s:.3f}",
-                       f"{100 * d.roll_overshoot:.1f} %")  # fmt: skip
-        out.print(dt)
+        print_table(
+            "the same air and command on each plant: 3 m/s wind at hover thrust, 2 rad/s roll-rate step",
+            ("plant", "aero", "wind force x N", "wind force z N", "hover rotor speed rad/s", "roll t90 s",
+             "roll overshoot"),
+            [[d.plant, d.aero, f"{d.drag_x_n:.4f}", f"{d.lift_z_n:.4f}",
+              "-" if d.hover_rotor_speed_radps is None else f"{d.hover_rotor_speed_radps:.1f}",
+              f"{d.roll_t90_s:.3f}", f"{100 * d.roll_overshoot:.1f} %"] for d in diffs],
+        )  # fmt: skip
     if json_out is not None:
         command = f"sampi bench plants --steps {steps} " + " ".join(f"--plant {n}" for n in names)
         _write_json(
