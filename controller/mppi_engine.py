@@ -248,12 +248,15 @@ class MPPIEngine:
         # post_kernel's block: on CUDA a lane per sample up to POST_BLOCK_MAX (at least two warps:
         # the end of the step runs the optimal rollout on the second); on the CPU one lane
         self.post_block = min(POST_BLOCK_MAX, max(64, 32 * math.ceil(K / 32))) if self.device.is_cuda else 1
+        # (a tile reduction synchronizes the block, the kernels' barriers, only with two warps or more)
+        assert self.post_block >= 64 or not self.device.is_cuda
         # the weighted sum's chunks: on CUDA enough for a (row, chunk) pair a lane, on the CPU CHUNK
         self.post_chunk = math.ceil(K / max(1, self.post_block // N)) if self.device.is_cuda else CHUNK
-        self.chunk_u = wp.zeros((math.ceil(K / self.post_chunk), N), dtype=wp.vec4, device=d)
         cuda = self.device.is_cuda
         self.fused_sampling = cuda if fused_sampling is None else bool(fused_sampling)
         self.post_partials = cuda and K > POST_ONE_BLOCK_MAX_K if post_partials is None else bool(post_partials)
+        n_chunks = 1 if self.post_partials else math.ceil(K / self.post_chunk)  # post_kernel's scratch
+        self.chunk_u = wp.zeros((n_chunks, N), dtype=wp.vec4, device=d)
         # the partials' blocks: POST_BLOCK_MAX samples each on CUDA, one on the CPU (block width 1)
         self.part_block = POST_BLOCK_MAX if cuda else 1
         n_parts = math.ceil(K / self.part_block) if self.post_partials else 1

@@ -953,12 +953,13 @@ def post_kernel(
     """Everything after the rollouts in one block (launch_tiled, dim 1; one graph node on CUDA):
     Eq. (12)-(13) per sample (sample_stats), J_min and sum J (tile reductions), Eq. (6)'s weights
     (lambda, or the spread-normalized temperature spread_tau when use_spread), the weighted sum
-    of Eq. (7) over chunks of `chunk` samples (chunk_u (K / chunk, N): a chunk's sum, a lane
-    each), then U* and the next nominal a row a lane
-    (finish_rows), the optimal sequence's rollout beside the command and the seed's advance
-    (finish_lanes). The lanes stride over the samples (and chunks); on the CPU the block is one
-    lane, which visits them in order: the sums are the separate kernels' atomics in their order,
-    bit for bit."""
+    of Eq. (7) over chunks of `chunk` samples (chunk_u (ceil(K / chunk), N): a (chunk, row) sum a
+    lane, then a row's chunks a lane), then U* and the next nominal a row a lane (finish_rows),
+    the optimal sequence's rollout beside the command and the seed's advance (finish_lanes). The
+    lanes stride over the samples, then over the (chunk, row) pairs and the rows; on CUDA the
+    block has at least two warps (the barriers are tile reductions, which synchronize the block
+    only then); on the CPU the block is one lane, which visits everything in order: the sums are
+    the separate kernels' atomics in their order, bit for bit."""
     _blk, lane = wp.tid()
     nb = wp.block_dim()
     K = total.shape[0]
@@ -991,7 +992,7 @@ def post_kernel(
             if k < K:
                 part += weights[k] * samples[k, i]
         chunk_u[ch, i] = part
-    wp.tile_sum(wp.tile(float(0.0)))  # a barrier: the block sees the chunks' sums
+    wp.tile_sum(wp.tile(float(0.0)))  # a barrier (with two warps or more): the block sees the chunks' sums
     for i in range(lane, n_steps, nb):
         acc = wp.vec4(0.0)
         for ch in range(n_chunks):
@@ -1000,9 +1001,9 @@ def post_kernel(
     if lane == 0:
         min_cost[0] = mn
         wsum[0] = ws
-    wp.tile_sum(wp.tile(float(0.0)))  # a barrier: the block sees usum and wsum
+    wp.tile_sum(wp.tile(float(0.0)))  # a barrier (with two warps or more): the block sees usum and wsum
     finish_rows(lane, nb, wsum, usum, c, shift, ustar, nominal)
-    wp.tile_sum(wp.tile(float(0.0)))  # a barrier: the block sees U*
+    wp.tile_sum(wp.tile(float(0.0)))  # a barrier (with two warps or more): the block sees U*
     finish_lanes(lane, nb, inputs, x_at, par, x0, sigma_hat, mn, m, ustar, out, states, obs, out64, seed)
 
 
@@ -1143,7 +1144,8 @@ def combine_kernel(
     nb = wp.block_dim()
     n_parts = part_min.shape[0]
     n_steps = ustar.shape[0]
-    # every lane reduces the few partials itself, in order (no tile reductions: B is small)
+    # every lane reduces the B = ceil(K / 256) partials itself, in order, without tile reductions
+    # (B = 20 for K = 5000; a large K would want a tile reduction here again)
     mn = float(3.4e38)
     ws = float(0.0)
     for j in range(n_parts):
@@ -1161,5 +1163,5 @@ def combine_kernel(
     if lane == 0:
         min_cost[0] = mn
         wsum[0] = ws
-    wp.tile_sum(wp.tile(float(0.0)))  # a barrier: the block sees U*
+    wp.tile_sum(wp.tile(float(0.0)))  # a barrier (with two warps or more): the block sees U*
     finish_lanes(lane, nb, inputs, x_at, par, x0, sigma_hat, mn, m, ustar, out, states, obs, out64, seed)
