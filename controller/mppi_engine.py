@@ -221,10 +221,9 @@ class MPPIEngine:
         # the float32 inputs of the rollouts (unpack_kernel, observer_kernel)
         self.aux = wp.zeros(N, dtype=wp.vec4, device=d)
         self.x0 = wp.zeros(NX, dtype=float, device=d)
-        self.ref_pva = wp.zeros((N + 1, PVA), dtype=float, device=d)
         self.sigma_hat = wp.zeros(6, dtype=float, device=d)
         self.use_aux = wp.zeros(1, dtype=float, device=d)
-        self.ref = wp.zeros((N + 1, NX), dtype=float, device=d)  # filled by reference_kernel
+        self.ref = wp.zeros((N + 1, NX), dtype=float, device=d)  # filled by prepare_kernel (reference_row)
         par: Array = np.zeros(mk.PAR_SIZE) if host_par is None else np.asarray(host_par, dtype=np.float64)
         self.par: wp.array = wp.array(par, dtype=wp.float64, device=d)
         self.obs = wp.zeros(mk.OBS_SIZE, dtype=wp.float64, device=d)
@@ -412,7 +411,7 @@ class MPPIEngine:
             dim=dim,
             inputs=[self.inputs, at["x0"], at["ref_pva"], at["sigma"], at["use_aux"], at["observe"],
                     int(run_observer), self.par, self.model.gravity, self.seed, self.sampling],
-            outputs=[self.obs, self.sigma_hat, self.aux, self.x0, self.ref_pva, self.use_aux, self.ref, self.w_f,
+            outputs=[self.obs, self.sigma_hat, self.aux, self.x0, self.use_aux, self.ref, self.w_f,
                      self.w_t],
             device=self.device,
         )  # fmt: skip

@@ -12,10 +12,10 @@ BENCHMARKS.md / the issue note); sampling rates keeps every sample flyable.
 tests/test_mppi.py compares the rollout with the reference RK4 over the horizon.
 
 Random numbers: a per-thread PCG stream from wp.rand_init(seed[0], offset). seed[0] lives on the
-device and advances once per step (advance_seed), so a captured CUDA graph draws new samples
-every replay. The disturbances w^l (L, N) are drawn once per step (disturbance_kernel) and shared
-by every sample k (common random numbers: S^k then compares sequences under the same
-disturbances); sample noise uses offsets past them.
+device and advances once per step (at the step's end, finish_lanes), so a captured CUDA graph
+draws new samples every replay. The disturbances w^l (L, N) are drawn once per step
+(draw_disturbance, in prepare_kernel) and shared by every sample k (common random numbers: S^k
+then compares sequences under the same disturbances); sample noise uses offsets past them.
 """
 
 from __future__ import annotations
@@ -174,26 +174,6 @@ def draw_disturbance(
     c = box_muller(wp.randf(rng), wp.randf(rng))
     w_f[l, i] = wp.cw_mul(smp.w_std_f, wp.vec3(a[0], a[1], b[0]))
     w_t[l, i] = wp.cw_mul(smp.w_std_t, wp.vec3(b[1], c[0], c[1]))
-
-
-@wp.kernel
-def disturbance_kernel(
-    seed: wp.array(dtype=int), smp: Sampling, w_f: wp.array2d(dtype=wp.vec3), w_t: wp.array2d(dtype=wp.vec3)
-):
-    """w^l_i (L, N): the residual disturbance of rollout l at step i (Eq. 10), drawn once per step
-    and shared by every sample k."""
-    l, i = wp.tid()
-    draw_disturbance(seed, smp, l, i, w_f, w_t)
-
-
-@wp.kernel
-def reference_kernel(ref_pva: wp.array2d(dtype=float), gravity: float, ref: wp.array2d(dtype=float)):
-    """ref (N+1, 13) from ref_pva (N+1, 10) = [p, v, a, yaw]: position, velocity, the flatness
-    attitude (body z along a + g e3, heading yaw; harness.core.rotations.attitude_from_acc) and zero
-    rates. Done on the device, in the graph, instead of in numpy on the host."""
-    i = wp.tid()
-    pv = wp.spatial_vector(ref_pva[i, 0], ref_pva[i, 1], ref_pva[i, 2], ref_pva[i, 3], ref_pva[i, 4], ref_pva[i, 5])
-    reference_row(pv, wp.vec3(ref_pva[i, 6], ref_pva[i, 7], ref_pva[i, 8]), ref_pva[i, 9], gravity, i, ref)
 
 
 @wp.func
@@ -475,21 +455,6 @@ def weights_kernel(
     wp.atomic_add(wsum, 0, w)
 
 
-@wp.kernel
-def finalize_kernel(
-    wsum: wp.array(dtype=float),
-    usum: wp.array(dtype=wp.vec4),
-    c: Cost,
-    shift: float,
-    ustar: wp.array(dtype=wp.vec4),
-    nominal: wp.array(dtype=wp.vec4),
-):
-    """Eq. (7): U* = sum_k w_k U^k / sum_k w_k, and the nominal for the next step: U* shifted by
-    `shift` horizon steps (control period / step length; 1 gives the paper's
-    {u*_1, ..., u*_{N-1}, u_ref}), interpolating linearly, with u_ref past the end."""
-    finalize_row(wp.tid(), wsum, usum, c, shift, ustar, nominal)
-
-
 @wp.func
 def finalize_row(
     i: int,
@@ -512,8 +477,11 @@ def finalize_values(
     i: int, a_sum: wp.vec4, b_sum: wp.vec4, w_sum: float, c: Cost, shift: float, ustar: wp.array(dtype=wp.vec4),
     nominal: wp.array(dtype=wp.vec4),
 ):  # fmt: skip
-    """finalize_row from the sums themselves: a_sum = sum_k w_k U^k_i, b_sum the same of row i + 1
-    (unused for the last row), w_sum = sum_k w_k."""
+    """Eq. (7), row i: U*_i = sum_k w_k U^k_i / sum_k w_k, and the nominal for the next step: U*
+    shifted by `shift` horizon steps (control period / step length; 1 gives the paper's
+    {u*_1, ..., u*_{N-1}, u_ref}), interpolating linearly, with u_ref past the end. From the sums
+    themselves: a_sum = sum_k w_k U^k_i, b_sum the same of row i + 1 (unused for the last row),
+    w_sum = sum_k w_k (finalize_row reads them from usum and wsum)."""
     inv = 1.0 / w_sum
     ustar[i] = a_sum * inv
     a = a_sum * inv
@@ -587,11 +555,6 @@ def first_step_out(
     out[7] = min_cost
 
 
-@wp.kernel
-def advance_seed_kernel(seed: wp.array(dtype=int)):
-    seed[0] = seed[0] + 1
-
-
 # --- the host's work on the device: inputs, the L1 observer, the command ----------------------
 # In float64, with controller/l1_observer.py's and the controller's operations in their order,
 # so that the device gives the host's numbers (tests/unit/test_device_observer.py).
@@ -624,24 +587,19 @@ def unpack(
     tid: int,
     inputs: wp.array(dtype=wp.float64),
     x_at: int,
-    ref_at: int,
     use_aux_at: int,
     aux: wp.array(dtype=wp.vec4),
     x0: wp.array(dtype=float),
-    ref_pva: wp.array2d(dtype=float),
     use_aux: wp.array(dtype=float),
 ):
     """Thread tid's share of the float32 inputs of the rollouts from the one float64 input
     buffer (rounded to nearest, as numpy's float64 -> float32 assignment): aux row tid, x0[tid],
-    ref_pva row tid, use_aux on thread 0; sigma_hat is observe()'s."""
+    use_aux on thread 0; sigma_hat is observe()'s, the reference rows reference_row's."""
     if tid < aux.shape[0]:
         a = 4 * tid
         aux[tid] = wp.vec4(float(inputs[a]), float(inputs[a + 1]), float(inputs[a + 2]), float(inputs[a + 3]))
     if tid < 13:
         x0[tid] = float(inputs[x_at + tid])
-    if tid < ref_pva.shape[0]:
-        for j in range(10):
-            ref_pva[tid, j] = float(inputs[ref_at + 10 * tid + j])
     if tid == 0:
         use_aux[0] = float(inputs[use_aux_at])
 
@@ -886,7 +844,6 @@ def prepare_kernel(
     sigma_hat: wp.array(dtype=float),
     aux: wp.array(dtype=wp.vec4),
     x0: wp.array(dtype=float),
-    ref_pva: wp.array2d(dtype=float),
     use_aux: wp.array(dtype=float),
     ref: wp.array2d(dtype=float),
     w_f: wp.array2d(dtype=wp.vec3),
@@ -895,10 +852,10 @@ def prepare_kernel(
     """Everything before the sampling in one launch (one graph node on CUDA): every thread its
     share of the inputs (unpack), thread 0 the observer (run_observer), thread i <= N the
     reference row i
-    (reference_kernel's, from the float32 values of the inputs), thread j < L N the disturbance
-    w^l_i (disturbance_kernel's) when they are drawn."""
+    (reference_row, from the float32 values of the inputs), thread j < L N the disturbance w^l_i
+    (draw_disturbance) when they are drawn."""
     tid = wp.tid()
-    unpack(tid, inputs, x_at, ref_at, use_aux_at, aux, x0, ref_pva, use_aux)
+    unpack(tid, inputs, x_at, use_aux_at, aux, x0, use_aux)
     if tid == 0 and run_observer != 0:
         observe(inputs, x_at, sigma_at, observe_at, par, obs, sigma_hat)
     n_ref = ref.shape[0]

@@ -231,7 +231,7 @@ def test_an_unavailable_device_is_invalid_input(root: Path, tmp_path: Path) -> N
     assert not out.exists()
 
 
-def test_reference_kernel_matches_the_flatness_attitude(params: VehicleParams) -> None:
+def test_reference_rows_match_the_flatness_attitude(params: VehicleParams) -> None:
     from harness.core import attitude_from_acc
 
     e = _engine(params)
