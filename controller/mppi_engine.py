@@ -479,19 +479,6 @@ class MPPIEngine:
             device=self.device,
         )
 
-    def _launch_min_and_weights(self) -> None:
-        """J_min, then Eq. (6)'s unnormalized weights on the raw cost with lambda and their sum
-        (min_cost, wsum zeroed before), a thread a sample (weights_of)."""
-        d = self.device
-        wp.launch(mk.min_kernel, dim=self.K, inputs=[self.total], outputs=[self.min_cost], device=d)
-        wp.launch(
-            mk.weights_kernel,
-            dim=self.K,
-            inputs=[self.total, self.min_cost, self.lam],
-            outputs=[self.weights, self.wsum],
-            device=d,
-        )
-
     def _op_post(self) -> None:
         """The statistics, the weights, U* and the nominal, the optimal rollout, the command: one
         block (post_kernel), or three launches over blocks of samples (post_partials)."""
@@ -731,12 +718,13 @@ class MPPIEngine:
         """Normalized Eq. (6) weights (K,) for given J_total (K,), on the raw cost with lambda (what
         the weights do to a cost scale; the step itself may use the spread-normalized cost)."""
         self.total.assign(np.asarray(total_costs, dtype=np.float32))
-        wp.launch(
-            mk.reset_kernel, dim=self.N, inputs=[], outputs=[self.min_cost, self.wsum, self.usum], device=self.device
-        )
-        self._launch_min_and_weights()
-        wp.launch(
-            mk.normalize_weights_kernel, dim=self.K, inputs=[self.wsum], outputs=[self.weights], device=self.device
+        wp.launch_tiled(
+            mk.normalized_weights_kernel,
+            dim=[1],
+            inputs=[self.total, self.lam],
+            outputs=[self.weights],
+            block_dim=POST_BLOCK_MAX if self.device.is_cuda else 1,
+            device=self.device,
         )
         return self.weights.numpy().astype(float)
 

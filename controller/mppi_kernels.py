@@ -410,21 +410,6 @@ def sample_stats(
     return t
 
 
-@wp.kernel
-def reset_kernel(min_cost: wp.array(dtype=float), wsum: wp.array(dtype=float), usum: wp.array(dtype=wp.vec4)):
-    i = wp.tid()
-    usum[i] = wp.vec4(0.0)
-    if i == 0:
-        min_cost[0] = 3.4e38
-        wsum[0] = 0.0
-
-
-@wp.kernel
-def min_kernel(total: wp.array(dtype=float), min_cost: wp.array(dtype=float)):
-    k = wp.tid()
-    wp.atomic_min(min_cost, 0, total[k])
-
-
 @wp.func
 def eq6_weight(total: float, min_cost: float, lam: float, tau: float, spread: float, use_spread: int):
     """Eq. (6)'s unnormalized weight with the minimum subtracted, in (0, 1]: exp(-(J - J_min) /
@@ -441,18 +426,25 @@ def spread_of(total_sum: float, min_cost: float, n: int):
 
 
 @wp.kernel
-def weights_kernel(
-    total: wp.array(dtype=float),
-    min_cost: wp.array(dtype=float),
-    lam: float,
-    weights: wp.array(dtype=float),
-    wsum: wp.array(dtype=float),
-):
-    """Unnormalized Eq. (6) with the minimum subtracted: exp(-(J - J_min) / lambda) in (0, 1]."""
-    k = wp.tid()
-    w = eq6_weight(total[k], min_cost[0], lam, 0.0, 1.0, 0)
-    weights[k] = w
-    wp.atomic_add(wsum, 0, w)
+def normalized_weights_kernel(total: wp.array(dtype=float), lam: float, weights: wp.array(dtype=float)):
+    """Eq. (6)'s normalized weights on the raw cost with lambda for given J_total (K,), one block
+    (launch_tiled): J_min and the sum as tile reductions, each lane its samples' eq6_weight
+    (MPPIEngine.weights_of; the step computes the same weights inside post_kernel)."""
+    _blk, lane = wp.tid()
+    nb = wp.block_dim()
+    K = total.shape[0]
+    lmin = float(3.4e38)
+    for k in range(lane, K, nb):
+        lmin = wp.min(lmin, total[k])
+    mn = wp.tile_min(wp.tile(lmin))[0]
+    lw = float(0.0)
+    for k in range(lane, K, nb):
+        w = eq6_weight(total[k], mn, lam, 0.0, 1.0, 0)
+        weights[k] = w
+        lw += w
+    ws = wp.tile_sum(wp.tile(lw))[0]
+    for k in range(lane, K, nb):  # the lane's own samples: no other lane's writes read
+        weights[k] = weights[k] / ws
 
 
 @wp.func
@@ -489,12 +481,6 @@ def finalize_values(
     if i < ustar.shape[0] - 1:
         b = b_sum * inv
     nominal[i] = a + shift * (b - a)
-
-
-@wp.kernel
-def normalize_weights_kernel(wsum: wp.array(dtype=float), weights: wp.array(dtype=float)):
-    k = wp.tid()
-    weights[k] = weights[k] / wsum[0]
 
 
 @wp.kernel
