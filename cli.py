@@ -66,6 +66,15 @@ def _bench_record(command: str, **fields: object) -> dict[str, object]:
     }
 
 
+def _machine_line() -> str:
+    """What every bench table's title says of the machine: its CPUs, load and kind."""
+    import os
+
+    from harness import bench
+
+    return f"{os.cpu_count()} CPUs, load {bench.load()}, {bench.machine()}"
+
+
 def _write_json(path: Path, payload: dict[str, object]) -> None:
     import json
 
@@ -330,7 +339,6 @@ def bench_controllers(
 ) -> None:
     """Time each controller's step after a warm-up: median, p99 and max in ms, with K, L, N and
     memory."""
-    import os
 
     from controller.registry import CONTROLLERS
     from harness import bench
@@ -347,7 +355,7 @@ def bench_controllers(
     if unknown:
         _fail_input([f"--controller: unknown {', '.join(unknown)} (known: {', '.join(CONTROLLERS)})"])
     rows = bench.bench_controllers(device=device, names=names, steps=steps, realtime_guidance=realtime_guidance)
-    title = f"controller step, {device}, {os.cpu_count()} CPUs, load {bench.load()}, {bench.machine()}" + (
+    title = f"controller step, {device}, {_machine_line()}" + (
         ", sa_mppi with its NMPC process" if realtime_guidance else ""
     )
     cols = ("controller", "device", "K", "L", "N", "median ms", "p99 ms", "max ms", "engine median", "engine p99",
@@ -448,7 +456,6 @@ def bench_guidance(
     json_out: Annotated[Path | None, typer.Option("--json", help="also write the results as JSON")] = None,
 ) -> None:
     """Time the NMPC guidance solve (2.0 s horizon, 20 steps): median and p99 in ms."""
-    import os
 
     from controller.nmpc import SOLVERS
     from harness import bench
@@ -459,7 +466,7 @@ def bench_guidance(
         _fail_input([f"--solver: unknown {', '.join(bad)} (known: {', '.join(SOLVERS)})"])
     rows = bench.bench_guidance(names, solves)
     print_table(
-        f"NMPC solve, {os.cpu_count()} CPUs, {bench.machine()}",
+        f"NMPC solve, {_machine_line()}",
         ("solver", "solves", "median ms", "p99 ms", "max ms", "failures"),
         [[r.solver, str(r.solves), f"{r.median_ms:.2f}", f"{r.p99_ms:.2f}", f"{r.max_ms:.2f}", str(r.failures)]
          for r in rows],
@@ -480,7 +487,6 @@ def bench_flight(
 ) -> None:
     """Fly a scenario in simulated time with its records, as `sampi run` does: the wall time, the
     real-time factor and where the time goes."""
-    import os
 
     from harness import bench
     from harness.flight import FlightBuildError
@@ -495,8 +501,7 @@ def bench_flight(
     except FlightBuildError as e:
         _fail_input([f"{scenario}: {e}"])
     print_table(
-        f"{r.scenario} ({r.controller}, {r.plant}, {device}), {os.cpu_count()} CPUs, load {bench.load()}, "
-        f"{bench.machine()}",
+        f"{r.scenario} ({r.controller}, {r.plant}, {device}), {_machine_line()}",
         ("part", "s", "share"),
         [[part, f"{sec:.3f}", f"{100 * sec / r.wall_s:.0f} %"] for part, sec in r.parts_s.items()],
     )
@@ -520,7 +525,6 @@ def bench_jitter(
 ) -> None:
     """How late a bare paced loop's ticks start on this machine (what the OS and the machine add
     to every realtime flight, with no controller in it): lateness median, p99, max, in ms."""
-    import os
 
     from harness import bench
 
@@ -528,7 +532,7 @@ def bench_jitter(
         _fail_input([f"--work-ms {work_ms}: must be shorter than --period-ms {period_ms}"])
     j = bench.bench_jitter(seconds, period_ms / 1e3, work_ms)
     print_table(
-        f"paced loop, {os.cpu_count()} CPUs, load {bench.load()}, {bench.machine()}",
+        f"paced loop, {_machine_line()}",
         ("ticks", "period ms", "work ms", "late median ms", "late p99 ms", "late max ms", "max at s", "late > period"),
         [[str(j.ticks), f"{j.period_ms:g}", f"{j.work_ms:g}", f"{j.median_ms:.3f}", f"{j.p99_ms:.3f}",
           f"{j.max_ms:.2f}", f"{j.max_at_s:.2f}", str(j.over_period)]],
@@ -548,9 +552,8 @@ def bench_plants(
     ),
 ) -> None:
     """Time one 1 kHz plant step (rate loop, mixer, the plant's physics): median and p99 in ms."""
-    import os
 
-    from harness import bench, bench_plants
+    from harness import bench_plants
     from harness.plants import PLANTS
 
     names = tuple(plant) if plant else PLANTS.names()
@@ -559,7 +562,7 @@ def bench_plants(
         _fail_input([f"--plant: unknown {', '.join(bad)} (known: {', '.join(PLANTS.names())})"])
     rows = bench_plants.bench_plants(names, steps)
     print_table(
-        f"plant step (1 kHz), {os.cpu_count()} CPUs, load {bench_plants.load()}, {bench.machine()}",
+        f"plant step (1 kHz), {_machine_line()}",
         ("plant", "steps", "median ms", "p99 ms", "max ms", "note"),
         [[r.plant, str(r.steps), f"{r.median_ms:.3f}", f"{r.p99_ms:.3f}", f"{r.max_ms:.3f}", r.note] for r in rows],
     )

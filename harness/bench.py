@@ -246,10 +246,9 @@ def bench_guidance(solvers: tuple[str, ...] = ("gn",), solves: int = 200, warmup
     return out
 
 
-def profile_step(name: str = "sa_mppi", device: str = "cpu", repeats: int = 200) -> dict[str, float]:
-    """Median ms of the parts of one control step (the controller's profile_parts(): the whole
-    update(), the engine step, the graph replay alone, the rollout kernel alone, the numpy
-    reference states and the L1 observer)."""
+def _stepped_controller(name: str, device: str) -> tuple[Any, Array, Any]:
+    """The bench's controller (BENCH_OVERRIDES) on a 1 m circle from a perturbed hover state,
+    stepped 10 times: (controller, state, reference window)."""
     params = load_vehicle("table1")
     traj = make_trajectory(CircleConfig(type="circle", radius_m=1.0, period_s=5.0, ramp_s=0.0))
     cfg = CONTROLLERS[name].config.model_validate({"type": name, **BENCH_OVERRIDES.get(name, {})})
@@ -259,6 +258,14 @@ def profile_step(name: str = "sa_mppi", device: str = "cpu", repeats: int = 200)
     ref = ref_window(traj, 0.0, ctrl.ref_steps, ctrl.ref_dt_s)
     for _ in range(10):
         ctrl.update(0.0, x, ref)
+    return ctrl, x, ref
+
+
+def profile_step(name: str = "sa_mppi", device: str = "cpu", repeats: int = 200) -> dict[str, float]:
+    """Median ms of the parts of one control step (the controller's profile_parts(): the whole
+    update(), the engine step, the graph replay alone, the rollout kernel alone, the numpy
+    reference states and the L1 observer)."""
+    ctrl, x, ref = _stepped_controller(name, device)
     out: dict[str, float] = {}
     for key, fn in ctrl.profile_parts(x, ref).items():
         ts = []
@@ -268,21 +275,14 @@ def profile_step(name: str = "sa_mppi", device: str = "cpu", repeats: int = 200)
             ts.append((time.perf_counter() - t0) * 1e3)
         out[key] = float(np.median(ts))
     out["rollout_steps"] = float(ctrl.engine.rollout_model_steps())
+    ctrl.close()
     return out
 
 
 def launch_times(name: str = "sa_mppi", device: str = "cuda:0", steps: int = 50) -> dict[str, float]:
     """CUDA: median device ms of each launch of one control step and of its graph
     (MPPIEngine.launch_times_ms), for the controller built as profile_step builds it."""
-    params = load_vehicle("table1")
-    cfg = CONTROLLERS[name].config.model_validate({"type": name, **BENCH_OVERRIDES.get(name, {})})
-    ctrl: Any = CONTROLLERS[name].build(cfg, BuildContext(params=params, control_dt_s=0.01, device=device, seed=0))
-    traj = make_trajectory(CircleConfig(type="circle", radius_m=1.0, period_s=5.0, ramp_s=0.0))
-    x = hover_state(traj.pos_vel_acc(0.0)[0] + np.array([0.05, -0.05, 0.02]))
-    ctrl.reset(0.0, x)
-    ref = ref_window(traj, 0.0, ctrl.ref_steps, ctrl.ref_dt_s)
-    for _ in range(10):
-        ctrl.update(0.0, x, ref)
+    ctrl, _x, _ref = _stepped_controller(name, device)
     times: dict[str, float] = ctrl.engine.launch_times_ms(steps)
     ctrl.close()
     return times

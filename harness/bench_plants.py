@@ -10,7 +10,6 @@ parameters is timed too: the integrator the rotorpy plant replaces with RK4.
 from __future__ import annotations
 
 import math
-import os
 import time
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -82,12 +81,6 @@ def _rotorpy_solve_ivp(plant: Any, steps: int) -> PlantTiming:
         if k >= 20:
             times.append(time.perf_counter() - t0)
     return _stats("rotorpy: its own solve_ivp step", times, "RotorPy's Multirotor.step, for reference")
-
-
-def load() -> str:
-    """The load averages (1, 5, 15 min), as `uptime` gives them."""
-    a, b, c = os.getloadavg()
-    return f"{a:.2f}, {b:.2f}, {c:.2f}"
 
 
 def as_dicts(rows: list[PlantTiming]) -> list[dict[str, Any]]:
