@@ -4,9 +4,9 @@ state_cost, input_cost) written over LANES rollouts at once, every state compone
 
 A module of its own because it is compiled without the cap that Warp's default CPU flags put on
 LLVM's SLP vectorizer (-mllvm=-slp-recursion-max-depth=4, which keeps the 8-wide expressions
-scalar: 0.52 against 0.26 ms for sa_mppi's 2000 rollouts on one core); the scalar kernels of
-mppi_kernels keep the default (without the cap their vec3 arithmetic vectorizes badly and runs
-about twice as slow).
+scalar); the scalar kernels of mppi_kernels keep the default (without the cap their vec3
+arithmetic vectorizes badly and runs slower). Both were timed once with throwaway scripts (the
+kernel alone, one core), not with a bench command: `sampi bench controllers` gives the step.
 
 The arithmetic is rollout_kernel's, operation for operation, but the compiler fuses multiplies and
 adds differently in the two forms, so the costs agree to float32 rounding (a few 1e-7 relative:
@@ -22,7 +22,7 @@ import warp as wp
 
 from controller.mppi_kernels import Cost, Model, Sampling
 
-LANES = 8  # one AVX2 register of float32; 16 (AVX-512) measured slower here (BENCHMARKS.md)
+LANES = 8  # one AVX2 register of float32; 16 (AVX-512) was slower here (the same throwaway timing)
 VL = wp.types.vector(length=LANES, dtype=float)
 VI = wp.types.vector(length=LANES, dtype=int)
 NL = wp.constant(LANES)
