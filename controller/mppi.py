@@ -38,7 +38,7 @@ from harness.core import (
 )
 
 if TYPE_CHECKING:
-    from controller.mppi_engine import MPPIEngine
+    from controller.mppi_engine import Launches, MPPIEngine
 
 
 class _MPPIConfig(ControllerConfigBase, TrackingCost, RateLoop):
@@ -128,10 +128,10 @@ AnyMPPIConfig = MPPIConfig | L1MPPIConfig | SAMPPIConfig
 
 def build_engine(
     cfg: AnyMPPIConfig, params: VehicleParams, device: str, seed: int, control_dt_s: float,
-    fused_sampling: bool | None = None, post_partials: bool | None = None,
+    launches: Launches | None = None,
 ) -> MPPIEngine:  # fmt: skip
-    """The Warp engine for a config (imports Warp); fused_sampling, post_partials: the step's
-    launches (MPPIEngine(); default: the device's)."""
+    """The Warp engine for a config (imports Warp); launches: how the step is launched
+    (controller.mppi_engine.Launches; default: the device's)."""
     from controller.mppi_engine import MPPIEngine, Sampler
 
     sampler = Sampler(
@@ -141,8 +141,7 @@ def build_engine(
     )  # fmt: skip
     return MPPIEngine.build(
         sampler, cfg, cfg, params, device, seed, control_dt_s, l1=cfg.l1, rate_lpf_hz=cfg.rate_lpf_hz,
-        cpu_threads=cfg.cpu_threads, augment=cfg.observer and cfg.l1.mode == "input", fused_sampling=fused_sampling,
-        post_partials=post_partials,
+        cpu_threads=cfg.cpu_threads, augment=cfg.observer and cfg.l1.mode == "input", launches=launches,
     )  # fmt: skip
 
 

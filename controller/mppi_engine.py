@@ -80,6 +80,43 @@ class Sampler:
     spread_tau: float | None = None  # None: Eq. (6) on the raw cost; see MPPIEngine
 
 
+@dataclass(frozen=True)
+class Launches:
+    """How a step is launched; every choice gives the same step (tests/unit/test_mppi_device.py).
+    None takes the device's default (resolved()).
+
+    fused_sampling: each rollout thread draws its sample (sample_rollout_kernel) rather than a
+    sample_kernel launch before the rollouts; default: on CUDA.
+    fused_prepare: prepare_kernel's work in the rollout threads too (prepare_rollout_kernel: the
+    inputs, the reference rows, the observer's sigma_hat, the disturbances; the step's end stores
+    the observer's state); needs the K samples in one launch and fused_sampling; default: on CUDA.
+    post_partials: the step's end as three launches over blocks of samples (partials_kernel,
+    block_weights_kernel, combine_kernel) rather than post_kernel's one block; default: on CUDA
+    for K > POST_ONE_BLOCK_MAX_K.
+    mapped_output: CUDA: the kernels store the float64 output straight into pinned host memory
+    (mapped into the device's address space) instead of a device buffer and a copy-out node;
+    default: on CUDA."""
+
+    fused_sampling: bool | None = None
+    fused_prepare: bool | None = None
+    post_partials: bool | None = None
+    mapped_output: bool | None = None
+
+    def resolved(self, cuda: bool, samples: int) -> Launches:
+        """The choices with every None replaced by the default for a device and K."""
+
+        def pick(v: bool | None, default: bool) -> bool:
+            return default if v is None else bool(v)
+
+        fused_sampling = pick(self.fused_sampling, cuda)
+        return Launches(
+            fused_sampling=fused_sampling,
+            fused_prepare=pick(self.fused_prepare, cuda and fused_sampling),
+            post_partials=pick(self.post_partials, cuda and samples > POST_ONE_BLOCK_MAX_K),
+            mapped_output=pick(self.mapped_output, cuda) and cuda,
+        )
+
+
 def default_cpu_threads() -> int:
     """Two where this process may run on two cores or more, else one."""
     try:
@@ -184,16 +221,11 @@ class MPPIEngine:
         hover_thrust_n: float = 0.0,
         cpu_threads: int | None = None,
         spread_tau: float | None = None,
-        fused_sampling: bool | None = None,
-        post_partials: bool | None = None,
+        launches: Launches | None = None,
     ) -> None:
         """spread_tau: None, Eq. (6) on the raw cost; else on the spread-normalized cost (the
-        average sample's excess cost is spread_tau temperatures).
-        fused_sampling: each rollout thread draws its sample (sample_rollout_kernel) rather than a
-        sample_kernel launch before the rollouts; default: on CUDA. post_partials: the step's end
-        as three launches over blocks of samples (partials_kernel, block_weights_kernel,
-        combine_kernel) rather than post_kernel's one block; default: on CUDA for K >
-        POST_ONE_BLOCK_MAX_K. Either choice gives the same step (tests/unit/test_mppi_device.py).
+        average sample's excess cost is spread_tau temperatures). launches: how the step is
+        launched (Launches; default: the device's).
         host_par: the float64 parameters of the observer and the command (mk.PAR_*; zeros:
         no observer estimates are asked for, no rate filter); hover_thrust_n: the thrust the
         observer is told was applied before the first step."""
@@ -247,13 +279,19 @@ class MPPIEngine:
         # post_kernel's block: on CUDA a lane per sample up to POST_BLOCK_MAX (at least two warps:
         # the end of the step runs the optimal rollout on the second); on the CPU one lane
         self.post_block = min(POST_BLOCK_MAX, max(64, 32 * math.ceil(K / 32))) if self.device.is_cuda else 1
+        self.combine_block = 64 if self.device.is_cuda else 1  # two warps (finish_lanes)
         # (a tile reduction synchronizes the block, the kernels' barriers, only with two warps or more)
         assert self.post_block >= 64 or not self.device.is_cuda
         # the weighted sum's chunks: on CUDA enough for a (row, chunk) pair a lane, on the CPU CHUNK
         self.post_chunk = math.ceil(K / max(1, self.post_block // N)) if self.device.is_cuda else CHUNK
         cuda = self.device.is_cuda
-        self.fused_sampling = cuda if fused_sampling is None else bool(fused_sampling)
-        self.post_partials = cuda and K > POST_ONE_BLOCK_MAX_K if post_partials is None else bool(post_partials)
+        self.launches = (launches or Launches()).resolved(cuda, K)
+        self.fused_sampling = bool(self.launches.fused_sampling)
+        self.fused_prepare = bool(self.launches.fused_prepare)
+        self.post_partials = bool(self.launches.post_partials)
+        self.mapped_output = bool(self.launches.mapped_output)
+        if self.fused_prepare and not self.fused_sampling:
+            raise ValueError("fused_prepare needs fused_sampling (prepare_rollout_kernel draws the samples)")
         n_chunks = 1 if self.post_partials else math.ceil(K / self.post_chunk)  # post_kernel's scratch
         self.chunk_u = wp.zeros((n_chunks, N), dtype=wp.vec4, device=d)
         # the partials' blocks: POST_BLOCK_MAX samples each on CUDA, one on the CPU (block width 1)
@@ -268,8 +306,17 @@ class MPPIEngine:
             self.h_inputs = wp.zeros(at, dtype=wp.float64, device="cpu", pinned=True)
             self.h_out = wp.zeros(mk.OUT_SIZE, dtype=wp.float64, device="cpu", pinned=True)
             self.h_obs = wp.zeros(mk.OBS_SIZE, dtype=wp.float64, device="cpu", pinned=True)
+            if self.mapped_output:
+                # pinned host memory is mapped at the same address on the device (CUDA's unified
+                # addressing): the kernels store the output there (command(): stores only)
+                self.out64 = wp.array(ptr=self.h_out.ptr, dtype=wp.float64, shape=mk.OUT_SIZE, device=d)
         else:
             self.h_inputs, self.h_out, self.h_obs = self.inputs, self.out64, self.obs
+        self.io = mk.HostIo()
+        self.io.inputs = self.inputs
+        self.io.x_at, self.io.ref_at, self.io.sigma_at = self._at["x0"], self._at["ref_pva"], self._at["sigma"]
+        self.io.use_aux_at, self.io.observe_at = self._at["use_aux"], self._at["observe"]
+        self.io.par, self.io.obs, self.io.out64 = self.par, self.obs, self.out64
         inp = self.h_inputs.numpy()
         self._in_np = inp
         self._aux_np = inp[self._at["aux"] : self._at["aux"] + N * 4].reshape(N, 4)
@@ -279,7 +326,7 @@ class MPPIEngine:
         self._out_np = self.h_out.numpy()
         self._obs_np = self.h_obs.numpy()
         # the CPU split: sample ranges [k0, k1), one a thread
-        threads = 1 if d.is_cuda else max(1, min(cpu_threads or default_cpu_threads(), K))
+        threads = 1 if d.is_cuda or self.fused_prepare else max(1, min(cpu_threads or default_cpu_threads(), K))
         self.cpu_threads = threads
         chunks = 1 if threads == 1 else min(CHUNKS_PER_THREAD * threads, K)
         self._ranges = [(K * j // chunks, K * (j + 1) // chunks) for j in range(chunks)]
@@ -319,15 +366,14 @@ class MPPIEngine:
         rate_lpf_hz: float | None = None,
         cpu_threads: int | None = None,
         augment: bool = False,
-        fused_sampling: bool | None = None,
-        post_partials: bool | None = None,
+        launches: Launches | None = None,
     ) -> MPPIEngine:
         """control_dt_s: the control period, which sets how far the nominal shifts each step
         (default: one horizon step, as in Eq. 7), the observer's sampling time and the rate
         filter's; l1: the observer's config (default L1Config()); rate_lpf_hz: the low-pass on
         the rate command (None: none); augment: the observer's estimate is cancelled at the input
         (the L1 input augmentation, its command in the output's OUT_AUG part) instead of fed to
-        the rollouts. fused_sampling, post_partials: the step's launches (MPPIEngine())."""
+        the rollouts. launches: how the step is launched (Launches)."""
         dt = cfg.horizon_s / cfg.horizon_steps
         model = mk.Model()
         model.mass = params.mass_kg
@@ -367,7 +413,7 @@ class MPPIEngine:
             cfg.samples, cfg.rollouts, cfg.horizon_steps, model, cost, smp, cfg.lam, cfg.gamma, seed, device, shift,
             host_parameters(params, rate, control_dt_s or dt, l1 or L1Config(), rate_lpf_hz, augment),
             params.hover_thrust_n,
-            cpu_threads, cfg.spread_tau, fused_sampling, post_partials,
+            cpu_threads, cfg.spread_tau, launches,
         )  # fmt: skip
 
     # --- the step -----------------------------------------------------------------------------
@@ -404,27 +450,28 @@ class MPPIEngine:
 
     def _op_prepare(self, run_observer: bool) -> None:
         """The inputs, the observer (run_observer), the reference states and the disturbances w."""
-        at = self._at
         dim = max(13, self.N + 1, self.L * self.N if self.sampling.noise_on else 0)
         wp.launch(
             mk.prepare_kernel,
             dim=dim,
-            inputs=[self.inputs, at["x0"], at["ref_pva"], at["sigma"], at["use_aux"], at["observe"],
-                    int(run_observer), self.par, self.model.gravity, self.seed, self.sampling],
-            outputs=[self.obs, self.sigma_hat, self.aux, self.x0, self.use_aux, self.ref, self.w_f,
-                     self.w_t],
+            inputs=[self.io, dim, int(run_observer), self.model.gravity, self.seed, self.sampling],
+            outputs=[self.sigma_hat, self.aux, self.x0, self.use_aux, self.ref, self.w_f, self.w_t],
+            device=self.device,
+        )
+
+    def _op_prepare_rollouts(self, run_observer: bool) -> None:
+        """_op_prepare, the sampling and the rollouts in one launch (fused_prepare)."""
+        wp.launch(
+            mk.prepare_rollout_kernel,
+            dim=self.K * self.L,
+            inputs=[self.io, int(run_observer), self.model.gravity, self.seed, self.nominal, self.sigma_hat,
+                    self.model, self.cost, self.sampling, self.L],
+            outputs=[self.aux, self.x0, self.use_aux, self.ref, self.w_f, self.w_t, self.samples, self.costs],
             device=self.device,
         )  # fmt: skip
 
     def _op_observer(self) -> None:
-        at = self._at
-        wp.launch(
-            mk.observer_kernel,
-            dim=1,
-            inputs=[self.inputs, at["x0"], at["sigma"], at["observe"], self.par],
-            outputs=[self.obs, self.sigma_hat],
-            device=self.device,
-        )
+        wp.launch(mk.observer_kernel, dim=1, inputs=[self.io], outputs=[self.sigma_hat], device=self.device)
 
     def _op_samples(self, k0: int, k1: int) -> None:
         wp.launch(
@@ -479,27 +526,28 @@ class MPPIEngine:
             device=self.device,
         )
 
-    def _op_post(self) -> None:
+    def _op_post(self, run_observer: bool) -> None:
         """The statistics, the weights, U* and the nominal, the optimal rollout, the command: one
-        block (post_kernel), or three launches over blocks of samples (post_partials)."""
+        block (post_kernel), or three launches over blocks of samples (post_partials). With
+        fused_prepare and run_observer, the block's last lane stores the observer's update first."""
         spread = self.spread_tau is not None
         tau = self.spread_tau if self.spread_tau is not None else 0.0
         if self.post_partials:
-            self._op_post_partials(spread, tau)
+            self._op_post_partials(spread, tau, run_observer)
             return
+        lane = self.post_block - 1 if self.fused_prepare and run_observer else -1
         wp.launch_tiled(
             mk.post_kernel,
             dim=[1],
             inputs=[self.costs, self.L, self.gamma, self.lam, tau, int(spread), self.post_chunk, self.samples,
-                    self.inputs, self._at["x0"], self.par, self.cost, self.shift, self.x0, self.sigma_hat,
-                    self.model],
-            outputs=[self.mean, self.var, self.total, self.weights, self.min_cost, self.wsum, self.usum,
-                     self.ustar, self.nominal, self.out, self.states, self.obs, self.out64, self.seed, self.chunk_u],
+                    self.io, lane, self.cost, self.shift, self.x0, self.model],
+            outputs=[self.sigma_hat, self.mean, self.var, self.total, self.weights, self.min_cost, self.wsum,
+                     self.usum, self.ustar, self.nominal, self.out, self.states, self.seed, self.chunk_u],
             block_dim=self.post_block,
             device=self.device,
         )  # fmt: skip
 
-    def _op_post_partials(self, spread: bool, tau: float) -> None:
+    def _op_post_partials(self, spread: bool, tau: float, run_observer: bool) -> None:
         """_op_post's work over blocks of part_block samples: each block's statistics, min and sum
         J (partials_kernel), each block's weights and weighted sums from the global J_min and sum J
         (block_weights_kernel), then one block for the sums, U*, the optimal rollout and the
@@ -523,14 +571,15 @@ class MPPIEngine:
             block_dim=self.part_block,
             device=d,
         )
+        lane = self.combine_block - 1 if self.fused_prepare and run_observer else -1
         wp.launch_tiled(
             mk.combine_kernel,
             dim=[1],
-            inputs=[self.part_min, self.part_w, self.part_u, self.inputs, self._at["x0"], self.par, self.cost,
-                    self.shift, self.x0, self.sigma_hat, self.model],
-            outputs=[self.min_cost, self.wsum, self.usum, self.ustar, self.nominal, self.out, self.states, self.obs,
-                     self.out64, self.seed],
-            block_dim=64 if d.is_cuda else 1,  # two warps (finish_lanes)
+            inputs=[self.part_min, self.part_w, self.part_u, self.io, lane, self.cost, self.shift, self.x0,
+                    self.model],
+            outputs=[self.sigma_hat, self.min_cost, self.wsum, self.usum, self.ustar, self.nominal, self.out,
+                     self.states, self.seed],
+            block_dim=self.combine_block,
             device=d,
         )  # fmt: skip
 
@@ -539,9 +588,15 @@ class MPPIEngine:
         a list of launches. observe=False leaves the observer out (observe() ran it)."""
         cuda = self.device.is_cuda
         head: list[Op] = [self._op_copy_in] if cuda else []
-        head.append(functools.partial(self._op_prepare, observe))
-        parts: list[list[Op]] = [[functools.partial(self._op_part, k0, k1)] for k0, k1 in self._ranges]
-        tail: list[Op] = [self._op_post] + ([self._op_copy_out] if cuda else [])
+        parts: list[list[Op]]
+        if self.fused_prepare:
+            parts = [[functools.partial(self._op_prepare_rollouts, observe)]]
+        else:
+            head.append(functools.partial(self._op_prepare, observe))
+            parts = [[functools.partial(self._op_part, k0, k1)] for k0, k1 in self._ranges]
+        tail: list[Op] = [functools.partial(self._op_post, observe)]
+        if cuda and not self.mapped_output:
+            tail.append(self._op_copy_out)
         if len(parts) == 1:
             return [[head + parts[0] + tail]]  # one graph
         return [[head], parts, [tail]]

@@ -95,6 +95,23 @@ class Sampling:
     corr: float  # AR(1) correlation of the input noise along the horizon
 
 
+@wp.struct
+class HostIo:
+    """The step's float64 host-side work on the device: the one input buffer (layout below) and
+    where its parts start, the observer's and the command's parameters (PAR_*), the observer's
+    state (OBS_*) and the float64 output (OUT_*)."""
+
+    inputs: wp.array(dtype=wp.float64)
+    x_at: int
+    ref_at: int
+    sigma_at: int
+    use_aux_at: int
+    observe_at: int
+    par: wp.array(dtype=wp.float64)
+    obs: wp.array(dtype=wp.float64)
+    out64: wp.array(dtype=wp.float64)
+
+
 @wp.func
 def step_model(
     p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3, u: wp.vec4, df: wp.vec3, dtau: wp.vec3, h: float, m: Model
@@ -126,11 +143,23 @@ def step_model(
 
 @wp.func
 def state_cost(p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3, ref: wp.array2d(dtype=float), row: int, c: Cost):
-    ep = p - wp.vec3(ref[row, 0], ref[row, 1], ref[row, 2])
-    ev = v - wp.vec3(ref[row, 3], ref[row, 4], ref[row, 5])
-    qr = wp.quat(ref[row, 7], ref[row, 8], ref[row, 9], ref[row, 6])
-    d = wp.dot(q, qr)
-    ew = w - wp.vec3(ref[row, 10], ref[row, 11], ref[row, 12])
+    """The state cost against row `row` of ref (N+1, 13) (state_cost_of)."""
+    p_r = wp.vec3(ref[row, 0], ref[row, 1], ref[row, 2])
+    v_r = wp.vec3(ref[row, 3], ref[row, 4], ref[row, 5])
+    q_r = wp.quat(ref[row, 7], ref[row, 8], ref[row, 9], ref[row, 6])
+    w_r = wp.vec3(ref[row, 10], ref[row, 11], ref[row, 12])
+    return state_cost_of(p, v, q, w, p_r, v_r, q_r, w_r, c)
+
+
+@wp.func
+def state_cost_of(
+    p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3, p_r: wp.vec3, v_r: wp.vec3, q_r: wp.quat, w_r: wp.vec3, c: Cost
+):
+    """Eq. (11)'s state cost against the reference p_r, v_r, q_r, w_r."""
+    ep = p - p_r
+    ev = v - v_r
+    d = wp.dot(q, q_r)
+    ew = w - w_r
     return (
         wp.dot(wp.cw_mul(c.q_pos, ep), ep)
         + wp.dot(wp.cw_mul(c.q_vel, ev), ev)
@@ -164,24 +193,30 @@ def box_muller(u1: float, u2: float):
 
 
 @wp.func
+def disturbance_of(seed0: int, smp: Sampling, l: int, i: int, n_steps: int):
+    """w^l_i: the body force (N) and torque (N m) disturbance of rollout l at horizon step i, from
+    its own random stream (the same for every sample k)."""
+    rng = wp.rand_init(seed0, l * n_steps + i)
+    a = box_muller(wp.randf(rng), wp.randf(rng))
+    b = box_muller(wp.randf(rng), wp.randf(rng))
+    c = box_muller(wp.randf(rng), wp.randf(rng))
+    return wp.cw_mul(smp.w_std_f, wp.vec3(a[0], a[1], b[0])), wp.cw_mul(smp.w_std_t, wp.vec3(b[1], c[0], c[1]))
+
+
+@wp.func
 def draw_disturbance(
     seed: wp.array(dtype=int), smp: Sampling, l: int, i: int, w_f: wp.array2d(dtype=wp.vec3),
     w_t: wp.array2d(dtype=wp.vec3),
 ):  # fmt: skip
-    rng = wp.rand_init(seed[0], l * w_f.shape[1] + i)
-    a = box_muller(wp.randf(rng), wp.randf(rng))
-    b = box_muller(wp.randf(rng), wp.randf(rng))
-    c = box_muller(wp.randf(rng), wp.randf(rng))
-    w_f[l, i] = wp.cw_mul(smp.w_std_f, wp.vec3(a[0], a[1], b[0]))
-    w_t[l, i] = wp.cw_mul(smp.w_std_t, wp.vec3(b[1], c[0], c[1]))
+    f, t = disturbance_of(seed[0], smp, l, i, w_f.shape[1])
+    w_f[l, i] = f
+    w_t[l, i] = t
 
 
 @wp.func
-def reference_row(
-    pv: wp.spatial_vector, acc: wp.vec3, yaw: float, gravity: float, i: int, ref: wp.array2d(dtype=float)
-):
-    """Row i of ref (N+1, 13): position and velocity (pv), the flatness attitude from acc and yaw,
-    zero rates."""
+def reference_pose(pv: wp.spatial_vector, acc: wp.vec3, yaw: float, gravity: float):
+    """A reference row's position and velocity (pv) and the flatness attitude from acc and yaw
+    (Warp's x, y, z, w quaternion)."""
     f = wp.vec3(acc[0], acc[1], acc[2] + gravity)
     z = wp.vec3(0.0, 0.0, 1.0)
     if wp.length(f) > 1.0e-6:
@@ -193,9 +228,31 @@ def reference_row(
     else:
         y = wp.vec3(-wp.sin(yaw), wp.cos(yaw), 0.0)
     x = wp.cross(y, z)
-    q = wp.quat_from_matrix(wp.matrix_from_cols(x, y, z))
-    for j in range(6):
-        ref[i, j] = pv[j]
+    return wp.vec3(pv[0], pv[1], pv[2]), wp.vec3(pv[3], pv[4], pv[5]), wp.quat_from_matrix(wp.matrix_from_cols(x, y, z))
+
+
+@wp.func
+def reference_of(io: HostIo, i: int, gravity: float):
+    """Reference row i from the float64 input buffer's row i (rounded to float32 first): its
+    position, velocity and attitude (reference_pose)."""
+    r = io.ref_at + 10 * i
+    inputs = io.inputs
+    pv = wp.spatial_vector(
+        float(inputs[r]), float(inputs[r + 1]), float(inputs[r + 2]),
+        float(inputs[r + 3]), float(inputs[r + 4]), float(inputs[r + 5]),
+    )  # fmt: skip
+    acc = wp.vec3(float(inputs[r + 6]), float(inputs[r + 7]), float(inputs[r + 8]))
+    return reference_pose(pv, acc, float(inputs[r + 9]), gravity)
+
+
+@wp.func
+def reference_row(io: HostIo, i: int, gravity: float, ref: wp.array2d(dtype=float)):
+    """Row i of ref (N+1, 13): position and velocity, the flatness attitude (reference_of), zero
+    rates."""
+    p, v, q = reference_of(io, i, gravity)
+    for j in range(3):
+        ref[i, j] = p[j]
+        ref[i, 3 + j] = v[j]
     ref[i, 6] = q[3]
     ref[i, 7] = q[0]
     ref[i, 8] = q[1]
@@ -275,18 +332,33 @@ def rollout_step(
     n_steps: int, w_f: wp.array2d(dtype=wp.vec3), w_t: wp.array2d(dtype=wp.vec3), ref: wp.array2d(dtype=float),
     m: Model, c: Cost, smp: Sampling,
 ):  # fmt: skip
-    """Horizon step i of rollout l under input u (Eq. 10, disturbance sigma_hat + w^l_i): the
-    state after it and the step's cost (Eq. 11; the last step's state cost times 1 + terminal)."""
+    """Horizon step i of rollout l under input u (Eq. 10, disturbance sigma_hat + w^l_i) against
+    ref's row i + 1 (rollout_step_of)."""
     df = df_hat
     dtau = dt_hat
     if smp.noise_on != 0:
         df = df + w_f[l, i]
         dtau = dtau + w_t[l, i]
+    p_r = wp.vec3(ref[i + 1, 0], ref[i + 1, 1], ref[i + 1, 2])
+    v_r = wp.vec3(ref[i + 1, 3], ref[i + 1, 4], ref[i + 1, 5])
+    q_r = wp.quat(ref[i + 1, 7], ref[i + 1, 8], ref[i + 1, 9], ref[i + 1, 6])
+    w_r = wp.vec3(ref[i + 1, 10], ref[i + 1, 11], ref[i + 1, 12])
+    return rollout_step_of(p, v, q, w, u, df, dtau, i == n_steps - 1, p_r, v_r, q_r, w_r, m, c)
+
+
+@wp.func
+def rollout_step_of(
+    p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3, u: wp.vec4, df: wp.vec3, dtau: wp.vec3, last: bool,
+    p_r: wp.vec3, v_r: wp.vec3, q_r: wp.quat, w_r: wp.vec3, m: Model, c: Cost,
+):  # fmt: skip
+    """One horizon step under input u and the disturbance df, dtau: the state after it and the
+    step's cost against the reference p_r, v_r, q_r, w_r (Eq. 11; the last step's state cost
+    times 1 + terminal)."""
     h = m.dt / float(m.substeps)
     for _s in range(m.substeps):
         p, v, q, w = step_model(p, v, q, w, u, df, dtau, h, m)
-    sc = state_cost(p, v, q, w, ref, i + 1, c)
-    if i == n_steps - 1:
+    sc = state_cost_of(p, v, q, w, p_r, v_r, q_r, w_r, c)
+    if last:
         sc = sc * (1.0 + c.terminal)
     return p, v, q, w, sc + input_cost(u, c)
 
@@ -571,23 +643,24 @@ PAR_AUG, PAR_A_FZ, PAR_A_M1, PAR_A_M2, PAR_FMAX, PAR_SIZE = (wp.constant(v) for 
 @wp.func
 def unpack(
     tid: int,
-    inputs: wp.array(dtype=wp.float64),
-    x_at: int,
-    use_aux_at: int,
+    nt: int,
+    io: HostIo,
     aux: wp.array(dtype=wp.vec4),
     x0: wp.array(dtype=float),
     use_aux: wp.array(dtype=float),
 ):
-    """Thread tid's share of the float32 inputs of the rollouts from the one float64 input
-    buffer (rounded to nearest, as numpy's float64 -> float32 assignment): aux row tid, x0[tid],
-    use_aux on thread 0; sigma_hat is observe()'s, the reference rows reference_row's."""
-    if tid < aux.shape[0]:
-        a = 4 * tid
-        aux[tid] = wp.vec4(float(inputs[a]), float(inputs[a + 1]), float(inputs[a + 2]), float(inputs[a + 3]))
-    if tid < 13:
-        x0[tid] = float(inputs[x_at + tid])
+    """Thread tid's share (of nt threads) of the float32 inputs of the rollouts from the one
+    float64 input buffer (rounded to nearest, as numpy's float64 -> float32 assignment): aux rows
+    tid, tid + nt, ..., the same of x0, use_aux on thread 0; sigma_hat is observe()'s, the
+    reference rows reference_row's."""
+    inputs = io.inputs
+    for r in range(tid, aux.shape[0], nt):
+        a = 4 * r
+        aux[r] = wp.vec4(float(inputs[a]), float(inputs[a + 1]), float(inputs[a + 2]), float(inputs[a + 3]))
+    for j in range(tid, 13, nt):
+        x0[j] = float(inputs[io.x_at + j])
     if tid == 0:
-        use_aux[0] = float(inputs[use_aux_at])
+        use_aux[0] = float(inputs[io.use_aux_at])
 
 
 @wp.func
@@ -603,42 +676,54 @@ def rot_f64(qw: wp.float64, qx: wp.float64, qy: wp.float64, qz: wp.float64):
 
 
 @wp.func
-def observe(
-    inputs: wp.array(dtype=wp.float64),
-    x_at: int,
-    sigma_at: int,
-    observe_at: int,
-    par: wp.array(dtype=wp.float64),
-    obs: wp.array(dtype=wp.float64),
-    sigma_hat: wp.array(dtype=float),
-):
+def observe(io: HostIo, sigma_hat: wp.array(dtype=float)):
     """controller/l1_observer.py's L1Observer.update(x, last thrust, last tau) when the input
     flag `observe` is set (else sigma_hat stays the input's): the predictor over the last
     interval with harness.core.dynamics, the piecewise-constant adaptation, the low-pass; sigma_hat
     (float32, for the rollouts; the input's when the estimate is cancelled at the input instead,
-    PAR_AUG) and obs[OBS_SIG:] (float64)."""
-    if inputs[observe_at] == wp.float64(0.0):
+    PAR_AUG) and obs[OBS_SIG:] (float64). observed_sigma gives the same sigma_hat without the
+    stores."""
+    inputs = io.inputs
+    obs = io.obs
+    if inputs[io.observe_at] == wp.float64(0.0):
         for j in range(6):
-            obs[OBS_SIG + j] = inputs[sigma_at + j]
-            sigma_hat[j] = float(inputs[sigma_at + j])
+            obs[OBS_SIG + j] = inputs[io.sigma_at + j]
+            sigma_hat[j] = float(inputs[io.sigma_at + j])
     elif obs[OBS_HAVE] == wp.float64(0.0):  # the first update resets (L1Observer.update with no prev)
         for j in range(3):
-            obs[OBS_VHAT + j] = inputs[x_at + 3 + j]
-            obs[OBS_WHAT + j] = inputs[x_at + 10 + j]
+            obs[OBS_VHAT + j] = inputs[io.x_at + 3 + j]
+            obs[OBS_WHAT + j] = inputs[io.x_at + 10 + j]
             obs[OBS_SV + j] = wp.float64(0.0)
             obs[OBS_SW + j] = wp.float64(0.0)
         for j in range(6):
             obs[OBS_SIG + j] = wp.float64(0.0)
         for j in range(13):
-            obs[OBS_PREV + j] = inputs[x_at + j]
+            obs[OBS_PREV + j] = inputs[io.x_at + j]
         obs[OBS_HAVE] = wp.float64(1.0)
         for j in range(6):
             sigma_hat[j] = float(obs[OBS_SIG + j])
     else:
-        update_observer(inputs, x_at, par, obs, sigma_hat)
-    if par[PAR_AUG] != wp.float64(0.0):  # the estimate goes to the input, not to the rollouts
+        update_observer(io, sigma_hat)
+    if io.par[PAR_AUG] != wp.float64(0.0):  # the estimate goes to the input, not to the rollouts
         for j in range(6):
-            sigma_hat[j] = float(inputs[sigma_at + j])
+            sigma_hat[j] = float(inputs[io.sigma_at + j])
+
+
+@wp.func
+def observed_sigma(io: HostIo):
+    """The sigma_hat (force, torque; float64, before its rounding to float32) that observe()
+    would give now, without its stores: every rollout thread of prepare_rollout_kernel computes
+    it; the step's end runs observe() itself once (post_kernel's observe_lane)."""
+    inputs = io.inputs
+    sig_f = load3d(inputs, io.sigma_at)
+    sig_t = load3d(inputs, io.sigma_at + 3)
+    if io.par[PAR_AUG] == wp.float64(0.0) and inputs[io.observe_at] != wp.float64(0.0):
+        if io.obs[OBS_HAVE] == wp.float64(0.0):
+            sig_f = wp.vec3d()
+            sig_t = wp.vec3d()
+        else:
+            _v, _w, _sv, _sw, sig_f, sig_t = observer_update(io)
+    return sig_f, sig_t
 
 
 @wp.func
@@ -647,17 +732,13 @@ def load3d(a: wp.array(dtype=wp.float64), at: int):
 
 
 @wp.func
-def update_observer(
-    inputs: wp.array(dtype=wp.float64),
-    x_at: int,
-    par: wp.array(dtype=wp.float64),
-    obs: wp.array(dtype=wp.float64),
-    sigma_hat: wp.array(dtype=float),
-):
-    """L1Observer.update in its operations' order. Every value is loaded before the first store
-    (a load after a store to a buffer that might alias it waits for the store: one round trip
-    to memory each)."""
-    # loads: the previous state, the parameters, the observer's state, the measured state
+def observer_update(io: HostIo):
+    """L1Observer.update's arithmetic in its operations' order, from the previous state, the
+    parameters, the observer's state and the measured state: v_hat, w_hat, sigma_v, sigma_w and
+    the low-passed sigma_hat (force, torque), float64, nothing stored."""
+    inputs = io.inputs
+    obs = io.obs
+    par = io.par
     vp = load3d(obs, OBS_PREV + 3)
     wx = obs[OBS_PREV + 10]
     wy = obs[OBS_PREV + 11]
@@ -685,9 +766,9 @@ def update_observer(
     s_w = load3d(obs, OBS_SW)
     sig_f = load3d(obs, OBS_SIG)
     sig_t = load3d(obs, OBS_SIG + 3)
-    x = wp.vector(dtype=wp.float64, length=13)
-    for j in range(13):
-        x[j] = inputs[x_at + j]
+    x_at = io.x_at
+    v_m = load3d(inputs, x_at + 3)
+    w_m = load3d(inputs, x_at + 10)
     # the model's derivative at the previous state (harness.core.dynamics, still air)
     vx = vp[0]
     vy = vp[1]
@@ -711,11 +792,11 @@ def update_observer(
     for j in range(3):
         v_hat[j] = v_hat[j] + dt * (acc[j] + s_v[j] + a_v * (v_hat[j] - vp[j]))
         w_hat[j] = w_hat[j] + dt * (w_dot[j] + s_w[j] + a_w * (w_hat[j] - wp_prev[j]))
-        err_v[j] = v_hat[j] - x[3 + j]
-        err_w[j] = w_hat[j] - x[10 + j]
+        err_v[j] = v_hat[j] - v_m[j]
+        err_w[j] = w_hat[j] - w_m[j]
         s_v[j] = -gain_v * err_v[j]
         s_w[j] = -gain_w * err_w[j]
-    rn = rot_f64(x[6], x[7], x[8], x[9])
+    rn = rot_f64(inputs[x_at + 6], inputs[x_at + 7], inputs[x_at + 8], inputs[x_at + 9])
     bal = wp.vec3d()
     for j in range(3):
         bal[j] = s_v[j] + a_v * err_v[j]
@@ -727,7 +808,19 @@ def update_observer(
             torque = jv[j] * (s_w[j] + a_w * err_w[j])
         sig_f[j] = sig_f[j] + alpha_f * (force - sig_f[j])
         sig_t[j] = sig_t[j] + alpha_t * (torque - sig_t[j])
-    # stores
+    return v_hat, w_hat, s_v, s_w, sig_f, sig_t
+
+
+@wp.func
+def update_observer(io: HostIo, sigma_hat: wp.array(dtype=float)):
+    """L1Observer.update (observer_update) and its stores. Every value is loaded before the
+    first store (a load after a store to a buffer that might alias it waits for the store: one
+    round trip to memory each)."""
+    x = wp.vector(dtype=wp.float64, length=13)
+    for j in range(13):
+        x[j] = io.inputs[io.x_at + j]
+    v_hat, w_hat, s_v, s_w, sig_f, sig_t = observer_update(io)
+    obs = io.obs
     for j in range(3):
         obs[OBS_VHAT + j] = v_hat[j]
         obs[OBS_WHAT + j] = w_hat[j]
@@ -742,91 +835,86 @@ def update_observer(
 
 
 @wp.func
-def command(
-    inputs: wp.array(dtype=wp.float64),
-    x_at: int,
-    par: wp.array(dtype=wp.float64),
-    out: wp.array(dtype=float),
-    obs: wp.array(dtype=wp.float64),
-    out64: wp.array(dtype=wp.float64),
-):
+def command(io: HostIo, out: wp.array(dtype=float)):
     """The controller's outputs from u*_0 (out): the rate loop's torque for it,
     tau = (J K_w) (omega_cmd - omega) (harness.core.rate_loop_torque), the low-pass on the rate
     command, rate_f += alpha (omega_cmd - rate_f); the thrust and torque the observer is told
-    were applied; and the float64 output (OUT_*)."""
+    were applied; and the float64 output (OUT_*). out64 is only stored to (on CUDA it may be
+    host memory)."""
+    inputs = io.inputs
+    obs = io.obs
+    par = io.par
+    out64 = io.out64
+    rf = wp.vec3d()
+    tau = wp.vec3d()
+    for j in range(3):
+        w_cmd = wp.float64(out[1 + j])
+        tau[j] = par[PAR_JK + j] * (w_cmd - inputs[io.x_at + 10 + j])
+        r = obs[OBS_RATE_F + j]
+        rf[j] = r + par[PAR_AR] * (w_cmd - r)
+    thrust = wp.float64(out[0])
+    sig = wp.spatial_vectord()
+    for j in range(6):
+        sig[j] = obs[OBS_SIG + j]
     for j in range(4):
         out64[OUT_U + j] = wp.float64(out[j])
     for j in range(3):
         out64[OUT_W + j] = wp.float64(out[4 + j])
-        w_cmd = wp.float64(out[1 + j])
-        tau = par[PAR_JK + j] * (w_cmd - inputs[x_at + 10 + j])
-        rf = obs[OBS_RATE_F + j]
-        rf = rf + par[PAR_AR] * (w_cmd - rf)
-        obs[OBS_RATE_F + j] = rf
-        obs[OBS_TAU + j] = tau
-        out64[OUT_RATE_F + j] = rf
-        out64[OUT_TAU + j] = tau
-    obs[OBS_THRUST] = wp.float64(out[0])
+        obs[OBS_RATE_F + j] = rf[j]
+        obs[OBS_TAU + j] = tau[j]
+        out64[OUT_RATE_F + j] = rf[j]
+        out64[OUT_TAU + j] = tau[j]
+    obs[OBS_THRUST] = thrust
     out64[OUT_MIN] = wp.float64(out[7])
     for j in range(6):
-        out64[OUT_SIGMA + j] = obs[OBS_SIG + j]
+        out64[OUT_SIGMA + j] = sig[j]
     if par[PAR_AUG] != wp.float64(0.0):
-        augment(par, obs, out64)
+        augment(io, thrust, rf, tau, sig)
 
 
 @wp.func
-def augment(par: wp.array(dtype=wp.float64), obs: wp.array(dtype=wp.float64), out64: wp.array(dtype=wp.float64)):
+def augment(io: HostIo, thrust: wp.float64, rate_f: wp.vec3d, tau: wp.vec3d, sig: wp.spatial_vectord):
     """controller/l1_augment.py's L1InputAugmentation (its update()'s filters, then augment()), in
-    its operations' order: L1Quad's filters on the matched estimate (f_z, the moments), the
-    command with them cancelled (thrust - f_z clipped to [0, f_max], rates - tau_f / (J K_w), and
-    torque - tau_f for a wrench output) into out64[OUT_AUG:], and the observer told that input."""
+    its operations' order: L1Quad's filters on the matched estimate sig (f_z, the moments), the
+    command (thrust, the filtered rates, the rate loop's torque) with them cancelled (thrust - f_z
+    clipped to [0, f_max], rates - tau_f / (J K_w), and torque - tau_f for a wrench output) into
+    out64[OUT_AUG:], and the observer told that input."""
+    obs = io.obs
+    par = io.par
+    out64 = io.out64
     fz = obs[OBS_FZ]
-    fz = fz + par[PAR_A_FZ] * (obs[OBS_SIG + 2] - fz)
+    fz = fz + par[PAR_A_FZ] * (sig[2] - fz)
     obs[OBS_FZ] = fz
-    thrust = wp.clamp(out64[OUT_U] - fz, wp.float64(0.0), par[PAR_FMAX])
-    obs[OBS_THRUST] = thrust
-    out64[OUT_AUG] = thrust
+    t = wp.clamp(thrust - fz, wp.float64(0.0), par[PAR_FMAX])
+    obs[OBS_THRUST] = t
+    out64[OUT_AUG] = t
     for j in range(3):
         m1 = obs[OBS_M1 + j]
-        m1 = m1 + par[PAR_A_M1] * (obs[OBS_SIG + 3 + j] - m1)
+        m1 = m1 + par[PAR_A_M1] * (sig[3 + j] - m1)
         m2 = obs[OBS_M2 + j]
         m2 = m2 + par[PAR_A_M2] * (m1 - m2)
         obs[OBS_M1 + j] = m1
         obs[OBS_M2 + j] = m2
-        out64[OUT_AUG + 1 + j] = out64[OUT_RATE_F + j] - m2 / par[PAR_JK + j]
-        tau = out64[OUT_TAU + j] - m2
-        out64[OUT_AUG + 4 + j] = tau
-        obs[OBS_TAU + j] = tau
+        out64[OUT_AUG + 1 + j] = rate_f[j] - m2 / par[PAR_JK + j]
+        tq = tau[j] - m2
+        out64[OUT_AUG + 4 + j] = tq
+        obs[OBS_TAU + j] = tq
 
 
 @wp.kernel
-def observer_kernel(
-    inputs: wp.array(dtype=wp.float64),
-    x_at: int,
-    sigma_at: int,
-    observe_at: int,
-    par: wp.array(dtype=wp.float64),
-    obs: wp.array(dtype=wp.float64),
-    sigma_hat: wp.array(dtype=float),
-):
+def observer_kernel(io: HostIo, sigma_hat: wp.array(dtype=float)):
     """observe() alone (for a caller that needs sigma_hat before the step)."""
-    observe(inputs, x_at, sigma_at, observe_at, par, obs, sigma_hat)
+    observe(io, sigma_hat)
 
 
 @wp.kernel
 def prepare_kernel(
-    inputs: wp.array(dtype=wp.float64),
-    x_at: int,
-    ref_at: int,
-    sigma_at: int,
-    use_aux_at: int,
-    observe_at: int,
+    io: HostIo,
+    nt: int,
     run_observer: int,
-    par: wp.array(dtype=wp.float64),
     gravity: float,
     seed: wp.array(dtype=int),
     smp: Sampling,
-    obs: wp.array(dtype=wp.float64),
     sigma_hat: wp.array(dtype=float),
     aux: wp.array(dtype=wp.vec4),
     x0: wp.array(dtype=float),
@@ -837,26 +925,97 @@ def prepare_kernel(
 ):
     """Everything before the sampling in one launch (one graph node on CUDA): every thread its
     share of the inputs (unpack), thread 0 the observer (run_observer), thread i <= N the
-    reference row i
-    (reference_row, from the float32 values of the inputs), thread j < L N the disturbance w^l_i
-    (draw_disturbance) when they are drawn."""
+    reference row i (reference_row, from the float32 values of the inputs), thread j < L N the
+    disturbance w^l_i (draw_disturbance) when they are drawn. The launch has nt threads: at least
+    N + 1 and (with the disturbances) L N."""
     tid = wp.tid()
-    unpack(tid, inputs, x_at, use_aux_at, aux, x0, use_aux)
+    unpack(tid, nt, io, aux, x0, use_aux)
     if tid == 0 and run_observer != 0:
-        observe(inputs, x_at, sigma_at, observe_at, par, obs, sigma_hat)
-    n_ref = ref.shape[0]
-    if tid < n_ref:
-        r = ref_at + 10 * tid
-        pv = wp.spatial_vector(
-            float(inputs[r]), float(inputs[r + 1]), float(inputs[r + 2]),
-            float(inputs[r + 3]), float(inputs[r + 4]), float(inputs[r + 5]),
-        )  # fmt: skip
-        acc = wp.vec3(float(inputs[r + 6]), float(inputs[r + 7]), float(inputs[r + 8]))
-        reference_row(pv, acc, float(inputs[r + 9]), gravity, tid, ref)
+        observe(io, sigma_hat)
+    if tid < ref.shape[0]:
+        reference_row(io, tid, gravity, ref)
     n_steps = w_f.shape[1]
     if smp.noise_on != 0 and tid < w_f.shape[0] * n_steps:
         l = tid // n_steps
         draw_disturbance(seed, smp, l, tid - l * n_steps, w_f, w_t)
+
+
+@wp.kernel
+def prepare_rollout_kernel(
+    io: HostIo,
+    run_observer: int,
+    gravity: float,
+    seed: wp.array(dtype=int),
+    nominal: wp.array(dtype=wp.vec4),
+    sigma_hat: wp.array(dtype=float),
+    m: Model,
+    c: Cost,
+    smp: Sampling,
+    L: int,
+    aux: wp.array(dtype=wp.vec4),
+    x0: wp.array(dtype=float),
+    use_aux: wp.array(dtype=float),
+    ref: wp.array2d(dtype=float),
+    w_f: wp.array2d(dtype=wp.vec3),
+    w_t: wp.array2d(dtype=wp.vec3),
+    samples: wp.array2d(dtype=wp.vec4),
+    costs: wp.array(dtype=float),
+):
+    """prepare_kernel and sample_rollout_kernel in one launch (CUDA: one graph node less), K L
+    threads: the thread of rollout (k, l) reads the float64 inputs itself (x0, U_aux, the
+    reference rows: reference_of, step by step), computes the observer's sigma_hat without
+    storing anything of the observer (observed_sigma; the step's end runs observe() once, so no
+    thread here reads a state another has stored), draws its disturbances w^l_i (disturbance_of)
+    and its sample k as sample_rollout_kernel, and rolls it out. The arrays prepare_kernel fills
+    for the step's end and the diagnostics (x0, aux, use_aux, ref, w) are stored by the first
+    threads and those of sample 0. Samples and costs are the two launches', the same numbers."""
+    tid = wp.tid()
+    nt = samples.shape[0] * L
+    unpack(tid, nt, io, aux, x0, use_aux)
+    for r in range(tid, ref.shape[0], nt):
+        reference_row(io, r, gravity, ref)
+    k = tid // L
+    l = tid - k * L
+    n_steps = samples.shape[1]
+    inputs = io.inputs
+    xa = io.x_at
+    df_hat = wp.vec3(sigma_hat[0], sigma_hat[1], sigma_hat[2])
+    dt_hat = wp.vec3(sigma_hat[3], sigma_hat[4], sigma_hat[5])
+    if run_observer != 0:
+        sf, st = observed_sigma(io)
+        df_hat = wp.vec3(float(sf[0]), float(sf[1]), float(sf[2]))
+        dt_hat = wp.vec3(float(st[0]), float(st[1]), float(st[2]))
+    p = wp.vec3(float(inputs[xa]), float(inputs[xa + 1]), float(inputs[xa + 2]))
+    v = wp.vec3(float(inputs[xa + 3]), float(inputs[xa + 4]), float(inputs[xa + 5]))
+    q = wp.quat(float(inputs[xa + 7]), float(inputs[xa + 8]), float(inputs[xa + 9]), float(inputs[xa + 6]))
+    w = wp.vec3(float(inputs[xa + 10]), float(inputs[xa + 11]), float(inputs[xa + 12]))
+    guided = float(inputs[io.use_aux_at]) != 0.0 and k % 2 == 0
+    rng = wp.rand_init(seed[0], L * n_steps + k)
+    eps = wp.vec4(0.0)
+    total = float(0.0)
+    for i in range(n_steps):
+        u = nominal[i]
+        if guided:
+            a = 4 * i
+            u = wp.vec4(float(inputs[a]), float(inputs[a + 1]), float(inputs[a + 2]), float(inputs[a + 3]))
+        if k >= 2:
+            u, eps, rng = noisy_input(rng, i, u, eps, smp)
+        u = wp.max(wp.min(u, smp.hi), smp.lo)
+        if l == 0:
+            samples[k, i] = u
+        df = df_hat
+        dtau = dt_hat
+        if smp.noise_on != 0:
+            f, t = disturbance_of(seed[0], smp, l, i, n_steps)
+            df = df + f
+            dtau = dtau + t
+            if k == 0:
+                w_f[l, i] = f
+                w_t[l, i] = t
+        p_r, v_r, q_r = reference_of(io, i + 1, gravity)
+        p, v, q, w, sc = rollout_step_of(p, v, q, w, u, df, dtau, i == n_steps - 1, p_r, v_r, q_r, wp.vec3(0.0), m, c)
+        total += sc
+    costs[tid] = total
 
 
 @wp.kernel
@@ -869,14 +1028,13 @@ def post_kernel(
     use_spread: int,
     chunk: int,
     samples: wp.array2d(dtype=wp.vec4),
-    inputs: wp.array(dtype=wp.float64),
-    x_at: int,
-    par: wp.array(dtype=wp.float64),
+    io: HostIo,
+    observe_lane: int,
     c: Cost,
     shift: float,
     x0: wp.array(dtype=float),
-    sigma_hat: wp.array(dtype=float),
     m: Model,
+    sigma_hat: wp.array(dtype=float),
     mean: wp.array(dtype=float),
     var: wp.array(dtype=float),
     total: wp.array(dtype=float),
@@ -888,8 +1046,6 @@ def post_kernel(
     nominal: wp.array(dtype=wp.vec4),
     out: wp.array(dtype=float),
     states: wp.array2d(dtype=float),
-    obs: wp.array(dtype=wp.float64),
-    out64: wp.array(dtype=wp.float64),
     seed: wp.array(dtype=int),
     chunk_u: wp.array2d(dtype=wp.vec4),
 ):
@@ -902,10 +1058,14 @@ def post_kernel(
     lanes stride over the samples, then over the (chunk, row) pairs and the rows; on CUDA the
     block has at least two warps (the barriers are tile reductions, which synchronize the block
     only then); on the CPU the block is one lane, which visits everything in order: the sums are
-    the separate kernels' atomics in their order, bit for bit."""
+    the separate kernels' atomics in their order, bit for bit. Lane observe_lane (none when
+    negative) first runs the observer (observe(): prepare_rollout_kernel computed its sigma_hat
+    without storing it), beside the others' statistics."""
     _blk, lane = wp.tid()
     nb = wp.block_dim()
     K = total.shape[0]
+    if lane == observe_lane:
+        observe(io, sigma_hat)
     lmin = float(3.4e38)
     lsum = float(0.0)
     for k in range(lane, K, nb):
@@ -947,7 +1107,7 @@ def post_kernel(
     wp.tile_sum(wp.tile(float(0.0)))  # a barrier (with two warps or more): the block sees usum and wsum
     finish_rows(lane, nb, wsum, usum, c, shift, ustar, nominal)
     wp.tile_sum(wp.tile(float(0.0)))  # a barrier (with two warps or more): the block sees U*
-    finish_lanes(lane, nb, inputs, x_at, par, x0, sigma_hat, mn, m, ustar, out, states, obs, out64, seed)
+    finish_lanes(lane, nb, io, x0, sigma_hat, mn, m, ustar, out, states, seed)
 
 
 @wp.func
@@ -963,10 +1123,9 @@ def finish_rows(
 
 @wp.func
 def finish_lanes(
-    lane: int, nb: int, inputs: wp.array(dtype=wp.float64), x_at: int, par: wp.array(dtype=wp.float64),
-    x0: wp.array(dtype=float), sigma_hat: wp.array(dtype=float), min_cost: float, m: Model,
-    ustar: wp.array(dtype=wp.vec4), out: wp.array(dtype=float), states: wp.array2d(dtype=float),
-    obs: wp.array(dtype=wp.float64), out64: wp.array(dtype=wp.float64), seed: wp.array(dtype=int),
+    lane: int, nb: int, io: HostIo, x0: wp.array(dtype=float), sigma_hat: wp.array(dtype=float), min_cost: float,
+    m: Model, ustar: wp.array(dtype=wp.vec4), out: wp.array(dtype=float), states: wp.array2d(dtype=float),
+    seed: wp.array(dtype=int),
 ):  # fmt: skip
     """After finish_rows (U* stored and the block synchronized), side by side: the optimal
     sequence's rollout (optimal_rollout) on lane min(32, nb - 1), a warp of its own when the
@@ -976,7 +1135,7 @@ def finish_lanes(
         optimal_rollout(x0, ustar, sigma_hat, m, states)
     if lane == 0:
         first_step_out(x0, ustar[0], sigma_hat, min_cost, m, out)
-        command(inputs, x_at, par, out, obs, out64)
+        command(io, out)
         seed[0] = seed[0] + 1
 
 
@@ -1061,14 +1220,13 @@ def combine_kernel(
     part_min: wp.array(dtype=float),
     part_w: wp.array(dtype=float),
     part_u: wp.array2d(dtype=wp.vec4),
-    inputs: wp.array(dtype=wp.float64),
-    x_at: int,
-    par: wp.array(dtype=wp.float64),
+    io: HostIo,
+    observe_lane: int,
     c: Cost,
     shift: float,
     x0: wp.array(dtype=float),
-    sigma_hat: wp.array(dtype=float),
     m: Model,
+    sigma_hat: wp.array(dtype=float),
     min_cost: wp.array(dtype=float),
     wsum: wp.array(dtype=float),
     usum: wp.array(dtype=wp.vec4),
@@ -1076,15 +1234,16 @@ def combine_kernel(
     nominal: wp.array(dtype=wp.vec4),
     out: wp.array(dtype=float),
     states: wp.array2d(dtype=float),
-    obs: wp.array(dtype=wp.float64),
-    out64: wp.array(dtype=wp.float64),
     seed: wp.array(dtype=int),
 ):
     """Stage 3 of 3 (launch_tiled, one block): J_min, sum w and sum w U_i from the B blocks'
     partials, U* and the next nominal a row a lane (finalize_values), then post_kernel's end
-    (finish_lanes)."""
+    (finish_lanes); lane observe_lane (none when negative) first runs the observer, as in
+    post_kernel."""
     _blk, lane = wp.tid()
     nb = wp.block_dim()
+    if lane == observe_lane:
+        observe(io, sigma_hat)
     n_parts = part_min.shape[0]
     n_steps = ustar.shape[0]
     # every lane reduces the B = ceil(K / 256) partials itself, in order, without tile reductions
@@ -1107,4 +1266,4 @@ def combine_kernel(
         min_cost[0] = mn
         wsum[0] = ws
     wp.tile_sum(wp.tile(float(0.0)))  # a barrier (with two warps or more): the block sees U*
-    finish_lanes(lane, nb, inputs, x_at, par, x0, sigma_hat, mn, m, ustar, out, states, obs, out64, seed)
+    finish_lanes(lane, nb, io, x0, sigma_hat, mn, m, ustar, out, states, seed)

@@ -14,7 +14,7 @@ wp = pytest.importorskip("warp")
 from controller.l1_augment import L1InputAugmentation  # noqa: E402
 from controller.l1_observer import InputFilterConfig, L1Config, L1Observer  # noqa: E402
 from controller.mppi import L1MPPIConfig, SAMPPIConfig, build_engine  # noqa: E402
-from controller.mppi_engine import MPPIEngine  # noqa: E402
+from controller.mppi_engine import Launches, MPPIEngine  # noqa: E402
 from controller.mppi_kernels import OUT_AUG, OUT_RATE_F, OUT_SIGMA, OUT_TAU, OUT_U  # noqa: E402
 from harness.core import CTBR, RATE, VehicleParams, hover_state, lowpass_alpha, rate_loop_torque  # noqa: E402
 
@@ -143,7 +143,7 @@ def test_block_partials_equal_the_one_block(name: str, device: str) -> None:
         cfg = L1MPPIConfig(samples=1300 if cuda else 150, rate_lpf_hz=20.0)
     else:
         cfg = SAMPPIConfig(samples=600 if cuda else 40, rollouts=5, gamma=0.3, guidance="off")
-    block, parts = (build_engine(cfg, params, device, 4, 0.01, post_partials=p) for p in (False, True))
+    block, parts = (build_engine(cfg, params, device, 4, 0.01, Launches(post_partials=p)) for p in (False, True))
     assert parts.part_min.shape[0] == -(-cfg.samples // parts.part_block) and block.part_min.shape[0] == 1
     xs = _states(8, seed=5)
     for e in (block, parts):
@@ -179,8 +179,8 @@ def test_fused_sampling_draws_and_rolls_out_as_the_two_kernels(
     params = VehicleParams()
     over = {} if sigma_u is None else {"sigma_u": sigma_u}
     cfg = SAMPPIConfig(samples=samples, rollouts=rollouts, guidance="off", cpu_threads=1, **over)  # type: ignore[arg-type]
-    fused = build_engine(cfg, params, device, 6, 0.01, fused_sampling=True)
-    two = build_engine(cfg, params, device, 6, 0.01, fused_sampling=False)
+    fused = build_engine(cfg, params, device, 6, 0.01, Launches(fused_sampling=True, fused_prepare=False))
+    two = build_engine(cfg, params, device, 6, 0.01, Launches(fused_sampling=False))
     x = hover_state(np.array([0.05, -0.05, 1.02]))
     ref = _ref(np.array([0.0, 0.0, 1.0]))
     aux = np.tile([params.hover_thrust_n + 0.2, 0.1, -0.1, 0.0], (cfg.horizon_steps, 1))
@@ -205,3 +205,57 @@ def test_fused_sampling_draws_and_rolls_out_as_the_two_kernels(
         assert np.ptp(got_costs) > 0 and np.ptp(got_samples[2:, :, 0]) > 0.1
         if sigma_u is not None:  # the clamp is exercised: samples at the thrust limit and at 0
             assert (got_samples[..., 0] == 0.0).any() and (got_samples[..., 0] == hi[0]).any()
+
+
+@pytest.mark.parametrize("device", ["cpu", pytest.param("cuda:0", marks=CUDA)])
+@pytest.mark.parametrize(("name", "samples", "rollouts"), [("sa_mppi", 2, 3), ("sa_mppi", 12, 4), ("l1_mppi", 9, 1)])
+def test_fused_prepare_gives_the_step_of_prepare_kernel(name: str, samples: int, rollouts: int, device: str) -> None:
+    """prepare_rollout_kernel (each rollout thread reads the float64 inputs, computes the
+    observer's sigma_hat without storing it, draws its disturbances; the step's end stores the
+    observer's update) gives the step of prepare_kernel then sample_rollout_kernel: the observer
+    in the step and alone first (the guidance's path), its first update (no reset state: sigma 0),
+    guided steps and not, the L1 input augmentation (l1_mppi), fewer threads than x0's 13 and the
+    N + 1 reference rows (2 x 3). The output stored straight into host memory (mapped_output, CUDA)
+    is the copied one, bit for bit. The two kernels agree to float32 rounding, not bit for bit:
+    w^l_i is no longer stored between its draw's multiply and the add of sigma_hat, so the
+    compilers may fuse the two (measured on the CPU: a cost 1 ulp off); the next steps' nominals
+    then differ by as much."""
+    params = VehicleParams(drag_n_per_mps=(0.1, 0.25, 0.05))
+    cfg: L1MPPIConfig | SAMPPIConfig
+    if name == "l1_mppi":
+        cfg = L1MPPIConfig(samples=samples, l1=L1Config(mode="input"), rate_lpf_hz=20.0, cpu_threads=1)
+    else:
+        cfg = SAMPPIConfig(samples=samples, rollouts=rollouts, gamma=0.3, guidance="off", rate_lpf_hz=20.0)
+    fused, two, copied = (
+        build_engine(cfg, params, device, 3, 0.01, Launches(fused_sampling=True, fused_prepare=f, mapped_output=m))
+        for f, m in ((True, True), (False, True), (True, False))
+    )
+    assert fused.fused_prepare and not two.fused_prepare and fused.cpu_threads == 1
+    assert fused.mapped_output == (device != "cpu") and not copied.mapped_output
+
+    def same(a: np.ndarray, b: np.ndarray) -> None:
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)  # a lost observer update is off by > 1e-3
+
+    ref = MPPIEngine.pva(
+        np.linspace([0.0, 0.0, 1.0], [0.4, -0.3, 1.2], 11), np.tile([0.5, -0.4, 0.2], (11, 1)),
+        np.tile([0.8, 0.3, -0.5], (11, 1)), np.linspace(0.0, 0.3, 11),
+    )  # fmt: skip
+    aux = np.tile([params.hover_thrust_n + 0.3, 0.2, -0.1, 0.05], (cfg.horizon_steps, 1))
+    sigmas = []
+    for step, x in enumerate(_states(9, seed=7)):
+        if step % 3 == 1:
+            early = [e.observe(x) for e in (fused, two, copied)]
+            same(early[0], early[1])
+            same(early[2], early[0])
+        u_aux = aux if step >= 4 else None
+        outs = [e.control(x, ref, u_aux, observe=True).copy() for e in (fused, two, copied)]
+        same(outs[0], outs[1])
+        np.testing.assert_array_equal(outs[2], outs[0])
+        for buf in ("samples", "costs", "obs", "sigma_hat", "x0", "ref", "aux", "use_aux", "w_f", "w_t", "nominal"):
+            same(getattr(fused, buf).numpy(), getattr(two, buf).numpy())
+        sigmas.append(outs[0][OUT_SIGMA : OUT_SIGMA + 6])
+        assert np.ptp(fused.costs.numpy()) > 0
+    assert not np.any(sigmas[0]) and np.abs(sigmas[-1]).max() > 1e-3  # the first update, then an estimate
+    assert np.abs(fused.ref.numpy()[:, 7:10]).max() > 1e-2  # the reference attitude is not level
+    if rollouts > 1:
+        assert np.abs(fused.w_f.numpy()).max() > 0
