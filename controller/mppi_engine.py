@@ -36,6 +36,7 @@ import math
 import os
 import queue
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -56,6 +57,7 @@ POST_BLOCK_MAX = 256
 # the grid-wide launches before the block partials, and 105 us for K = 5000 (256 lanes, 20
 # samples each) against about 95. 1024 lies between; the crossing itself is not measured.
 POST_ONE_BLOCK_MAX_K = 1024
+EARLY_OUTPUT_TIMEOUT_S = 5.0  # early_output: how long a step may take before it is an error
 CHUNKS_PER_THREAD = 2  # CPU: sample ranges per thread, taken by whichever thread is free
 PVA = 10  # a reference row: position (3), velocity (3), acceleration (3), yaw
 Op = Callable[[], None]
@@ -95,12 +97,17 @@ class Launches:
     for K > POST_ONE_BLOCK_MAX_K.
     mapped_output: CUDA: the kernels store the float64 output straight into pinned host memory
     (mapped into the device's address space) instead of a device buffer and a copy-out node;
-    default: on CUDA."""
+    default: on CUDA.
+    early_output: CUDA with mapped_output: a step returns once the output is in host memory (the
+    kernel's lane 0 stores the step's ticket after it, behind a system-wide fence), not when the
+    whole graph has finished (the optimal sequence's rollout for the diagnostics, the seed's
+    advance); the next launch still waits for the graph in the stream; default: off."""
 
     fused_sampling: bool | None = None
     fused_prepare: bool | None = None
     post_partials: bool | None = None
     mapped_output: bool | None = None
+    early_output: bool | None = None
 
     def resolved(self, cuda: bool, samples: int) -> Launches:
         """The choices with every None replaced by the default for a device and K."""
@@ -108,12 +115,14 @@ class Launches:
         def pick(v: bool | None, default: bool) -> bool:
             return default if v is None else bool(v)
 
-        fused_sampling = pick(self.fused_sampling, cuda)
+        fused_sampling = pick(self.fused_sampling, cuda or bool(self.fused_prepare))
+        mapped_output = pick(self.mapped_output, cuda) and cuda
         return Launches(
             fused_sampling=fused_sampling,
             fused_prepare=pick(self.fused_prepare, cuda and fused_sampling),
             post_partials=pick(self.post_partials, cuda and samples > POST_ONE_BLOCK_MAX_K),
-            mapped_output=pick(self.mapped_output, cuda) and cuda,
+            mapped_output=mapped_output,
+            early_output=pick(self.early_output, False) and mapped_output,
         )
 
 
@@ -242,8 +251,9 @@ class MPPIEngine:
         u_ref = np.array(cost.u_ref, dtype=np.float32)
         self._u_ref = u_ref
         # every per-step input in one float64 buffer, so that CUDA copies it in one transfer:
-        # [aux (N nu) | x0 (nx) | ref_pva ((N+1) 10) | sigma (6) | use_aux (1) | observe (1)]
-        sizes = {"aux": N * 4, "x0": NX, "ref_pva": (N + 1) * PVA, "sigma": 6, "use_aux": 1, "observe": 1}
+        # [aux (N nu) | x0 (nx) | ref_pva ((N+1) 10) | sigma (6) | use_aux (1) | observe (1)
+        # [... | ticket (1): the step's number, which the kernels store into `done` after the output]
+        sizes = {"aux": N * 4, "x0": NX, "ref_pva": (N + 1) * PVA, "sigma": 6, "use_aux": 1, "observe": 1, "ticket": 1}
         self._at: dict[str, int] = {}
         at = 0
         for key, size in sizes.items():
@@ -290,6 +300,7 @@ class MPPIEngine:
         self.fused_prepare = bool(self.launches.fused_prepare)
         self.post_partials = bool(self.launches.post_partials)
         self.mapped_output = bool(self.launches.mapped_output)
+        self.early_output = bool(self.launches.early_output)
         if self.fused_prepare and not self.fused_sampling:
             raise ValueError("fused_prepare needs fused_sampling (prepare_rollout_kernel draws the samples)")
         n_chunks = 1 if self.post_partials else math.ceil(K / self.post_chunk)  # post_kernel's scratch
@@ -306,17 +317,25 @@ class MPPIEngine:
             self.h_inputs = wp.zeros(at, dtype=wp.float64, device="cpu", pinned=True)
             self.h_out = wp.zeros(mk.OUT_SIZE, dtype=wp.float64, device="cpu", pinned=True)
             self.h_obs = wp.zeros(mk.OBS_SIZE, dtype=wp.float64, device="cpu", pinned=True)
+            self.h_done = wp.zeros(1, dtype=wp.float64, device="cpu", pinned=True)
             if self.mapped_output:
                 # pinned host memory is mapped at the same address on the device (CUDA's unified
                 # addressing): the kernels store the output there (command(): stores only)
                 self.out64 = wp.array(ptr=self.h_out.ptr, dtype=wp.float64, shape=mk.OUT_SIZE, device=d)
+                self.done = wp.array(ptr=self.h_done.ptr, dtype=wp.float64, shape=1, device=d)
+            else:
+                self.done = wp.zeros(1, dtype=wp.float64, device=d)
         else:
-            self.h_inputs, self.h_out, self.h_obs = self.inputs, self.out64, self.obs
+            self.done = wp.zeros(1, dtype=wp.float64, device=d)
+            self.h_inputs, self.h_out, self.h_obs, self.h_done = self.inputs, self.out64, self.obs, self.done
         self.io = mk.HostIo()
         self.io.inputs = self.inputs
         self.io.x_at, self.io.ref_at, self.io.sigma_at = self._at["x0"], self._at["ref_pva"], self._at["sigma"]
         self.io.use_aux_at, self.io.observe_at = self._at["use_aux"], self._at["observe"]
         self.io.par, self.io.obs, self.io.out64 = self.par, self.obs, self.out64
+        self.io.ticket_at, self.io.done = self._at["ticket"], self.done
+        self._done_np = self.h_done.numpy()
+        self._ticket = 0
         inp = self.h_inputs.numpy()
         self._in_np = inp
         self._aux_np = inp[self._at["aux"] : self._at["aux"] + N * 4].reshape(N, 4)
@@ -626,13 +645,29 @@ class MPPIEngine:
             plan = [[self._graph(f"{key}/{si}/{ji}", job) for ji, job in enumerate(st)] for si, st in enumerate(stages)]
             if self._steps > 0:  # before, the launches ran directly (the modules were loading)
                 self._plans[key] = plan
+        self._ticket += 1
+        self._in_np[self._at["ticket"]] = float(self._ticket)
         for stage in plan:
             if len(stage) == 1:
                 stage[0]()
             else:
                 run_parallel(stage, self.cpu_threads)
-        if self.device.is_cuda:
+        if self.early_output:
+            self._wait_done()
+        elif self.device.is_cuda:
             wp.synchronize_device(self.device)
+
+    def _wait_done(self) -> None:
+        """early_output: wait until the kernels have stored this step's ticket (the output is in
+        host memory before it), spinning; a step that never stores it ends, after
+        EARLY_OUTPUT_TIMEOUT_S, in a synchronize and an error, not in a hang."""
+        done, ticket = self._done_np, float(self._ticket)
+        deadline = time.monotonic() + EARLY_OUTPUT_TIMEOUT_S
+        while done[0] != ticket:
+            if time.monotonic() > deadline:
+                wp.synchronize_device(self.device)
+                if done[0] != ticket:
+                    raise RuntimeError(f"the step's output never arrived (ticket {done[0]:.0f}, want {ticket:.0f})")
 
     def _set_inputs(self, x0: Array, ref: Array | None, aux: Array | None) -> None:
         self._x0_np[:] = x0

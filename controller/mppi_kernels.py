@@ -110,6 +110,18 @@ class HostIo:
     par: wp.array(dtype=wp.float64)
     obs: wp.array(dtype=wp.float64)
     out64: wp.array(dtype=wp.float64)
+    ticket_at: int
+    done: wp.array(dtype=wp.float64)  # (1,): the input's ticket, stored once out64 is complete
+
+
+@wp.func_native(
+    """
+#if defined(__CUDA_ARCH__)
+    __threadfence_system();
+#endif
+"""
+)
+def system_fence(): ...  # CUDA: this thread's stores before it are seen by the host before those after
 
 
 @wp.func
@@ -617,7 +629,7 @@ def first_step_out(
 # In float64, with controller/l1_observer.py's and the controller's operations in their order,
 # so that the device gives the host's numbers (tests/unit/test_device_observer.py).
 
-# the float64 input buffer: [aux (N nu) | x0 (nx) | ref_pva ((N+1) 10) | sigma (6) | use_aux | observe]
+# the float64 input buffer: [aux (N nu) | x0 (nx) | ref_pva ((N+1) 10) | sigma (6) | use_aux | observe | ticket]
 # the float64 output: [u*_0 (4) | predicted omega (3) | min J | rate_f (3) | tau (3) | sigma_hat (6) |
 #   the L1 input augmentation's command: thrust, rates (3), torque (3)]
 OUT_U, OUT_W, OUT_MIN, OUT_RATE_F, OUT_TAU, OUT_SIGMA, OUT_AUG, OUT_SIZE = (
@@ -1136,6 +1148,8 @@ def finish_lanes(
     if lane == 0:
         first_step_out(x0, ustar[0], sigma_hat, min_cost, m, out)
         command(io, out)
+        system_fence()
+        io.done[0] = io.inputs[io.ticket_at]  # out64 is complete (MPPIEngine's early_output waits for it)
         seed[0] = seed[0] + 1
 
 

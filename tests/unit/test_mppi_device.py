@@ -216,7 +216,8 @@ def test_fused_prepare_gives_the_step_of_prepare_kernel(name: str, samples: int,
     in the step and alone first (the guidance's path), its first update (no reset state: sigma 0),
     guided steps and not, the L1 input augmentation (l1_mppi), fewer threads than x0's 13 and the
     N + 1 reference rows (2 x 3). The output stored straight into host memory (mapped_output, CUDA)
-    is the copied one, bit for bit. The two kernels agree to float32 rounding, not bit for bit:
+    is the copied one, bit for bit, also when the step returns as soon as it is there
+    (early_output). The two kernels agree to float32 rounding, not bit for bit:
     w^l_i is no longer stored between its draw's multiply and the add of sigma_hat, so the
     compilers may fuse the two (measured on the CPU: a cost 1 ulp off); the next steps' nominals
     then differ by as much."""
@@ -226,12 +227,13 @@ def test_fused_prepare_gives_the_step_of_prepare_kernel(name: str, samples: int,
         cfg = L1MPPIConfig(samples=samples, l1=L1Config(mode="input"), rate_lpf_hz=20.0, cpu_threads=1)
     else:
         cfg = SAMPPIConfig(samples=samples, rollouts=rollouts, gamma=0.3, guidance="off", rate_lpf_hz=20.0)
-    fused, two, copied = (
-        build_engine(cfg, params, device, 3, 0.01, Launches(fused_sampling=True, fused_prepare=f, mapped_output=m))
-        for f, m in ((True, True), (False, True), (True, False))
+    fused, two, copied, early = (
+        build_engine(cfg, params, device, 3, 0.01, Launches(fused_prepare=f, mapped_output=m, early_output=e))
+        for f, m, e in ((True, True, False), (False, True, False), (True, False, False), (True, True, True))
     )
     assert fused.fused_prepare and not two.fused_prepare and fused.cpu_threads == 1
     assert fused.mapped_output == (device != "cpu") and not copied.mapped_output
+    assert early.early_output == (device != "cpu") and not fused.early_output
 
     def same(a: np.ndarray, b: np.ndarray) -> None:
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)  # a lost observer update is off by > 1e-3
@@ -244,13 +246,15 @@ def test_fused_prepare_gives_the_step_of_prepare_kernel(name: str, samples: int,
     sigmas = []
     for step, x in enumerate(_states(9, seed=7)):
         if step % 3 == 1:
-            early = [e.observe(x) for e in (fused, two, copied)]
-            same(early[0], early[1])
-            same(early[2], early[0])
+            sig = [e.observe(x) for e in (fused, two, copied, early)]
+            same(sig[0], sig[1])
+            for s in sig[2:]:
+                np.testing.assert_array_equal(s, sig[0])
         u_aux = aux if step >= 4 else None
-        outs = [e.control(x, ref, u_aux, observe=True).copy() for e in (fused, two, copied)]
+        outs = [e.control(x, ref, u_aux, observe=True).copy() for e in (fused, two, copied, early)]
         same(outs[0], outs[1])
         np.testing.assert_array_equal(outs[2], outs[0])
+        np.testing.assert_array_equal(outs[3], outs[0])
         for buf in ("samples", "costs", "obs", "sigma_hat", "x0", "ref", "aux", "use_aux", "w_f", "w_t", "nominal"):
             same(getattr(fused, buf).numpy(), getattr(two, buf).numpy())
         sigmas.append(outs[0][OUT_SIGMA : OUT_SIGMA + 6])
