@@ -3,20 +3,23 @@ captured once and replayed: a CUDA graph on CUDA, Warp's CPU capture (replayed i
 removes the Python launch overhead) on the CPU.
 
 The whole control step is on the device: the host writes one float64 input buffer (state,
-reference, guidance; one copy on CUDA) and reads one float64 output back (the command, the
+reference, guidance; one copy on CUDA) and reads one float64 output (the command, the
 rate-filtered command, the rate loop's torque, sigma_hat, min J, the L1 input augmentation's
 command). The L1 observer, the rate filter and the input augmentation are in the captured step
-(prepare_kernel and post_kernel), in float64 with the host implementations' operations, so either
+(the observer in prepare_kernel, or in post_kernel when prepare_rollout_kernel runs; the rest in
+post_kernel), in float64 with the host implementations' operations, so either
 device gives controller/l1_observer.py's and controller/l1_augment.py's numbers.
 
 A step is four launches: prepare_kernel (the inputs, the observer, the reference states, the
 disturbances w), sample_kernel, rollout_kernel, post_kernel (one block: the statistics, the
-weights, the weighted sum, U*, the optimal rollout and the command). On CUDA the sampling is in
-the rollout launch (sample_rollout_kernel: each rollout's thread draws its sample), and the input
-copy before and the output copy after make five graph nodes. On CUDA with K >
+weights, the weighted sum, U*, the optimal rollout and the command). On CUDA (Launches' defaults)
+it is two: the input copy, then prepare_rollout_kernel (each rollout's thread reads the inputs,
+computes the observer's sigma_hat and its reference rows and disturbances, draws its sample and
+rolls it out; post_kernel's last lane stores the observer's update), then post_kernel, which
+stores the output straight into mapped pinned host memory: three graph nodes. On CUDA with K >
 POST_ONE_BLOCK_MAX_K the one block is slow (measured: 105 us for K = 5000, a lane taking 20
 samples in turn), so post_kernel's work runs over blocks of POST_BLOCK_MAX samples in three
-launches (partials_kernel, block_weights_kernel, combine_kernel): seven graph nodes.
+launches (partials_kernel, block_weights_kernel, combine_kernel): five graph nodes.
 
 On the CPU the samples are split into ranges (two for each of `cpu_threads` threads; default two
 threads where the process may use two cores); each range's sampling and rollouts
