@@ -217,7 +217,8 @@ def test_fused_prepare_gives_the_step_of_prepare_kernel(name: str, samples: int,
     guided steps and not, the L1 input augmentation (l1_mppi), fewer threads than x0's 13 and the
     N + 1 reference rows (2 x 3). The output stored straight into host memory (mapped_output, CUDA)
     is the copied one, bit for bit, also when the step returns as soon as it is there
-    (early_output). The two kernels agree to float32 rounding, not bit for bit:
+    (early_output). The step's end over blocks of samples (post_partials) stores the observer's
+    update on its lane too. The two kernels agree to float32 rounding, not bit for bit:
     w^l_i is no longer stored between its draw's multiply and the add of sigma_hat, so the
     compilers may fuse the two (measured on the CPU: a cost 1 ulp off); the next steps' nominals
     then differ by as much."""
@@ -227,10 +228,14 @@ def test_fused_prepare_gives_the_step_of_prepare_kernel(name: str, samples: int,
         cfg = L1MPPIConfig(samples=samples, l1=L1Config(mode="input"), rate_lpf_hz=20.0, cpu_threads=1)
     else:
         cfg = SAMPPIConfig(samples=samples, rollouts=rollouts, gamma=0.3, guidance="off", rate_lpf_hz=20.0)
-    fused, two, copied, early = (
-        build_engine(cfg, params, device, 3, 0.01, Launches(fused_prepare=f, mapped_output=m, early_output=e))
-        for f, m, e in ((True, True, False), (False, True, False), (True, False, False), (True, True, True))
-    )
+    choices = [
+        Launches(fused_prepare=True, mapped_output=True),
+        Launches(fused_prepare=False, mapped_output=True),
+        Launches(fused_prepare=True, mapped_output=False),
+        Launches(fused_prepare=True, mapped_output=True, early_output=True),
+        Launches(fused_prepare=True, mapped_output=True, post_partials=True),
+    ]
+    fused, two, copied, early, parts = (build_engine(cfg, params, device, 3, 0.01, c) for c in choices)
     assert fused.fused_prepare and not two.fused_prepare and fused.cpu_threads == 1
     assert fused.mapped_output == (device != "cpu") and not copied.mapped_output
     assert early.early_output == (device != "cpu") and not fused.early_output
@@ -246,13 +251,15 @@ def test_fused_prepare_gives_the_step_of_prepare_kernel(name: str, samples: int,
     sigmas = []
     for step, x in enumerate(_states(9, seed=7)):
         if step % 3 == 1:
-            sig = [e.observe(x) for e in (fused, two, copied, early)]
+            sig = [e.observe(x) for e in (fused, two, copied, early, parts)]
             same(sig[0], sig[1])
             for s in sig[2:]:
                 np.testing.assert_array_equal(s, sig[0])
         u_aux = aux if step >= 4 else None
-        outs = [e.control(x, ref, u_aux, observe=True).copy() for e in (fused, two, copied, early)]
+        outs = [e.control(x, ref, u_aux, observe=True).copy() for e in (fused, two, copied, early, parts)]
         same(outs[0], outs[1])
+        np.testing.assert_allclose(outs[4], outs[0], rtol=1e-3, atol=1e-5)  # the sums add in another order
+        same(parts.obs.numpy(), fused.obs.numpy())
         np.testing.assert_array_equal(outs[2], outs[0])
         np.testing.assert_array_equal(outs[3], outs[0])
         for buf in ("samples", "costs", "obs", "sigma_hat", "x0", "ref", "aux", "use_aux", "w_f", "w_t", "nominal"):
