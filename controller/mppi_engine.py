@@ -37,6 +37,7 @@ from __future__ import annotations
 import functools
 import math
 import os
+import platform
 import queue
 import threading
 import time
@@ -125,7 +126,7 @@ class Launches:
             fused_prepare=pick(self.fused_prepare, cuda and fused_sampling),
             post_partials=pick(self.post_partials, cuda and samples > POST_ONE_BLOCK_MAX_K),
             mapped_output=mapped_output,
-            early_output=pick(self.early_output, False) and mapped_output,
+            early_output=pick(self.early_output, False) and cuda,
         )
 
 
@@ -306,6 +307,12 @@ class MPPIEngine:
         self.early_output = bool(self.launches.early_output)
         if self.fused_prepare and not self.fused_sampling:
             raise ValueError("fused_prepare needs fused_sampling (prepare_rollout_kernel draws the samples)")
+        if self.early_output and not self.mapped_output:
+            raise ValueError("early_output needs mapped_output (the host waits on a ticket in host memory)")
+        if self.early_output and platform.machine().lower() not in ("x86_64", "amd64"):
+            # x86 keeps the host's loads in order (the ticket, then the output); an Arm host (the
+            # Jetson) would need an acquire load, which numpy's reads are not
+            raise ValueError(f"early_output is only for x86-64 hosts (this is {platform.machine()})")
         n_chunks = 1 if self.post_partials else math.ceil(K / self.post_chunk)  # post_kernel's scratch
         self.chunk_u = wp.zeros((n_chunks, N), dtype=wp.vec4, device=d)
         # the partials' blocks: POST_BLOCK_MAX samples each on CUDA, one on the CPU (block width 1)
@@ -735,8 +742,10 @@ class MPPIEngine:
         wp.synchronize_device(self.device)
 
     def replay(self) -> None:
-        """Replay the captured step alone and wait for it (the last inputs again)."""
+        """Replay the captured step alone and wait for all of it (the last inputs again)."""
         self._run("all", True)
+        if self.device.is_cuda:
+            wp.synchronize_device(self.device)
 
     def costs_one_launch(self) -> Array:
         """J^{k,l} (K*L,) of the last step's samples from one launch over all K*L (the CPU's

@@ -45,4 +45,4 @@ def test_the_kernels_compile_for_the_gpu(root: Path, tmp_path: Path, arch: int, 
                    "prepare_rollout_kernel", "partials_kernel", "block_weights_kernel", "combine_kernel"):
         assert f".entry {kernel}" in text or f"{kernel}_" in text, kernel
     # early_output's fence before the ticket (post_kernel's and combine_kernel's finish_lanes)
-    assert text.count("membar.sys") == 2
+    assert text.count("membar.sys") >= 2

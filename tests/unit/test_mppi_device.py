@@ -218,10 +218,11 @@ def test_fused_prepare_gives_the_step_of_prepare_kernel(name: str, samples: int,
     N + 1 reference rows (2 x 3). The output stored straight into host memory (mapped_output, CUDA)
     is the copied one, bit for bit, also when the step returns as soon as it is there
     (early_output). The step's end over blocks of samples (post_partials) stores the observer's
-    update on its lane too. The two kernels agree to float32 rounding, not bit for bit:
-    w^l_i is no longer stored between its draw's multiply and the add of sigma_hat, so the
-    compilers may fuse the two (measured on the CPU: a cost 1 ulp off); the next steps' nominals
-    then differ by as much."""
+    update on its lane too. The two kernels agree to float32 rounding, not bit for bit: with the
+    reference and w^l_i in registers instead of loaded, the compilers contract multiply-adds
+    differently (measured on the CPU: costs 1-2 ulp off, with L = 1 too); through Eq. (6) that
+    grows step by step, so every step starts the engines from the same nominal, observer state,
+    seed and sigma_hat (the unfused engine's) and compares that step alone."""
     params = VehicleParams(drag_n_per_mps=(0.1, 0.25, 0.05))
     cfg: L1MPPIConfig | SAMPPIConfig
     if name == "l1_mppi":
@@ -249,14 +250,19 @@ def test_fused_prepare_gives_the_step_of_prepare_kernel(name: str, samples: int,
     )  # fmt: skip
     aux = np.tile([params.hover_thrust_n + 0.3, 0.2, -0.1, 0.05], (cfg.horizon_steps, 1))
     sigmas = []
+    engines = (fused, two, copied, early, parts)
     for step, x in enumerate(_states(9, seed=7)):
+        state = {b: getattr(two, b).numpy().copy() for b in ("nominal", "obs", "seed", "sigma_hat")}
+        for e in (*engines[2:], fused):
+            for b, v in state.items():
+                getattr(e, b).assign(v)
         if step % 3 == 1:
-            sig = [e.observe(x) for e in (fused, two, copied, early, parts)]
+            sig = [e.observe(x) for e in engines]
             same(sig[0], sig[1])
             for s in sig[2:]:
                 np.testing.assert_array_equal(s, sig[0])
         u_aux = aux if step >= 4 else None
-        outs = [e.control(x, ref, u_aux, observe=True).copy() for e in (fused, two, copied, early, parts)]
+        outs = [e.control(x, ref, u_aux, observe=True).copy() for e in engines]
         same(outs[0], outs[1])
         np.testing.assert_allclose(outs[4], outs[0], rtol=1e-3, atol=1e-5)  # the sums add in another order
         same(parts.obs.numpy(), fused.obs.numpy())
