@@ -12,14 +12,16 @@ device gives controller/l1_observer.py's and controller/l1_augment.py's numbers.
 
 A step is four launches: prepare_kernel (the inputs, the observer, the reference states, the
 disturbances w), sample_kernel, rollout_kernel, post_kernel (one block: the statistics, the
-weights, the weighted sum, U*, the optimal rollout and the command). On CUDA (Launches' defaults)
-it is two: the input copy, then prepare_rollout_kernel (each rollout's thread reads the inputs,
+weights, the weighted sum, U*, the optimal rollout and the command). On CUDA the sampling is in
+the rollout launch (sample_rollout_kernel), and the input copy before and the output copy after
+make five graph nodes. With Launches' fused_prepare and mapped_output it is the input copy, then
+prepare_rollout_kernel (each rollout's thread reads the inputs,
 computes the observer's sigma_hat and its reference rows and disturbances, draws its sample and
 rolls it out; post_kernel's last lane stores the observer's update), then post_kernel, which
 stores the output straight into mapped pinned host memory: three graph nodes. On CUDA with K >
 POST_ONE_BLOCK_MAX_K the one block is slow (measured: 105 us for K = 5000, a lane taking 20
 samples in turn), so post_kernel's work runs over blocks of POST_BLOCK_MAX samples in three
-launches (partials_kernel, block_weights_kernel, combine_kernel): five graph nodes.
+launches (partials_kernel, block_weights_kernel, combine_kernel): two graph nodes more.
 
 On the CPU the samples are split into ranges (two for each of `cpu_threads` threads; default two
 threads where the process may use two cores); each range's sampling and rollouts
@@ -61,6 +63,10 @@ POST_BLOCK_MAX = 256
 # the grid-wide launches before the block partials, and 105 us for K = 5000 (256 lanes, 20
 # samples each) against about 95. 1024 lies between; the crossing itself is not measured.
 POST_ONE_BLOCK_MAX_K = 1024
+# CUDA: the fused prepare and the mapped output by default; off until they are measured on a GPU
+# (both are tested against the unfused, copied step: tests/unit/test_mppi_device.py)
+FUSED_PREPARE_DEFAULT = False
+MAPPED_OUTPUT_DEFAULT = False
 EARLY_OUTPUT_TIMEOUT_S = 5.0  # early_output: how long a step may take before it is an error
 CHUNKS_PER_THREAD = 2  # CPU: sample ranges per thread, taken by whichever thread is free
 PVA = 10  # a reference row: position (3), velocity (3), acceleration (3), yaw
@@ -95,13 +101,14 @@ class Launches:
     sample_kernel launch before the rollouts; default: on CUDA.
     fused_prepare: prepare_kernel's work in the rollout threads too (prepare_rollout_kernel: the
     inputs, the reference rows, the observer's sigma_hat, the disturbances; the step's end stores
-    the observer's state); needs the K samples in one launch and fused_sampling; default: on CUDA.
+    the observer's state); needs the K samples in one launch and fused_sampling; default:
+    FUSED_PREPARE_DEFAULT, on CUDA.
     post_partials: the step's end as three launches over blocks of samples (partials_kernel,
     block_weights_kernel, combine_kernel) rather than post_kernel's one block; default: on CUDA
     for K > POST_ONE_BLOCK_MAX_K.
     mapped_output: CUDA: the kernels store the float64 output straight into pinned host memory
     (mapped into the device's address space) instead of a device buffer and a copy-out node;
-    default: on CUDA.
+    default: MAPPED_OUTPUT_DEFAULT, on CUDA.
     early_output: CUDA with mapped_output: a step returns once the output is in host memory (the
     kernel's lane 0 stores the step's ticket after it, behind a system-wide fence), not when the
     whole graph has finished (the optimal sequence's rollout for the diagnostics, the seed's
@@ -120,10 +127,10 @@ class Launches:
             return default if v is None else bool(v)
 
         fused_sampling = pick(self.fused_sampling, cuda or bool(self.fused_prepare))
-        mapped_output = pick(self.mapped_output, cuda) and cuda
+        mapped_output = pick(self.mapped_output, MAPPED_OUTPUT_DEFAULT) and cuda
         return Launches(
             fused_sampling=fused_sampling,
-            fused_prepare=pick(self.fused_prepare, cuda and fused_sampling),
+            fused_prepare=pick(self.fused_prepare, FUSED_PREPARE_DEFAULT and cuda and fused_sampling),
             post_partials=pick(self.post_partials, cuda and samples > POST_ONE_BLOCK_MAX_K),
             mapped_output=mapped_output,
             early_output=pick(self.early_output, False) and cuda,
