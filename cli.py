@@ -321,6 +321,32 @@ def validate(scenarios: Annotated[list[Path], typer.Argument(help="scenario YAML
 
 bench_app = typer.Typer(no_args_is_help=True, help="Benchmarks: timings are measured here, never in tests.")
 app.add_typer(bench_app, name="bench")
+_LAUNCH_OPTION = typer.Option(
+    help="a launch choice of the Warp engine, NAME=on|off (repeatable; names: the controller's `launches` "
+    "fields: fused_sampling, fused_prepare, post_partials, mapped_output, early_output)",
+)
+
+
+def _launch_choices(items: list[str] | None) -> dict[str, bool] | None:
+    """--launch NAME=on|off items as {name: bool}; a bad item is an input error (exit 2)."""
+    from controller.mppi import LaunchConfig
+
+    if not items:
+        return None
+    known = list(LaunchConfig.model_fields)
+    out: dict[str, bool] = {}
+    errors = []
+    for item in items:
+        name, _, value = item.partition("=")
+        if name not in known:
+            errors.append(f"--launch: unknown {name!r} (known: {', '.join(known)})")
+        elif value not in ("on", "off"):
+            errors.append(f"--launch: {item!r}: the value must be on or off")
+        else:
+            out[name] = value == "on"
+    if errors:
+        _fail_input(errors)
+    return out
 
 
 @bench_app.command("controllers")
@@ -336,6 +362,7 @@ def bench_controllers(
         bool, typer.Option(help="sa_mppi with its NMPC process beside it, paced to the wall clock")
     ] = False,
     peer: Annotated[bool, typer.Option(help="also time pytorch_mppi (when torch and pytorch_mppi import)")] = True,
+    launch: Annotated[list[str] | None, _LAUNCH_OPTION] = None,
 ) -> None:
     """Time each controller's step after a warm-up: median, p99 and max in ms, with K, L, N and
     memory."""
@@ -354,10 +381,15 @@ def bench_controllers(
     unknown = [n for n in names if n not in CONTROLLERS]
     if unknown:
         _fail_input([f"--controller: unknown {', '.join(unknown)} (known: {', '.join(CONTROLLERS)})"])
-    rows = bench.bench_controllers(device=device, names=names, steps=steps, realtime_guidance=realtime_guidance)
+    launches = _launch_choices(launch)
+    rows = bench.bench_controllers(
+        device=device, names=names, steps=steps, realtime_guidance=realtime_guidance, launches=launches
+    )
     title = f"controller step, {device}, {_machine_line()}" + (
         ", sa_mppi with its NMPC process" if realtime_guidance else ""
     )
+    if launches:
+        title += ", launches " + ", ".join(f"{k}={'on' if v else 'off'}" for k, v in launches.items())
     cols = ("controller", "device", "K", "L", "N", "median ms", "p99 ms", "max ms", "engine median", "engine p99",
             "buffers MiB", "RSS MiB")  # fmt: skip
     table_rows = [
@@ -373,7 +405,8 @@ def bench_controllers(
     print_table(title, cols, table_rows)
     result = _bench_record(
         f"sampi bench controllers --device {device} --steps {steps}"
-        + (" --realtime-guidance" if realtime_guidance else ""),
+        + (" --realtime-guidance" if realtime_guidance else "")
+        + "".join(f" --launch {x}" for x in launch or []),
         results=bench.as_dicts(rows),
     )
     ratio = bench.sa_vs_mppi(rows)
@@ -412,6 +445,7 @@ def bench_profile(
     controller: Annotated[str, typer.Option(help="an MPPI-family controller")] = "sa_mppi",
     device: Annotated[str, typer.Option(help="cpu or cuda:0")] = "cpu",
     repeats: Annotated[int, typer.Option(min=10)] = 200,
+    launch: Annotated[list[str] | None, _LAUNCH_OPTION] = None,
 ) -> None:
     """Median ms of the parts of one control step (where the time goes); on CUDA also the device
     time of each launch and of the whole graph."""
@@ -419,7 +453,8 @@ def bench_profile(
 
     if controller not in ("mppi", "l1_mppi", "sa_mppi"):
         _fail_input([f"--controller: {controller!r} has no Warp engine (mppi, l1_mppi, sa_mppi)"])
-    res = bench.profile_step(controller, device, repeats)
+    launches = _launch_choices(launch)
+    res = bench.profile_step(controller, device, repeats, launches)
     steps = res.pop("rollout_steps")
     for key, ms in res.items():
         out.print(f"{key:24s} {ms:8.3f} ms", highlight=False)
@@ -428,7 +463,7 @@ def bench_profile(
         highlight=False,
     )
     if device.startswith("cuda"):  # where the device time of the step goes, launch by launch
-        for key, ms in bench.launch_times(controller, device).items():
+        for key, ms in bench.launch_times(controller, device, launches=launches).items():
             out.print(f"device {key[:40]:40s} {ms * 1e3:8.2f} us", highlight=False)
 
 

@@ -30,6 +30,7 @@ from harness.core import (
     ControllerConfigBase,
     RateLoop,
     RefWindow,
+    StrictModel,
     TrackingCost,
     Vec4,
     VehicleParams,
@@ -39,6 +40,26 @@ from harness.core import (
 
 if TYPE_CHECKING:
     from controller.mppi_engine import Launches, MPPIEngine
+
+
+class LaunchConfig(StrictModel):
+    """How the engine launches a step (controller.mppi_engine.Launches); every choice gives the
+    same step to float32 rounding. Unset: the device's default."""
+
+    fused_sampling: bool | None = Field(None, description="each rollout thread draws its sample (default: CUDA)")
+    fused_prepare: bool | None = Field(
+        None, description="the inputs, the observer's estimate, the reference and w in the rollout threads (one "
+        "launch less; default: off)",
+    )  # fmt: skip
+    post_partials: bool | None = Field(
+        None, description="the step's end over blocks of samples (default: CUDA with more than 1024 samples)"
+    )
+    mapped_output: bool | None = Field(
+        None, description="CUDA: the output stored straight into mapped host memory, no copy node (default: off)"
+    )
+    early_output: bool | None = Field(
+        None, description="CUDA, x86-64 host, mapped_output: return once the output is in host memory (default: off)"
+    )
 
 
 class _MPPIConfig(ControllerConfigBase, TrackingCost, RateLoop):
@@ -74,6 +95,7 @@ class _MPPIConfig(ControllerConfigBase, TrackingCost, RateLoop):
     cpu_threads: int | None = Field(
         None, ge=1, le=64, description="CPU device: threads the samples are split over (default: 2 with 2 cores)"
     )
+    launches: LaunchConfig = Field(default_factory=LaunchConfig, description="how the engine launches a step")
     diagnostics: bool | None = Field(
         None,
         description="per-step ESS, winning sample's origin and the variance term's effect in telemetry, read from "
@@ -131,8 +153,8 @@ def build_engine(
     launches: Launches | None = None,
 ) -> MPPIEngine:  # fmt: skip
     """The Warp engine for a config (imports Warp); launches: how the step is launched
-    (controller.mppi_engine.Launches; default: the device's)."""
-    from controller.mppi_engine import MPPIEngine, Sampler
+    (controller.mppi_engine.Launches; default: the config's `launches`)."""
+    from controller.mppi_engine import Launches, MPPIEngine, Sampler
 
     sampler = Sampler(
         samples=cfg.samples, rollouts=cfg.rollouts, horizon_steps=cfg.horizon_steps, horizon_s=cfg.horizon_s,
@@ -141,7 +163,8 @@ def build_engine(
     )  # fmt: skip
     return MPPIEngine.build(
         sampler, cfg, cfg, params, device, seed, control_dt_s, l1=cfg.l1, rate_lpf_hz=cfg.rate_lpf_hz,
-        cpu_threads=cfg.cpu_threads, augment=cfg.observer and cfg.l1.mode == "input", launches=launches,
+        cpu_threads=cfg.cpu_threads, augment=cfg.observer and cfg.l1.mode == "input",
+        launches=launches if launches is not None else Launches(**cfg.launches.model_dump()),
     )  # fmt: skip
 
 

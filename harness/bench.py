@@ -55,6 +55,7 @@ class StepTiming:
     gpu_mempool_high_mib: float | None
     guidance: str = "off"  # "realtime": the NMPC process ran beside the timed steps
     cpu_threads: int | None = None  # the engine's CPU split
+    launches: dict[str, bool] | None = None  # the engine's launch choices, resolved for the device
 
 
 def _buffers_mib(ctrl: Any) -> float | None:
@@ -91,9 +92,11 @@ def bench_controllers(
     params: VehicleParams | None = None,
     seed: int = 0,
     realtime_guidance: bool = False,
+    launches: dict[str, bool] | None = None,
 ) -> list[StepTiming]:
     """realtime_guidance: sa_mppi with its NMPC process (REALTIME_OVERRIDES), the steps paced at
-    the control rate on the wall clock and timed once the process publishes plans."""
+    the control rate on the wall clock and timed once the process publishes plans. launches:
+    launch choices (controller.mppi.LaunchConfig fields) for the controllers with a Warp engine."""
     params = params or load_vehicle("table1")
     traj = make_trajectory(CircleConfig(type="circle", radius_m=1.0, period_s=5.0, ramp_s=0.0))
     out: list[StepTiming] = []
@@ -101,7 +104,7 @@ def bench_controllers(
         entry = CONTROLLERS[name]
         rt = realtime_guidance and name in REALTIME_OVERRIDES
         overrides = REALTIME_OVERRIDES[name] if rt else BENCH_OVERRIDES.get(name, {})
-        cfg = entry.config.model_validate({"type": name, **overrides})
+        cfg = entry.config.model_validate({"type": name, **overrides, **_launch_fields(entry.config, launches)})
         ctrl = entry.build(cfg, BuildContext(params=params, control_dt_s=0.01, device=device, seed=seed))
         pos0, _, _ = traj.pos_vel_acc(0.0)
         x = hover_state(pos0 + np.array([0.05, -0.05, 0.02]))
@@ -145,6 +148,7 @@ def bench_controllers(
                 gpu_mempool_high_mib=_gpu_high_mib(device),
                 guidance="realtime" if rt else str(getattr(cfg, "guidance", "off")),
                 cpu_threads=getattr(getattr(ctrl, "engine", None), "cpu_threads", None),
+                launches=_engine_launches(ctrl),
             )
         )
     return out
@@ -246,12 +250,23 @@ def bench_guidance(solvers: tuple[str, ...] = ("gn",), solves: int = 200, warmup
     return out
 
 
-def _stepped_controller(name: str, device: str) -> tuple[Any, Array, Any]:
-    """The bench's controller (BENCH_OVERRIDES) on a 1 m circle from a perturbed hover state,
-    stepped 10 times: (controller, state, reference window)."""
+def _engine_launches(ctrl: Any) -> dict[str, bool] | None:
+    eng = getattr(ctrl, "engine", None)
+    return None if eng is None else {k: bool(v) for k, v in vars(eng.launches).items()}
+
+
+def _launch_fields(config: type[Any], launches: dict[str, bool] | None) -> dict[str, object]:
+    """{"launches": launches} for a config with that field (the MPPI family), else nothing."""
+    return {"launches": launches} if launches and "launches" in config.model_fields else {}
+
+
+def _stepped_controller(name: str, device: str, launches: dict[str, bool] | None = None) -> tuple[Any, Array, Any]:
+    """The bench's controller (BENCH_OVERRIDES, and launch choices) on a 1 m circle from a
+    perturbed hover state, stepped 10 times: (controller, state, reference window)."""
     params = load_vehicle("table1")
     traj = make_trajectory(CircleConfig(type="circle", radius_m=1.0, period_s=5.0, ramp_s=0.0))
-    cfg = CONTROLLERS[name].config.model_validate({"type": name, **BENCH_OVERRIDES.get(name, {})})
+    config = CONTROLLERS[name].config
+    cfg = config.model_validate({"type": name, **BENCH_OVERRIDES.get(name, {}), **_launch_fields(config, launches)})
     ctrl: Any = CONTROLLERS[name].build(cfg, BuildContext(params=params, control_dt_s=0.01, device=device, seed=0))
     x = hover_state(traj.pos_vel_acc(0.0)[0] + np.array([0.05, -0.05, 0.02]))
     ctrl.reset(0.0, x)
@@ -261,11 +276,13 @@ def _stepped_controller(name: str, device: str) -> tuple[Any, Array, Any]:
     return ctrl, x, ref
 
 
-def profile_step(name: str = "sa_mppi", device: str = "cpu", repeats: int = 200) -> dict[str, float]:
+def profile_step(
+    name: str = "sa_mppi", device: str = "cpu", repeats: int = 200, launches: dict[str, bool] | None = None
+) -> dict[str, float]:
     """Median ms of the parts of one control step (the controller's profile_parts(): the whole
     update(), the engine step, the graph replay alone, the rollout kernel alone, the numpy
     reference states and the L1 observer)."""
-    ctrl, x, ref = _stepped_controller(name, device)
+    ctrl, x, ref = _stepped_controller(name, device, launches)
     out: dict[str, float] = {}
     for key, fn in ctrl.profile_parts(x, ref).items():
         ts = []
@@ -279,10 +296,12 @@ def profile_step(name: str = "sa_mppi", device: str = "cpu", repeats: int = 200)
     return out
 
 
-def launch_times(name: str = "sa_mppi", device: str = "cuda:0", steps: int = 50) -> dict[str, float]:
+def launch_times(
+    name: str = "sa_mppi", device: str = "cuda:0", steps: int = 50, launches: dict[str, bool] | None = None
+) -> dict[str, float]:
     """CUDA: median device ms of each launch of one control step and of its graph
     (MPPIEngine.launch_times_ms), for the controller built as profile_step builds it."""
-    ctrl, _x, _ref = _stepped_controller(name, device)
+    ctrl, _x, _ref = _stepped_controller(name, device, launches)
     times: dict[str, float] = ctrl.engine.launch_times_ms(steps)
     ctrl.close()
     return times

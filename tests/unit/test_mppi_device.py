@@ -13,7 +13,7 @@ wp = pytest.importorskip("warp")
 
 from controller.l1_augment import L1InputAugmentation  # noqa: E402
 from controller.l1_observer import InputFilterConfig, L1Config, L1Observer  # noqa: E402
-from controller.mppi import L1MPPIConfig, SAMPPIConfig, build_engine  # noqa: E402
+from controller.mppi import L1MPPIConfig, LaunchConfig, SAMPPIConfig, build_engine  # noqa: E402
 from controller.mppi_engine import Launches, MPPIEngine  # noqa: E402
 from controller.mppi_kernels import OUT_AUG, OUT_RATE_F, OUT_SIGMA, OUT_TAU, OUT_U  # noqa: E402
 from harness.core import CTBR, RATE, VehicleParams, hover_state, lowpass_alpha, rate_loop_torque  # noqa: E402
@@ -276,3 +276,20 @@ def test_fused_prepare_gives_the_step_of_prepare_kernel(name: str, samples: int,
     assert np.abs(fused.ref.numpy()[:, 7:10]).max() > 1e-2  # the reference attitude is not level
     if rollouts > 1:
         assert np.abs(fused.w_f.numpy()).max() > 0
+
+
+def test_a_config_launches_choice_reaches_the_engine() -> None:
+    """The controller config's `launches` (a scenario's `controller: {launches: {...}}`, `sampi
+    bench controllers --launch`) sets the engine's launch choices; unset ones take the device's
+    defaults, an unknown one is refused."""
+    params = VehicleParams()
+    base = SAMPPIConfig(samples=4, rollouts=2, guidance="off")
+    plain = build_engine(base, params, "cpu", 1, 0.01)
+    assert plain.launches == Launches(False, False, False, False, False)
+    cfg = SAMPPIConfig(samples=4, rollouts=2, guidance="off", launches=LaunchConfig(fused_prepare=True))
+    fused = build_engine(cfg, params, "cpu", 1, 0.01)
+    assert fused.fused_prepare and fused.fused_sampling and not fused.mapped_output
+    cfg = SAMPPIConfig.model_validate({"samples": 4, "launches": {"post_partials": True}})
+    assert build_engine(cfg, params, "cpu", 1, 0.01).post_partials
+    with pytest.raises(ValueError, match="launches.fused_prepre"):
+        SAMPPIConfig.model_validate({"launches": {"fused_prepre": True}})
