@@ -344,6 +344,13 @@ def _launch_choices(items: list[str] | None) -> dict[str, bool] | None:
             errors.append(f"--launch: {item!r}: the value must be on or off")
         else:
             out[name] = value == "on"
+    if not errors:
+        from pydantic import ValidationError
+
+        try:
+            LaunchConfig.model_validate(out)
+        except ValidationError as e:  # a combination the engine cannot launch
+            errors = [f"--launch: {err['msg'].removeprefix('Value error, ')}" for err in e.errors()]
     if errors:
         _fail_input(errors)
     return out

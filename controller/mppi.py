@@ -18,7 +18,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-from pydantic import ConfigDict, Field, field_validator
+from pydantic import ConfigDict, Field, field_validator, model_validator
 
 from controller.guidance import GuidanceConfig, make_guidance
 from controller.l1_observer import L1Config, l1_from_yaml
@@ -60,6 +60,14 @@ class LaunchConfig(StrictModel):
     early_output: bool | None = Field(
         None, description="CUDA, x86-64 host, mapped_output: return once the output is in host memory (default: off)"
     )
+
+    @model_validator(mode="after")
+    def _consistent(self) -> LaunchConfig:
+        if self.fused_prepare and self.fused_sampling is False:
+            raise ValueError("fused_prepare needs fused_sampling (the fused kernel draws the samples)")
+        if self.early_output and not self.mapped_output:
+            raise ValueError("early_output needs mapped_output: on (the host waits on a ticket in host memory)")
+        return self
 
 
 class _MPPIConfig(ControllerConfigBase, TrackingCost, RateLoop):

@@ -28,9 +28,16 @@ def test_a_launch_choice_is_flown_and_recorded(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(
-    ("item", "message"), [("bogus=on", "unknown 'bogus'"), ("fused_prepare=yes", "must be on or off")]
+    ("items", "message"),
+    [
+        (["bogus=on"], "unknown 'bogus'"),
+        (["fused_prepare=yes"], "must be on or off"),
+        (["fused_prepare=on", "fused_sampling=off"], "fused_prepare needs fused_sampling"),
+        (["early_output=on"], "early_output needs mapped_output"),
+    ],
 )
-def test_a_bad_launch_choice_is_an_input_error(item: str, message: str) -> None:
-    res = CliRunner().invoke(app, ["bench", "controllers", "--steps", "10", "--launch", item])
+def test_a_bad_launch_choice_is_an_input_error(items: list[str], message: str) -> None:
+    args = [a for item in items for a in ("--launch", item)]
+    res = CliRunner().invoke(app, ["bench", "controllers", "--steps", "10", *args])
     assert res.exit_code == 2
     assert message in res.output and "Traceback" not in res.output

@@ -291,5 +291,5 @@ def test_a_config_launches_choice_reaches_the_engine() -> None:
     assert fused.fused_prepare and fused.fused_sampling and not fused.mapped_output
     cfg = SAMPPIConfig.model_validate({"samples": 4, "launches": {"post_partials": True}})
     assert build_engine(cfg, params, "cpu", 1, 0.01).post_partials
-    with pytest.raises(ValueError, match="launches.fused_prepre"):
+    with pytest.raises(ValueError, match=r"launches\.fused_prepre"):
         SAMPPIConfig.model_validate({"launches": {"fused_prepre": True}})
