@@ -980,7 +980,9 @@ def prepare_rollout_kernel(
     thread here reads a state another has stored), draws its disturbances w^l_i (disturbance_of)
     and its sample k as sample_rollout_kernel, and rolls it out. The arrays prepare_kernel fills
     for the step's end and the diagnostics (x0, aux, use_aux, ref, w) are stored by the first
-    threads and those of sample 0. Samples and costs are the two launches', the same numbers."""
+    threads and those of sample 0. Samples and costs are the two launches' to float32 rounding
+    (with the reference and w in registers the compilers contract multiply-adds differently:
+    1-2 ulp in the costs, tests/unit/test_mppi_device.py)."""
     tid = wp.tid()
     nt = samples.shape[0] * L
     unpack(tid, nt, io, aux, x0, use_aux)
