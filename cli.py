@@ -329,11 +329,11 @@ _LAUNCH_OPTION = typer.Option(
 
 def _launch_choices(items: list[str] | None) -> dict[str, bool] | None:
     """--launch NAME=on|off items as {name: bool}; a bad item is an input error (exit 2)."""
-    from controller.mppi import LaunchConfig
+    from controller.mppi import Launches
 
     if not items:
         return None
-    known = list(LaunchConfig.model_fields)
+    known = list(Launches.model_fields)
     out: dict[str, bool] = {}
     errors = []
     for item in items:
@@ -348,7 +348,7 @@ def _launch_choices(items: list[str] | None) -> dict[str, bool] | None:
         from pydantic import ValidationError
 
         try:
-            LaunchConfig.model_validate(out)
+            Launches.model_validate(out)
         except ValidationError as e:  # a combination the engine cannot launch
             errors = [f"--launch: {err['msg'].removeprefix('Value error, ')}" for err in e.errors()]
     if errors:

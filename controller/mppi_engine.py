@@ -53,6 +53,7 @@ from controller import mppi_kernels as mk
 from controller import mppi_lanes
 from controller.l1_augment import L1InputAugmentation
 from controller.l1_observer import L1Config, L1Observer
+from controller.mppi import Launches
 from harness.core import NX, Array, RateLoop, TrackingCost, VehicleParams, lowpass_alpha
 
 CHUNK = 64  # CPU: samples a partial sum in the weighted sum
@@ -63,10 +64,6 @@ POST_BLOCK_MAX = 256
 # the grid-wide launches before the block partials, and 105 us for K = 5000 (256 lanes, 20
 # samples each) against about 95. 1024 lies between; the crossing itself is not measured.
 POST_ONE_BLOCK_MAX_K = 1024
-# CUDA: the fused prepare and the mapped output by default; off until they are measured on a GPU
-# (both are tested against the unfused, copied step: tests/unit/test_mppi_device.py)
-FUSED_PREPARE_DEFAULT = False
-MAPPED_OUTPUT_DEFAULT = False
 EARLY_OUTPUT_TIMEOUT_S = 5.0  # early_output: how long a step may take before it is an error
 CHUNKS_PER_THREAD = 2  # CPU: sample ranges per thread, taken by whichever thread is free
 PVA = 10  # a reference row: position (3), velocity (3), acceleration (3), yaw
@@ -90,51 +87,6 @@ class Sampler:
     sigma_u: tuple[float, ...]
     noise_corr: float = 0.0
     spread_tau: float | None = None  # None: Eq. (6) on the raw cost; see MPPIEngine
-
-
-@dataclass(frozen=True)
-class Launches:
-    """How a step is launched; every choice gives the same step (tests/unit/test_mppi_device.py).
-    None takes the device's default (resolved()).
-
-    fused_sampling: each rollout thread draws its sample (sample_rollout_kernel) rather than a
-    sample_kernel launch before the rollouts; default: on CUDA.
-    fused_prepare: prepare_kernel's work in the rollout threads too (prepare_rollout_kernel: the
-    inputs, the reference rows, the observer's sigma_hat, the disturbances; the step's end stores
-    the observer's state); needs the K samples in one launch and fused_sampling; default:
-    FUSED_PREPARE_DEFAULT, on CUDA.
-    post_partials: the step's end as three launches over blocks of samples (partials_kernel,
-    block_weights_kernel, combine_kernel) rather than post_kernel's one block; default: on CUDA
-    for K > POST_ONE_BLOCK_MAX_K.
-    mapped_output: CUDA: the kernels store the float64 output straight into pinned host memory
-    (mapped into the device's address space) instead of a device buffer and a copy-out node;
-    default: MAPPED_OUTPUT_DEFAULT, on CUDA.
-    early_output: CUDA with mapped_output: a step returns once the output is in host memory (the
-    kernel's lane 0 stores the step's ticket after it, behind a system-wide fence), not when the
-    whole graph has finished (the optimal sequence's rollout for the diagnostics, the seed's
-    advance); the next launch still waits for the graph in the stream; default: off."""
-
-    fused_sampling: bool | None = None
-    fused_prepare: bool | None = None
-    post_partials: bool | None = None
-    mapped_output: bool | None = None
-    early_output: bool | None = None
-
-    def resolved(self, cuda: bool, samples: int) -> Launches:
-        """The choices with every None replaced by the default for a device and K."""
-
-        def pick(v: bool | None, default: bool) -> bool:
-            return default if v is None else bool(v)
-
-        fused_sampling = pick(self.fused_sampling, cuda or bool(self.fused_prepare))
-        mapped_output = pick(self.mapped_output, MAPPED_OUTPUT_DEFAULT) and cuda
-        return Launches(
-            fused_sampling=fused_sampling,
-            fused_prepare=pick(self.fused_prepare, FUSED_PREPARE_DEFAULT and cuda and fused_sampling),
-            post_partials=pick(self.post_partials, cuda and samples > POST_ONE_BLOCK_MAX_K),
-            mapped_output=mapped_output,
-            early_output=pick(self.early_output, False) and cuda,
-        )
 
 
 def default_cpu_threads() -> int:
@@ -245,7 +197,7 @@ class MPPIEngine:
     ) -> None:
         """spread_tau: None, Eq. (6) on the raw cost; else on the spread-normalized cost (the
         average sample's excess cost is spread_tau temperatures). launches: how the step is
-        launched (Launches; default: the device's).
+        launched (controller.mppi.Launches; default: the device's).
         host_par: the float64 parameters of the observer and the command (mk.PAR_*; zeros:
         no observer estimates are asked for, no rate filter); hover_thrust_n: the thrust the
         observer is told was applied before the first step."""
@@ -306,16 +258,12 @@ class MPPIEngine:
         # the weighted sum's chunks: on CUDA enough for a (row, chunk) pair a lane, on the CPU CHUNK
         self.post_chunk = math.ceil(K / max(1, self.post_block // N)) if self.device.is_cuda else CHUNK
         cuda = self.device.is_cuda
-        self.launches = (launches or Launches()).resolved(cuda, K)
+        self.launches = (launches or Launches()).resolved(cuda, cuda and K > POST_ONE_BLOCK_MAX_K)
         self.fused_sampling = bool(self.launches.fused_sampling)
         self.fused_prepare = bool(self.launches.fused_prepare)
         self.post_partials = bool(self.launches.post_partials)
         self.mapped_output = bool(self.launches.mapped_output)
         self.early_output = bool(self.launches.early_output)
-        if self.fused_prepare and not self.fused_sampling:
-            raise ValueError("fused_prepare needs fused_sampling (prepare_rollout_kernel draws the samples)")
-        if self.early_output and not self.mapped_output:
-            raise ValueError("early_output needs mapped_output (the host waits on a ticket in host memory)")
         if self.early_output and platform.machine().lower() not in ("x86_64", "amd64"):
             # x86 keeps the host's loads in order (the ticket, then the output); an Arm host (the
             # Jetson) would need an acquire load, which numpy's reads are not
@@ -330,28 +278,28 @@ class MPPIEngine:
         self.part_w = wp.zeros(n_parts, dtype=float, device=d)
         self.part_u = wp.zeros((n_parts, N), dtype=wp.vec4, device=d)
         # host staging: pinned host buffers on CUDA; on the CPU the device buffers themselves
+        # early_output's ticket word (the kernels store it only then; in host memory with mapped_output)
+        self.done = wp.zeros(1, dtype=wp.float64, device=d)
+        self.h_done = self.done
         if d.is_cuda:
             self.h_inputs = wp.zeros(at, dtype=wp.float64, device="cpu", pinned=True)
             self.h_out = wp.zeros(mk.OUT_SIZE, dtype=wp.float64, device="cpu", pinned=True)
             self.h_obs = wp.zeros(mk.OBS_SIZE, dtype=wp.float64, device="cpu", pinned=True)
-            self.h_done = wp.zeros(1, dtype=wp.float64, device="cpu", pinned=True)
             if self.mapped_output:
+                self.h_done = wp.zeros(1, dtype=wp.float64, device="cpu", pinned=True)
                 # pinned host memory is mapped at the same address on the device (CUDA's unified
                 # addressing): the kernels store the output there (command(): stores only)
                 self.out64 = wp.array(ptr=self.h_out.ptr, dtype=wp.float64, shape=mk.OUT_SIZE, device=d)
                 self.done = wp.array(ptr=self.h_done.ptr, dtype=wp.float64, shape=1, device=d)
-            else:
-                self.done = wp.zeros(1, dtype=wp.float64, device=d)
         else:
-            self.done = wp.zeros(1, dtype=wp.float64, device=d)
-            self.h_inputs, self.h_out, self.h_obs, self.h_done = self.inputs, self.out64, self.obs, self.done
+            self.h_inputs, self.h_out, self.h_obs = self.inputs, self.out64, self.obs
         self.io = mk.HostIo()
         self.io.inputs = self.inputs
         self.io.x_at, self.io.ref_at, self.io.sigma_at = self._at["x0"], self._at["ref_pva"], self._at["sigma"]
         self.io.use_aux_at, self.io.observe_at = self._at["use_aux"], self._at["observe"]
         self.io.par, self.io.obs, self.io.out64 = self.par, self.obs, self.out64
-        self.io.ticket_at, self.io.done = self._at["ticket"], self.done
-        self._done_np = self.h_done.numpy()
+        self.io.signal_done, self.io.ticket_at, self.io.done = int(self.early_output), self._at["ticket"], self.done
+        self._done_np = self.h_done.numpy() if self.early_output else np.zeros(1)
         self._ticket = 0
         inp = self.h_inputs.numpy()
         self._in_np = inp
@@ -662,8 +610,9 @@ class MPPIEngine:
             plan = [[self._graph(f"{key}/{si}/{ji}", job) for ji, job in enumerate(st)] for si, st in enumerate(stages)]
             if self._steps > 0:  # before, the launches ran directly (the modules were loading)
                 self._plans[key] = plan
-        self._ticket += 1
-        self._in_np[self._at["ticket"]] = float(self._ticket)
+        if self.early_output:
+            self._ticket += 1
+            self._in_np[self._at["ticket"]] = float(self._ticket)
         for stage in plan:
             if len(stage) == 1:
                 stage[0]()

@@ -110,8 +110,9 @@ class HostIo:
     par: wp.array(dtype=wp.float64)
     obs: wp.array(dtype=wp.float64)
     out64: wp.array(dtype=wp.float64)
+    signal_done: int  # 1 (early_output): store the input's ticket into `done` once out64 is complete
     ticket_at: int
-    done: wp.array(dtype=wp.float64)  # (1,): the input's ticket, stored once out64 is complete
+    done: wp.array(dtype=wp.float64)  # (1,)
 
 
 @wp.func_native(
@@ -653,6 +654,27 @@ PAR_AUG, PAR_A_FZ, PAR_A_M1, PAR_A_M2, PAR_FMAX, PAR_SIZE = (wp.constant(v) for 
 
 
 @wp.func
+def input_aux_row(io: HostIo, i: int):
+    """U_aux's row i from the float64 input buffer (which starts with it), rounded to float32."""
+    a = 4 * i
+    inputs = io.inputs
+    return wp.vec4(float(inputs[a]), float(inputs[a + 1]), float(inputs[a + 2]), float(inputs[a + 3]))
+
+
+@wp.func
+def input_state(io: HostIo):
+    """x0 from the float64 input buffer, rounded to float32: what unpack stores and load_state
+    loads (q as Warp's x, y, z, w)."""
+    inputs = io.inputs
+    xa = io.x_at
+    p = wp.vec3(float(inputs[xa]), float(inputs[xa + 1]), float(inputs[xa + 2]))
+    v = wp.vec3(float(inputs[xa + 3]), float(inputs[xa + 4]), float(inputs[xa + 5]))
+    q = wp.quat(float(inputs[xa + 7]), float(inputs[xa + 8]), float(inputs[xa + 9]), float(inputs[xa + 6]))
+    w = wp.vec3(float(inputs[xa + 10]), float(inputs[xa + 11]), float(inputs[xa + 12]))
+    return p, v, q, w
+
+
+@wp.func
 def unpack(
     tid: int,
     nt: int,
@@ -667,8 +689,7 @@ def unpack(
     reference rows reference_row's."""
     inputs = io.inputs
     for r in range(tid, aux.shape[0], nt):
-        a = 4 * r
-        aux[r] = wp.vec4(float(inputs[a]), float(inputs[a + 1]), float(inputs[a + 2]), float(inputs[a + 3]))
+        aux[r] = input_aux_row(io, r)
     for j in range(tid, 13, nt):
         x0[j] = float(inputs[io.x_at + j])
     if tid == 0:
@@ -991,27 +1012,21 @@ def prepare_rollout_kernel(
     k = tid // L
     l = tid - k * L
     n_steps = samples.shape[1]
-    inputs = io.inputs
-    xa = io.x_at
     df_hat = wp.vec3(sigma_hat[0], sigma_hat[1], sigma_hat[2])
     dt_hat = wp.vec3(sigma_hat[3], sigma_hat[4], sigma_hat[5])
     if run_observer != 0:
         sf, st = observed_sigma(io)
         df_hat = wp.vec3(float(sf[0]), float(sf[1]), float(sf[2]))
         dt_hat = wp.vec3(float(st[0]), float(st[1]), float(st[2]))
-    p = wp.vec3(float(inputs[xa]), float(inputs[xa + 1]), float(inputs[xa + 2]))
-    v = wp.vec3(float(inputs[xa + 3]), float(inputs[xa + 4]), float(inputs[xa + 5]))
-    q = wp.quat(float(inputs[xa + 7]), float(inputs[xa + 8]), float(inputs[xa + 9]), float(inputs[xa + 6]))
-    w = wp.vec3(float(inputs[xa + 10]), float(inputs[xa + 11]), float(inputs[xa + 12]))
-    guided = float(inputs[io.use_aux_at]) != 0.0 and k % 2 == 0
+    p, v, q, w = input_state(io)
+    guided = float(io.inputs[io.use_aux_at]) != 0.0 and k % 2 == 0
     rng = wp.rand_init(seed[0], L * n_steps + k)
     eps = wp.vec4(0.0)
     total = float(0.0)
     for i in range(n_steps):
         u = nominal[i]
         if guided:
-            a = 4 * i
-            u = wp.vec4(float(inputs[a]), float(inputs[a + 1]), float(inputs[a + 2]), float(inputs[a + 3]))
+            u = input_aux_row(io, i)
         if k >= 2:
             u, eps, rng = noisy_input(rng, i, u, eps, smp)
         u = wp.max(wp.min(u, smp.hi), smp.lo)
@@ -1150,8 +1165,9 @@ def finish_lanes(
     if lane == 0:
         first_step_out(x0, ustar[0], sigma_hat, min_cost, m, out)
         command(io, out)
-        system_fence()
-        io.done[0] = io.inputs[io.ticket_at]  # out64 is complete (MPPIEngine's early_output waits for it)
+        if io.signal_done != 0:  # out64 is complete (MPPIEngine's early_output waits for it)
+            system_fence()
+            io.done[0] = io.inputs[io.ticket_at]
         seed[0] = seed[0] + 1
 
 

@@ -13,8 +13,8 @@ wp = pytest.importorskip("warp")
 
 from controller.l1_augment import L1InputAugmentation  # noqa: E402
 from controller.l1_observer import InputFilterConfig, L1Config, L1Observer  # noqa: E402
-from controller.mppi import L1MPPIConfig, LaunchConfig, SAMPPIConfig, build_engine  # noqa: E402
-from controller.mppi_engine import Launches, MPPIEngine  # noqa: E402
+from controller.mppi import L1MPPIConfig, Launches, SAMPPIConfig, build_engine  # noqa: E402
+from controller.mppi_engine import MPPIEngine  # noqa: E402
 from controller.mppi_kernels import OUT_AUG, OUT_RATE_F, OUT_SIGMA, OUT_TAU, OUT_U  # noqa: E402
 from harness.core import CTBR, RATE, VehicleParams, hover_state, lowpass_alpha, rate_loop_torque  # noqa: E402
 
@@ -285,8 +285,10 @@ def test_a_config_launches_choice_reaches_the_engine() -> None:
     params = VehicleParams()
     base = SAMPPIConfig(samples=4, rollouts=2, guidance="off")
     plain = build_engine(base, params, "cpu", 1, 0.01)
-    assert plain.launches == Launches(False, False, False, False, False)
-    cfg = SAMPPIConfig(samples=4, rollouts=2, guidance="off", launches=LaunchConfig(fused_prepare=True))
+    assert plain.launches == Launches(
+        fused_sampling=False, fused_prepare=False, post_partials=False, mapped_output=False, early_output=False
+    )
+    cfg = SAMPPIConfig(samples=4, rollouts=2, guidance="off", launches=Launches(fused_prepare=True))
     fused = build_engine(cfg, params, "cpu", 1, 0.01)
     assert fused.fused_prepare and fused.fused_sampling and not fused.mapped_output
     cfg = SAMPPIConfig.model_validate({"samples": 4, "launches": {"post_partials": True}})
