@@ -329,7 +329,7 @@ _LAUNCH_OPTION = typer.Option(
 
 def _launch_choices(items: list[str] | None) -> dict[str, bool] | None:
     """--launch NAME=on|off items as {name: bool}; a bad item is an input error (exit 2)."""
-    from controller.mppi import Launches
+    from controller.mppi_launches import Launches
 
     if not items:
         return None

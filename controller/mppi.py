@@ -18,10 +18,11 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-from pydantic import ConfigDict, Field, field_validator, model_validator
+from pydantic import ConfigDict, Field, field_validator
 
 from controller.guidance import GuidanceConfig, make_guidance
 from controller.l1_observer import L1Config, l1_from_yaml
+from controller.mppi_launches import Launches
 from harness.core import (
     CTBR,
     NX,
@@ -30,7 +31,6 @@ from harness.core import (
     ControllerConfigBase,
     RateLoop,
     RefWindow,
-    StrictModel,
     TrackingCost,
     Vec4,
     VehicleParams,
@@ -40,73 +40,6 @@ from harness.core import (
 
 if TYPE_CHECKING:
     from controller.mppi_engine import MPPIEngine
-
-
-# CUDA: the fused prepare and the mapped output by default; off until they are measured on a GPU
-# (both are tested against the unfused, copied step: tests/unit/test_mppi_device.py)
-FUSED_PREPARE_DEFAULT = False
-MAPPED_OUTPUT_DEFAULT = False
-
-
-class Launches(StrictModel):
-    """How the Warp engine (controller.mppi_engine) launches a step; every choice gives the same
-    step to float32 rounding (tests/unit/test_mppi_device.py). Unset (None): the device's default,
-    resolved().
-
-    fused_sampling: each rollout thread draws its sample (sample_rollout_kernel) rather than a
-    sample_kernel launch before the rollouts.
-    fused_prepare: prepare_kernel's work in the rollout threads too (prepare_rollout_kernel: the
-    inputs, the reference rows, the observer's sigma_hat, the disturbances; the step's end stores
-    the observer's state); needs the K samples in one launch and fused_sampling.
-    post_partials: the step's end as three launches over blocks of samples (partials_kernel,
-    block_weights_kernel, combine_kernel) rather than post_kernel's one block.
-    mapped_output: CUDA: the kernels store the float64 output straight into pinned host memory
-    (mapped into the device's address space) instead of a device buffer and a copy-out node.
-    early_output: CUDA with mapped_output, x86-64 hosts: a step returns once the output is in host
-    memory (the kernel's lane 0 stores the step's ticket after it, behind a system-wide fence),
-    not when the whole graph has finished (the optimal sequence's rollout for the diagnostics,
-    the seed's advance); the next launch still waits for the graph in the stream."""
-
-    fused_sampling: bool | None = Field(None, description="each rollout thread draws its sample (default: CUDA)")
-    fused_prepare: bool | None = Field(
-        None, description="the inputs, the observer's estimate, the reference and w in the rollout threads (one "
-        "launch less; default: off)",
-    )  # fmt: skip
-    post_partials: bool | None = Field(
-        None, description="the step's end over blocks of samples (default: CUDA with more than 1024 samples)"
-    )
-    mapped_output: bool | None = Field(
-        None, description="CUDA: the output stored straight into mapped host memory, no copy node (default: off)"
-    )
-    early_output: bool | None = Field(
-        None, description="CUDA, x86-64 host, mapped_output: return once the output is in host memory (default: off)"
-    )
-
-    @model_validator(mode="after")
-    def _consistent(self) -> Launches:
-        if self.fused_prepare and self.fused_sampling is False:
-            raise ValueError("fused_prepare needs fused_sampling (the fused kernel draws the samples)")
-        mapped = MAPPED_OUTPUT_DEFAULT if self.mapped_output is None else self.mapped_output
-        if self.early_output and not mapped:
-            raise ValueError("early_output needs mapped_output: on (the host waits on a ticket in host memory)")
-        return self
-
-    def resolved(self, cuda: bool, partials: bool) -> Launches:
-        """Every None replaced by its default on a CUDA device (cuda) or the CPU; partials: the
-        default of post_partials (the engine's, from K)."""
-
-        def pick(v: bool | None, default: bool) -> bool:
-            return default if v is None else v
-
-        fused_sampling = pick(self.fused_sampling, cuda or bool(self.fused_prepare))
-        mapped_output = pick(self.mapped_output, MAPPED_OUTPUT_DEFAULT) and cuda
-        return Launches(
-            fused_sampling=fused_sampling,
-            fused_prepare=pick(self.fused_prepare, FUSED_PREPARE_DEFAULT and cuda and fused_sampling),
-            post_partials=pick(self.post_partials, partials),
-            mapped_output=mapped_output,
-            early_output=bool(self.early_output) and mapped_output,
-        )
 
 
 class _MPPIConfig(ControllerConfigBase, TrackingCost, RateLoop):

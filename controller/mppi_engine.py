@@ -53,7 +53,7 @@ from controller import mppi_kernels as mk
 from controller import mppi_lanes
 from controller.l1_augment import L1InputAugmentation
 from controller.l1_observer import L1Config, L1Observer
-from controller.mppi import Launches
+from controller.mppi_launches import Launches
 from harness.core import NX, Array, RateLoop, TrackingCost, VehicleParams, lowpass_alpha
 
 CHUNK = 64  # CPU: samples a partial sum in the weighted sum
@@ -197,7 +197,7 @@ class MPPIEngine:
     ) -> None:
         """spread_tau: None, Eq. (6) on the raw cost; else on the spread-normalized cost (the
         average sample's excess cost is spread_tau temperatures). launches: how the step is
-        launched (controller.mppi.Launches; default: the device's).
+        launched (controller.mppi_launches.Launches; default: the device's).
         host_par: the float64 parameters of the observer and the command (mk.PAR_*; zeros:
         no observer estimates are asked for, no rate filter); hover_thrust_n: the thrust the
         observer is told was applied before the first step."""

@@ -96,7 +96,7 @@ def bench_controllers(
 ) -> list[StepTiming]:
     """realtime_guidance: sa_mppi with its NMPC process (REALTIME_OVERRIDES), the steps paced at
     the control rate on the wall clock and timed once the process publishes plans. launches:
-    launch choices (controller.mppi.Launches fields) for the controllers with a Warp engine."""
+    launch choices (controller.mppi_launches.Launches fields) for the controllers with a Warp engine."""
     params = params or load_vehicle("table1")
     traj = make_trajectory(CircleConfig(type="circle", radius_m=1.0, period_s=5.0, ramp_s=0.0))
     out: list[StepTiming] = []
