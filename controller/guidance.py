@@ -59,6 +59,7 @@ class GuidanceStats:
     used: int = 0
     stale: int = 0
     events: list[dict[str, Any]] = field(default_factory=list)
+    functions: str = ""  # the NMPC's model functions: "c" (compiled) or "interpreted (why)"
 
     def event(self, t_s: float, kind: str, detail: str = "") -> None:
         if len(self.events) < MAX_EVENTS:
@@ -75,6 +76,7 @@ class GuidanceStats:
             "stale_steps": self.stale,
             "failures": self.failures,
             "restarts": self.restarts,
+            "functions": self.functions,
             "events": self.events,
         }
 
@@ -116,7 +118,7 @@ class SimtimeGuidance:
         self.cfg = cfg
         self.nmpc = make_nmpc(spec, params)
         self.period_s = 1.0 / cfg.rate_hz
-        self.stats = GuidanceStats("simtime", cfg.rate_hz)
+        self.stats = GuidanceStats("simtime", cfg.rate_hz, functions=getattr(self.nmpc, "functions", "nlpsol"))
         self._next_t = 0.0
         self._last_solve_t: float | None = None
         self._pending: tuple[float, Plan] | None = None
@@ -181,7 +183,7 @@ class RealtimeGuidance:
         self.n_ref = cfg.nmpc.horizon_steps + 1
         self.n_aux = cfg.nmpc.horizon_steps
         self.dt_aux = cfg.nmpc.horizon_s / cfg.nmpc.horizon_steps
-        self.stats = GuidanceStats("realtime", cfg.rate_hz)
+        self.stats = GuidanceStats("realtime", cfg.rate_hz, functions="in the guidance process")
         self._req_buf = np.zeros(request_size(self.n_ref))
         self._res_buf = np.zeros(result_size(self.n_aux))
         self.req: SharedSlot | None = None
@@ -303,5 +305,3 @@ def make_guidance(cfg: GuidanceConfig, cost: TrackingCost, rate: RateLoop, param
     """The guidance NMPC with the controller's own cost weights and rate-loop model."""
     spec = NMPCSpec.of(cfg.nmpc, cost, rate)
     return SimtimeGuidance(cfg, spec, params) if cfg.mode == "simtime" else RealtimeGuidance(cfg, spec, params)
-
-

@@ -24,6 +24,7 @@ from typing import Any, Literal, get_args
 import numpy as np
 from pydantic import Field
 
+from controller.casadi_c import compile_c
 from harness.core import NU, NX, Array, RateLoop, StrictModel, TrackingCost, VehicleParams
 
 
@@ -39,6 +40,11 @@ class NMPCConfig(StrictModel):
     max_iter: int = Field(30, ge=1, le=1000, description="NLP solvers' iteration limit")
     gn_iterations: int = Field(
         1, ge=1, le=20, description="Gauss-Newton iterations a solve (warm-started: 1 is a real-time iteration)"
+    )
+    compiled: bool = Field(
+        True,
+        description="gn: the model's functions compiled to C (the system's cc, cached in ~/.cache/sampi; the "
+        "interpreted results bit for bit, ten times sooner); false, or no compiler: interpreted",
     )
 
 
@@ -298,18 +304,30 @@ class GaussNewtonNMPC(_NMPCBase):
         super().__init__(cfg, params)
         n = self.N
         F = self.F
-        x0 = cs.SX.sym("x0", NX)
-        us = cs.SX.sym("U", NU, n)
-        sig = cs.SX.sym("sigma", 6)
+        x0 = cs.MX.sym("x0", NX)
+        us = cs.MX.sym("U", NU, n)
+        sig = cs.MX.sym("sigma", 6)
         xs = F.mapaccum(n)(x0, us, cs.repmat(sig, 1, n))  # (nx, N): x_1..x_N
-        self._roll = cs.Function("rollout", [x0, us, sig], [xs]).expand()
+        roll = cs.Function("rollout", [x0, us, sig], [xs])
         # the rollout and each step's Jacobians A_k = dF/dx, B_k = dF/du at (x_k, u_k), one call
         x = cs.SX.sym("x", NX)
         u = cs.SX.sym("u", NU)
-        xn = F(x, u, sig)
-        fj = cs.Function("FJ", [x, u, sig], [cs.jacobian(xn, x), cs.jacobian(xn, u)])
+        s = cs.SX.sym("sigma", 6)
+        xn = F(x, u, s)
+        fj = cs.Function("FJ", [x, u, s], [cs.jacobian(xn, x), cs.jacobian(xn, u)])
         a_all, b_all = fj.map(n)(cs.horzcat(x0, xs[:, : n - 1]), us, cs.repmat(sig, 1, n))
-        self._lin = cs.Function("linearize", [x0, us, sig], [xs, a_all, b_all]).expand()
+        lin = cs.Function("linearize", [x0, us, sig], [xs, a_all, b_all])
+        # compiled to C (the same operations, bit for bit; controller.casadi_c), else interpreted
+        # as SX (expanded: CasADi's virtual machine runs an SX function faster than the MX graph)
+        self.functions = "interpreted (compiled: false)"
+        if cfg.compiled:
+            (c_roll, why_roll), (c_lin, why_lin) = compile_c(roll), compile_c(lin)
+            if c_roll is not None and c_lin is not None:
+                self._roll, self._lin, self.functions = c_roll, c_lin, "c"
+            else:
+                self.functions = f"interpreted ({why_roll if c_roll is None else why_lin})"
+        if self.functions != "c":
+            self._roll, self._lin = roll.expand(), lin.expand()
         rl = np.asarray(cfg.rate_limit_radps)
         self.u_lo = np.tile([0.0, *(-rl)], n)
         self.u_hi = np.tile([params.collective_max_n, *rl], n)

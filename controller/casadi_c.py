@@ -1,0 +1,78 @@
+"""CasADi functions compiled to C by the system's C compiler, cached on disk.
+
+CasADi's virtual machine interprets a function one instruction at a time: the Gauss-Newton
+NMPC's linearization (the rollout and each step's Jacobians, 20 steps) takes 1.4 ms so on the
+2-CPU machine, a third of a solve. The C that CasADi generates for the same function does the same
+IEEE double operations in the same order; compiled without contraction into fused multiply-adds
+and without fast-math (`FLAGS`), its results are the interpreted function's bit for bit
+(tests/unit/test_casadi_c.py), about ten times sooner.
+
+The shared library is cached under `$SAMPI_CACHE_DIR/casadi` (default `~/.cache/sampi/casadi`),
+named by a hash of the generated source, the compiler and its flags, so a changed model compiles
+again and flights in parallel processes share one build (written to a temporary name, then
+renamed). Where no compiler is found, or compiling or loading fails, `compile_c` returns None
+and a reason, and the caller keeps the interpreted function.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+from typing import Any
+
+FLAGS = ("-O1", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math")
+COMPILE_TIMEOUT_S = 300.0
+
+
+def cache_dir() -> Path:
+    root = os.environ.get("SAMPI_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "sampi")
+    return Path(root) / "casadi"
+
+
+def c_compiler() -> str | None:
+    """$CC, else cc, gcc or clang on the PATH."""
+    for name in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if name and (path := shutil.which(name)):
+            return path
+    return None
+
+
+def compile_c(fn: Any) -> tuple[Any | None, str]:
+    """(fn compiled to C and loaded, "c"), or (None, why not)."""
+    import casadi as cs
+
+    cc = c_compiler()
+    if cc is None:
+        return None, "no C compiler (set CC, or install cc)"
+    name = fn.name()
+    cg = cs.CodeGenerator(f"{name}.c", {"with_header": False})
+    cg.add(fn)
+    source = cg.dump()
+    key = hashlib.sha256("\0".join([source, cc, *FLAGS, str(getattr(cs, "__version__", ""))]).encode()).hexdigest()[:20]
+    out_dir = cache_dir()
+    lib = out_dir / f"{name}_{key}.so"
+    if not lib.exists():
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryDirectory(dir=out_dir) as tmp:
+                src_path = Path(tmp) / f"{name}.c"
+                src_path.write_text(source)
+                tmp_lib = Path(tmp) / lib.name
+                proc = subprocess.run(
+                    [cc, *FLAGS, "-o", str(tmp_lib), str(src_path), "-lm"],
+                    capture_output=True, text=True, timeout=COMPILE_TIMEOUT_S, check=False,
+                )  # fmt: skip
+                if proc.returncode != 0:
+                    tail = (proc.stderr.strip().splitlines() or ["(no output)"])[-1][:200]
+                    return None, f"{cc} failed ({proc.returncode}): {tail}"
+                os.replace(tmp_lib, lib)  # atomic: a parallel build of the same key writes the same bytes
+        except (OSError, subprocess.SubprocessError) as e:
+            return None, f"compiling {name}: {type(e).__name__}: {e}"
+    try:
+        return cs.external(name, str(lib)), "c"
+    except RuntimeError as e:
+        return None, f"loading {lib}: {str(e).strip().splitlines()[-1][:200]}"
