@@ -18,6 +18,10 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from harness import one_blas_thread
+
+one_blas_thread()  # before anything loads numpy
+
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,

@@ -17,8 +17,10 @@ one older than `max_age_s` (then it samples around its nominal only).
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import os
+import select
 import subprocess
 import sys
 import tempfile
@@ -29,12 +31,20 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field
 
-from controller.guidance_worker import request_size, result_size
+from controller.guidance_worker import (
+    RESET,
+    SOLVE,
+    lockstep_answer_bytes,
+    lockstep_request_size,
+    request_size,
+    result_size,
+)
 from controller.nmpc import NMPCConfig, NMPCSpec, make_nmpc
 from controller.shm import SharedSlot
 from harness.core import NU, NX, Array, RateLoop, StrictModel, TrackingCost, VehicleParams, percentiles
 
 MAX_EVENTS = 50
+LOCKSTEP_TIMEOUT_S = 30.0  # simtime worker: an answer later than this is a lost worker
 
 
 class GuidanceConfig(StrictModel):
@@ -42,6 +52,11 @@ class GuidanceConfig(StrictModel):
     rate_hz: float = Field(50.0, ge=1.0, le=200.0, description="NMPC solves a second (paper: 20 to 50 Hz)")
     latency_s: float = Field(0.01, ge=0.0, description="simtime: when a solve's result becomes available")
     max_age_s: float = Field(0.3, gt=0.0, description="older plans are ignored")
+    worker: bool = Field(
+        True,
+        description="simtime: solve in a worker process beside the flight, in lockstep (the in-process plans "
+        "bit for bit, without the flight waiting for them on a second core); false: in the flight's process",
+    )
     hang_timeout_s: float = Field(1.0, gt=0.0, description="realtime: no heartbeat this long -> restart")
     startup_grace_s: float = Field(15.0, gt=0.0, description="realtime: time a new process has to beat")
     nmpc: NMPCConfig = Field(default_factory=NMPCConfig)
@@ -111,23 +126,142 @@ def _use(
     return shift_plan(plan, t_s, steps, dt_s)
 
 
+class WorkerLost(Exception):
+    """The simtime worker died, closed its output or stopped answering."""
+
+
+class _LockstepWorker:
+    """The client side of `controller.guidance_worker --lockstep`: frames over its stdin and stdout."""
+
+    def __init__(self, spec: NMPCSpec, params: VehicleParams) -> None:
+        self.n_ref, self.n_aux = spec.horizon_steps + 1, spec.horizon_steps
+        self._req = np.zeros(lockstep_request_size(self.n_ref), dtype="<f8")
+        self._answer = bytearray(lockstep_answer_bytes(self.n_aux))
+        self._stderr = tempfile.TemporaryFile()  # noqa: SIM115 - open for the process's lifetime
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "controller.guidance_worker", "--lockstep", spec.model_dump_json(),
+             params.model_dump_json()],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._stderr, env=_worker_env(), bufsize=0,
+        )  # fmt: skip
+        self.hello: str | None = None
+
+    def send(self, command: float, t_s: float, elapsed_s: float | None, x0: Array, ref: Array, sigma: Array) -> None:
+        b, n = self._req, self.n_ref
+        b[0], b[1], b[2] = command, t_s, np.nan if elapsed_s is None else elapsed_s
+        b[3 : 3 + NX] = x0
+        b[3 + NX : 3 + NX + n * NX] = ref[:n].ravel()
+        b[3 + NX + n * NX :] = sigma
+        try:
+            assert self.process.stdin is not None
+            self.process.stdin.write(b.tobytes())  # a few KiB: never more than the pipe holds
+        except (BrokenPipeError, OSError) as e:
+            raise WorkerLost(f"writing to it: {e}{self._stderr_tail()}") from e
+
+    def receive(self, timeout_s: float) -> tuple[float, float, Array, str]:
+        """The next answer: (solve_ms, ok, u (N, nu), status); the hello first, once."""
+        if self.hello is None:
+            self.hello = self._read(timeout_s)[3]
+        return self._read(timeout_s)
+
+    def _read(self, timeout_s: float) -> tuple[float, float, Array, str]:
+        assert self.process.stdout is not None
+        fd, view, got = self.process.stdout.fileno(), memoryview(self._answer), 0
+        deadline = time.monotonic() + timeout_s
+        while got < len(view):
+            left = deadline - time.monotonic()
+            if left <= 0 or not select.select([fd], [], [], left)[0]:
+                raise WorkerLost(f"no answer in {timeout_s:g} s")
+            chunk = os.read(fd, len(view) - got)
+            if not chunk:
+                code = self.process.poll()
+                raise WorkerLost(f"it exited{'' if code is None else f' with code {code}'}{self._stderr_tail()}")
+            view[got : got + len(chunk)] = chunk
+            got += len(chunk)
+        head = np.frombuffer(self._answer, dtype="<f8", count=2 + self.n_aux * NU)
+        status = bytes(self._answer[8 * len(head) :]).rstrip(b"\0").decode(errors="replace")
+        return float(head[0]), float(head[1]), head[2:].reshape(self.n_aux, NU).copy(), status
+
+    def _stderr_tail(self) -> str:
+        with contextlib.suppress(OSError, ValueError):
+            self._stderr.seek(0)
+            lines = self._stderr.read().decode(errors="replace").strip().splitlines()
+            return f": {lines[-1][-200:]}" if lines else ""
+        return ""
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            if self.process.stdin is not None:
+                self.process.stdin.close()  # the worker ends at the end of its input
+        try:
+            self.process.wait(timeout=2.0)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.process.wait(timeout=2.0)
+        with contextlib.suppress(OSError):
+            if self.process.stdout is not None:
+                self.process.stdout.close()
+        self._stderr.close()
+
+
+_REMOTE = object()  # a pending plan still in the worker
+WAITING = "in the worker (not answered yet)"
+
+
 class SimtimeGuidance:
-    """The NMPC in lockstep with simulated time (deterministic)."""
+    """The NMPC in lockstep with simulated time (deterministic).
+
+    A solve posted at t is the plan from t + latency_s on; a newer post supersedes a pending plan
+    not yet available (a failed solve leaves no plan, the one in use stays). With `worker` (the
+    default) the solves run in a worker process (`controller.guidance_worker --lockstep`): each
+    request is sent at its post and its answer read when the plan is due, so on two cores the
+    flight does not wait for it; the worker solves the same requests in the same order from the
+    same warm starts, so its plans are the in-process ones bit for bit. A worker that dies or does
+    not answer in LOCKSTEP_TIMEOUT_S is replaced by an in-process solver for the rest of the flight
+    (the event `worker_lost`; the first solve after it starts cold)."""
 
     def __init__(self, cfg: GuidanceConfig, spec: NMPCSpec, params: VehicleParams) -> None:
         self.cfg = cfg
-        self.nmpc = make_nmpc(spec, params)
+        self.spec = spec
+        self.params = params
         self.period_s = 1.0 / cfg.rate_hz
-        self.stats = GuidanceStats("simtime", cfg.rate_hz, functions=getattr(self.nmpc, "functions", "nlpsol"))
+        self.dt_s = spec.horizon_s / spec.horizon_steps
+        self.stats = GuidanceStats("simtime", cfg.rate_hz)
+        self.nmpc: Any = None
+        self._worker: _LockstepWorker | None = None
+        if cfg.worker:
+            import casadi  # noqa: F401 - a missing CasADi fails here, as in-process, not in the worker
+
+            self._worker = _LockstepWorker(spec, params)
+            self.stats.functions = WAITING
+        else:
+            self._in_process()
+        self._sent: collections.deque[float] = collections.deque()  # posts whose answers are unread
+        self._last_request: tuple[float, float | None, Array, Array, Array] | None = None
         self._next_t = 0.0
         self._last_solve_t: float | None = None
-        self._pending: tuple[float, Plan] | None = None
+        self._pending: tuple[float, Any] | None = None  # (available at, Plan | None | _REMOTE)
         self._plan: Plan | None = None
 
+    def _in_process(self) -> None:
+        self.nmpc = make_nmpc(self.spec, self.params)
+        self.stats.functions = getattr(self.nmpc, "functions", "nlpsol")
+
     def reset(self) -> None:
-        self.nmpc.reset()
+        if self._worker is not None and self._last_request is not None:  # the worker solved since
+            self._receive_all(self._last_request[0])
+            if self._worker is not None:
+                try:
+                    self._worker.send(RESET, 0.0, None, np.zeros(NX), np.zeros((self.spec.horizon_steps + 1, NX)),
+                                      np.zeros(6))  # fmt: skip
+                except WorkerLost as e:
+                    self._pending = None
+                    self._lose(0.0, e)
+        if self.nmpc is not None:
+            self.nmpc.reset()
         self._next_t = 0.0
         self._last_solve_t = None
+        self._last_request = None
         self._pending = None
         self._plan = None
 
@@ -142,23 +276,76 @@ class SimtimeGuidance:
             self._next_t += self.period_s
         elapsed = None if self._last_solve_t is None else t_s - self._last_solve_t
         self._last_solve_t = t_s
+        if self._worker is not None:
+            self._last_request = (t_s, elapsed, state.copy(), ref.copy(), sigma_hat.copy())
+            try:
+                self._worker.send(SOLVE, t_s, elapsed, state, ref, sigma_hat)
+                self._sent.append(t_s)
+                self._pending = (t_s + self.cfg.latency_s, _REMOTE)
+                return
+            except WorkerLost as e:
+                self._lose(t_s, e)
         sol = self.nmpc.solve(state, ref, sigma_hat, elapsed_s=elapsed)
+        self._pending = (t_s + self.cfg.latency_s, self._count(t_s, sol.solve_ms, sol.ok, sol.u, sol.status))
+
+    def _count(self, t_s: float, solve_ms: float, ok: bool, u: Array, status: str) -> Plan | None:
+        """A solve's statistics, and its plan (None when it failed)."""
         self.stats.solves += 1
-        self.stats.solve_ms.append(sol.solve_ms)
-        if not sol.ok:
+        self.stats.solve_ms.append(solve_ms)
+        if not ok:
             self.stats.failures += 1
-            self.stats.event(t_s, "failed_solve", sol.status)
-            return
-        self._pending = (t_s + self.cfg.latency_s, Plan(t_s, sol.u, self.nmpc.dt_s))
+            self.stats.event(t_s, "failed_solve", status)
+            return None
+        return Plan(t_s, u, self.dt_s)
+
+    def _receive_all(self, t_s: float) -> None:
+        """Read every answer still in the worker; the last one resolves a pending plan."""
+        while self._sent and self._worker is not None:
+            t_req = self._sent[0]
+            try:
+                solve_ms, ok, u, status = self._worker.receive(LOCKSTEP_TIMEOUT_S)
+            except WorkerLost as e:
+                self._lose(t_s, e)
+                return
+            if self.stats.functions == WAITING:
+                self.stats.functions = f"in the worker: {self._worker.hello}"
+            self._sent.popleft()
+            plan = self._count(t_req, solve_ms, ok > 0.5, u, status)
+            if not self._sent and self._pending is not None and self._pending[1] is _REMOTE:
+                self._pending = (self._pending[0], plan)
+
+    def _lose(self, t_s: float, error: WorkerLost) -> None:
+        """The worker is gone: solve in this process from now on; the unanswered request again."""
+        assert self._worker is not None
+        self.stats.event(t_s, "worker_lost", f"simtime guidance worker: {error}; solving in the flight's process")
+        self._worker.close()
+        self._worker = None
+        self._sent.clear()
+        self._in_process()
+        if self._pending is not None and self._pending[1] is _REMOTE and self._last_request is not None:
+            t_req, elapsed, x0, ref, sigma = self._last_request
+            sol = self.nmpc.solve(x0, ref, sigma, elapsed_s=elapsed)
+            self._pending = (self._pending[0], self._count(t_req, sol.solve_ms, sol.ok, sol.u, sol.status))
 
     def latest(self, t_s: float, steps: int, dt_s: float) -> Array | None:
         if self._pending is not None and t_s + 1e-9 >= self._pending[0]:
-            self._plan = self._pending[1]
-            self._pending = None
+            if self._pending[1] is _REMOTE:
+                self._receive_all(t_s)
+            if self._pending is not None and self._pending[1] is not _REMOTE:
+                if self._pending[1] is not None:
+                    self._plan = self._pending[1]
+                self._pending = None
         return _use(self._plan, t_s, steps, dt_s, self.cfg.max_age_s, self.stats)
 
+    def summary(self) -> dict[str, Any]:
+        """The statistics, with the worker's unread answers counted."""
+        self._receive_all(self._last_request[0] if self._last_request else 0.0)
+        return self.stats.summary()
+
     def close(self) -> None:
-        pass
+        if self._worker is not None:
+            self._worker.close()
+            self._worker = None
 
 
 # --- realtime: a process and two shared-memory slots ---------------------------------------
@@ -282,6 +469,9 @@ class RealtimeGuidance:
         self._stderr.seek(0)
         lines = self._stderr.read().decode(errors="replace").strip().splitlines()
         return f": {lines[-1][-200:]}" if lines else ""
+
+    def summary(self) -> dict[str, Any]:
+        return self.stats.summary()
 
     def _close_slots(self) -> None:
         for slot in (self.req, self.res):

@@ -1,15 +1,25 @@
-"""The realtime guidance process (`python -m controller.guidance_worker SPEC RATE PARAMS REQ RES`):
-solve the latest posted request at its rate on the wall clock and publish the plan.
+"""The guidance processes.
 
-Wire format of the two slots (controller.shm.SharedSlot), float64:
+Realtime (`python -m controller.guidance_worker SPEC RATE PARAMS REQ RES`): solve the latest
+posted request at its rate on the wall clock and publish the plan. Wire format of the two slots
+(controller.shm.SharedSlot), float64:
 request [t_s, x0 (nx), ref ((N+1) nx), sigma_hat (6)];
 result  [t_solve_s, solve_ms, ok, failures, heartbeat wall time, u (N nu)].
+
+Simtime worker (`python -m controller.guidance_worker --lockstep SPEC PARAMS`): solve every request
+read from stdin, in order, and write each result to stdout (the simtime guidance's solves, beside
+the flight). Frames, float64 little-endian:
+request [command (0 solve, 1 reset: no answer), t_s, elapsed_s (NaN: none), x0 (nx), ref ((N+1) nx),
+         sigma_hat (6)];
+answer  [solve_ms, ok (1, 0; -1 in the first frame, the hello), u (N nu)] + STATUS_BYTES of UTF-8
+        (the solve's status; the hello's: the NMPC's model functions, "c" or "interpreted (why)").
 """
 
 from __future__ import annotations
 
 import sys
 import time
+from typing import BinaryIO
 
 import numpy as np
 
@@ -24,6 +34,58 @@ def request_size(n_ref: int) -> int:
 
 def result_size(n_aux: int) -> int:
     return 5 + n_aux * NU  # t_solve_s, solve_ms, ok, failures, heartbeat wall time, u
+
+
+STATUS_BYTES = 160
+SOLVE, RESET = 0.0, 1.0
+
+
+def lockstep_request_size(n_ref: int) -> int:
+    return 3 + NX + n_ref * NX + 6  # command, t_s, elapsed_s, x0, ref, sigma
+
+
+def lockstep_answer_bytes(n_aux: int) -> int:
+    return 8 * (2 + n_aux * NU) + STATUS_BYTES
+
+
+def _answer(solve_ms: float, ok: float, u: np.ndarray, status: str) -> bytes:
+    head = np.concatenate([[solve_ms, ok], u.ravel()]).astype("<f8").tobytes()
+    return head + status.encode()[:STATUS_BYTES].ljust(STATUS_BYTES, b"\0")
+
+
+def _read_exactly(stream: BinaryIO, buf: bytearray) -> bool:
+    """Fill buf from stream; False at the end of the stream."""
+    view, got = memoryview(buf), 0
+    while got < len(buf):
+        n = stream.readinto(view[got:])  # type: ignore[attr-defined]
+        if not n:
+            return False
+        got += n
+    return True
+
+
+def lockstep_worker(spec_json: str, params_json: str) -> None:
+    """The simtime worker: every request, in order (the same solves as in the flight's process)."""
+    spec = NMPCSpec.model_validate_json(spec_json)
+    params = VehicleParams.model_validate_json(params_json)
+    nmpc = make_nmpc(spec, params)
+    n_ref, n_aux = spec.horizon_steps + 1, spec.horizon_steps
+    stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
+    stdout.write(_answer(0.0, -1.0, np.zeros((n_aux, NU)), getattr(nmpc, "functions", "nlpsol")))
+    stdout.flush()
+    raw = bytearray(8 * lockstep_request_size(n_ref))
+    req = np.frombuffer(raw, dtype="<f8")
+    while _read_exactly(stdin, raw):  # the flight closes stdin when it ends
+        if req[0] == RESET:
+            nmpc.reset()
+            continue
+        elapsed = None if np.isnan(req[2]) else float(req[2])
+        x0 = req[3 : 3 + NX].copy()
+        ref = req[3 + NX : 3 + NX + n_ref * NX].reshape(n_ref, NX).copy()
+        sigma = req[3 + NX + n_ref * NX :].copy()
+        sol = nmpc.solve(x0, ref, sigma, elapsed_s=elapsed)
+        stdout.write(_answer(sol.solve_ms, float(sol.ok), sol.u, sol.status))
+        stdout.flush()
 
 
 def guidance_worker(spec_json: str, rate_hz: str, params_json: str, req_name: str, res_name: str) -> None:
@@ -60,4 +122,7 @@ def guidance_worker(spec_json: str, rate_hz: str, params_json: str, req_name: st
 
 
 if __name__ == "__main__":
-    guidance_worker(*sys.argv[1:6])
+    if sys.argv[1] == "--lockstep":
+        lockstep_worker(*sys.argv[2:4])
+    else:
+        guidance_worker(*sys.argv[1:6])

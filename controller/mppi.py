@@ -215,7 +215,7 @@ class MPPIController:
             "guidance": {"requested": self.cfg.guidance, "active": self.guidance_active},
         }
         if self.guidance is not None:
-            info["guidance"] = {"requested": "on", "active": True, **self.guidance.stats.summary()}
+            info["guidance"] = {"requested": "on", "active": True, **self.guidance.summary()}
         if self._diag is not None:
             info["samples"] = self._diag.summary()
         return info

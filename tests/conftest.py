@@ -2,10 +2,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
+from harness import one_blas_thread
 
-from harness.core import VehicleParams
-from harness.scenario_io import load_vehicle
+one_blas_thread()  # before numpy loads, as cli.py: the flights here are the CLI's
+
+import pytest  # noqa: E402
+
+from harness.core import VehicleParams  # noqa: E402
+from harness.scenario_io import load_vehicle  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 

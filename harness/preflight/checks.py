@@ -515,7 +515,8 @@ def guidance(loc: LocalData, lim: PreflightLimits) -> Check:
         return Check("guidance", "pass" if ok else "fail", value, f">= {need:g} solves/s, no failures", action, g)
     period_ms = 1e3 / rate
     p99 = g["solve_ms"].get("p99")
-    value = f"simtime (in the control step): solve p99 {_f(p99, 'ms')}, {g['failures']} failures"
+    where = "a worker process in lockstep" if str(g.get("functions", "")).startswith("in the worker") else "in the step"
+    value = f"simtime ({where}): solve p99 {_f(p99, 'ms')}, {g['failures']} failures"
     ok = p99 is not None and p99 <= period_ms and g["failures"] == 0
     return Check("guidance", "pass" if ok else "fail", value, f"solve p99 <= {period_ms:g} ms, no failures", action, g)
 

@@ -310,13 +310,14 @@ def time_controller(loaded: LoadedScenario, device: str, lim: PreflightLimits, l
         loc.step_ms = {"median": float(np.median(ms)), "p99": float(np.percentile(ms, 99)), "max": float(ms.max()),
                        "steps": float(len(ms))}  # fmt: skip
         if guidance is not None:
+            functions = guidance.summary()["functions"]  # the simtime worker's answers counted first
             st = guidance.stats
             span = max(time.monotonic() - wall_t0, 1e-9)
             loc.guidance = {
                 "mode": st.mode, "rate_hz": st.rate_hz, "start_s": start_s,
                 "solves_per_s": (st.solves - solves0) / span if realtime else math.nan,
                 "solve_ms": percentiles(st.solve_ms[solve_n0:], (50, 99)), "failures": st.failures,
-                "restarts": st.restarts,
+                "restarts": st.restarts, "functions": functions,
             }  # fmt: skip
     finally:
         with contextlib.suppress(Exception):

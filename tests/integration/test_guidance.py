@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -22,6 +23,7 @@ from controller.guidance import GuidanceConfig, Plan, SimtimeGuidance, shift_pla
 from controller.mppi import reference_states
 from controller.nmpc import GaussNewtonNMPC, NMPCSpec, discrete_model, make_nmpc
 from controller.shm import SharedSlot
+from harness import BLAS_THREAD_VARS
 from harness.core import POS, RATE, VehicleParams, hover_state, rk4_step
 from harness.flightlog import FlightLog
 from harness.trajectories import CircleConfig, HoverConfig, make_trajectory, ref_window
@@ -105,8 +107,9 @@ def test_shift_plan_by_age() -> None:
     assert np.allclose(shift_plan(plan, 3.5, 3, 0.1)[:, 0], 19.0)  # held past its end
 
 
-def test_simtime_guidance_rate_latency_and_staleness(params: VehicleParams) -> None:
-    cfg = GuidanceConfig(rate_hz=20.0, latency_s=0.02, max_age_s=0.3)
+@pytest.mark.parametrize("worker", [True, False])
+def test_simtime_guidance_rate_latency_and_staleness(params: VehicleParams, worker: bool) -> None:
+    cfg = GuidanceConfig(rate_hz=20.0, latency_s=0.02, max_age_s=0.3, worker=worker)
     g = SimtimeGuidance(cfg, NMPCSpec(), params)
     ref = _ref(HoverConfig(type="hover"), 0.0, cfg.nmpc, params)
     x = hover_state(np.array([0.0, 0.0, 1.0]))
@@ -119,16 +122,70 @@ def test_simtime_guidance_rate_latency_and_staleness(params: VehicleParams) -> N
     assert got[:2] == [False, False] and all(got[2:])  # available 20 ms after the first solve
     assert g.latest(1.0, 10, 0.1) is None  # older than max_age_s: ignored
     assert g.stats.stale == 1
+    g.close()
 
 
-def test_a_failed_solve_is_counted_and_ignored(params: VehicleParams) -> None:
-    g = SimtimeGuidance(GuidanceConfig(), NMPCSpec(), params)
+@pytest.mark.parametrize("worker", [True, False])
+def test_a_failed_solve_is_counted_and_ignored(params: VehicleParams, worker: bool) -> None:
+    g = SimtimeGuidance(GuidanceConfig(worker=worker), NMPCSpec(), params)
     ref = _ref(HoverConfig(type="hover"), 0.0, g.cfg.nmpc, params)
     bad = hover_state(np.array([0.0, 0.0, 1.0]))
     bad[3] = np.nan
     g.post(0.0, bad, ref, np.zeros(6))
-    assert g.stats.failures == 1 and g.latest(0.05, 10, 0.1) is None
+    assert g.latest(0.05, 10, 0.1) is None and g.stats.failures == 1
     assert g.stats.events[0]["event"] == "failed_solve"
+    good = hover_state(np.array([0.0, 0.0, 1.0]))
+    g.post(0.06, good, ref, np.zeros(6))
+    assert g.latest(0.07, 10, 0.1) is not None and g.summary()["solves"] == 2
+    g.close()
+
+
+def test_a_lost_simtime_worker_is_replaced_in_the_flights_process(params: VehicleParams) -> None:
+    g = SimtimeGuidance(GuidanceConfig(), NMPCSpec(), params)
+    ref = _ref(HoverConfig(type="hover"), 0.0, g.cfg.nmpc, params)
+    x = hover_state(np.array([0.1, 0.0, 1.0]))
+    plans = []
+    for k in range(12):  # 0.24 s at 50 Hz; the worker is killed after its third plan
+        t = 0.02 * k
+        if k == 3:
+            assert g._worker is not None and g.summary()["functions"].startswith("in the worker: ")
+            g._worker.process.kill()
+            g._worker.process.wait()
+        g.post(t, x, ref, np.zeros(6))
+        plans.append(g.latest(t + 0.01, 10, 0.1))
+    assert all(p is not None for p in plans)
+    summary = g.summary()
+    assert summary["solves"] == 12 and summary["failures"] == 0
+    lost = [e for e in summary["events"] if e["event"] == "worker_lost"]
+    assert (
+        len(lost) == 1
+        and lost[0]["t_s"] == pytest.approx(0.06)
+        and "solving in the flight's process" in lost[0]["detail"]
+    )
+    assert not summary["functions"].startswith("in the worker")  # in-process from then on
+    g.close()
+
+
+def test_the_simtime_worker_flies_the_in_process_flight_bit_for_bit(root: Path, tmp_path: Path) -> None:
+    """The same last bits need the same BLAS threads: the worker's one, and the one cli.py sets."""
+    base = (root / "scenarios" / "star_composite_sa_mppi.yaml").read_text()
+    marker = "nmpc_guidance: {mode: simtime, rate_hz: 50, latency_s: 0.01}"
+    assert marker in base
+    env = {k: v for k, v in os.environ.items() if k not in BLAS_THREAD_VARS}
+    out = {}
+    for worker in ("true", "false"):
+        scn = tmp_path / f"w_{worker}.yaml"
+        scn.write_text(base.replace(marker, marker[:-1] + f", worker: {worker}}}"))
+        run = subprocess.run(
+            [sys.executable, "-m", "cli", "run", str(scn), "--duration", "2", "--out", str(tmp_path / worker), "-q"],
+            cwd=root, env=env, capture_output=True, text=True, timeout=300, check=False,
+        )  # fmt: skip
+        assert run.returncode in (0, 1), run.stdout + run.stderr
+        out[worker] = (tmp_path / worker / "trajectory.csv").read_bytes()
+        info = json.loads((tmp_path / worker / "summary.json").read_text())["controller_info"]["guidance"]
+        assert info["solves"] == 100 and info["failures"] == 0
+        assert info["functions"].startswith("in the worker") == (worker == "true")
+    assert out["true"] == out["false"]
 
 
 WRITER = """
