@@ -15,6 +15,7 @@ from harness.flightlog import FlightLog
 from harness.metrics import position_error_m
 
 MIN_SPAN_M = 0.2
+MARGIN_IN = {"left": 0.75, "right": 0.15, "bottom": 0.5, "top": 0.32}
 
 
 def _span(ax: Any, axis: str, values: Any, min_span: float = MIN_SPAN_M) -> None:
@@ -57,7 +58,11 @@ def write_plots(out_dir: Path, log: FlightLog, summary: dict[str, Any] | None = 
     p, r, t = log.pos_w_m, log.ref_pos_w_m, log.t_s
 
     def save(fig: Any, name: str) -> None:
-        fig.tight_layout()
+        # fixed margins in inches (the tick labels, the axis labels, the title): tight_layout
+        # measured them with a draw of its own, half the time of the plots
+        w, h = fig.get_size_inches()
+        fig.subplots_adjust(left=MARGIN_IN["left"] / w, right=1 - MARGIN_IN["right"] / w,
+                            bottom=MARGIN_IN["bottom"] / h, top=1 - MARGIN_IN["top"] / h)  # fmt: skip
         fig.savefig(out_dir / name, dpi=110)
         plt.close(fig)
         names.append(name)

@@ -1,0 +1,77 @@
+"""write_all: the rerun recording written in a process of its own beside the plots, and written
+again in the flight's process wherever that process fails or cannot start (nothing is lost)."""
+
+from __future__ import annotations
+
+import multiprocessing
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("rerun")
+
+import rerun  # noqa: F401 - loaded here first, so that a fake one on sys.path reaches only the child
+
+from harness import record
+from harness.flightlog import FlightLog
+from harness.gates import judge
+from harness.metrics import compute_metrics
+from harness.runner import run_scenario
+from harness.scenario_io import apply_overrides, load_scenario
+
+
+@pytest.fixture(scope="module")
+def flown(root: Path) -> tuple[FlightLog, dict[str, object]]:
+    loaded = apply_overrides(load_scenario(root / "scenarios" / "hover.yaml"), duration_s=1.0)[0]
+    log = run_scenario(loaded)
+    metrics = compute_metrics(log)
+    return log, record.summary_dict(log, metrics, judge(metrics, loaded.scenario.gates), 1.0)
+
+
+def _entities(path: Path) -> set[str]:
+    from rerun.chunk import RrdReader
+
+    return {str(c.entity_path) for c in RrdReader(path).stream().to_chunks()}
+
+
+WANT = {"/world/reference", "/world/flown", "/world/vehicle", "/plots/error_m", "/verdict"}
+
+
+def test_the_recording_process_writes_it(flown: tuple[FlightLog, dict[str, object]], tmp_path: Path) -> None:
+    log, summary = flown
+    job = record._start_rrd_process(tmp_path / "run.rrd", log, summary)
+    assert job is not None
+    assert record._finish_rrd_process(job) == ""
+    assert not job[0].is_alive() and job[0].exitcode == 0
+    assert _entities(tmp_path / "run.rrd") >= WANT
+
+
+def test_a_failing_recording_process_is_written_again_here(
+    flown: tuple[FlightLog, dict[str, object]], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    log, summary = flown
+    fake = tmp_path / "fake"
+    (fake / "rerun").mkdir(parents=True)
+    (fake / "rerun" / "__init__.py").write_text("raise RuntimeError('no rerun in this process')\n")
+    monkeypatch.syspath_prepend(str(fake))  # the spawned child takes the parent's sys.path
+    job = record._start_rrd_process(tmp_path / "child.rrd", log, summary)
+    assert job is not None
+    assert record._finish_rrd_process(job) == "RuntimeError: no rerun in this process"
+    out = tmp_path / "out"
+    assert record.write_all(out, log, summary) == []
+    assert _entities(out / "run.rrd") >= WANT
+    assert (out / "xy.png").is_file() and (out / "report.md").is_file()
+
+
+def test_without_a_process_the_recording_is_written_here(
+    flown: tuple[FlightLog, dict[str, object]], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    log, summary = flown
+
+    def no_processes(method: str | None = None) -> object:
+        raise OSError("no processes here")
+
+    monkeypatch.setattr(multiprocessing, "get_context", no_processes)
+    assert record._start_rrd_process(tmp_path / "x.rrd", log, summary) is None
+    assert record.write_all(tmp_path / "out", log, summary) == []
+    assert _entities(tmp_path / "out" / "run.rrd") >= WANT
