@@ -232,9 +232,12 @@ class SimtimeGuidance:
         if cfg.worker:
             import casadi  # noqa: F401 - a missing CasADi fails here, as in-process, not in the worker
 
-            self._worker = _LockstepWorker(spec, params)
-            self.stats.functions = WAITING
-        else:
+            try:
+                self._worker = _LockstepWorker(spec, params)
+                self.stats.functions = WAITING
+            except OSError as e:  # no process here: solve in this one
+                self.stats.event(0.0, "worker_lost", f"simtime guidance worker did not start: {e}")
+        if self._worker is None:
             self._in_process()
         self._sent: collections.deque[float] = collections.deque()  # posts whose answers are unread
         self._last_request: tuple[float, float | None, Array, Array, Array] | None = None
@@ -285,7 +288,7 @@ class SimtimeGuidance:
                 return
             except WorkerLost as e:
                 self._lose(t_s, e)
-        sol = self.nmpc.solve(state, ref, sigma_hat, elapsed_s=elapsed)
+        sol = self._solver().solve(state, ref, sigma_hat, elapsed_s=elapsed)
         self._pending = (t_s + self.cfg.latency_s, self._count(t_s, sol.solve_ms, sol.ok, sol.u, sol.status))
 
     def _count(self, t_s: float, solve_ms: float, ok: bool, u: Array, status: str) -> Plan | None:
@@ -298,14 +301,14 @@ class SimtimeGuidance:
             return None
         return Plan(t_s, u, self.dt_s)
 
-    def _receive_all(self, t_s: float) -> None:
+    def _receive_all(self, t_s: float, resolve: bool = True) -> None:
         """Read every answer still in the worker; the last one resolves a pending plan."""
         while self._sent and self._worker is not None:
             t_req = self._sent[0]
             try:
                 solve_ms, ok, u, status = self._worker.receive(LOCKSTEP_TIMEOUT_S)
             except WorkerLost as e:
-                self._lose(t_s, e)
+                self._lose(t_s, e, resolve)
                 return
             if self.stats.functions == WAITING:
                 self.stats.functions = f"in the worker: {self._worker.hello}"
@@ -314,18 +317,28 @@ class SimtimeGuidance:
             if not self._sent and self._pending is not None and self._pending[1] is _REMOTE:
                 self._pending = (self._pending[0], plan)
 
-    def _lose(self, t_s: float, error: WorkerLost) -> None:
-        """The worker is gone: solve in this process from now on; the unanswered request again."""
+    def _lose(self, t_s: float, error: WorkerLost, resolve: bool = True) -> None:
+        """The worker is gone: solve in this process from now on; the unanswered request again
+        (resolve) when its plan is still to come."""
         assert self._worker is not None
         self.stats.event(t_s, "worker_lost", f"simtime guidance worker: {error}; solving in the flight's process")
         self._worker.close()
         self._worker = None
         self._sent.clear()
-        self._in_process()
-        if self._pending is not None and self._pending[1] is _REMOTE and self._last_request is not None:
-            t_req, elapsed, x0, ref, sigma = self._last_request
-            sol = self.nmpc.solve(x0, ref, sigma, elapsed_s=elapsed)
-            self._pending = (self._pending[0], self._count(t_req, sol.solve_ms, sol.ok, sol.u, sol.status))
+        self.stats.functions = "in the flight's process (the worker was lost)"
+        if self._pending is not None and self._pending[1] is _REMOTE:
+            plan = None
+            if resolve and self._last_request is not None:
+                t_req, elapsed, x0, ref, sigma = self._last_request
+                sol = self._solver().solve(x0, ref, sigma, elapsed_s=elapsed)
+                plan = self._count(t_req, sol.solve_ms, sol.ok, sol.u, sol.status)
+            self._pending = (self._pending[0], plan)
+
+    def _solver(self) -> Any:
+        """The in-process NMPC, built when first needed."""
+        if self.nmpc is None:
+            self._in_process()
+        return self.nmpc
 
     def latest(self, t_s: float, steps: int, dt_s: float) -> Array | None:
         if self._pending is not None and t_s + 1e-9 >= self._pending[0]:
@@ -338,8 +351,9 @@ class SimtimeGuidance:
         return _use(self._plan, t_s, steps, dt_s, self.cfg.max_age_s, self.stats)
 
     def summary(self) -> dict[str, Any]:
-        """The statistics, with the worker's unread answers counted."""
-        self._receive_all(self._last_request[0] if self._last_request else 0.0)
+        """The statistics, with the worker's unread answers counted (a lost worker's are not
+        solved again: no plan is waited for)."""
+        self._receive_all(self._last_request[0] if self._last_request else 0.0, resolve=False)
         return self.stats.summary()
 
     def close(self) -> None:

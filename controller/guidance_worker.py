@@ -17,6 +17,7 @@ answer  [solve_ms, ok (1, 0; -1 in the first frame, the hello), u (N nu)] + STAT
 
 from __future__ import annotations
 
+import signal
 import sys
 import time
 from typing import BinaryIO
@@ -65,7 +66,9 @@ def _read_exactly(stream: BinaryIO, buf: bytearray) -> bool:
 
 
 def lockstep_worker(spec_json: str, params_json: str) -> None:
-    """The simtime worker: every request, in order (the same solves as in the flight's process)."""
+    """The simtime worker: every request, in order (the same solves as in the flight's process).
+    Ctrl-C is the flight's to handle: the flight ends it by closing its input."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     spec = NMPCSpec.model_validate_json(spec_json)
     params = VehicleParams.model_validate_json(params_json)
     nmpc = make_nmpc(spec, params)

@@ -351,3 +351,49 @@ def test_realtime_failed_solves_are_counted_and_ignored(params: VehicleParams) -
         assert plan is not None and plan.shape == (10, 4)
     finally:
         g.close()
+
+
+def test_ctrl_c_in_a_guided_flight_keeps_the_worker_and_what_was_flown(root: Path, tmp_path: Path) -> None:
+    """A terminal's Ctrl-C reaches the whole process group: the worker ignores it (the flight
+    ends it), so the interrupted flight's summary counts every solve and no lost worker."""
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cli", "run", str(root / "scenarios" / "star_composite_sa_mppi.yaml"), "--duration",
+         "60", "--out", str(out), "-q"],
+        cwd=root, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline and not any(
+            "--lockstep" in _cmdline(p) and _ppid(p) == proc.pid for p in _pids()
+        ):
+            time.sleep(0.2)
+        time.sleep(3.0)  # the engine's build, then a second or two of flight
+        os.killpg(proc.pid, signal.SIGINT)
+        text, _ = proc.communicate(timeout=60)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, text
+    s = json.loads((out / "summary.json").read_text())
+    g = s["controller_info"]["guidance"]
+    assert s["exit_status"] == "interrupted" and s["flown_s"] > 0.2
+    assert g["functions"].startswith("in the worker: ") and g["failures"] == 0
+    assert not [e for e in g["events"] if e["event"] == "worker_lost"]
+    assert abs(g["solves"] - 50 * s["flown_s"]) <= 2  # every posted solve answered and counted
+
+
+def _pids() -> list[int]:
+    return [int(d) for d in os.listdir("/proc") if d.isdigit()]
+
+
+def _cmdline(pid: int) -> str:
+    with contextlib.suppress(OSError):
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+    return ""
+
+
+def _ppid(pid: int) -> int:
+    with contextlib.suppress(OSError, ValueError, IndexError):
+        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+    return -1
