@@ -17,7 +17,6 @@ one older than `max_age_s` (then it samples around its nominal only).
 
 from __future__ import annotations
 
-import collections
 import contextlib
 import os
 import select
@@ -29,9 +28,10 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from controller.guidance_worker import (
+    ANSWER_MAGIC,
     RESET,
     SOLVE,
     lockstep_answer_bytes,
@@ -60,6 +60,18 @@ class GuidanceConfig(StrictModel):
     hang_timeout_s: float = Field(1.0, gt=0.0, description="realtime: no heartbeat this long -> restart")
     startup_grace_s: float = Field(15.0, gt=0.0, description="realtime: time a new process has to beat")
     nmpc: NMPCConfig = Field(default_factory=NMPCConfig)
+
+    @model_validator(mode="after")
+    def _latency_within_a_period(self) -> GuidanceConfig:
+        # one NMPC solves one request at a time: a result later than the next request's would
+        # always be superseded before it is due, and no plan would ever be used
+        if self.mode == "simtime" and self.latency_s > 1.0 / self.rate_hz + 1e-12:
+            period = 1.0 / self.rate_hz
+            raise ValueError(
+                f"latency_s {self.latency_s:g} is longer than a guidance period (1 / rate_hz = {period:g} s): "
+                "every plan would be superseded before it is due; lower latency_s or rate_hz"
+            )
+        return self
 
 
 @dataclass
@@ -127,43 +139,55 @@ def _use(
 
 
 class WorkerLost(Exception):
-    """The simtime worker died, closed its output or stopped answering."""
+    """The simtime worker died, closed its output, garbled an answer or stopped answering."""
 
 
 class _LockstepWorker:
-    """The client side of `controller.guidance_worker --lockstep`: frames over its stdin and stdout."""
+    """The client side of `controller.guidance_worker --lockstep`: frames over its stdin and its
+    answer pipe (its stdout; what the solver libraries print goes to its stderr)."""
 
     def __init__(self, spec: NMPCSpec, params: VehicleParams) -> None:
         self.n_ref, self.n_aux = spec.horizon_steps + 1, spec.horizon_steps
         self._req = np.zeros(lockstep_request_size(self.n_ref), dtype="<f8")
         self._answer = bytearray(lockstep_answer_bytes(self.n_aux))
         self._stderr = tempfile.TemporaryFile()  # noqa: SIM115 - open for the process's lifetime
+        # its own session: a terminal's Ctrl-C is the flight's to handle (it ends the worker by
+        # closing its input; a flight that dies closes it too)
         self.process = subprocess.Popen(
             [sys.executable, "-m", "controller.guidance_worker", "--lockstep", spec.model_dump_json(),
              params.model_dump_json()],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._stderr, env=_worker_env(), bufsize=0,
+            start_new_session=True,
         )  # fmt: skip
         self.hello: str | None = None
 
-    def send(self, command: float, t_s: float, elapsed_s: float | None, x0: Array, ref: Array, sigma: Array) -> None:
+    def send(self, command: float, seq: int, t_s: float, elapsed_s: float | None, x0: Array, ref: Array,
+             sigma: Array) -> None:  # fmt: skip
         b, n = self._req, self.n_ref
-        b[0], b[1], b[2] = command, t_s, np.nan if elapsed_s is None else elapsed_s
-        b[3 : 3 + NX] = x0
-        b[3 + NX : 3 + NX + n * NX] = ref[:n].ravel()
-        b[3 + NX + n * NX :] = sigma
+        b[0], b[1], b[2], b[3] = command, seq, t_s, np.nan if elapsed_s is None else elapsed_s
+        b[4 : 4 + NX] = x0
+        b[4 + NX : 4 + NX + n * NX] = ref[:n].ravel()
+        b[4 + NX + n * NX :] = sigma
+        data = memoryview(b.tobytes())
         try:
             assert self.process.stdin is not None
-            self.process.stdin.write(b.tobytes())  # a few KiB: never more than the pipe holds
+            while data:  # at most one request is unanswered: the pipe has room, but never assume it
+                data = data[self.process.stdin.write(data) :]
         except (BrokenPipeError, OSError) as e:
             raise WorkerLost(f"writing to it: {e}{self._stderr_tail()}") from e
 
-    def receive(self, timeout_s: float) -> tuple[float, float, Array, str]:
-        """The next answer: (solve_ms, ok, u (N, nu), status); the hello first, once."""
+    def wait_hello(self, timeout_s: float) -> str:
+        """The worker's first frame (its NMPC's model functions), once it has started."""
         if self.hello is None:
-            self.hello = self._read(timeout_s)[3]
-        return self._read(timeout_s)
+            self.hello = self._read(0, timeout_s)[3]
+        return self.hello
 
-    def _read(self, timeout_s: float) -> tuple[float, float, Array, str]:
+    def receive(self, seq: int, timeout_s: float) -> tuple[float, float, Array, str]:
+        """The answer to request seq: (solve_ms, ok, u (N, nu), status)."""
+        self.wait_hello(timeout_s)
+        return self._read(seq, timeout_s)
+
+    def _read(self, seq: int, timeout_s: float) -> tuple[float, float, Array, str]:
         assert self.process.stdout is not None
         fd, view, got = self.process.stdout.fileno(), memoryview(self._answer), 0
         deadline = time.monotonic() + timeout_s
@@ -177,9 +201,11 @@ class _LockstepWorker:
                 raise WorkerLost(f"it exited{'' if code is None else f' with code {code}'}{self._stderr_tail()}")
             view[got : got + len(chunk)] = chunk
             got += len(chunk)
-        head = np.frombuffer(self._answer, dtype="<f8", count=2 + self.n_aux * NU)
+        head = np.frombuffer(self._answer, dtype="<f8", count=4 + self.n_aux * NU)
+        if head[0] != ANSWER_MAGIC or head[1] != seq:
+            raise WorkerLost(f"a garbled answer (expected request {seq}, got {head[:2].tolist()})")
         status = bytes(self._answer[8 * len(head) :]).rstrip(b"\0").decode(errors="replace")
-        return float(head[0]), float(head[1]), head[2:].reshape(self.n_aux, NU).copy(), status
+        return float(head[2]), float(head[3]), head[4:].reshape(self.n_aux, NU).copy(), status
 
     def _stderr_tail(self) -> str:
         with contextlib.suppress(OSError, ValueError):
@@ -206,19 +232,23 @@ class _LockstepWorker:
 
 _REMOTE = object()  # a pending plan still in the worker
 WAITING = "in the worker (not answered yet)"
+LOST = "in the flight's process (the worker was lost)"
 
 
 class SimtimeGuidance:
     """The NMPC in lockstep with simulated time (deterministic).
 
-    A solve posted at t is the plan from t + latency_s on; a newer post supersedes a pending plan
-    not yet available (a failed solve leaves no plan, the one in use stays). With `worker` (the
-    default) the solves run in a worker process (`controller.guidance_worker --lockstep`): each
-    request is sent at its post and its answer read when the plan is due, so on two cores the
-    flight does not wait for it; the worker solves the same requests in the same order from the
-    same warm starts, so its plans are the in-process ones bit for bit. A worker that dies or does
-    not answer in LOCKSTEP_TIMEOUT_S is replaced by an in-process solver for the rest of the flight
-    (the event `worker_lost`; the first solve after it starts cold)."""
+    A solve posted at t is the plan from t + latency_s on: the first latest() at or after then
+    takes it, and so does the next post() (when latency_s is a control period or more); a post
+    supersedes a pending plan that is not due yet (a failed solve leaves no plan: the one in use
+    stays). With `worker` (the default) the solves run in a worker process
+    (`controller.guidance_worker --lockstep`): each request is sent at its post and its answer
+    read when the plan is due or at the next post, so at most one request is ever unanswered and,
+    on two cores, the flight does not wait for the solve; the worker solves the same requests in
+    the same order from the same warm starts, so its plans are the in-process ones bit for bit
+    (with the same BLAS threads: one). A worker that dies, garbles an answer or does not answer in
+    LOCKSTEP_TIMEOUT_S is replaced by an in-process solver for the rest of the flight (the event
+    `worker_lost`; the first solve after it starts cold)."""
 
     def __init__(self, cfg: GuidanceConfig, spec: NMPCSpec, params: VehicleParams) -> None:
         self.cfg = cfg
@@ -229,6 +259,7 @@ class SimtimeGuidance:
         self.stats = GuidanceStats("simtime", cfg.rate_hz)
         self.nmpc: Any = None
         self._worker: _LockstepWorker | None = None
+        self._seq = 0
         if cfg.worker:
             import casadi  # noqa: F401 - a missing CasADi fails here, as in-process, not in the worker
 
@@ -239,27 +270,37 @@ class SimtimeGuidance:
                 self.stats.event(0.0, "worker_lost", f"simtime guidance worker did not start: {e}")
         if self._worker is None:
             self._in_process()
-        self._sent: collections.deque[float] = collections.deque()  # posts whose answers are unread
+        self._unanswered: float | None = None  # the t_s of the request the worker has not answered
         self._last_request: tuple[float, float | None, Array, Array, Array] | None = None
         self._next_t = 0.0
         self._last_solve_t: float | None = None
         self._pending: tuple[float, Any] | None = None  # (available at, Plan | None | _REMOTE)
         self._plan: Plan | None = None
 
+    def ready(self) -> None:
+        """Wait for the worker to have started (its imports, its NMPC built): the controller calls
+        it once its own build is done, so that no control step pays for it."""
+        if self._worker is not None:
+            try:
+                self.stats.functions = f"in the worker: {self._worker.wait_hello(self.cfg.startup_grace_s)}"
+            except WorkerLost as e:
+                self._lose(0.0, e)
+                self._solver()
+
     def _in_process(self) -> None:
         self.nmpc = make_nmpc(self.spec, self.params)
-        self.stats.functions = getattr(self.nmpc, "functions", "nlpsol")
+        functions = getattr(self.nmpc, "functions", "nlpsol")
+        self.stats.functions = f"{functions}, {LOST}" if self.stats.functions == LOST else functions
 
     def reset(self) -> None:
+        self._answer_all(self._last_request[0] if self._last_request else 0.0, resolve=False)
         if self._worker is not None and self._last_request is not None:  # the worker solved since
-            self._receive_all(self._last_request[0])
-            if self._worker is not None:
-                try:
-                    self._worker.send(RESET, 0.0, None, np.zeros(NX), np.zeros((self.spec.horizon_steps + 1, NX)),
-                                      np.zeros(6))  # fmt: skip
-                except WorkerLost as e:
-                    self._pending = None
-                    self._lose(0.0, e)
+            self._seq += 1
+            try:
+                self._worker.send(RESET, self._seq, 0.0, None, np.zeros(NX),
+                                  np.zeros((self.spec.horizon_steps + 1, NX)), np.zeros(6))  # fmt: skip
+            except WorkerLost as e:
+                self._lose(0.0, e)
         if self.nmpc is not None:
             self.nmpc.reset()
         self._next_t = 0.0
@@ -277,19 +318,35 @@ class SimtimeGuidance:
             return
         while self._next_t <= t_s + 1e-9:
             self._next_t += self.period_s
+        self._take_pending(t_s, superseded=True)
         elapsed = None if self._last_solve_t is None else t_s - self._last_solve_t
         self._last_solve_t = t_s
+        self._last_request = (t_s, elapsed, state.copy(), ref.copy(), sigma_hat.copy())
         if self._worker is not None:
-            self._last_request = (t_s, elapsed, state.copy(), ref.copy(), sigma_hat.copy())
+            self._seq += 1
             try:
-                self._worker.send(SOLVE, t_s, elapsed, state, ref, sigma_hat)
-                self._sent.append(t_s)
+                self._worker.send(SOLVE, self._seq, t_s, elapsed, state, ref, sigma_hat)
+                self._unanswered = t_s
                 self._pending = (t_s + self.cfg.latency_s, _REMOTE)
                 return
             except WorkerLost as e:
                 self._lose(t_s, e)
         sol = self._solver().solve(state, ref, sigma_hat, elapsed_s=elapsed)
         self._pending = (t_s + self.cfg.latency_s, self._count(t_s, sol.solve_ms, sol.ok, sol.u, sol.status))
+
+    def _take_pending(self, t_s: float, superseded: bool = False) -> None:
+        """The pending plan, when it is due at t_s, becomes the plan in use; at a post (superseded)
+        one not due is dropped (its answer read and counted all the same)."""
+        if self._pending is None:
+            return
+        due = t_s + 1e-9 >= self._pending[0]
+        if not (due or superseded):
+            return
+        if self._pending[1] is _REMOTE:
+            self._answer_all(t_s, resolve=due)
+        if due and self._pending[1] is not None:
+            self._plan = self._pending[1]
+        self._pending = None
 
     def _count(self, t_s: float, solve_ms: float, ok: bool, u: Array, status: str) -> Plan | None:
         """A solve's statistics, and its plan (None when it failed)."""
@@ -301,21 +358,22 @@ class SimtimeGuidance:
             return None
         return Plan(t_s, u, self.dt_s)
 
-    def _receive_all(self, t_s: float, resolve: bool = True) -> None:
-        """Read every answer still in the worker; the last one resolves a pending plan."""
-        while self._sent and self._worker is not None:
-            t_req = self._sent[0]
-            try:
-                solve_ms, ok, u, status = self._worker.receive(LOCKSTEP_TIMEOUT_S)
-            except WorkerLost as e:
-                self._lose(t_s, e, resolve)
-                return
-            if self.stats.functions == WAITING:
-                self.stats.functions = f"in the worker: {self._worker.hello}"
-            self._sent.popleft()
-            plan = self._count(t_req, solve_ms, ok > 0.5, u, status)
-            if not self._sent and self._pending is not None and self._pending[1] is _REMOTE:
-                self._pending = (self._pending[0], plan)
+    def _answer_all(self, t_s: float, resolve: bool) -> None:
+        """Read the worker's answer to the unanswered request (there is at most one), count it
+        and resolve the pending plan with it; a lost worker's request is solved here (resolve)."""
+        if self._unanswered is None or self._worker is None:
+            return
+        t_req, self._unanswered = self._unanswered, None
+        try:
+            solve_ms, ok, u, status = self._worker.receive(self._seq, LOCKSTEP_TIMEOUT_S)
+        except WorkerLost as e:
+            self._lose(t_s, e, resolve)
+            return
+        if self.stats.functions == WAITING:
+            self.stats.functions = f"in the worker: {self._worker.hello}"
+        plan = self._count(t_req, solve_ms, ok > 0.5, u, status)
+        if self._pending is not None and self._pending[1] is _REMOTE:
+            self._pending = (self._pending[0], plan)
 
     def _lose(self, t_s: float, error: WorkerLost, resolve: bool = True) -> None:
         """The worker is gone: solve in this process from now on; the unanswered request again
@@ -324,8 +382,8 @@ class SimtimeGuidance:
         self.stats.event(t_s, "worker_lost", f"simtime guidance worker: {error}; solving in the flight's process")
         self._worker.close()
         self._worker = None
-        self._sent.clear()
-        self.stats.functions = "in the flight's process (the worker was lost)"
+        self._unanswered = None
+        self.stats.functions = LOST
         if self._pending is not None and self._pending[1] is _REMOTE:
             plan = None
             if resolve and self._last_request is not None:
@@ -341,19 +399,13 @@ class SimtimeGuidance:
         return self.nmpc
 
     def latest(self, t_s: float, steps: int, dt_s: float) -> Array | None:
-        if self._pending is not None and t_s + 1e-9 >= self._pending[0]:
-            if self._pending[1] is _REMOTE:
-                self._receive_all(t_s)
-            if self._pending is not None and self._pending[1] is not _REMOTE:
-                if self._pending[1] is not None:
-                    self._plan = self._pending[1]
-                self._pending = None
+        self._take_pending(t_s)
         return _use(self._plan, t_s, steps, dt_s, self.cfg.max_age_s, self.stats)
 
     def summary(self) -> dict[str, Any]:
-        """The statistics, with the worker's unread answers counted (a lost worker's are not
-        solved again: no plan is waited for)."""
-        self._receive_all(self._last_request[0] if self._last_request else 0.0, resolve=False)
+        """The statistics, with the worker's unread answer counted (a lost worker's request is
+        not solved again: no plan is waited for)."""
+        self._answer_all(self._last_request[0] if self._last_request else 0.0, resolve=False)
         return self.stats.summary()
 
     def close(self) -> None:
@@ -486,6 +538,9 @@ class RealtimeGuidance:
 
     def summary(self) -> dict[str, Any]:
         return self.stats.summary()
+
+    def ready(self) -> None:
+        """Nothing to wait for: the control loop never waits on the realtime process."""
 
     def _close_slots(self) -> None:
         for slot in (self.req, self.res):

@@ -7,16 +7,18 @@ request [t_s, x0 (nx), ref ((N+1) nx), sigma_hat (6)];
 result  [t_solve_s, solve_ms, ok, failures, heartbeat wall time, u (N nu)].
 
 Simtime worker (`python -m controller.guidance_worker --lockstep SPEC PARAMS`): solve every request
-read from stdin, in order, and write each result to stdout (the simtime guidance's solves, beside
-the flight). Frames, float64 little-endian:
-request [command (0 solve, 1 reset: no answer), t_s, elapsed_s (NaN: none), x0 (nx), ref ((N+1) nx),
-         sigma_hat (6)];
-answer  [solve_ms, ok (1, 0; -1 in the first frame, the hello), u (N nu)] + STATUS_BYTES of UTF-8
-        (the solve's status; the hello's: the NMPC's model functions, "c" or "interpreted (why)").
+read from stdin, in order, and write each answer to stdout (the simtime guidance's solves, beside
+the flight); whatever the solver libraries print goes to stderr instead. Frames, float64
+little-endian:
+request [command (0 solve, 1 reset: no answer), seq, t_s, elapsed_s (NaN: none), x0 (nx),
+         ref ((N+1) nx), sigma_hat (6)];
+answer  [ANSWER_MAGIC, seq, solve_ms, ok (1, 0; -1 in the hello, the first frame, seq 0), u (N nu)]
+        + STATUS_BYTES of UTF-8 (the solve's status; the hello's: the NMPC's model functions).
 """
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import time
@@ -39,19 +41,26 @@ def result_size(n_aux: int) -> int:
 
 STATUS_BYTES = 160
 SOLVE, RESET = 0.0, 1.0
+ANSWER_MAGIC = 1296651598.0  # b"NMPM": a frame read out of step is not taken for an answer
 
 
 def lockstep_request_size(n_ref: int) -> int:
-    return 3 + NX + n_ref * NX + 6  # command, t_s, elapsed_s, x0, ref, sigma
+    return 4 + NX + n_ref * NX + 6  # command, seq, t_s, elapsed_s, x0, ref, sigma
 
 
 def lockstep_answer_bytes(n_aux: int) -> int:
-    return 8 * (2 + n_aux * NU) + STATUS_BYTES
+    return 8 * (4 + n_aux * NU) + STATUS_BYTES
 
 
-def _answer(solve_ms: float, ok: float, u: np.ndarray, status: str) -> bytes:
-    head = np.concatenate([[solve_ms, ok], u.ravel()]).astype("<f8").tobytes()
+def _answer(seq: float, solve_ms: float, ok: float, u: np.ndarray, status: str) -> bytes:
+    head = np.concatenate([[ANSWER_MAGIC, seq, solve_ms, ok], u.ravel()]).astype("<f8").tobytes()
     return head + status.encode()[:STATUS_BYTES].ljust(STATUS_BYTES, b"\0")
+
+
+def _write_all(out: BinaryIO, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        view = view[out.write(view) or 0 :]
 
 
 def _read_exactly(stream: BinaryIO, buf: bytearray) -> bool:
@@ -69,26 +78,29 @@ def lockstep_worker(spec_json: str, params_json: str) -> None:
     """The simtime worker: every request, in order (the same solves as in the flight's process).
     Ctrl-C is the flight's to handle: the flight ends it by closing its input."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # the answers get the stdout pipe to themselves: what C libraries print (IPOPT's banner) and
+    # Python's print go to stderr
+    answers = os.fdopen(os.dup(1), "wb", buffering=0)
+    os.dup2(2, 1)
+    sys.stdout = sys.stderr
     spec = NMPCSpec.model_validate_json(spec_json)
     params = VehicleParams.model_validate_json(params_json)
     nmpc = make_nmpc(spec, params)
     n_ref, n_aux = spec.horizon_steps + 1, spec.horizon_steps
-    stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
-    stdout.write(_answer(0.0, -1.0, np.zeros((n_aux, NU)), getattr(nmpc, "functions", "nlpsol")))
-    stdout.flush()
+    stdin = sys.stdin.buffer
+    _write_all(answers, _answer(0.0, 0.0, -1.0, np.zeros((n_aux, NU)), getattr(nmpc, "functions", "nlpsol")))
     raw = bytearray(8 * lockstep_request_size(n_ref))
     req = np.frombuffer(raw, dtype="<f8")
     while _read_exactly(stdin, raw):  # the flight closes stdin when it ends
         if req[0] == RESET:
             nmpc.reset()
             continue
-        elapsed = None if np.isnan(req[2]) else float(req[2])
-        x0 = req[3 : 3 + NX].copy()
-        ref = req[3 + NX : 3 + NX + n_ref * NX].reshape(n_ref, NX).copy()
-        sigma = req[3 + NX + n_ref * NX :].copy()
+        elapsed = None if np.isnan(req[3]) else float(req[3])
+        x0 = req[4 : 4 + NX].copy()
+        ref = req[4 + NX : 4 + NX + n_ref * NX].reshape(n_ref, NX).copy()
+        sigma = req[4 + NX + n_ref * NX :].copy()
         sol = nmpc.solve(x0, ref, sigma, elapsed_s=elapsed)
-        stdout.write(_answer(sol.solve_ms, float(sol.ok), sol.u, sol.status))
-        stdout.flush()
+        _write_all(answers, _answer(float(req[1]), sol.solve_ms, float(sol.ok), sol.u, sol.status))
 
 
 def guidance_worker(spec_json: str, rate_hz: str, params_json: str, req_name: str, res_name: str) -> None:

@@ -185,6 +185,8 @@ class MPPIController:
         self.ref_steps = max(cfg.horizon_steps, guidance_steps)
         self.device = device
         self.engine = build_engine(cfg, params, device, seed, control_dt_s)
+        if self.guidance is not None:
+            self.guidance.ready()  # the simtime worker started beside the engine's build
         self.l1_mode = cfg.l1.mode if cfg.observer else "off"
         self._observe = self.l1_mode == "model"  # the engine's observer feeds its rollouts (and the guidance)
         # input: the engine's observer and L1 input augmentation cancel the matched estimate after

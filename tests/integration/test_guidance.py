@@ -166,6 +166,81 @@ def test_a_lost_simtime_worker_is_replaced_in_the_flights_process(params: Vehicl
     g.close()
 
 
+def _fly_guidance(g: SimtimeGuidance, params: VehicleParams, seconds: float, dt: float) -> list[np.ndarray | None]:
+    """post then latest every control tick, as MPPIController.update does; the plans taken."""
+    ref = _ref(CircleConfig(type="circle", radius_m=1.0, period_s=5.0, ramp_s=0.0), 0.0, g.cfg.nmpc, params)
+    x = hover_state(ref[0, POS] + np.array([0.1, -0.1, 0.05]))
+    got = []
+    for k in range(round(seconds / dt)):
+        t = k * dt
+        g.post(t, x, ref, np.zeros(6))
+        got.append(g.latest(t, 10, 0.1))
+        x = x.copy()
+        x[POS] += 0.001
+    return got
+
+
+@pytest.mark.parametrize(("rate_hz", "latency_s", "dt"), [(100.0, 0.01, 0.01), (50.0, 0.01, 0.02), (50.0, 0.02, 0.01)])
+def test_a_latency_of_a_period_or_more_still_gives_plans_and_never_piles_up(
+    params: VehicleParams, rate_hz: float, latency_s: float, dt: float
+) -> None:
+    """The plan due by the next post is taken at that post (it used to be dropped, in the flight's
+    process too: no plan was ever used), and the worker has at most one request to answer."""
+    runs = {}
+    for worker in (True, False):
+        g = SimtimeGuidance(GuidanceConfig(rate_hz=rate_hz, latency_s=latency_s, worker=worker), NMPCSpec(), params)
+        g.ready()
+        try:
+            runs[worker] = _fly_guidance(g, params, 1.0, dt)
+            s = g.summary()
+        finally:
+            g.close()
+        assert s["solves"] == round(1.0 * rate_hz) and s["failures"] == 0 and s["stale_steps"] == 0
+        assert all(p is not None for p in runs[worker][int(np.ceil(latency_s / dt - 1e-9)) :])
+    assert all(
+        (a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b))
+        for a, b in zip(runs[True], runs[False], strict=True)
+    )
+
+
+def test_a_simtime_latency_longer_than_a_period_is_refused() -> None:
+    with pytest.raises(ValueError, match=r"latency_s 0\.03 is longer than a guidance period"):
+        GuidanceConfig(rate_hz=50.0, latency_s=0.03)
+    GuidanceConfig(mode="realtime", rate_hz=50.0, latency_s=0.03)  # realtime: latency_s is not used
+
+
+def test_what_the_solver_prints_does_not_reach_the_answers(params: VehicleParams) -> None:
+    """IPOPT prints its banner on stdout at its first solve: the worker's answers have a pipe of
+    their own, so its plans are the in-process ones."""
+    runs = {}
+    for worker in (True, False):
+        g = SimtimeGuidance(GuidanceConfig(worker=worker), NMPCSpec(solver="ipopt"), params)
+        try:
+            runs[worker] = _fly_guidance(g, params, 0.1, 0.01)
+            s = g.summary()
+        finally:
+            g.close()
+        assert s["solves"] == 5 and s["failures"] == 0, s["events"]
+        assert not [e for e in s["events"] if e["event"] == "worker_lost"]
+    assert all(a is not None and np.array_equal(a, b) for a, b in zip(runs[True][1:], runs[False][1:], strict=True))
+
+
+def test_a_worker_that_does_not_start_is_replaced_before_the_flight(
+    params: VehicleParams, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(sys, "executable", "/bin/false")  # the worker's interpreter exits at once
+    g = SimtimeGuidance(GuidanceConfig(), NMPCSpec(), params)
+    monkeypatch.undo()
+    g.ready()
+    try:
+        s = g.summary()
+        assert g.nmpc is not None and s["functions"].endswith("in the flight's process (the worker was lost)")
+        assert [e["event"] for e in s["events"]] == ["worker_lost"] and "exited with code 1" in s["events"][0]["detail"]
+        assert all(p is not None for p in _fly_guidance(g, params, 0.1, 0.01)[1:])
+    finally:
+        g.close()
+
+
 def test_the_simtime_worker_flies_the_in_process_flight_bit_for_bit(root: Path, tmp_path: Path) -> None:
     """The same last bits need the same BLAS threads: the worker's one, and the one cli.py sets."""
     base = (root / "scenarios" / "star_composite_sa_mppi.yaml").read_text()
