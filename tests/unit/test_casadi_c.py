@@ -98,3 +98,21 @@ def test_a_failing_compiler_falls_back_with_its_message(tmp_path: Path, monkeypa
     assert fn is None
     assert why == f"{bad} failed (3): badcc: cannot compile"
     assert not list((tmp_path / "casadi").glob("*.so"))  # nothing half-written left to load
+
+
+@needs_cc
+def test_a_cached_library_that_does_not_load_is_built_again(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("SAMPI_CACHE_DIR", str(tmp_path / "a"))
+    assert compile_c(_square())[1] == "c"
+    (built,) = (tmp_path / "a" / "casadi").glob("square_*.so")
+    # the same key in another cache, where the file is not a library (truncated, another machine's);
+    # never written over a loaded one: the builds rename a new file into place
+    bogus = tmp_path / "b" / "casadi" / built.name
+    bogus.parent.mkdir(parents=True)
+    bogus.write_bytes(b"not a shared library")
+    monkeypatch.setenv("SAMPI_CACHE_DIR", str(tmp_path / "b"))
+    again, how = compile_c(_square())
+    assert how == "c" and again is not None
+    v = np.array([0.5, 1.5, -2.0])
+    assert np.array_equal(np.asarray(again(v)).ravel(), v * v + np.sin(v))
+    assert bogus.stat().st_size > 1000
