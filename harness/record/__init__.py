@@ -3,6 +3,12 @@ verdict, one module per output. Nothing here re-runs the flight."""
 
 from __future__ import annotations
 
+import contextlib
+import os
+import pickle
+import subprocess
+import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -20,47 +26,44 @@ __all__ = ["CSV_COLUMNS", "summary_dict", "write_all", "write_csv", "write_plots
 RRD_PROCESS_TIMEOUT_S = 120.0
 
 
-def _rrd_child(conn: Any, path: Path, log: FlightLog, summary: dict[str, Any]) -> None:
-    """The recording in a process of its own; sends "" when written, else the error."""
-    try:
-        write_rrd(path, log, summary)
-        conn.send("")
-    except BaseException as e:  # every failure goes back: the parent writes it again
-        conn.send(f"{type(e).__name__}: {e}")
-
-
-def _start_rrd_process(path: Path, log: FlightLog, summary: dict[str, Any]) -> tuple[Any, Any] | None:
-    """Start writing run.rrd in a spawned process (the rerun import and its first use, about 0.7 s
-    on the 2-CPU machine, beside the plots' matplotlib); None where no process starts (then the
+def _start_rrd_process(path: Path, log: FlightLog, summary: dict[str, Any]) -> tuple[Any, str] | None:
+    """Start writing run.rrd in a process of its own (`python -m harness.record.rrd`: the rerun
+    import and its first use, about 0.7 s on the 2-CPU machine, beside the plots' matplotlib), in
+    its own session (a terminal's Ctrl-C is the flight's); None where it cannot start (then the
     caller writes it)."""
-    import multiprocessing
-
+    tmp = ""
     try:
-        ctx = multiprocessing.get_context("spawn")
-        recv, send = ctx.Pipe(duplex=False)
-        proc = ctx.Process(target=_rrd_child, args=(send, path, log, summary), name="sampi-rrd", daemon=True)
-        proc.start()
-        send.close()
-        return proc, recv
-    except Exception:  # a daemon's child, no semaphores, unpicklable: write here
+        fd, tmp = tempfile.mkstemp(prefix="sampi-rrd-", suffix=".pickle")
+        with os.fdopen(fd, "wb") as f:
+            pickle.dump((log, summary), f, protocol=pickle.HIGHEST_PROTOCOL)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "harness.record.rrd", tmp, str(path)],
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True,
+        )  # fmt: skip
+        return proc, tmp
+    except Exception:  # no process, no temporary file, an unpicklable summary: write it here
+        if tmp:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
         return None
 
 
-def _finish_rrd_process(job: tuple[Any, Any]) -> str:
+def _finish_rrd_process(job: tuple[Any, str]) -> str:
     """"" when the process wrote run.rrd, else why not (the caller writes it again)."""
-    proc, recv = job
+    proc, tmp = job
     try:
-        if recv.poll(RRD_PROCESS_TIMEOUT_S):
-            return str(recv.recv())
+        _, err = proc.communicate(timeout=RRD_PROCESS_TIMEOUT_S)
+        if proc.returncode == 0:
+            return ""
+        lines = err.decode(errors="replace").strip().splitlines()
+        return lines[-1][-300:] if lines else f"exit code {proc.returncode}"
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
         return f"no answer in {RRD_PROCESS_TIMEOUT_S:g} s"
-    except (EOFError, OSError) as e:
-        return f"the process ended without an answer (exit code {proc.exitcode}): {type(e).__name__}"
     finally:
-        proc.join(timeout=5.0)
-        if proc.is_alive():
-            proc.kill()
-            proc.join(timeout=5.0)
-        recv.close()
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
 
 
 def write_all(out_dir: Path, log: FlightLog, summary: dict[str, Any]) -> list[str]:
@@ -75,16 +78,18 @@ def write_all(out_dir: Path, log: FlightLog, summary: dict[str, Any]) -> list[st
     rrd_job = _start_rrd_process(out_dir / "run.rrd", log, summary)
     plots: list[str] = []
     try:
-        plots = write_plots(out_dir, log, summary)
-    except Exception as e:
-        problems.append(f"plots: {type(e).__name__}: {e}")
-    try:
-        write_report(out_dir, summary, plots)
-    except Exception as e:
-        problems.append(f"report: {type(e).__name__}: {e}")
-    if rrd_job is None or _finish_rrd_process(rrd_job):
         try:
-            write_rrd(out_dir / "run.rrd", log, summary)
+            plots = write_plots(out_dir, log, summary)
         except Exception as e:
-            problems.append(f"run.rrd: {type(e).__name__}: {e}")
+            problems.append(f"plots: {type(e).__name__}: {e}")
+        try:
+            write_report(out_dir, summary, plots)
+        except Exception as e:
+            problems.append(f"report: {type(e).__name__}: {e}")
+    finally:  # a Ctrl-C in the plots still leaves the recording
+        if rrd_job is None or _finish_rrd_process(rrd_job):
+            try:
+                write_rrd(out_dir / "run.rrd", log, summary)
+            except Exception as e:
+                problems.append(f"run.rrd: {type(e).__name__}: {e}")
     return problems

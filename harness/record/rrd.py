@@ -81,3 +81,25 @@ def log_summary(rec: Any, summary: dict[str, Any], t_s: Any) -> None:
         rec.send_columns(
             f"plots/disturbances/{w['index']}_{w['type']}", indexes=times, columns=rr.Scalars.columns(scalars=on)
         )
+
+
+def main(argv: list[str]) -> int:
+    """`python -m harness.record.rrd PICKLE OUT`: write OUT from a pickled (FlightLog, summary)
+    (harness.record.write_all runs it beside the plots); the error on stderr, exit 1."""
+    import pickle
+    import sys
+
+    try:
+        with open(argv[0], "rb") as f:
+            log, summary = pickle.load(f)  # our own temporary file, written just before
+        write_rrd(Path(argv[1]), log, summary)
+    except Exception as e:
+        print(f"{type(e).__name__}: {e}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main(sys.argv[1:]))

@@ -3,14 +3,12 @@ again in the flight's process wherever that process fails or cannot start (nothi
 
 from __future__ import annotations
 
-import multiprocessing
+import subprocess
 from pathlib import Path
 
 import pytest
 
 pytest.importorskip("rerun")
-
-import rerun  # noqa: F401 - loaded here first, so that a fake one on sys.path reaches only the child
 
 from harness import record
 from harness.flightlog import FlightLog
@@ -41,8 +39,9 @@ def test_the_recording_process_writes_it(flown: tuple[FlightLog, dict[str, objec
     log, summary = flown
     job = record._start_rrd_process(tmp_path / "run.rrd", log, summary)
     assert job is not None
+    proc, pickled = job
     assert record._finish_rrd_process(job) == ""
-    assert not job[0].is_alive() and job[0].exitcode == 0
+    assert proc.returncode == 0 and not Path(pickled).exists()  # the temporary copy of the log is gone
     assert _entities(tmp_path / "run.rrd") >= WANT
 
 
@@ -53,7 +52,7 @@ def test_a_failing_recording_process_is_written_again_here(
     fake = tmp_path / "fake"
     (fake / "rerun").mkdir(parents=True)
     (fake / "rerun" / "__init__.py").write_text("raise RuntimeError('no rerun in this process')\n")
-    monkeypatch.syspath_prepend(str(fake))  # the spawned child takes the parent's sys.path
+    monkeypatch.setenv("PYTHONPATH", str(fake))  # the child's, not this process's
     job = record._start_rrd_process(tmp_path / "child.rrd", log, summary)
     assert job is not None
     assert record._finish_rrd_process(job) == "RuntimeError: no rerun in this process"
@@ -68,10 +67,24 @@ def test_without_a_process_the_recording_is_written_here(
 ) -> None:
     log, summary = flown
 
-    def no_processes(method: str | None = None) -> object:
+    def no_processes(*args: object, **kwargs: object) -> object:
         raise OSError("no processes here")
 
-    monkeypatch.setattr(multiprocessing, "get_context", no_processes)
+    monkeypatch.setattr(subprocess, "Popen", no_processes)
     assert record._start_rrd_process(tmp_path / "x.rrd", log, summary) is None
     assert record.write_all(tmp_path / "out", log, summary) == []
+    assert _entities(tmp_path / "out" / "run.rrd") >= WANT
+
+
+def test_a_ctrl_c_in_the_plots_still_leaves_the_recording(
+    flown: tuple[FlightLog, dict[str, object]], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    log, summary = flown
+
+    def interrupted(*args: object, **kwargs: object) -> list[str]:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(record, "write_plots", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        record.write_all(tmp_path / "out", log, summary)
     assert _entities(tmp_path / "out" / "run.rrd") >= WANT
