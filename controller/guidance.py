@@ -23,6 +23,7 @@ import select
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -215,19 +216,26 @@ class _LockstepWorker:
         return ""
 
     def close(self) -> None:
+        """End the worker (it ends at the end of its input) without waiting for its interpreter
+        to exit (about 0.1 s, inside the flight's time): a thread reaps it, or kills one still
+        there after 2 s."""
         with contextlib.suppress(OSError):
             if self.process.stdin is not None:
-                self.process.stdin.close()  # the worker ends at the end of its input
-        try:
-            self.process.wait(timeout=2.0)
-        except subprocess.TimeoutExpired:
-            self.process.kill()
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                self.process.wait(timeout=2.0)
+                self.process.stdin.close()
         with contextlib.suppress(OSError):
             if self.process.stdout is not None:
                 self.process.stdout.close()
         self._stderr.close()
+        threading.Thread(target=_reap, args=(self.process,), name="sampi-guidance-reap", daemon=True).start()
+
+
+def _reap(process: subprocess.Popen[bytes]) -> None:
+    try:
+        process.wait(timeout=2.0)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            process.wait(timeout=2.0)
 
 
 _REMOTE = object()  # a pending plan still in the worker
