@@ -499,6 +499,9 @@ def bench_trace(
 def bench_guidance(
     solver: Annotated[list[str] | None, typer.Option(help="gn, fatrop, ipopt, sqp (default: gn)")] = None,
     solves: Annotated[int, typer.Option(min=10, help="timed solves per solver")] = 200,
+    compiled: Annotated[
+        bool, typer.Option(help="gn: its model functions compiled to C (--no-compiled: interpreted)")
+    ] = True,
     json_out: Annotated[Path | None, typer.Option("--json", help="also write the results as JSON")] = None,
 ) -> None:
     """Time the NMPC guidance solve (2.0 s horizon, 20 steps): median and p99 in ms."""
@@ -510,15 +513,16 @@ def bench_guidance(
     bad = [n for n in names if n not in SOLVERS]
     if bad:
         _fail_input([f"--solver: unknown {', '.join(bad)} (known: {', '.join(SOLVERS)})"])
-    rows = bench.bench_guidance(names, solves)
+    rows = bench.bench_guidance(names, solves, compiled=compiled)
     print_table(
         f"NMPC solve, {_machine_line()}",
-        ("solver", "solves", "median ms", "p99 ms", "max ms", "failures"),
-        [[r.solver, str(r.solves), f"{r.median_ms:.2f}", f"{r.p99_ms:.2f}", f"{r.max_ms:.2f}", str(r.failures)]
-         for r in rows],
+        ("solver", "solves", "median ms", "p99 ms", "max ms", "failures", "functions"),
+        [[r.solver, str(r.solves), f"{r.median_ms:.2f}", f"{r.p99_ms:.2f}", f"{r.max_ms:.2f}", str(r.failures),
+          r.functions] for r in rows],
     )  # fmt: skip
     if json_out is not None:
-        command = f"sampi bench guidance --solves {solves} " + " ".join(f"--solver {n}" for n in names)
+        command = (f"sampi bench guidance --solves {solves} " + " ".join(f"--solver {n}" for n in names)
+                   + ("" if compiled else " --no-compiled"))  # fmt: skip
         _write_json(json_out, _bench_record(command, results=[r.__dict__ for r in rows]))
 
 
@@ -554,7 +558,8 @@ def bench_flight(
     out.print(
         f"{r.simulated_s:.1f} s simulated in {r.wall_s:.2f} s of wall time (flight {r.fly_s:.2f} s, records "
         f"{r.records_s:.2f} s): {r.real_time_factor:.2f}x real time; {r.exit_status}; controller step median "
-        f"{r.step_ms['median']:.3f} ms",
+        f"{r.step_ms['median']:.3f} ms; the flight used {r.fly_cpu_s:.2f} CPU s in this process "
+        f"(OPENBLAS_NUM_THREADS={r.blas_threads})",
         highlight=False,
     )
     if json_out is not None:

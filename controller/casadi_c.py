@@ -1,11 +1,11 @@
 """CasADi functions compiled to C by the system's C compiler, cached on disk.
 
-CasADi's virtual machine interprets a function one instruction at a time: the Gauss-Newton
-NMPC's linearization (the rollout and each step's Jacobians, 20 steps) takes 1.4 ms so on the
-2-CPU machine, a third of a solve. The C that CasADi generates for the same function does the same
-IEEE double operations in the same order; compiled without contraction into fused multiply-adds
-and without fast-math (`FLAGS`), its results are the interpreted function's bit for bit
-(tests/unit/test_casadi_c.py), about ten times sooner.
+CasADi's virtual machine interprets a function one instruction at a time, and the Gauss-Newton
+NMPC's linearization (the rollout and each step's Jacobians, 20 steps) is most of a solve. The C
+that CasADi generates for the same function does the same IEEE double operations in the same
+order; compiled without contraction into fused multiply-adds and without fast-math (`FLAGS`), its
+results are the interpreted function's bit for bit (tests/unit/test_casadi_c.py). What it saves
+a solve: `sampi bench guidance` against `sampi bench guidance --no-compiled` (BENCHMARKS.md).
 
 The shared library is cached under `$SAMPI_CACHE_DIR/casadi` (default `~/.cache/sampi/casadi`),
 named by a hash of the generated source, the compiler (its path and version), the target and the

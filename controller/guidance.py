@@ -33,10 +33,13 @@ from pydantic import Field, model_validator
 
 from controller.guidance_worker import (
     ANSWER_MAGIC,
+    LOCKSTEP_HEAD,
+    REALTIME_HEAD,
     RESET,
     SOLVE,
     lockstep_answer_bytes,
     lockstep_request_size,
+    pack_problem,
     request_size,
     result_size,
 )
@@ -139,6 +142,15 @@ def _use(
     return shift_plan(plan, t_s, steps, dt_s)
 
 
+def _stderr_tail(stderr: Any) -> str:
+    """": " and the last line a guidance process wrote to its stderr file, or ""."""
+    with contextlib.suppress(OSError, ValueError):
+        stderr.seek(0)
+        lines = stderr.read().decode(errors="replace").strip().splitlines()
+        return f": {lines[-1][-200:]}" if lines else ""
+    return ""
+
+
 class WorkerLost(Exception):
     """The simtime worker died, closed its output, garbled an answer or stopped answering."""
 
@@ -164,12 +176,10 @@ class _LockstepWorker:
 
     def send(self, command: float, seq: int, t_s: float, elapsed_s: float | None, x0: Array, ref: Array,
              sigma: Array) -> None:  # fmt: skip
-        b, n = self._req, self.n_ref
+        b = self._req
         b[0], b[1], b[2], b[3] = command, seq, t_s, np.nan if elapsed_s is None else elapsed_s
-        b[4 : 4 + NX] = x0
-        b[4 + NX : 4 + NX + n * NX] = ref[:n].ravel()
-        b[4 + NX + n * NX :] = sigma
-        data = memoryview(b.tobytes())
+        pack_problem(b, LOCKSTEP_HEAD, x0, ref, sigma)
+        data = b.data.cast("B")
         try:
             assert self.process.stdin is not None
             while data:  # at most one request is unanswered: the pipe has room, but never assume it
@@ -209,11 +219,7 @@ class _LockstepWorker:
         return float(head[2]), float(head[3]), head[4:].reshape(self.n_aux, NU).copy(), status
 
     def _stderr_tail(self) -> str:
-        with contextlib.suppress(OSError, ValueError):
-            self._stderr.seek(0)
-            lines = self._stderr.read().decode(errors="replace").strip().splitlines()
-            return f": {lines[-1][-200:]}" if lines else ""
-        return ""
+        return _stderr_tail(self._stderr)
 
     def close(self) -> None:
         """End the worker (it ends at the end of its input) without waiting for its interpreter
@@ -278,7 +284,6 @@ class SimtimeGuidance:
                 self.stats.event(0.0, "worker_lost", f"simtime guidance worker did not start: {e}")
         if self._worker is None:
             self._in_process()
-        self._unanswered: float | None = None  # the t_s of the request the worker has not answered
         self._last_request: tuple[float, float | None, Array, Array, Array] | None = None
         self._next_t = 0.0
         self._last_solve_t: float | None = None
@@ -329,12 +334,12 @@ class SimtimeGuidance:
         self._take_pending(t_s, superseded=True)
         elapsed = None if self._last_solve_t is None else t_s - self._last_solve_t
         self._last_solve_t = t_s
-        self._last_request = (t_s, elapsed, state.copy(), ref.copy(), sigma_hat.copy())
         if self._worker is not None:
+            # kept to be solved here if the worker is lost before it answers
+            self._last_request = (t_s, elapsed, state.copy(), ref.copy(), sigma_hat.copy())
             self._seq += 1
             try:
                 self._worker.send(SOLVE, self._seq, t_s, elapsed, state, ref, sigma_hat)
-                self._unanswered = t_s
                 self._pending = (t_s + self.cfg.latency_s, _REMOTE)
                 return
             except WorkerLost as e:
@@ -367,11 +372,13 @@ class SimtimeGuidance:
         return Plan(t_s, u, self.dt_s)
 
     def _answer_all(self, t_s: float, resolve: bool) -> None:
-        """Read the worker's answer to the unanswered request (there is at most one), count it
-        and resolve the pending plan with it; a lost worker's request is solved here (resolve)."""
-        if self._unanswered is None or self._worker is None:
+        """Read the worker's answer to the unanswered request (there is at most one: the last,
+        whose plan is pending), count it and resolve the pending plan with it; a lost worker's
+        request is solved here (resolve)."""
+        if self._worker is None or self._pending is None or self._pending[1] is not _REMOTE:
             return
-        t_req, self._unanswered = self._unanswered, None
+        assert self._last_request is not None
+        t_req = self._last_request[0]
         try:
             solve_ms, ok, u, status = self._worker.receive(self._seq, LOCKSTEP_TIMEOUT_S)
         except WorkerLost as e:
@@ -379,9 +386,7 @@ class SimtimeGuidance:
             return
         if self.stats.functions == WAITING:
             self.stats.functions = f"in the worker: {self._worker.hello}"
-        plan = self._count(t_req, solve_ms, ok > 0.5, u, status)
-        if self._pending is not None and self._pending[1] is _REMOTE:
-            self._pending = (self._pending[0], plan)
+        self._pending = (self._pending[0], self._count(t_req, solve_ms, ok > 0.5, u, status))
 
     def _lose(self, t_s: float, error: WorkerLost, resolve: bool = True) -> None:
         """The worker is gone: solve in this process from now on; the unanswered request again
@@ -390,7 +395,6 @@ class SimtimeGuidance:
         self.stats.event(t_s, "worker_lost", f"simtime guidance worker: {error}; solving in the flight's process")
         self._worker.close()
         self._worker = None
-        self._unanswered = None
         self.stats.functions = LOST
         if self._pending is not None and self._pending[1] is _REMOTE:
             plan = None
@@ -510,9 +514,7 @@ class RealtimeGuidance:
         self._last_post_t = t_s
         b = self._req_buf
         b[0] = t_s
-        b[1 : 1 + NX] = state
-        b[1 + NX : 1 + NX + self.n_ref * NX] = ref[: self.n_ref].ravel()
-        b[1 + NX + self.n_ref * NX :] = sigma_hat
+        pack_problem(b, REALTIME_HEAD, state, ref, sigma_hat)
         assert self.req is not None
         if not self.req.write(b, wait=False):  # the process holds the slot (or hangs in it): skip a step
             self.stats.event(t_s, "post_skipped", "request slot busy")
@@ -540,9 +542,7 @@ class RealtimeGuidance:
         return _use(self._plan, t_s, steps, dt_s, self.cfg.max_age_s, self.stats)
 
     def _stderr_tail(self) -> str:
-        self._stderr.seek(0)
-        lines = self._stderr.read().decode(errors="replace").strip().splitlines()
-        return f": {lines[-1][-200:]}" if lines else ""
+        return _stderr_tail(self._stderr)
 
     def summary(self) -> dict[str, Any]:
         return self.stats.summary()

@@ -30,9 +30,31 @@ from controller.nmpc import NMPCSpec, make_nmpc
 from controller.shm import SharedSlot
 from harness.core import NU, NX, VehicleParams
 
+REALTIME_HEAD = 1  # realtime request: t_s, then the problem
+LOCKSTEP_HEAD = 4  # lockstep request: command, seq, t_s, elapsed_s, then the problem
+
+
+def problem_size(n_ref: int) -> int:
+    """A request's problem: x0 (nx), ref ((N+1) nx), sigma_hat (6)."""
+    return NX + n_ref * NX + 6
+
+
+def pack_problem(buf: np.ndarray, at: int, x0: np.ndarray, ref: np.ndarray, sigma: np.ndarray) -> None:
+    """Write x0, ref's first n_ref rows and sigma_hat into buf from index at on."""
+    n_ref = (len(buf) - at - NX - 6) // NX
+    buf[at : at + NX] = x0
+    buf[at + NX : at + NX + n_ref * NX] = ref[:n_ref].ravel()
+    buf[at + NX + n_ref * NX :] = sigma
+
+
+def unpack_problem(buf: np.ndarray, at: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(x0 (nx,), ref (N+1, nx), sigma_hat (6,)): views into buf, from index at on."""
+    n_ref = (len(buf) - at - NX - 6) // NX
+    return buf[at : at + NX], buf[at + NX : at + NX + n_ref * NX].reshape(n_ref, NX), buf[at + NX + n_ref * NX :]
+
 
 def request_size(n_ref: int) -> int:
-    return 1 + NX + n_ref * NX + 6  # t_s, x0, ref, sigma
+    return REALTIME_HEAD + problem_size(n_ref)
 
 
 def result_size(n_aux: int) -> int:
@@ -45,7 +67,7 @@ ANSWER_MAGIC = 1296651598.0  # b"NMPM": a frame read out of step is not taken fo
 
 
 def lockstep_request_size(n_ref: int) -> int:
-    return 4 + NX + n_ref * NX + 6  # command, seq, t_s, elapsed_s, x0, ref, sigma
+    return LOCKSTEP_HEAD + problem_size(n_ref)
 
 
 def lockstep_answer_bytes(n_aux: int) -> int:
@@ -96,9 +118,7 @@ def lockstep_worker(spec_json: str, params_json: str) -> None:
             nmpc.reset()
             continue
         elapsed = None if np.isnan(req[3]) else float(req[3])
-        x0 = req[4 : 4 + NX].copy()
-        ref = req[4 + NX : 4 + NX + n_ref * NX].reshape(n_ref, NX).copy()
-        sigma = req[4 + NX + n_ref * NX :].copy()
+        x0, ref, sigma = (a.copy() for a in unpack_problem(req, LOCKSTEP_HEAD))  # the buffer is read into next
         sol = nmpc.solve(x0, ref, sigma, elapsed_s=elapsed)
         _write_all(answers, _answer(float(req[1]), sol.solve_ms, float(sol.ok), sol.u, sol.status))
 
@@ -120,9 +140,7 @@ def guidance_worker(spec_json: str, rate_hz: str, params_json: str, req_name: st
         seq = req.try_read(buf)
         if seq is not None and seq > 0 and seq != last_seq:
             last_seq = seq
-            x0 = buf[1 : 1 + NX]
-            ref = buf[1 + NX : 1 + NX + n_ref * NX].reshape(n_ref, NX)
-            sigma = buf[1 + NX + n_ref * NX :]
+            x0, ref, sigma = unpack_problem(buf, REALTIME_HEAD)
             sol = nmpc.solve(x0, ref, sigma, elapsed_s=None if last_t is None else buf[0] - last_t)
             last_t = float(buf[0])
             if not sol.ok:

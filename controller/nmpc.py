@@ -44,7 +44,8 @@ class NMPCConfig(StrictModel):
     compiled: bool = Field(
         True,
         description="gn: the model's functions compiled to C (the system's cc, cached in ~/.cache/sampi; the "
-        "interpreted results bit for bit, ten times sooner); false, or no compiler: interpreted",
+        "interpreted results bit for bit; `sampi bench guidance [--no-compiled]` times both); false, or no "
+        "compiler: interpreted",
     )
 
 

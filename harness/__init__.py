@@ -9,8 +9,9 @@ def one_blas_thread() -> None:
     """One BLAS/OpenMP thread, unless the environment says otherwise; effective only before numpy
     loads (cli.py calls it first). The harness's matrices are small (the NMPC's 260 x 80), and
     OpenBLAS's idle threads spin on the second core that the control loop's rollouts and the
-    guidance worker need: a 20 s simtime flight used 12.4 CPU seconds in 6.2 s of wall time with
-    them (2 CPUs), 5.3 in 5.3 without. One thread also gives the same last bits on any core count."""
+    guidance worker need (`OPENBLAS_NUM_THREADS=2 sampi bench flight
+    fixtures/scenarios/star_composite_sa_mppi_in_process.yaml` prints the CPU seconds against
+    the wall time; BENCHMARKS.md). One thread also gives the same last bits on any core count."""
     import os
 
     for var in BLAS_THREAD_VARS:

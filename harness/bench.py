@@ -10,6 +10,7 @@ runs with its NMPC process beside it (paced to the wall clock, as in a realtime 
 
 from __future__ import annotations
 
+import os
 import platform
 import resource
 import tempfile
@@ -214,11 +215,15 @@ class SolveTiming:
     p99_ms: float
     max_ms: float
     failures: int
+    functions: str = ""  # gn: its model functions, "c" or "interpreted (why)"
 
 
-def bench_guidance(solvers: tuple[str, ...] = ("gn",), solves: int = 200, warmup: int = 10) -> list[SolveTiming]:
+def bench_guidance(
+    solvers: tuple[str, ...] = ("gn",), solves: int = 200, warmup: int = 10, compiled: bool = True
+) -> list[SolveTiming]:
     """Time NMPC solves (2.0 s, 20 steps) warm-started along a circle, the state following the
-    NMPC's own prediction (closed loop on the model), as the guidance process solves them."""
+    NMPC's own prediction (closed loop on the model), as the guidance process solves them.
+    compiled: the Gauss-Newton solver's model functions compiled to C (NMPCConfig.compiled)."""
     from controller.mppi import reference_states
     from controller.nmpc import NMPCConfig, NMPCSpec, make_nmpc
     from harness.core import RateLoop, TrackingCost
@@ -227,7 +232,7 @@ def bench_guidance(solvers: tuple[str, ...] = ("gn",), solves: int = 200, warmup
     traj = make_trajectory(CircleConfig(type="circle", radius_m=1.0, period_s=5.0, ramp_s=1.0))
     out: list[SolveTiming] = []
     for solver in solvers:
-        cfg = NMPCConfig(solver=solver)  # type: ignore[arg-type]
+        cfg = NMPCConfig(solver=solver, compiled=compiled)  # type: ignore[arg-type]
         nmpc = make_nmpc(NMPCSpec.of(cfg, TrackingCost(), RateLoop()), params)
         x = hover_state(traj.pos_vel_acc(0.0)[0])
         times, failures = [], 0
@@ -244,15 +249,17 @@ def bench_guidance(solvers: tuple[str, ...] = ("gn",), solves: int = 200, warmup
             x = sol.x[0] + 0.4 * (sol.x[1] - sol.x[0])
             x[6:10] /= np.linalg.norm(x[6:10])
         ms = np.asarray(times)
+        functions = getattr(nmpc, "functions", "nlpsol")
         out.append(
-            SolveTiming(solver, solves, float(np.median(ms)), float(np.percentile(ms, 99)), float(ms.max()), failures)
+            SolveTiming(solver, solves, float(np.median(ms)), float(np.percentile(ms, 99)), float(ms.max()), failures,
+                        functions)
         )
     return out
 
 
 def _engine_launches(ctrl: Any) -> dict[str, bool] | None:
     eng = getattr(ctrl, "engine", None)
-    return None if eng is None else {k: bool(v) for k, v in vars(eng.launches).items()}
+    return None if eng is None else {k: bool(v) for k, v in eng.launches.model_dump().items()}
 
 
 def _launch_fields(config: type[Any], launches: dict[str, bool] | None) -> dict[str, object]:
@@ -356,6 +363,8 @@ class FlightTiming:
     fly_s: float
     records_s: float
     exit_status: str
+    fly_cpu_s: float = 0.0  # CPU time of this process's threads during the flight (the workers' not included)
+    blas_threads: str = ""  # OPENBLAS_NUM_THREADS as the flight ran
     parts_s: dict[str, float] = field(default_factory=dict)  # where the wall time went
     calls: dict[str, int] = field(default_factory=dict)
     step_ms: dict[str, float] = field(default_factory=dict)
@@ -390,9 +399,9 @@ def bench_flight(
     flight.controller = _Timed(ctrl, {"update": clocks["update"]})
     traj = clocks["ref_windows"]
     flight.trajectory = _Timed(flight.trajectory, {"window": traj, "pos_vel_acc": traj, "yaw_rad": traj})
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     log = fly(flight)
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     metrics = compute_metrics(log)
     summary = summary_dict(log, metrics, judge(metrics, loaded.scenario.gates), loaded.scenario.duration_s)
     with tempfile.TemporaryDirectory() as tmp:
@@ -418,6 +427,8 @@ def bench_flight(
         wall_s=fly_s + records_s,
         real_time_factor=log.exit_t_s / (fly_s + records_s),
         fly_s=fly_s,
+        fly_cpu_s=c1 - c0,
+        blas_threads=os.environ.get("OPENBLAS_NUM_THREADS", "unset"),
         records_s=records_s,
         exit_status=log.exit_status.name.lower(),
         parts_s=parts,

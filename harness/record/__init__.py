@@ -28,7 +28,7 @@ RRD_PROCESS_TIMEOUT_S = 120.0
 
 def _start_rrd_process(path: Path, log: FlightLog, summary: dict[str, Any]) -> tuple[Any, str] | None:
     """Start writing run.rrd in a process of its own (`python -m harness.record.rrd`: the rerun
-    import and its first use, about 0.7 s on the 2-CPU machine, beside the plots' matplotlib), in
+    import and its first use beside the plots' matplotlib), in
     its own session (a terminal's Ctrl-C is the flight's); None where it cannot start (then the
     caller writes it)."""
     tmp = ""

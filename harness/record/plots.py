@@ -59,7 +59,7 @@ def write_plots(out_dir: Path, log: FlightLog, summary: dict[str, Any] | None = 
 
     def save(fig: Any, name: str) -> None:
         # fixed margins in inches (the tick labels, the axis labels, the title): tight_layout
-        # measured them with a draw of its own, half the time of the plots
+        # measured them with a draw of its own before savefig's
         w, h = fig.get_size_inches()
         fig.subplots_adjust(left=MARGIN_IN["left"] / w, right=1 - MARGIN_IN["right"] / w,
                             bottom=MARGIN_IN["bottom"] / h, top=1 - MARGIN_IN["top"] / h)  # fmt: skip

@@ -25,6 +25,17 @@ def test_the_parts_of_a_flight_add_up(root: Path) -> None:
     assert all(v >= 0 for k, v in r.parts_s.items() if k != "runner_and_logging")
     assert r.real_time_factor == pytest.approx(r.simulated_s / r.wall_s)
     assert r.deadlines["ticks"] == 30 and r.deadlines["realtime"] is False
+    assert r.fly_cpu_s > 0 and r.blas_threads == "1"  # tests/conftest.py sets one BLAS thread, as cli.py
+
+
+def test_bench_guidance_times_the_compiled_and_the_interpreted_functions() -> None:
+    from harness.bench import bench_guidance
+
+    (compiled,) = bench_guidance(("gn",), solves=10, warmup=2)
+    (interpreted,) = bench_guidance(("gn",), solves=10, warmup=2, compiled=False)
+    assert compiled.failures == interpreted.failures == 0
+    assert compiled.functions in ("c", "interpreted (no C compiler (set CC, or install cc))")
+    assert interpreted.functions == "interpreted (compiled: false)"
 
 
 def test_the_command_writes_its_json(root: Path, tmp_path: Path) -> None:
