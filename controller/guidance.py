@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import os
 import select
+import signal
 import subprocess
 import sys
 import tempfile
@@ -49,6 +50,7 @@ from harness.core import NU, NX, Array, RateLoop, StrictModel, TrackingCost, Veh
 
 MAX_EVENTS = 50
 LOCKSTEP_TIMEOUT_S = 30.0  # simtime worker: an answer later than this is a lost worker
+INTERRUPT_GRACE_S = 1.0  # simtime worker: after a Ctrl-C, how long its answer is still waited for
 
 
 class GuidanceConfig(StrictModel):
@@ -155,12 +157,53 @@ class WorkerLost(Exception):
     """The simtime worker died, closed its output, garbled an answer or stopped answering."""
 
 
+class _SigintHold:
+    """SIGINT (a terminal's Ctrl-C, `_thread.interrupt_main`) held while a request or an answer
+    is between the worker's pipes and the bookkeeping: one that landed just after an answer was
+    read lost that answer (the flight's summary then waited LOCKSTEP_TIMEOUT_S for it and dropped
+    the worker). The held interrupt is raised, through the handler it displaced, when the
+    outermost block ends; `at` tells a wait for an answer to give up INTERRUPT_GRACE_S after it.
+    Reentrant; in the main thread only (signal handlers run there: no other thread is
+    interrupted)."""
+
+    def __init__(self) -> None:
+        self.at: float | None = None  # when the held interrupt arrived
+        self._depth = 0
+        self._displaced: Any = None
+
+    def __enter__(self) -> _SigintHold:
+        self._depth += 1
+        if self._depth == 1 and threading.current_thread() is threading.main_thread():
+            current = signal.getsignal(signal.SIGINT)
+            if current is not None:  # None: a handler not set from Python, left alone
+                self.at = None
+                self._displaced = signal.signal(signal.SIGINT, self._hold)
+        return self
+
+    def _hold(self, signum: int, frame: Any) -> None:
+        if self.at is None:
+            self.at = time.monotonic()
+
+    def __exit__(self, *exc: object) -> None:
+        self._depth -= 1
+        if self._depth or self._displaced is None:
+            return
+        displaced, self._displaced = self._displaced, None
+        signal.signal(signal.SIGINT, displaced)
+        if self.at is not None:
+            if callable(displaced):
+                displaced(signal.SIGINT, None)  # Python's default raises KeyboardInterrupt
+            elif displaced == signal.SIG_DFL:
+                raise KeyboardInterrupt
+
+
 class _LockstepWorker:
     """The client side of `controller.guidance_worker --lockstep`: frames over its stdin and its
     answer pipe (its stdout; what the solver libraries print goes to its stderr)."""
 
-    def __init__(self, spec: NMPCSpec, params: VehicleParams) -> None:
+    def __init__(self, spec: NMPCSpec, params: VehicleParams, hold: _SigintHold) -> None:
         self.n_ref, self.n_aux = spec.horizon_steps + 1, spec.horizon_steps
+        self._hold = hold
         self._req = np.zeros(lockstep_request_size(self.n_ref), dtype="<f8")
         self._answer = bytearray(lockstep_answer_bytes(self.n_aux))
         self._stderr = tempfile.TemporaryFile()  # noqa: SIM115 - open for the process's lifetime
@@ -203,9 +246,15 @@ class _LockstepWorker:
         fd, view, got = self.process.stdout.fileno(), memoryview(self._answer), 0
         deadline = time.monotonic() + timeout_s
         while got < len(view):
-            left = deadline - time.monotonic()
-            if left <= 0 or not select.select([fd], [], [], left)[0]:
+            now = time.monotonic()
+            if self._hold.at is not None and now > self._hold.at + INTERRUPT_GRACE_S:
+                raise WorkerLost(f"interrupted, and no answer {INTERRUPT_GRACE_S:g} s after it")
+            if now > deadline:
                 raise WorkerLost(f"no answer in {timeout_s:g} s")
+            # in slices, so that an interrupt the main thread sees late (its signal taken by
+            # another thread) is still noticed
+            if not select.select([fd], [], [], min(deadline - now, 0.05))[0]:
+                continue
             chunk = os.read(fd, len(view) - got)
             if not chunk:
                 code = self.process.poll()
@@ -262,7 +311,9 @@ class SimtimeGuidance:
     the same order from the same warm starts, so its plans are the in-process ones bit for bit
     (with the same BLAS threads: one). A worker that dies, garbles an answer or does not answer in
     LOCKSTEP_TIMEOUT_S is replaced by an in-process solver for the rest of the flight (the event
-    `worker_lost`; the first solve after it starts cold)."""
+    `worker_lost`; the first solve after it starts cold). A Ctrl-C is held while a request or an
+    answer is in flight (raised once it is counted); one while waiting for a worker that does not
+    answer gives it up INTERRUPT_GRACE_S later, without solving its request here."""
 
     def __init__(self, cfg: GuidanceConfig, spec: NMPCSpec, params: VehicleParams) -> None:
         self.cfg = cfg
@@ -273,12 +324,13 @@ class SimtimeGuidance:
         self.stats = GuidanceStats("simtime", cfg.rate_hz)
         self.nmpc: Any = None
         self._worker: _LockstepWorker | None = None
+        self._hold = _SigintHold()
         self._seq = 0
         if cfg.worker:
             import casadi  # noqa: F401 - a missing CasADi fails here, as in-process, not in the worker
 
             try:
-                self._worker = _LockstepWorker(spec, params)
+                self._worker = _LockstepWorker(spec, params, self._hold)
                 self.stats.functions = WAITING
             except OSError as e:  # no process here: solve in this one
                 self.stats.event(0.0, "worker_lost", f"simtime guidance worker did not start: {e}")
@@ -306,6 +358,14 @@ class SimtimeGuidance:
         self.stats.functions = f"{functions}, {LOST}" if self.stats.functions == LOST else functions
 
     def reset(self) -> None:
+        with self._held():
+            self._reset()
+
+    def _held(self) -> contextlib.AbstractContextManager[Any]:
+        """Interrupts held while the worker has a request or an answer in flight."""
+        return self._hold if self._worker is not None else contextlib.nullcontext()
+
+    def _reset(self) -> None:
         self._answer_all(self._last_request[0] if self._last_request else 0.0, resolve=False)
         if self._worker is not None and self._last_request is not None:  # the worker solved since
             self._seq += 1
@@ -329,6 +389,10 @@ class SimtimeGuidance:
     def post(self, t_s: float, state: Array, ref: Array, sigma_hat: Array) -> None:
         if not self.due(t_s):
             return
+        with self._held():
+            self._post(t_s, state, ref, sigma_hat)
+
+    def _post(self, t_s: float, state: Array, ref: Array, sigma_hat: Array) -> None:
         while self._next_t <= t_s + 1e-9:
             self._next_t += self.period_s
         self._take_pending(t_s, superseded=True)
@@ -379,14 +443,15 @@ class SimtimeGuidance:
             return
         assert self._last_request is not None
         t_req = self._last_request[0]
-        try:
-            solve_ms, ok, u, status = self._worker.receive(self._seq, LOCKSTEP_TIMEOUT_S)
-        except WorkerLost as e:
-            self._lose(t_s, e, resolve)
-            return
-        if self.stats.functions == WAITING:
-            self.stats.functions = f"in the worker: {self._worker.hello}"
-        self._pending = (self._pending[0], self._count(t_req, solve_ms, ok > 0.5, u, status))
+        with self._hold:
+            try:
+                solve_ms, ok, u, status = self._worker.receive(self._seq, LOCKSTEP_TIMEOUT_S)
+            except WorkerLost as e:
+                self._lose(t_s, e, resolve and self._hold.at is None)  # interrupted: no solve here
+                return
+            if self.stats.functions == WAITING:
+                self.stats.functions = f"in the worker: {self._worker.hello}"
+            self._pending = (self._pending[0], self._count(t_req, solve_ms, ok > 0.5, u, status))
 
     def _lose(self, t_s: float, error: WorkerLost, resolve: bool = True) -> None:
         """The worker is gone: solve in this process from now on; the unanswered request again

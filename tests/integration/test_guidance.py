@@ -19,6 +19,7 @@ pytest.importorskip("casadi")
 import contextlib
 import itertools
 
+from controller import guidance
 from controller.guidance import GuidanceConfig, Plan, SimtimeGuidance, shift_plan
 from controller.mppi import reference_states
 from controller.nmpc import GaussNewtonNMPC, NMPCSpec, discrete_model, make_nmpc
@@ -164,6 +165,66 @@ def test_a_lost_simtime_worker_is_replaced_in_the_flights_process(params: Vehicl
     )
     assert not summary["functions"].startswith("in the worker")  # in-process from then on
     g.close()
+
+
+def test_an_interrupt_just_after_an_answer_loses_neither_the_answer_nor_the_worker(
+    params: VehicleParams, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Ctrl-C lands anywhere in a flight: once (in CI) just after the worker's answer was read and
+    before it was counted, and the summary then waited for that answer again and dropped the
+    worker. The interrupt is held until the answer is counted, then raised."""
+    g = SimtimeGuidance(GuidanceConfig(), NMPCSpec(), params)
+    g.ready()
+    assert g._worker is not None
+    read = g._worker._read
+
+    def read_then_interrupt(seq: int, timeout_s: float) -> tuple[float, float, np.ndarray, str]:
+        answer = read(seq, timeout_s)
+        if seq == 3:
+            signal.raise_signal(signal.SIGINT)
+        return answer
+
+    monkeypatch.setattr(g._worker, "_read", read_then_interrupt)
+    monkeypatch.setattr(guidance, "LOCKSTEP_TIMEOUT_S", 3.0)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            _fly_guidance(g, params, 0.2, 0.01)
+        s = g.summary()
+    finally:
+        g.close()
+    assert s["functions"].startswith("in the worker: ") and s["solves"] == 3 and s["failures"] == 0
+    assert not [e for e in s["events"] if e["event"] == "worker_lost"]
+
+
+def test_an_interrupt_while_the_worker_hangs_ends_the_wait(params: VehicleParams) -> None:
+    """A Ctrl-C while waiting for a worker that does not answer stops the wait INTERRUPT_GRACE_S
+    later, not LOCKSTEP_TIMEOUT_S, and the summary does not wait again."""
+    g = SimtimeGuidance(GuidanceConfig(), NMPCSpec(), params)
+    g.ready()
+    assert g._worker is not None
+    process = g._worker.process
+    ref = _ref(HoverConfig(type="hover"), 0.0, g.cfg.nmpc, params)
+    x = hover_state(np.array([0.0, 0.0, 1.0]))
+    try:
+        os.kill(process.pid, signal.SIGSTOP)
+        g.post(0.0, x, ref, np.zeros(6))
+        timer = threading.Timer(0.3, signal.pthread_kill, (threading.main_thread().ident, signal.SIGINT))
+        timer.start()
+        t0 = time.monotonic()
+        with pytest.raises(KeyboardInterrupt):
+            g.latest(0.01, 10, 0.1)
+        waited = time.monotonic() - t0
+        t0 = time.monotonic()
+        s = g.summary()
+        summary_s = time.monotonic() - t0
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(process.pid, signal.SIGCONT)
+        g.close()
+    assert waited < 0.3 + guidance.INTERRUPT_GRACE_S + 2.0 < guidance.LOCKSTEP_TIMEOUT_S and summary_s < 1.0
+    lost = [e for e in s["events"] if e["event"] == "worker_lost"]
+    assert len(lost) == 1 and "interrupted" in lost[0]["detail"] and s["functions"] == guidance.LOST
+    assert s["solves"] == 0  # its request was not solved again here: the flight is stopping
 
 
 def _fly_guidance(g: SimtimeGuidance, params: VehicleParams, seconds: float, dt: float) -> list[np.ndarray | None]:
