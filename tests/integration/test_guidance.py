@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 pytest.importorskip("casadi")
 
@@ -303,15 +304,19 @@ def test_a_worker_that_does_not_start_is_replaced_before_the_flight(
 
 
 def test_the_simtime_worker_flies_the_in_process_flight_bit_for_bit(root: Path, tmp_path: Path) -> None:
-    """The same last bits need the same BLAS threads: the worker's one, and the one cli.py sets."""
-    base = (root / "scenarios" / "star_composite_sa_mppi.yaml").read_text()
-    marker = "nmpc_guidance: {mode: simtime, rate_hz: 50, latency_s: 0.01}"
-    assert marker in base
+    """The same last bits need the same BLAS threads: the worker's one, and the one cli.py sets.
+    The in-process flight is the benchmark fixture (BENCHMARKS.md's comparison): the scenario but
+    for `worker: false`."""
+    scenario = root / "scenarios" / "star_composite_sa_mppi.yaml"
+    fixture = root / "fixtures" / "scenarios" / "star_composite_sa_mppi_in_process.yaml"
+    a, b = (yaml.safe_load(p.read_text()) for p in (scenario, fixture))
+    assert b["controller"]["nmpc_guidance"].pop("worker") is False
+    for d in (a, b):
+        del d["name"], d["description"]
+    assert a == b
     env = {k: v for k, v in os.environ.items() if k not in BLAS_THREAD_VARS}
     out = {}
-    for worker in ("true", "false"):
-        scn = tmp_path / f"w_{worker}.yaml"
-        scn.write_text(base.replace(marker, marker[:-1] + f", worker: {worker}}}"))
+    for worker, scn in (("true", scenario), ("false", fixture)):
         run = subprocess.run(
             [sys.executable, "-m", "cli", "run", str(scn), "--duration", "2", "--out", str(tmp_path / worker), "-q"],
             cwd=root, env=env, capture_output=True, text=True, timeout=300, check=False,
