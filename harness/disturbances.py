@@ -237,10 +237,14 @@ class Combined:
         self.parts = parts
 
     def effect(self, t_s: float, state: Array) -> Effect:
-        total = Effect()
+        """Effect() + each part's, in order (summed in place: the same additions)."""
+        force, torque, air = np.zeros(3), np.zeros(3), np.zeros(3)
         for part in self.parts:
-            total = total + part.effect(t_s, state)
-        return total
+            e = part.effect(t_s, state)
+            force += e.force_b_n
+            torque += e.torque_b_nm
+            air += e.air_vel_w_mps
+        return Effect(force, torque, air)
 
 
 DISTURBANCES: Registry[Disturbance] = Registry("disturbance")

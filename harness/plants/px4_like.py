@@ -51,8 +51,23 @@ class PX4LikeConfig(PlantConfigBase):
 
 
 def _clip(x: float, lo: float, hi: float) -> float:
-    """np.clip for one float: min(max(x, lo), hi)."""
-    return min(max(x, lo), hi)
+    """np.clip for one float: min(max(x, lo), hi), written out (NaN stays NaN, as there)."""
+    x = lo if lo > x else x
+    return hi if hi < x else x
+
+
+def _max4(a: float, b: float, c: float, d: float) -> float:
+    """max((a, b, c, d)) as the builtin takes it: a later item replaces the current if greater."""
+    a = b if b > a else a
+    a = c if c > a else a
+    return d if d > a else a
+
+
+def _min4(a: float, b: float, c: float, d: float) -> float:
+    """min((a, b, c, d)) as the builtin takes it: a later item replaces the current if smaller."""
+    a = b if b < a else a
+    a = c if c < a else a
+    return d if d < a else a
 
 
 class RateController:
@@ -91,18 +106,27 @@ class RateController:
         self, sp_x: float, sp_y: float, sp_z: float, w_x: float, w_y: float, w_z: float, dt_s: float
     ) -> tuple[float, float, float]:
         """update() on floats (the plants' 1 kHz path; the same operations, per axis)."""
-        prev = self._prev
+        prev = self._prev or (w_x, w_y, w_z)  # no previous rate: no derivative term
         integral = self._integral
-        out = []
-        axes = zip((sp_x, sp_y, sp_z), (w_x, w_y, w_z), self._gains, strict=True)
-        for j, (sp, w, (p, i, d, ff, lim, inertia)) in enumerate(axes):
-            err = sp - w
-            rate_dot = 0.0 if prev is None else (w - prev[j]) / dt_s
-            integ = _clip(integral[j] + i * err * dt_s, -lim, lim)
-            integral[j] = integ
-            out.append(inertia * (p * err + integ - d * rate_dot + ff * sp))
+        gx, gy, gz = self._gains
+        tx = self._axis(0, sp_x, w_x, prev[0], gx, integral, dt_s)
+        ty = self._axis(1, sp_y, w_y, prev[1], gy, integral, dt_s)
+        tz = self._axis(2, sp_z, w_z, prev[2], gz, integral, dt_s)
         self._prev = (w_x, w_y, w_z)
-        return out[0], out[1], out[2]
+        return tx, ty, tz
+
+    @staticmethod
+    def _axis(j: int, sp: float, w: float, w_prev: float, gains: tuple[float, ...], integral: list[float],
+              dt_s: float) -> float:  # fmt: skip
+        """One axis of update3: its torque, its integral updated in place."""
+        p, i, d, ff, lim, inertia = gains
+        err = sp - w
+        rate_dot = (w - w_prev) / dt_s
+        integ = integral[j] + i * err * dt_s
+        integ = -lim if -lim > integ else integ  # _clip(integ, -lim, lim) inline: max, then min
+        integ = lim if lim < integ else integ
+        integral[j] = integ
+        return inertia * (p * err + integ - d * rate_dot + ff * sp)
 
 
 class Mixer:
@@ -124,32 +148,38 @@ class Mixer:
         return np.array(self.mix4(float(thrust_n), tau[0], tau[1], tau[2]))
 
     def mix4(self, thrust_n: float, tau_x: float, tau_y: float, tau_z: float) -> list[float]:
-        """mix() on floats (the plants' 1 kHz path; the same operations)."""
+        """mix() on floats (the plants' 1 kHz path; the same operations, written out for the four
+        motors: a max or min as Python's builtins take it, a clip as _clip)."""
         lo, hi = self.t_min, self.t_max
-        c0, c1, c2, c3 = self._cols
-        base = [a * thrust_n for a in c0]
-        rp = [a * tau_x + b * tau_y for a, b in zip(c1, c2, strict=True)]
-        spread = max(rp) - min(rp)
+        (a0, a1, a2, a3), (b0, b1, b2, b3), (c0, c1, c2, c3), (y0, y1, y2, y3) = self._cols
+        r0, r1 = b0 * tau_x + c0 * tau_y, b1 * tau_x + c1 * tau_y
+        r2, r3 = b2 * tau_x + c2 * tau_y, b3 * tau_x + c3 * tau_y
+        spread = _max4(r0, r1, r2, r3) - _min4(r0, r1, r2, r3)
         if spread > hi - lo:  # roll/pitch alone exceed the motor range: scale them down
             f = (hi - lo) / spread
-            rp = [v * f for v in rp]
-        m = [b + r for b, r in zip(base, rp, strict=True)]
-        top = max(m)
+            r0, r1, r2, r3 = r0 * f, r1 * f, r2 * f, r3 * f
+        m0, m1, m2, m3 = a0 * thrust_n + r0, a1 * thrust_n + r1, a2 * thrust_n + r2, a3 * thrust_n + r3
+        top = _max4(m0, m1, m2, m3)
         if top > hi:
             shift = top - hi
-            m = [v - shift for v in m]
-        bottom = min(m)
+            m0, m1, m2, m3 = m0 - shift, m1 - shift, m2 - shift, m3 - shift
+        bottom = _min4(m0, m1, m2, m3)
         if bottom < lo:
             shift = lo - bottom
-            m = [v + shift for v in m]
-        yaw = [a * tau_z for a in c3]
+            m0, m1, m2, m3 = m0 + shift, m1 + shift, m2 + shift, m3 + shift
+        m = (m0, m1, m2, m3)
+        yaw = (y0 * tau_z, y1 * tau_z, y2 * tau_z, y3 * tau_z)
         scale = 1.0
-        for mi, yi in zip(m, yaw, strict=True):
+        for mi, yi in zip(m, yaw):  # noqa: B905 - four and four
             if yi > 0:
-                scale = min(scale, max(hi - mi, 0.0) / yi)
+                room = hi - mi
+                room = 0.0 if room < 0.0 else room
+                scale = min(scale, room / yi)
             elif yi < 0:
-                scale = min(scale, max(mi - lo, 0.0) / -yi)
-        return [_clip(mi + scale * yi, lo, hi) for mi, yi in zip(m, yaw, strict=True)]
+                room = mi - lo
+                room = 0.0 if room < 0.0 else room
+                scale = min(scale, room / -yi)
+        return [_clip(mi + scale * yi, lo, hi) for mi, yi in zip(m, yaw)]  # noqa: B905
 
     def wrench(self, motor_thrusts_n: Array) -> Array:
         """[f_T, tau_x, tau_y, tau_z] (4,) produced by the motor thrusts."""
@@ -220,19 +250,6 @@ class PX4LikePlant:
     def info(self) -> dict[str, object]:
         return {"type": self.name, "vehicle": self.params.name}
 
-    def _command(self, thrust_n: float) -> float:
-        """VehicleParams.command_from_thrust on one float."""
-        c2, c1, c0, t_lo, t_hi = self._map
-        thrust = _clip(thrust_n, t_lo, t_hi)
-        disc = math.sqrt(max(c1 * c1 + 4 * c2 * (thrust - c0), 0.0))
-        return _clip(2 * (thrust - c0) / (c1 + disc), 0.0, 1.0)
-
-    def _thrust(self, t: float) -> float:
-        """VehicleParams.thrust_from_command on one float."""
-        c2, c1, c0, t_lo, t_hi = self._map
-        t = _clip(t, 0.0, 1.0)
-        return _clip(c2 * t * t + c1 * t + c0, t_lo, t_hi)
-
     def step(self, dt_s: float, command: Command, effect: Effect) -> None:
         x = self._x
         if isinstance(command, CTBR):
@@ -245,15 +262,39 @@ class PX4LikePlant:
         motor_sp = self.mixer.mix4(float(command.thrust_n), tau_x, tau_y, tau_z)
         if self._lag[0] != dt_s:
             self._lag = (dt_s, lag_alpha(dt_s, self.params.motor_tau_s))
-        alpha = self._lag[1]
-        self._motor_cmd = [
-            mc + alpha * (self._command(t) - mc) for mc, t in zip(self._motor_cmd, motor_sp, strict=True)
-        ]
-        w = (self.mixer.alloc @ np.array([self._thrust(t) for t in self._motor_cmd])).tolist()
+        self._motor_cmd, thrusts = _motors(self._motor_cmd, motor_sp, self._lag[1], self._map)
+        w = (self.mixer.alloc @ np.array(thrusts)).tolist()
         self._x = _rk4(
             x, dt_s, w[0], w[1], w[2], w[3], self._model,
             effect.force_b_n.tolist(), effect.torque_b_nm.tolist(), effect.air_vel_w_mps.tolist(),
         )  # fmt: skip
+
+
+def _motors(
+    motor_cmd: list[float], motor_sp_n: list[float], alpha: float, thrust_map: tuple[float, ...]
+) -> tuple[list[float], list[float]]:
+    """The four lagged motor commands after one step towards their setpoints (N), and their
+    thrusts (N): VehicleParams.command_from_thrust, the lag, thrust_from_command on floats, each
+    clip written out as _clip."""
+    c2, c1, c0, t_lo, t_hi = thrust_map
+    cmds = []
+    thrusts = []
+    for mc, sp in zip(motor_cmd, motor_sp_n):  # noqa: B905 - four and four
+        f = t_lo if t_lo > sp else sp
+        f = t_hi if t_hi < f else f
+        disc = c1 * c1 + 4 * c2 * (f - c0)
+        disc = math.sqrt(0.0 if disc < 0.0 else disc)
+        u = 2 * (f - c0) / (c1 + disc)
+        u = 0.0 if u < 0.0 else u
+        u = 1.0 if u > 1.0 else u
+        mc = mc + alpha * (u - mc)
+        cmds.append(mc)
+        v = 0.0 if mc < 0.0 else mc
+        v = 1.0 if v > 1.0 else v
+        f = c2 * v * v + c1 * v + c0
+        f = t_lo if t_lo > f else f
+        thrusts.append(t_hi if t_hi < f else f)
+    return cmds, thrusts
 
 
 def _deriv(

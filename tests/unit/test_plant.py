@@ -69,3 +69,61 @@ def test_mixer_keeps_motors_in_range_and_prioritizes_roll_pitch(params: VehicleP
     w = mixer.wrench(m)
     assert np.isclose(w[1], 0.1, atol=1e-9)
     assert w[0] < 32.0
+
+
+def _mix_on_arrays(mixer: Mixer, thrust: float, torque: np.ndarray) -> np.ndarray:
+    """The mixer's priorities on numpy arrays (the form the float path was written out from)."""
+    lo, hi, inv = mixer.t_min, mixer.t_max, mixer.alloc_inv
+    rp = inv[:, 1] * torque[0] + inv[:, 2] * torque[1]
+    spread = rp.max() - rp.min()
+    if spread > hi - lo:
+        rp = rp * ((hi - lo) / spread)
+    m = inv[:, 0] * thrust + rp
+    if m.max() > hi:
+        m = m - (m.max() - hi)
+    if m.min() < lo:
+        m = m + (lo - m.min())
+    yaw = inv[:, 3] * torque[2]
+    room = np.where(yaw > 0, np.maximum(hi - m, 0.0), np.maximum(m - lo, 0.0))
+    scale = min([1.0, *(room[yaw != 0] / np.abs(yaw[yaw != 0]))])
+    return np.clip(m + scale * yaw, lo, hi)
+
+
+def test_the_float_paths_are_their_array_forms_bit_for_bit(params: VehicleParams) -> None:
+    """The plant's 1 kHz path is written out on floats (mixer, rate PID, motors): each equals its
+    numpy form to the last bit, saturated or not."""
+    from harness.plants.px4_like import RateController, RateGains, _motors
+
+    mixer = Mixer(params)
+    rng = np.random.default_rng(3)
+    saturated = 0
+    for _ in range(3000):
+        thrust = rng.uniform(-5.0, 45.0)
+        torque = rng.normal(0.0, [0.6, 0.6, 0.3]) * rng.choice([0.01, 1.0, 5.0])
+        got = mixer.mix(thrust, torque)
+        want = _mix_on_arrays(mixer, thrust, torque)
+        assert np.array_equal(got, want), (thrust, torque)
+        saturated += bool(np.any(got == mixer.t_min) or np.any(got == mixer.t_max))
+    assert saturated > 500  # the desaturation branches were taken
+    alpha = 0.03
+    cmd = rng.uniform(0.0, 1.0, 4)
+    for _ in range(500):
+        sp = rng.uniform(-2.0, 12.0, 4)
+        new, thrusts = _motors(cmd.tolist(), sp.tolist(), alpha, (*params.thrust_map, params.motor_thrust_min_n,
+                                                                   params.motor_thrust_max_n))  # fmt: skip
+        want = cmd + alpha * (params.command_from_thrust(sp) - cmd)
+        assert np.array_equal(new, want) and np.array_equal(thrusts, params.thrust_from_command(want))
+        cmd = want
+    gains = RateGains()
+    ctrl = RateController(gains, params)
+    integral, prev, dt = np.zeros(3), None, 1e-3
+    for _ in range(500):
+        sp, w = rng.normal(0.0, 3.0, 3), rng.normal(0.0, 3.0, 3)
+        got3 = ctrl.update(sp, w, dt)
+        err = sp - w
+        rate_dot = np.zeros(3) if prev is None else (w - prev) / dt
+        integral = np.clip(integral + np.asarray(gains.i) * err * dt, -np.asarray(gains.i_limit), gains.i_limit)
+        want3 = params.inertia_kgm2 * (np.asarray(gains.p) * err + integral - np.asarray(gains.d) * rate_dot
+                                        + np.asarray(gains.ff) * sp)  # fmt: skip
+        assert np.array_equal(got3, want3)
+        prev = w
