@@ -8,7 +8,7 @@ a direct wrench (collective thrust plus body torques) for controllers that outpu
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field
@@ -25,6 +25,7 @@ from harness.core import (
     lag_alpha,
 )
 from harness.plants.base import PlantConfigBase
+from harness.plants.px4_like_c import N_INPUT, N_PARAMS, N_STATE, load_step
 
 
 class RateGains(StrictModel):
@@ -48,6 +49,11 @@ class PX4LikeConfig(PlantConfigBase):
 
     type: Literal["px4_like"] = "px4_like"
     rate_gains: RateGains = Field(default_factory=RateGains)
+    compiled: bool = Field(
+        True,
+        description="step in C (harness.plants.px4_like_c, the Python path's states bit for bit; "
+        "the Python path where no C compiler works, the reason in the plant's info)",
+    )
 
 
 def _clip(x: float, lo: float, hi: float) -> float:
@@ -214,8 +220,10 @@ class PX4LikePlant:
 
     The step runs on Python floats: harness.core's thrust map and its inverse, dynamics and
     rk4_step written out with their operations in their order (tests/unit/test_plant.py holds
-    them equal), numpy only where its summation order must be kept (the allocation product and
-    the quaternion norm)."""
+    them equal), the allocation product and the quaternion norm summed in a fixed order (numpy's
+    on x86-64). With `compiled` (the default) the same operations run in C
+    (harness.plants.px4_like_c: the same states bit for bit, about a tenth of the time); `info()`
+    says which ran (`step`)."""
 
     name = "px4_like"
 
@@ -229,28 +237,75 @@ class PX4LikePlant:
         self._lag: tuple[float, float] = (float("nan"), 0.0)  # (dt, alpha)
         c2, c1, c0 = params.thrust_map
         self._map = (float(c2), float(c1), float(c0), params.motor_thrust_min_n, params.motor_thrust_max_n)
+        self._alloc_rows = tuple(tuple(float(v) for v in row) for row in self.mixer.alloc)
         jx, jy, jz = params.inertia_kgm2
         dx, dy, dz = params.drag_n_per_mps
         self._model = (params.mass_kg, params.gravity_mps2, jx, jy, jz, dx, dy, dz)
+        self.step_impl = "python (compiled: false)"
+        self._c: Any = None
+        if self.config.compiled:
+            fn, how = load_step()
+            self.step_impl = "c" if fn is not None else f"python ({how})"
+            if fn is not None:
+                self._c = fn
+                self._st = np.zeros(N_STATE)  # x (13), motor commands (4), integral (3), prev rate (3), has prev
+                self._in = np.zeros(N_INPUT)
+                gains = [v for axis in self.rate_ctrl._gains for v in axis]
+                cols = [v for col in self.mixer._cols for v in col]
+                rows = [v for row in self._alloc_rows for v in row]
+                par = [*gains, *cols, self.mixer.t_min, self.mixer.t_max, *rows, *self._map, *self._model]
+                self._par = np.array(par, dtype=float)
+                assert self._par.shape == (N_PARAMS,)
+                self._ptrs = (self._st.ctypes.data, self._in.ctypes.data, self._par.ctypes.data)
 
     @property
     def state(self) -> Array:
+        if self._c is not None:
+            return self._st[:13].copy()
         return np.array(self._x)
 
     @property
     def motor_thrusts_n(self) -> Array:
-        return self.params.thrust_from_command(np.array(self._motor_cmd))
+        cmd = self._st[13:17].copy() if self._c is not None else np.array(self._motor_cmd)
+        return self.params.thrust_from_command(cmd)
 
     def reset(self, state: Array) -> None:
         """Start at `state` with the motors spun up to hover thrust."""
         self._x = np.asarray(state, dtype=float).tolist()
         self._motor_cmd = self.params.command_from_thrust(np.full(4, self.params.hover_thrust_n / 4.0)).tolist()
         self.rate_ctrl.reset()
+        if self._c is not None:
+            self._st[:] = 0.0
+            self._st[:13] = self._x
+            self._st[13:17] = self._motor_cmd
 
     def info(self) -> dict[str, object]:
-        return {"type": self.name, "vehicle": self.params.name}
+        return {"type": self.name, "vehicle": self.params.name, "step": self.step_impl}
 
     def step(self, dt_s: float, command: Command, effect: Effect) -> None:
+        if self._lag[0] != dt_s:
+            self._lag = (dt_s, lag_alpha(dt_s, self.params.motor_tau_s))
+        if self._c is None:
+            self._step_python(dt_s, command, effect)
+            return
+        inp = self._in
+        if isinstance(command, CTBR):
+            inp[0] = 1.0
+            inp[2:5] = command.rate_b_radps
+        elif isinstance(command, Wrench):
+            inp[0] = 0.0
+            inp[2:5] = command.torque_b_nm
+        else:  # pragma: no cover - the type union is closed
+            raise TypeError(f"unknown command {command!r}")
+        inp[1] = command.thrust_n
+        inp[5] = dt_s
+        inp[6] = self._lag[1]
+        inp[7:10] = effect.force_b_n
+        inp[10:13] = effect.torque_b_nm
+        inp[13:16] = effect.air_vel_w_mps
+        self._c(*self._ptrs)
+
+    def _step_python(self, dt_s: float, command: Command, effect: Effect) -> None:
         x = self._x
         if isinstance(command, CTBR):
             sp = np.asarray(command.rate_b_radps, dtype=float).tolist()
@@ -260,14 +315,20 @@ class PX4LikePlant:
         else:  # pragma: no cover - the type union is closed
             raise TypeError(f"unknown command {command!r}")
         motor_sp = self.mixer.mix4(float(command.thrust_n), tau_x, tau_y, tau_z)
-        if self._lag[0] != dt_s:
-            self._lag = (dt_s, lag_alpha(dt_s, self.params.motor_tau_s))
         self._motor_cmd, thrusts = _motors(self._motor_cmd, motor_sp, self._lag[1], self._map)
-        w = (self.mixer.alloc @ np.array(thrusts)).tolist()
+        w = _alloc4(self._alloc_rows, thrusts)
         self._x = _rk4(
             x, dt_s, w[0], w[1], w[2], w[3], self._model,
             effect.force_b_n.tolist(), effect.torque_b_nm.tolist(), effect.air_vel_w_mps.tolist(),
         )  # fmt: skip
+
+
+def _alloc4(rows: tuple[tuple[float, ...], ...], t: list[float]) -> list[float]:
+    """The allocation product [f_T, tau_x, tau_y, tau_z] of four motor thrusts, each row's sum in
+    the order OpenBLAS's dgemv takes it on x86-64 (the even and the odd terms, then their sum),
+    written out so that it is the same on every machine and in the C step."""
+    t0, t1, t2, t3 = t
+    return [(r[0] * t0 + r[2] * t2) + (r[1] * t1 + r[3] * t3) for r in rows]
 
 
 def _motors(
@@ -368,7 +429,7 @@ def _rk4(
     k4 = _deriv([a + dt_s * b for a, b in zip(x, k3)], thrust, tx, ty, tz, model, fd, td, air)  # noqa: B905
     c = dt_s / 6.0
     xn = [a + c * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]  # noqa: B905
-    q = np.array(xn[6:10])
-    n = float(np.sqrt(q.dot(q)))
-    xn[6:10] = [v / n for v in xn[6:10]]
+    q0, q1, q2, q3 = xn[6:10]
+    n = math.sqrt(((q0 * q0 + q1 * q1) + q2 * q2) + q3 * q3)  # np.linalg.norm's order (a dot)
+    xn[6:10] = [q0 / n, q1 / n, q2 / n, q3 / n]
     return xn

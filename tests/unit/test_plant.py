@@ -1,9 +1,15 @@
 from __future__ import annotations
 
-import numpy as np
+from pathlib import Path
 
-from harness.core import CTBR, RATE, Effect, VehicleParams, Wrench, hover_state
-from harness.plants.px4_like import Mixer, PX4LikePlant
+import numpy as np
+import pytest
+
+from harness.core import CTBR, RATE, Effect, VehicleParams, Wrench, hover_state, rk4_step
+from harness.core.cbuild import NO_COMPILER, c_compiler
+from harness.plants.px4_like import Mixer, PX4LikeConfig, PX4LikePlant, _rk4
+
+needs_cc = pytest.mark.skipif(c_compiler() is None, reason="no C compiler on this machine")
 
 
 def test_motor_lag_step_response_has_the_table1_time_constant(params: VehicleParams) -> None:
@@ -127,3 +133,75 @@ def test_the_float_paths_are_their_array_forms_bit_for_bit(params: VehicleParams
                                         + np.asarray(gains.ff) * sp)  # fmt: skip
         assert np.array_equal(got3, want3)
         prev = w
+
+
+def _random_state(rng: np.random.Generator) -> np.ndarray:
+    x = hover_state(rng.normal(0.0, 1.0, 3))
+    x[3:6] = rng.normal(0.0, 2.0, 3)
+    q = rng.normal(0.0, 1.0, 4)
+    x[6:10] = q / np.linalg.norm(q)
+    x[10:13] = rng.normal(0.0, 3.0, 3)
+    return x
+
+
+def test_the_float_rk4_is_the_core_models(params: VehicleParams) -> None:
+    """The plant integrates harness.core's dynamics written out on floats: the same operations
+    (the quaternion norm's sum in a fixed order, numpy's dot's on x86-64: at most one ulp apart
+    where a BLAS sums otherwise)."""
+    plant = PX4LikePlant(params, PX4LikeConfig(compiled=False))
+    rng = np.random.default_rng(5)
+    for _ in range(2000):
+        x = _random_state(rng)
+        thrust, tau = rng.uniform(0.0, 30.0), rng.normal(0.0, 0.2, 3)
+        f, td, air = rng.normal(0.0, 1.0, 3), rng.normal(0.0, 0.05, 3), rng.normal(0.0, 3.0, 3)
+        want = rk4_step(x, 1e-3, thrust, tau, params, f, td, air)
+        got = np.array(
+            _rk4(x.tolist(), 1e-3, thrust, *tau.tolist(), plant._model, f.tolist(), td.tolist(), air.tolist())
+        )
+        np.testing.assert_array_max_ulp(got, want, maxulp=1)
+
+
+def _random_walk(plant_a: PX4LikePlant, plant_b: PX4LikePlant, params: VehicleParams, seed: int) -> int:
+    """Both plants through the same random commands and effects; the steps taken."""
+    rng = np.random.default_rng(seed)
+    steps = 0
+    for _ in range(12):
+        x0 = _random_state(rng)
+        plant_a.reset(x0)
+        plant_b.reset(x0)
+        for _ in range(250):
+            thrust = rng.uniform(-5.0, 45.0)
+            body = rng.normal(0.0, 1.0, 3) * rng.choice([0.1, 3.0, 20.0])
+            cmd = CTBR(thrust, body) if rng.random() < 0.7 else Wrench(thrust, 0.05 * body)
+            effect = Effect(rng.normal(0.0, 1.0, 3), rng.normal(0.0, 0.05, 3), rng.normal(0.0, 4.0, 3))
+            dt = 1e-3 if rng.random() < 0.9 else 2e-3  # the motor lag's alpha changes with dt
+            plant_a.step(dt, cmd, effect)
+            plant_b.step(dt, cmd, effect)
+            steps += 1
+            assert np.array_equal(plant_a.state, plant_b.state), steps
+            assert np.array_equal(plant_a.motor_thrusts_n, plant_b.motor_thrusts_n), steps
+    return steps
+
+
+@needs_cc
+def test_the_c_step_is_the_python_step_bit_for_bit(
+    params: VehicleParams, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Saturated and not, CTBR and wrench commands, resets, a dt that changes: every state and
+    every motor thrust the same to the last bit."""
+    monkeypatch.setenv("SAMPI_CACHE_DIR", str(tmp_path))
+    c, py = PX4LikePlant(params), PX4LikePlant(params, PX4LikeConfig(compiled=False))
+    assert c.info()["step"] == "c" and py.info()["step"] == "python (compiled: false)"
+    assert len(list((tmp_path / "plants").glob("px4_like_step_*.so"))) == 1
+    assert _random_walk(c, py, params, seed=11) == 3000
+
+
+def test_without_a_compiler_the_plant_steps_in_python_and_says_why(
+    params: VehicleParams, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("SAMPI_CACHE_DIR", str(tmp_path))
+    monkeypatch.delenv("CC", raising=False)
+    monkeypatch.setenv("PATH", str(tmp_path / "empty"))
+    plant = PX4LikePlant(params)
+    assert plant.info()["step"] == f"python ({NO_COMPILER})"
+    assert _random_walk(plant, PX4LikePlant(params, PX4LikeConfig(compiled=False)), params, seed=2) == 3000
