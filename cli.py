@@ -264,7 +264,11 @@ def run(
             live.tick(t, x, ref, float(((x[0] - ref[0]) ** 2 + (x[1] - ref[1]) ** 2 + (x[2] - ref[2]) ** 2) ** 0.5))
 
     from harness.disturbances import active_windows
+    from harness.record import RrdWriter
 
+    # run.rrd's process, its imports while the flight flies (it ends with this process, or when
+    # closed, if anything stops the run before the records)
+    rrd_writer = RrdWriter.start()
     with progress:
         task = progress.add_task("fly", total=scn.duration_s)
         log = fly(flight, on_progress=lambda t: progress.update(task, completed=t), on_tick=tick if live else None)
@@ -277,7 +281,9 @@ def run(
         "provenance": provenance(sys.argv, overrides),
     }
     summary = summary_dict(log, metrics, verdict, scn.duration_s, extra=extra)
-    problems = write_all(out_dir, log, summary)
+    problems = write_all(out_dir, log, summary, rrd_writer)
+    if rrd_writer is not None:
+        rrd_writer.close()
     if live is not None:
         try:
             live.finish(summary, log.t_s)

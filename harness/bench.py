@@ -382,7 +382,7 @@ def bench_flight(
     from harness.flight import build
     from harness.gates import judge
     from harness.metrics import compute_metrics
-    from harness.record import summary_dict, write_all
+    from harness.record import RrdWriter, summary_dict, write_all
     from harness.runner import fly
     from harness.scenario_io import apply_overrides, load_scenario
 
@@ -400,12 +400,15 @@ def bench_flight(
     traj = clocks["ref_windows"]
     flight.trajectory = _Timed(flight.trajectory, {"window": traj, "pos_vel_acc": traj, "yaw_rad": traj})
     t0, c0 = time.perf_counter(), time.process_time()
+    rrd_writer = RrdWriter.start()  # as `sampi run` starts it: inside the timed flight
     log = fly(flight)
     t1, c1 = time.perf_counter(), time.process_time()
     metrics = compute_metrics(log)
     summary = summary_dict(log, metrics, judge(metrics, loaded.scenario.gates), loaded.scenario.duration_s)
     with tempfile.TemporaryDirectory() as tmp:
-        write_all(out_dir or Path(tmp), log, summary)
+        write_all(out_dir or Path(tmp), log, summary, rrd_writer)
+    if rrd_writer is not None:
+        rrd_writer.close()
     t2 = time.perf_counter()
     fly_s, records_s = t1 - t0, t2 - t1
     c = {k: v.s for k, v in clocks.items()}

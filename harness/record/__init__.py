@@ -4,6 +4,7 @@ verdict, one module per output. Nothing here re-runs the flight."""
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import pickle
 import subprocess
@@ -19,23 +20,85 @@ from harness.record.rrd import write_rrd
 from harness.record.summary import summary_dict, write_summary
 from harness.record.table_csv import CSV_COLUMNS, write_csv
 
-__all__ = ["CSV_COLUMNS", "summary_dict", "write_all", "write_csv", "write_plots", "write_report", "write_rrd",
-           "write_summary"]
+__all__ = ["CSV_COLUMNS", "RrdWriter", "summary_dict", "write_all", "write_csv", "write_plots", "write_report",
+           "write_rrd", "write_summary"]  # fmt: skip
 
 
 RRD_PROCESS_TIMEOUT_S = 120.0
+RRD_NICE = 10  # the writer started before a flight imports at this niceness: what the flight leaves idle
+_SERVE = (
+    "import os\n"
+    "with __import__('contextlib').suppress(OSError): os.nice({nice})\n"
+    "import runpy, sys\n"
+    "sys.argv = ['harness.record.rrd', '--serve']\n"
+    "runpy.run_module('harness.record.rrd', run_name='__main__')\n"
+)
 
 
-def _start_rrd_process(path: Path, log: FlightLog, summary: dict[str, Any]) -> tuple[Any, str] | None:
+class RrdWriter:
+    """run.rrd's process started ahead of the records (`python -m harness.record.rrd --serve`,
+    niced): its interpreter and its rerun and numpy imports, about a second here, run while the
+    flight flies instead of after it. `write_all(..., rrd_writer=)` hands it the log; one never
+    used ends at close() (the end of its input)."""
+
+    def __init__(self, proc: subprocess.Popen[bytes]) -> None:
+        self.proc = proc
+        self.handed = False
+
+    @classmethod
+    def start(cls) -> RrdWriter | None:
+        """The process, or None where it cannot start (write_all then starts one itself)."""
+        try:
+            proc = subprocess.Popen(
+                [sys.executable, "-c", _SERVE.format(nice=RRD_NICE)],
+                stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True,
+            )  # fmt: skip
+        except OSError:
+            return None
+        return cls(proc)
+
+    def hand(self, pickled: str, path: Path) -> bool:
+        """Give it the pickled (log, summary) to write to path; False if it is gone."""
+        if self.proc.poll() is not None or self.proc.stdin is None:
+            return False
+        try:
+            self.proc.stdin.write((json.dumps([pickled, str(path)]) + "\n").encode())
+            self.proc.stdin.close()
+        except OSError:
+            return False
+        self.proc.stdin = None  # closed: communicate() would flush it
+        self.handed = True
+        return True
+
+    def close(self) -> None:
+        """End one never handed a log (nothing of it is needed); one handed a log is write_all's
+        to wait for, and has been."""
+        with contextlib.suppress(OSError):
+            if self.proc.stdin is not None and not self.proc.stdin.closed:
+                self.proc.stdin.close()
+        if not self.handed and self.proc.poll() is None:
+            self.proc.kill()
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self.proc.wait(timeout=5.0)
+        with contextlib.suppress(OSError):
+            if self.proc.stderr is not None:
+                self.proc.stderr.close()
+
+
+def _start_rrd_process(
+    path: Path, log: FlightLog, summary: dict[str, Any], writer: RrdWriter | None = None
+) -> tuple[Any, str] | None:
     """Start writing run.rrd in a process of its own (`python -m harness.record.rrd`: the rerun
-    import and its first use beside the plots' matplotlib), in
-    its own session (a terminal's Ctrl-C is the flight's); None where it cannot start (then the
-    caller writes it)."""
+    import and its first use beside the plots' matplotlib; `writer`'s, started before, when it is
+    still there), in its own session (a terminal's Ctrl-C is the flight's); None where it cannot
+    start (then the caller writes it)."""
     tmp = ""
     try:
         fd, tmp = tempfile.mkstemp(prefix="sampi-rrd-", suffix=".pickle")
         with os.fdopen(fd, "wb") as f:
             pickle.dump((log, summary), f, protocol=pickle.HIGHEST_PROTOCOL)
+        if writer is not None and writer.hand(tmp, path):
+            return writer.proc, tmp
         proc = subprocess.Popen(
             [sys.executable, "-m", "harness.record.rrd", tmp, str(path)],
             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True,
@@ -66,16 +129,18 @@ def _finish_rrd_process(job: tuple[Any, str]) -> str:
             os.unlink(tmp)
 
 
-def write_all(out_dir: Path, log: FlightLog, summary: dict[str, Any]) -> list[str]:
+def write_all(
+    out_dir: Path, log: FlightLog, summary: dict[str, Any], rrd_writer: RrdWriter | None = None
+) -> list[str]:
     """Write every artefact. The summary and CSV go first; a failure of one later writer (plots,
     the rerun recording, the report) never stops the others. The recording is written in a process
-    of its own beside the plots; where that fails it is written here, again. Returns what
-    failed, as messages."""
+    of its own beside the plots (rrd_writer's, started before the flight, when given); where that
+    fails it is written here, again. Returns what failed, as messages."""
     out_dir.mkdir(parents=True, exist_ok=True)
     write_summary(out_dir / "summary.json", summary)
     write_csv(out_dir / "trajectory.csv", log)
     problems: list[str] = []
-    rrd_job = _start_rrd_process(out_dir / "run.rrd", log, summary)
+    rrd_job = _start_rrd_process(out_dir / "run.rrd", log, summary, rrd_writer)
     plots: list[str] = []
     try:
         try:

@@ -85,11 +85,21 @@ def log_summary(rec: Any, summary: dict[str, Any], t_s: Any) -> None:
 
 def main(argv: list[str]) -> int:
     """`python -m harness.record.rrd PICKLE OUT`: write OUT from a pickled (FlightLog, summary)
-    (harness.record.write_all runs it beside the plots); the error on stderr, exit 1."""
+    (harness.record.write_all runs it beside the plots); the error on stderr, exit 1.
+    `--serve`: rerun imported first, then one JSON line [PICKLE, OUT] read from stdin (a
+    harness.record.RrdWriter started before the flight); nothing to do at the end of stdin."""
+    import json
     import pickle
     import sys
 
     try:
+        if argv[:1] == ["--serve"]:
+            import rerun  # noqa: F401 - the import is what is done ahead of the flight's end
+
+            line = sys.stdin.readline()
+            if not line.strip():
+                return 0
+            argv = [str(a) for a in json.loads(line)]
         with open(argv[0], "rb") as f:
             log, summary = pickle.load(f)  # our own temporary file, written just before
         write_rrd(Path(argv[1]), log, summary)

@@ -88,3 +88,42 @@ def test_a_ctrl_c_in_the_plots_still_leaves_the_recording(
     with pytest.raises(KeyboardInterrupt):
         record.write_all(tmp_path / "out", log, summary)
     assert _entities(tmp_path / "out" / "run.rrd") >= WANT
+
+
+def test_a_writer_started_before_the_flight_writes_it_niced(
+    flown: tuple[FlightLog, dict[str, object]], tmp_path: Path
+) -> None:
+    """`sampi run` starts run.rrd's process before flying (its imports while the flight flies),
+    at a lower priority than the flight's; write_all hands it the log."""
+    import os
+    import time
+
+    log, summary = flown
+    writer = record.RrdWriter.start()
+    assert writer is not None
+    ours = os.getpriority(os.PRIO_PROCESS, 0)
+    deadline = time.monotonic() + 10.0
+    while os.getpriority(os.PRIO_PROCESS, writer.proc.pid) == ours and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert os.getpriority(os.PRIO_PROCESS, writer.proc.pid) == min(ours + record.RRD_NICE, 19)
+    out = tmp_path / "out"
+    assert record.write_all(out, log, summary, writer) == []
+    writer.close()
+    assert writer.handed and writer.proc.returncode == 0
+    assert _entities(out / "run.rrd") >= WANT
+
+
+def test_a_writer_that_died_or_was_never_used_loses_nothing(
+    flown: tuple[FlightLog, dict[str, object]], tmp_path: Path
+) -> None:
+    log, summary = flown
+    dead = record.RrdWriter.start()
+    assert dead is not None
+    dead.proc.kill()
+    dead.proc.wait()
+    assert record.write_all(tmp_path / "a", log, summary, dead) == []  # another process writes it
+    assert not dead.handed and _entities(tmp_path / "a" / "run.rrd") >= WANT
+    unused = record.RrdWriter.start()
+    assert unused is not None
+    unused.close()  # a run that stopped before its records: the process ends
+    assert unused.proc.returncode is not None
