@@ -54,18 +54,27 @@ def bench_plants(names: tuple[str, ...], steps: int = 3000, warmup: int = 300) -
         except PlantBuildError as e:
             rows.append(PlantTiming(name, 0, math.nan, math.nan, math.nan, math.nan, f"not built: {e}"))
             continue
-        plant.reset(hover_state(np.array([0.0, 0.0, 1.0])))
-        times = []
-        for k in range(warmup + steps):
-            cmd = _command(k, params.hover_thrust_n)
-            t0 = time.perf_counter()
-            plant.step(1e-3, cmd, effect)
-            if k >= warmup:
-                times.append(time.perf_counter() - t0)
-        rows.append(_stats(name, times))
+        note = "" if name != "px4_like" else f"step: {plant.info()['step']}"
+        rows.append(_stats(name, _step_times(plant, params.hover_thrust_n, effect, steps, warmup), note))
+        if name == "px4_like":  # its Python path, for reference (the C step's states bit for bit)
+            py = make_plant(PLANTS[name].config.model_validate({"type": name, "compiled": False}), params)  # type: ignore[arg-type]
+            times = _step_times(py, params.hover_thrust_n, effect, steps, warmup)
+            rows.append(_stats("px4_like (compiled: false)", times, "the Python path, for reference"))
         if name == "rotorpy":
             rows.append(_rotorpy_solve_ivp(plant, max(steps // 10, 100)))
     return rows
+
+
+def _step_times(plant: Any, hover_n: float, effect: Effect, steps: int, warmup: int) -> list[float]:
+    plant.reset(hover_state(np.array([0.0, 0.0, 1.0])))
+    times = []
+    for k in range(warmup + steps):
+        cmd = _command(k, hover_n)
+        t0 = time.perf_counter()
+        plant.step(1e-3, cmd, effect)
+        if k >= warmup:
+            times.append(time.perf_counter() - t0)
+    return times
 
 
 def _rotorpy_solve_ivp(plant: Any, steps: int) -> PlantTiming:
