@@ -101,13 +101,16 @@ def default_cpu_threads() -> int:
 class _Round:
     """One parallel section: jobs claimed one at a time by whichever thread is free (the caller
     and the helpers), so a helper that the OS does not run in time only leaves its share to the
-    caller instead of stalling the step."""
+    caller instead of stalling the step. `finished` is held until the last job is done (a lock,
+    not an Event a job: a section is two of them a control step)."""
 
     def __init__(self, jobs: list[Op]) -> None:
         self.jobs = jobs
         self.next = 0
+        self.left = len(jobs)
         self.lock = threading.Lock()
-        self.done = [threading.Event() for _ in jobs]
+        self.finished = threading.Lock()
+        self.finished.acquire()
         self.error: BaseException | None = None
 
     def work(self) -> None:
@@ -122,7 +125,15 @@ class _Round:
             except BaseException as e:  # handed to the caller
                 self.error = e
             finally:
-                self.done[i].set()
+                with self.lock:
+                    self.left -= 1
+                    last = self.left == 0
+                if last:
+                    self.finished.release()
+
+    def wait(self) -> None:
+        """Until every job is done (by whichever thread)."""
+        self.finished.acquire()
 
 
 class _Helper:
@@ -169,8 +180,7 @@ def run_parallel(jobs: list[Op], threads: int | None = None) -> None:
         for h in _helpers(n - 1):
             h.start(rnd)
         rnd.work()
-        for ev in rnd.done:
-            ev.wait()
+        rnd.wait()
         if rnd.error is not None:
             raise rnd.error
 
