@@ -317,7 +317,9 @@ class GaussNewtonNMPC(_NMPCBase):
         xn = F(x, u, s)
         fj = cs.Function("FJ", [x, u, s], [cs.jacobian(xn, x), cs.jacobian(xn, u)])
         a_all, b_all = fj.map(n)(cs.horzcat(x0, xs[:, : n - 1]), us, cs.repmat(sig, 1, n))
-        lin = cs.Function("linearize", [x0, us, sig], [xs, a_all, b_all])
+        # dense (the Jacobians' structural zeros stored as zeros): the buffers below take the
+        # results' nonzeros in column-major order
+        lin = cs.Function("linearize", [x0, us, sig], [xs, cs.densify(a_all), cs.densify(b_all)])
         # compiled to C (the same operations, bit for bit; controller.casadi_c), else interpreted
         # as SX (expanded: CasADi's virtual machine runs an SX function faster than the MX graph)
         self.functions = "interpreted (compiled: false)"
@@ -329,6 +331,10 @@ class GaussNewtonNMPC(_NMPCBase):
                 self.functions = f"interpreted ({why_roll if c_roll is None else why_lin})"
         if self.functions != "c":
             self._roll, self._lin = roll.expand(), lin.expand()
+        # evaluated into numpy buffers (no DM in between: converting the Jacobians' 4420 numbers
+        # to numpy took about half a millisecond a linearization); the same function, the same bits
+        self._roll_buf = _Buffered(self._roll, [(NX,), (n, NU), (6,)], [(n, NX)])
+        self._lin_buf = _Buffered(self._lin, [(NX,), (n, NU), (6,)], [(n, NX), (n, NX, NX), (n, NU, NX)])
         rl = np.asarray(cfg.rate_limit_radps)
         self.u_lo = np.tile([0.0, *(-rl)], n)
         self.u_hi = np.tile([params.collective_max_n, *rl], n)
@@ -343,22 +349,22 @@ class GaussNewtonNMPC(_NMPCBase):
 
     def _rollout(self, x0: Array, u: Array, sigma: Array) -> Array:
         """States (N+1, nx) of the inputs u (N, nu)."""
-        xs = np.asarray(self._roll(x0, u.T, sigma))
-        return np.vstack([x0, xs.T])
+        (xs,) = self._roll_buf(x0, u, sigma)
+        return np.vstack([x0, xs])
 
     def _rollout_jac(self, x0: Array, u: Array, sigma: Array) -> tuple[Array, Array]:
         """States (N+1, nx) and G (N nx, N nu) = d(x_1..x_N) / d(u_0..u_{N-1}), condensed from
         the per-step Jacobians."""
         n = self.N
-        xs, a_all, b_all = self._lin(x0, u.T, sigma)
-        a = np.asarray(a_all).reshape(NX, n, NX).transpose(1, 0, 2)  # (N, nx, nx)
-        b = np.asarray(b_all).reshape(NX, n, NU).transpose(1, 0, 2)  # (N, nx, nu)
+        xs, a_cols, b_cols = self._lin_buf(x0, u, sigma)
+        a = a_cols.transpose(0, 2, 1)  # (N, nx, nx): A_k's columns were stored one after another
+        b = b_cols.transpose(0, 2, 1)  # (N, nx, nu)
         g = np.zeros((n, NX, n, NU))
         for k in range(n):
             if k > 0:
                 g[k, :, :k, :] = np.einsum("ij,jmn->imn", a[k], g[k - 1, :, :k, :])
             g[k, :, k, :] = b[k]
-        return np.vstack([x0, np.asarray(xs).T]), g.reshape(n * NX, n * NU)
+        return np.vstack([x0, xs]), g.reshape(n * NX, n * NU)
 
     def _residual(self, xs: Array, ref: Array) -> Array:
         """State residuals (N, nx) of x_1..x_N (attitude as q - s q_ref)."""
@@ -424,6 +430,31 @@ class GaussNewtonNMPC(_NMPCBase):
             return Solution(np.tile(self.u_hover, (n, 1)), np.tile(x0, (n + 1, 1)), ms, False, "non-finite")
         self._u = u
         return Solution(u.copy(), xs, ms, True, f"cost {cost:.4g}")
+
+
+class _Buffered:
+    """A CasADi function evaluated straight into numpy buffers (`Function.buffer`). CasADi's
+    matrices are column-major and a buffer holds a result's nonzeros (so the results are dense),
+    so each buffer is the C-order transpose of its argument or result: U (nu, N) is u (N, nu),
+    the states (nx, N) arrive as (N, nx), a horzcat of N (nx, m) blocks as (N, m, nx). The results
+    are views, overwritten by the next call."""
+
+    def __init__(self, fn: Any, arg_shapes: list[tuple[int, ...]], res_shapes: list[tuple[int, ...]]) -> None:
+        self.args = [np.zeros(shape) for shape in arg_shapes]
+        self.res = [np.zeros(shape) for shape in res_shapes]
+        for i, shape in enumerate(res_shapes):
+            assert fn.nnz_out(i) == int(np.prod(shape)), (fn.name(), i)  # dense
+        self._buf, self._trigger = fn.buffer()
+        for i, a in enumerate(self.args):
+            self._buf.set_arg(i, a.data)
+        for i, r in enumerate(self.res):
+            self._buf.set_res(i, r.data)
+
+    def __call__(self, *args: Array) -> list[Array]:
+        for dst, src in zip(self.args, args, strict=True):
+            dst[...] = src
+        self._trigger()
+        return self.res
 
 
 def _box_qp(h: Array, g: Array, lo: Array, hi: Array, iters: int = 20) -> Array:

@@ -58,6 +58,33 @@ def test_compiled_nmpc_functions_are_the_interpreted_ones_bit_for_bit(
         x = sa.x[1]
 
 
+@pytest.mark.parametrize("compiled", [True, False])
+def test_the_buffered_calls_are_the_functions_own_bit_for_bit(
+    params: VehicleParams, cache: Path, monkeypatch: pytest.MonkeyPatch, compiled: bool
+) -> None:
+    """The solver reads its functions' results from numpy buffers (no DM conversion): each is
+    the function's own result, laid out as the solver used to take it from the DM."""
+    if compiled and c_compiler() is None:
+        pytest.skip("no C compiler on this machine")
+    monkeypatch.setenv("SAMPI_CACHE_DIR", str(cache))
+    nmpc = GaussNewtonNMPC(NMPCSpec(compiled=compiled), params)
+    n = nmpc.N
+    rng = np.random.default_rng(8)
+    for _ in range(20):
+        x = hover_state(rng.normal(size=3), yaw_rad=float(rng.uniform(-3, 3)))
+        x[3:6], x[10:13] = rng.normal(size=3), rng.normal(size=3)
+        u = np.column_stack([rng.uniform(0, 15, n), rng.normal(size=(n, NU - 1))])
+        sigma = 0.3 * rng.normal(size=6)
+        xs, a_all, b_all = (np.asarray(v) for v in nmpc._lin(x, u.T, sigma))
+        got_xs, got_a, got_b = nmpc._lin_buf(x, u, sigma)
+        assert np.array_equal(got_xs, xs.T)
+        assert np.array_equal(got_a.transpose(0, 2, 1), a_all.reshape(NX, n, NX).transpose(1, 0, 2))
+        assert np.array_equal(got_b.transpose(0, 2, 1), b_all.reshape(NX, n, NU).transpose(1, 0, 2))
+        assert np.count_nonzero(a_all == 0.0) > 0  # structural zeros among them: stored too
+        (got_roll,) = nmpc._roll_buf(x, u, sigma)
+        assert np.array_equal(got_roll, np.asarray(nmpc._roll(x, u.T, sigma)).T)
+
+
 @needs_cc
 def test_a_compiled_function_is_cached_by_its_source(cache: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("SAMPI_CACHE_DIR", str(cache))
