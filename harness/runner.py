@@ -135,7 +135,10 @@ def fly(
                     kind = "wrench"
                 motors[k] = plant.motor_thrusts_n
                 for name, value in ctrl.telemetry().items():
-                    telemetry.setdefault(name, np.full(n_ticks, np.nan))[k] = value
+                    column = telemetry.get(name)
+                    if column is None:  # (setdefault would build its default, a whole column, every tick)
+                        column = telemetry[name] = np.full(n_ticks, np.nan)
+                    column[k] = value
                 if on_tick is not None:
                     on_tick(t, x, ref_pos[k])
                 for j in range(substeps):
