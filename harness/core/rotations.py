@@ -55,13 +55,21 @@ def attitude_from_acc(acc_w_mps2: Array, yaw_rad: Array | float, gravity_mps2: f
     n = np.linalg.norm(f, axis=1, keepdims=True)
     z_b = np.where(n > 1e-6, f / np.maximum(n, 1e-12), np.array([0.0, 0.0, 1.0]))
     x_c = np.column_stack([np.cos(yaw), np.sin(yaw), np.zeros_like(yaw)])
-    y_b = np.cross(z_b, x_c)
+    y_b = _cross(z_b, x_c)
     ny = np.linalg.norm(y_b, axis=1, keepdims=True)
     y_fallback = np.column_stack([-np.sin(yaw), np.cos(yaw), np.zeros_like(yaw)])
     y_b = np.where(ny > 1e-6, y_b / np.maximum(ny, 1e-12), y_fallback)
-    x_b = np.cross(y_b, z_b)
+    x_b = _cross(y_b, z_b)
     q = _quat_from_axes(x_b, y_b, z_b)
     return q[0] if single else q
+
+
+def _cross(a: Array, b: Array) -> Array:
+    """np.cross of (M, 3) rows, its operations (each product rounded, then the difference) without
+    its axis handling (most of its time on three-vectors)."""
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    return np.column_stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 def _quat_from_axes(x_b: Array, y_b: Array, z_b: Array) -> Array:
