@@ -157,51 +157,69 @@ class WorkerLost(Exception):
     """The simtime worker died, closed its output, garbled an answer or stopped answering."""
 
 
-class _SigintHold:
-    """SIGINT (a terminal's Ctrl-C, `_thread.interrupt_main`) held while a request or an answer
-    is between the worker's pipes and the bookkeeping: one that landed just after an answer was
-    read lost that answer (the flight's summary then waited LOCKSTEP_TIMEOUT_S for it and dropped
-    the worker). The held interrupt is raised, through the handler it displaced, when the
-    outermost block ends; `at` tells a wait for an answer to give up INTERRUPT_GRACE_S after it.
-    Reentrant; in the main thread only (signal handlers run there: no other thread is
-    interrupted)."""
+HELD_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class _SignalHold:
+    """SIGINT (a terminal's Ctrl-C, `_thread.interrupt_main`) and SIGTERM (which the runner turns
+    into an exception while flying) held while a request or an answer is between the worker's
+    pipes and the bookkeeping: one that landed just after an answer was read lost that answer
+    (the flight's summary then waited LOCKSTEP_TIMEOUT_S for it and dropped the worker). A held
+    signal is passed, when the outermost block ends, to the Python handler it displaced (Python's
+    default raises KeyboardInterrupt); `at` tells a wait for an answer to give up
+    INTERRUPT_GRACE_S after it. Only a Python handler is displaced: an ignored signal stays ignored
+    and a default or foreign one is left as it is. Reentrant; in the main thread only (signal
+    handlers run there: no other thread is interrupted)."""
 
     def __init__(self) -> None:
-        self.at: float | None = None  # when the held interrupt arrived
+        self.at: float | None = None  # when the first held signal arrived
         self._depth = 0
-        self._displaced: Any = None
+        self._displaced: dict[int, Any] = {}
+        self._held: list[int] = []
 
-    def __enter__(self) -> _SigintHold:
+    def __enter__(self) -> _SignalHold:
+        if self._depth == 0 and threading.current_thread() is threading.main_thread():
+            self.at, self._held = None, []
+            try:
+                for signum in HELD_SIGNALS:
+                    current = signal.getsignal(signum)
+                    if callable(current):
+                        self._displaced[signum] = current
+                        signal.signal(signum, self._hold)
+            except BaseException:  # a signal between the two calls: put back what was swapped
+                self._restore()
+                self._displaced = {}
+                raise
         self._depth += 1
-        if self._depth == 1 and threading.current_thread() is threading.main_thread():
-            current = signal.getsignal(signal.SIGINT)
-            if current is not None:  # None: a handler not set from Python, left alone
-                self.at = None
-                self._displaced = signal.signal(signal.SIGINT, self._hold)
         return self
 
     def _hold(self, signum: int, frame: Any) -> None:
         if self.at is None:
             self.at = time.monotonic()
+        if signum not in self._held:
+            self._held.append(signum)
+
+    def _restore(self) -> None:
+        for signum, handler in self._displaced.items():
+            signal.signal(signum, handler)
 
     def __exit__(self, *exc: object) -> None:
         self._depth -= 1
-        if self._depth or self._displaced is None:
+        if self._depth or not self._displaced:
             return
-        displaced, self._displaced = self._displaced, None
-        signal.signal(signal.SIGINT, displaced)
-        if self.at is not None:
-            if callable(displaced):
-                displaced(signal.SIGINT, None)  # Python's default raises KeyboardInterrupt
-            elif displaced == signal.SIG_DFL:
-                raise KeyboardInterrupt
+        displaced, held = self._displaced, self._held
+        self._displaced, self._held, self.at = {}, [], None
+        for signum, handler in displaced.items():
+            signal.signal(signum, handler)
+        for signum in held:  # in the order they came; the first that raises ends the block
+            displaced[signum](signum, None)
 
 
 class _LockstepWorker:
     """The client side of `controller.guidance_worker --lockstep`: frames over its stdin and its
     answer pipe (its stdout; what the solver libraries print goes to its stderr)."""
 
-    def __init__(self, spec: NMPCSpec, params: VehicleParams, hold: _SigintHold) -> None:
+    def __init__(self, spec: NMPCSpec, params: VehicleParams, hold: _SignalHold) -> None:
         self.n_ref, self.n_aux = spec.horizon_steps + 1, spec.horizon_steps
         self._hold = hold
         self._req = np.zeros(lockstep_request_size(self.n_ref), dtype="<f8")
@@ -246,15 +264,16 @@ class _LockstepWorker:
         fd, view, got = self.process.stdout.fileno(), memoryview(self._answer), 0
         deadline = time.monotonic() + timeout_s
         while got < len(view):
-            now = time.monotonic()
-            if self._hold.at is not None and now > self._hold.at + INTERRUPT_GRACE_S:
-                raise WorkerLost(f"interrupted, and no answer {INTERRUPT_GRACE_S:g} s after it")
-            if now > deadline:
-                raise WorkerLost(f"no answer in {timeout_s:g} s")
+            at = self._hold.at
+            limit = deadline if at is None else min(deadline, at + INTERRUPT_GRACE_S)
             # in slices, so that an interrupt the main thread sees late (its signal taken by
-            # another thread) is still noticed
-            if not select.select([fd], [], [], min(deadline - now, 0.05))[0]:
-                continue
+            # another thread) is still noticed; what is in the pipe is read before giving up
+            if not select.select([fd], [], [], max(0.0, min(limit - time.monotonic(), 0.05)))[0]:
+                if time.monotonic() < limit:
+                    continue
+                if at is not None and limit < deadline:
+                    raise WorkerLost(f"interrupted, and no answer {INTERRUPT_GRACE_S:g} s after it")
+                raise WorkerLost(f"no answer in {timeout_s:g} s")
             chunk = os.read(fd, len(view) - got)
             if not chunk:
                 code = self.process.poll()
@@ -311,9 +330,9 @@ class SimtimeGuidance:
     the same order from the same warm starts, so its plans are the in-process ones bit for bit
     (with the same BLAS threads: one). A worker that dies, garbles an answer or does not answer in
     LOCKSTEP_TIMEOUT_S is replaced by an in-process solver for the rest of the flight (the event
-    `worker_lost`; the first solve after it starts cold). A Ctrl-C is held while a request or an
-    answer is in flight (raised once it is counted); one while waiting for a worker that does not
-    answer gives it up INTERRUPT_GRACE_S later, without solving its request here."""
+    `worker_lost`; the first solve after it starts cold). A Ctrl-C or a SIGTERM is held while a
+    request or an answer is in flight (handled once it is counted); one while waiting for a worker
+    that does not answer gives it up INTERRUPT_GRACE_S later, without solving its request here."""
 
     def __init__(self, cfg: GuidanceConfig, spec: NMPCSpec, params: VehicleParams) -> None:
         self.cfg = cfg
@@ -324,7 +343,7 @@ class SimtimeGuidance:
         self.stats = GuidanceStats("simtime", cfg.rate_hz)
         self.nmpc: Any = None
         self._worker: _LockstepWorker | None = None
-        self._hold = _SigintHold()
+        self._hold = _SignalHold()
         self._seq = 0
         if cfg.worker:
             import casadi  # noqa: F401 - a missing CasADi fails here, as in-process, not in the worker

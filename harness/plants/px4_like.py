@@ -112,22 +112,25 @@ class RateController:
         self, sp_x: float, sp_y: float, sp_z: float, w_x: float, w_y: float, w_z: float, dt_s: float
     ) -> tuple[float, float, float]:
         """update() on floats (the plants' 1 kHz path; the same operations, per axis)."""
-        prev = self._prev or (w_x, w_y, w_z)  # no previous rate: no derivative term
+        prev = self._prev
+        if prev is None:  # no previous rate: no derivative term
+            dot_x = dot_y = dot_z = 0.0
+        else:
+            dot_x, dot_y, dot_z = (w_x - prev[0]) / dt_s, (w_y - prev[1]) / dt_s, (w_z - prev[2]) / dt_s
         integral = self._integral
         gx, gy, gz = self._gains
-        tx = self._axis(0, sp_x, w_x, prev[0], gx, integral, dt_s)
-        ty = self._axis(1, sp_y, w_y, prev[1], gy, integral, dt_s)
-        tz = self._axis(2, sp_z, w_z, prev[2], gz, integral, dt_s)
+        tx = self._axis(0, sp_x, w_x, dot_x, gx, integral, dt_s)
+        ty = self._axis(1, sp_y, w_y, dot_y, gy, integral, dt_s)
+        tz = self._axis(2, sp_z, w_z, dot_z, gz, integral, dt_s)
         self._prev = (w_x, w_y, w_z)
         return tx, ty, tz
 
     @staticmethod
-    def _axis(j: int, sp: float, w: float, w_prev: float, gains: tuple[float, ...], integral: list[float],
+    def _axis(j: int, sp: float, w: float, rate_dot: float, gains: tuple[float, ...], integral: list[float],
               dt_s: float) -> float:  # fmt: skip
         """One axis of update3: its torque, its integral updated in place."""
         p, i, d, ff, lim, inertia = gains
         err = sp - w
-        rate_dot = (w - w_prev) / dt_s
         integ = integral[j] + i * err * dt_s
         integ = -lim if -lim > integ else integ  # _clip(integ, -lim, lim) inline: max, then min
         integ = lim if lim < integ else integ

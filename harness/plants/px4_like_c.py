@@ -37,10 +37,9 @@ static double clip(double x, double lo, double hi) {
     x = lo > x ? lo : x; return hi < x ? hi : x;
 }
 
-static double axis(const double *g, double sp, double w, double w_prev, double *integral, double dt) {
+static double axis(const double *g, double sp, double w, double rate_dot, double *integral, double dt) {
     double p = g[0], i = g[1], d = g[2], ff = g[3], lim = g[4], inertia = g[5];
     double err = sp - w;
-    double rate_dot = (w - w_prev) / dt;
     double integ = *integral + i * err * dt;
     integ = -lim > integ ? -lim : integ;
     integ = lim < integ ? lim : integ;
@@ -128,12 +127,13 @@ void px4_like_step(double *st, const double *in, const double *par) {
     const double *fd = in + 7, *td = in + 10, *air = in + 13;
     double tau[3];
     if (in[0] != 0.0) {
-        double px = st[23] != 0.0 ? prev[0] : x[10];
-        double py = st[23] != 0.0 ? prev[1] : x[11];
-        double pz = st[23] != 0.0 ? prev[2] : x[12];
-        tau[0] = axis(par + 0, in[2], x[10], px, integral + 0, dt);
-        tau[1] = axis(par + 6, in[3], x[11], py, integral + 1, dt);
-        tau[2] = axis(par + 12, in[4], x[12], pz, integral + 2, dt);
+        int first = st[23] == 0.0; /* no previous rate: no derivative term */
+        double dx = first ? 0.0 : (x[10] - prev[0]) / dt;
+        double dy = first ? 0.0 : (x[11] - prev[1]) / dt;
+        double dz = first ? 0.0 : (x[12] - prev[2]) / dt;
+        tau[0] = axis(par + 0, in[2], x[10], dx, integral + 0, dt);
+        tau[1] = axis(par + 6, in[3], x[11], dy, integral + 1, dt);
+        tau[2] = axis(par + 12, in[4], x[12], dz, integral + 2, dt);
         prev[0] = x[10]; prev[1] = x[11]; prev[2] = x[12];
         st[23] = 1.0;
     } else {

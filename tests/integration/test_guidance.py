@@ -168,52 +168,74 @@ def test_a_lost_simtime_worker_is_replaced_in_the_flights_process(params: Vehicl
     g.close()
 
 
-def test_an_interrupt_just_after_an_answer_loses_neither_the_answer_nor_the_worker(
-    params: VehicleParams, monkeypatch: pytest.MonkeyPatch
+class _Terminated(BaseException):
+    pass
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_just_after_an_answer_loses_neither_the_answer_nor_the_worker(
+    params: VehicleParams, monkeypatch: pytest.MonkeyPatch, signum: int
 ) -> None:
-    """Ctrl-C lands anywhere in a flight: once (in CI) just after the worker's answer was read and
-    before it was counted, and the summary then waited for that answer again and dropped the
-    worker. The interrupt is held until the answer is counted, then raised."""
+    """Ctrl-C (or SIGTERM, which the runner raises as an exception while flying) lands anywhere
+    in a flight: once (in CI) just after the worker's answer was read and before it was counted,
+    and the summary then waited for that answer again and dropped the worker. The signal is held
+    until the answer is counted, then given to its handler."""
+
+    def terminated(signum: int, frame: object) -> None:
+        raise _Terminated
+
+    if signum == signal.SIGTERM:
+        old = signal.signal(signal.SIGTERM, terminated)  # restored below
     g = SimtimeGuidance(GuidanceConfig(), NMPCSpec(), params)
     g.ready()
     assert g._worker is not None
     read = g._worker._read
 
-    def read_then_interrupt(seq: int, timeout_s: float) -> tuple[float, float, np.ndarray, str]:
+    def read_then_signal(seq: int, timeout_s: float) -> tuple[float, float, np.ndarray, str]:
         answer = read(seq, timeout_s)
         if seq == 3:
-            signal.raise_signal(signal.SIGINT)
+            signal.raise_signal(signum)
         return answer
 
-    monkeypatch.setattr(g._worker, "_read", read_then_interrupt)
+    monkeypatch.setattr(g._worker, "_read", read_then_signal)
     monkeypatch.setattr(guidance, "LOCKSTEP_TIMEOUT_S", 3.0)
     try:
-        with pytest.raises(KeyboardInterrupt):
+        with pytest.raises(KeyboardInterrupt if signum == signal.SIGINT else _Terminated):
             _fly_guidance(g, params, 0.2, 0.01)
         s = g.summary()
     finally:
         g.close()
+        if signum == signal.SIGTERM:
+            signal.signal(signal.SIGTERM, old)
     assert s["functions"].startswith("in the worker: ") and s["solves"] == 3 and s["failures"] == 0
     assert not [e for e in s["events"] if e["event"] == "worker_lost"]
 
 
-def test_an_interrupt_while_the_worker_hangs_ends_the_wait(params: VehicleParams) -> None:
-    """A Ctrl-C while waiting for a worker that does not answer stops the wait INTERRUPT_GRACE_S
-    later, not LOCKSTEP_TIMEOUT_S, and the summary does not wait again."""
+def _signal_if_there(pid: int, signum: int) -> None:
+    with contextlib.suppress(ProcessLookupError):
+        os.kill(pid, signum)
+
+
+def _stopped_worker_wait(params: VehicleParams, send: object) -> tuple[float, float, dict[str, object], object]:
+    """Post to a stopped worker, then wait for its plan while `send()` runs 0.3 s later: (the
+    wait, the summary's time, the summary, what the wait raised or None)."""
     g = SimtimeGuidance(GuidanceConfig(), NMPCSpec(), params)
     g.ready()
     assert g._worker is not None
     process = g._worker.process
     ref = _ref(HoverConfig(type="hover"), 0.0, g.cfg.nmpc, params)
     x = hover_state(np.array([0.0, 0.0, 1.0]))
+    raised: object = None
     try:
         os.kill(process.pid, signal.SIGSTOP)
         g.post(0.0, x, ref, np.zeros(6))
-        timer = threading.Timer(0.3, signal.pthread_kill, (threading.main_thread().ident, signal.SIGINT))
-        timer.start()
+        threading.Timer(0.3, send).start()  # type: ignore[arg-type]
+        threading.Timer(2.5, _signal_if_there, (process.pid, signal.SIGCONT)).start()
         t0 = time.monotonic()
-        with pytest.raises(KeyboardInterrupt):
+        try:
             g.latest(0.01, 10, 0.1)
+        except KeyboardInterrupt as e:
+            raised = e
         waited = time.monotonic() - t0
         t0 = time.monotonic()
         s = g.summary()
@@ -222,10 +244,44 @@ def test_an_interrupt_while_the_worker_hangs_ends_the_wait(params: VehicleParams
         with contextlib.suppress(ProcessLookupError):
             os.kill(process.pid, signal.SIGCONT)
         g.close()
-    assert waited < 0.3 + guidance.INTERRUPT_GRACE_S + 2.0 < guidance.LOCKSTEP_TIMEOUT_S and summary_s < 1.0
+    return waited, summary_s, s, raised
+
+
+@pytest.mark.parametrize("to", ["main thread", "any thread"])
+def test_an_interrupt_while_the_worker_hangs_ends_the_wait(params: VehicleParams, to: str) -> None:
+    """A Ctrl-C while waiting for a worker that does not answer stops the wait INTERRUPT_GRACE_S
+    later, not when the worker answers (2.5 s) nor LOCKSTEP_TIMEOUT_S, and the summary does not
+    wait again; also when another thread takes the signal (the main thread, blocking it here,
+    sees it between its slices of waiting)."""
+    if to == "main thread":
+        result = _stopped_worker_wait(params, lambda: signal.pthread_kill(threading.main_thread().ident, signal.SIGINT))
+    else:
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            result = _stopped_worker_wait(params, lambda: os.kill(os.getpid(), signal.SIGINT))
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+    waited, summary_s, s, raised = result
+    assert isinstance(raised, KeyboardInterrupt)
+    assert waited < 0.3 + guidance.INTERRUPT_GRACE_S + 0.8 and summary_s < 1.0
     lost = [e for e in s["events"] if e["event"] == "worker_lost"]
     assert len(lost) == 1 and "interrupted" in lost[0]["detail"] and s["functions"] == guidance.LOST
     assert s["solves"] == 0  # its request was not solved again here: the flight is stopping
+
+
+def test_an_ignored_interrupt_stays_ignored(params: VehicleParams) -> None:
+    """Suite workers ignore SIGINT (the terminal's Ctrl-C is their parent's): the hold leaves an
+    ignored signal alone, so the wait goes on and the worker's late answer is read."""
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        waited, _, s, raised = _stopped_worker_wait(
+            params, lambda: signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
+        )
+    finally:
+        signal.signal(signal.SIGINT, old)
+    assert raised is None and waited > 2.0  # until the worker went on, at 2.5 s
+    assert s["functions"].startswith("in the worker: ") and s["solves"] == 1
+    assert not [e for e in s["events"] if e["event"] == "worker_lost"]
 
 
 def _fly_guidance(g: SimtimeGuidance, params: VehicleParams, seconds: float, dt: float) -> list[np.ndarray | None]:

@@ -200,8 +200,26 @@ def test_without_a_compiler_the_plant_steps_in_python_and_says_why(
     params: VehicleParams, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setenv("SAMPI_CACHE_DIR", str(tmp_path))
+    compiled = PX4LikePlant(params)  # where this machine has a compiler, the C step to compare with
     monkeypatch.delenv("CC", raising=False)
     monkeypatch.setenv("PATH", str(tmp_path / "empty"))
     plant = PX4LikePlant(params)
     assert plant.info()["step"] == f"python ({NO_COMPILER})"
-    assert _random_walk(plant, PX4LikePlant(params, PX4LikeConfig(compiled=False)), params, seed=2) == 3000
+    if compiled.info()["step"] == "c":
+        assert _random_walk(plant, compiled, params, seed=2) == 3000
+
+
+def test_the_written_out_clip_min_and_max_are_the_builtins_nan_included() -> None:
+    from harness.plants.px4_like import _clip, _max4, _min4
+
+    nan, inf = float("nan"), float("inf")
+    values = [nan, -inf, -1.0, -0.0, 0.0, 0.5, 1.0, 2.0, inf]
+    for x in values:
+        for lo, hi in ((0.0, 1.0), (-1.0, 1.0), (-0.0, 0.0)):
+            want = min(max(x, lo), hi)
+            got = _clip(x, lo, hi)
+            assert repr(got) == repr(want), (x, lo, hi)  # repr: NaN and the sign of zero too
+    rng = np.random.default_rng(4)
+    for _ in range(3000):
+        four = [float(v) for v in rng.choice(values, 4)]
+        assert repr(_max4(*four)) == repr(max(four)) and repr(_min4(*four)) == repr(min(four)), four
