@@ -332,7 +332,7 @@ class GaussNewtonNMPC(_NMPCBase):
         if self.functions != "c":
             self._roll, self._lin = roll.expand(), lin.expand()
         # evaluated into numpy buffers (no DM in between: converting the Jacobians' 4420 numbers
-        # to numpy took about half a millisecond a linearization); the same function, the same bits
+        # to numpy took longer than the call; `sampi bench guidance`); the same function, the same bits
         self._roll_buf = _Buffered(self._roll, [(NX,), (n, NU), (6,)], [(n, NX)])
         self._lin_buf = _Buffered(self._lin, [(NX,), (n, NU), (6,)], [(n, NX), (n, NX, NX), (n, NU, NX)])
         rl = np.asarray(cfg.rate_limit_radps)

@@ -225,7 +225,7 @@ class PX4LikePlant:
     rk4_step written out with their operations in their order (tests/unit/test_plant.py holds
     them equal), the allocation product and the quaternion norm summed in a fixed order (numpy's
     on x86-64). With `compiled` (the default) the same operations run in C
-    (harness.plants.px4_like_c: the same states bit for bit, about a tenth of the time); `info()`
+    (harness.plants.px4_like_c: the same states bit for bit; `sampi bench plants` times both); `info()`
     says which ran (`step`)."""
 
     name = "px4_like"

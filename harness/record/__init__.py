@@ -36,10 +36,11 @@ _SERVE = (
 
 
 class RrdWriter:
-    """run.rrd's process started ahead of the records (`python -m harness.record.rrd --serve`,
-    niced): its interpreter and its rerun and numpy imports, about a second here, run while the
-    flight flies instead of after it. `write_all(..., rrd_writer=)` hands it the log; one never
-    used ends at close() (the end of its input)."""
+    """run.rrd's process started ahead of the records (harness.record.rrd's `--serve` mode, run
+    after a nice(RRD_NICE)): its interpreter and its rerun and numpy imports run while the flight
+    flies instead of after it (BENCHMARKS.md: the records' time). `write_all(..., rrd_writer=)`
+    hands it the log; one never handed a log is killed at close(), and ends with its input when
+    the flight's process ends first."""
 
     def __init__(self, proc: subprocess.Popen[bytes]) -> None:
         self.proc = proc
