@@ -266,8 +266,8 @@ def run(
     from harness.disturbances import active_windows
     from harness.record import RrdWriter
 
-    # run.rrd's process, its imports while the flight flies (it ends with this process, or when
-    # closed, if anything stops the run before the records)
+    # run.rrd's process, its imports while the flight flies (write_all closes it; it ends with
+    # this process if anything stops the run before the records)
     rrd_writer = RrdWriter.start()
     with progress:
         task = progress.add_task("fly", total=scn.duration_s)
@@ -282,8 +282,6 @@ def run(
     }
     summary = summary_dict(log, metrics, verdict, scn.duration_s, extra=extra)
     problems = write_all(out_dir, log, summary, rrd_writer)
-    if rrd_writer is not None:
-        rrd_writer.close()
     if live is not None:
         try:
             live.finish(summary, log.t_s)

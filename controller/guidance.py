@@ -43,6 +43,7 @@ from controller.guidance_worker import (
     pack_problem,
     request_size,
     result_size,
+    write_all,
 )
 from controller.nmpc import NMPCConfig, NMPCSpec, make_nmpc
 from controller.shm import SharedSlot
@@ -61,7 +62,8 @@ class GuidanceConfig(StrictModel):
     worker: bool = Field(
         True,
         description="simtime: solve in a worker process beside the flight, in lockstep (the in-process plans "
-        "bit for bit, without the flight waiting for them on a second core); false: in the flight's process",
+        "bit for bit; the flight's steps go on while it solves, and wait only for a plan due before it is "
+        "done); false: in the flight's process",
     )
     hang_timeout_s: float = Field(1.0, gt=0.0, description="realtime: no heartbeat this long -> restart")
     startup_grace_s: float = Field(15.0, gt=0.0, description="realtime: time a new process has to beat")
@@ -240,11 +242,9 @@ class _LockstepWorker:
         b = self._req
         b[0], b[1], b[2], b[3] = command, seq, t_s, np.nan if elapsed_s is None else elapsed_s
         pack_problem(b, LOCKSTEP_HEAD, x0, ref, sigma)
-        data = b.data.cast("B")
         try:
             assert self.process.stdin is not None
-            while data:  # at most one request is unanswered: the pipe has room, but never assume it
-                data = data[self.process.stdin.write(data) :]
+            write_all(self.process.stdin, b.data.cast("B"))
         except (BrokenPipeError, OSError) as e:
             raise WorkerLost(f"writing to it: {e}{self._stderr_tail()}") from e
 
@@ -325,8 +325,9 @@ class SimtimeGuidance:
     supersedes a pending plan that is not due yet (a failed solve leaves no plan: the one in use
     stays). With `worker` (the default) the solves run in a worker process
     (`controller.guidance_worker --lockstep`): each request is sent at its post and its answer
-    read when the plan is due or at the next post, so at most one request is ever unanswered and,
-    on two cores, the flight does not wait for the solve; the worker solves the same requests in
+    read when the plan is due or at the next post, so at most one request is ever unanswered and
+    the flight's steps in between run while it solves (a plan due before the solve is done is
+    waited for: `sampi bench flight`'s guidance part); the worker solves the same requests in
     the same order from the same warm starts, so its plans are the in-process ones bit for bit
     (with the same BLAS threads: one). A worker that dies, garbles an answer or does not answer in
     LOCKSTEP_TIMEOUT_S is replaced by an in-process solver for the rest of the flight (the event

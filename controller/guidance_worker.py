@@ -22,7 +22,7 @@ import os
 import signal
 import sys
 import time
-from typing import BinaryIO
+from typing import IO, BinaryIO
 
 import numpy as np
 
@@ -79,7 +79,8 @@ def _answer(seq: float, solve_ms: float, ok: float, u: np.ndarray, status: str) 
     return head + status.encode()[:STATUS_BYTES].ljust(STATUS_BYTES, b"\0")
 
 
-def _write_all(out: BinaryIO, data: bytes) -> None:
+def write_all(out: IO[bytes], data: bytes | memoryview) -> None:
+    """All of data to out (a pipe may take part of a write)."""
     view = memoryview(data)
     while view:
         view = view[out.write(view) or 0 :]
@@ -110,7 +111,7 @@ def lockstep_worker(spec_json: str, params_json: str) -> None:
     nmpc = make_nmpc(spec, params)
     n_ref, n_aux = spec.horizon_steps + 1, spec.horizon_steps
     stdin = sys.stdin.buffer
-    _write_all(answers, _answer(0.0, 0.0, -1.0, np.zeros((n_aux, NU)), getattr(nmpc, "functions", "nlpsol")))
+    write_all(answers, _answer(0.0, 0.0, -1.0, np.zeros((n_aux, NU)), getattr(nmpc, "functions", "nlpsol")))
     raw = bytearray(8 * lockstep_request_size(n_ref))
     req = np.frombuffer(raw, dtype="<f8")
     while _read_exactly(stdin, raw):  # the flight closes stdin when it ends
@@ -120,7 +121,7 @@ def lockstep_worker(spec_json: str, params_json: str) -> None:
         elapsed = None if np.isnan(req[3]) else float(req[3])
         x0, ref, sigma = (a.copy() for a in unpack_problem(req, LOCKSTEP_HEAD))  # the buffer is read into next
         sol = nmpc.solve(x0, ref, sigma, elapsed_s=elapsed)
-        _write_all(answers, _answer(float(req[1]), sol.solve_ms, float(sol.ok), sol.u, sol.status))
+        write_all(answers, _answer(float(req[1]), sol.solve_ms, float(sol.ok), sol.u, sol.status))
 
 
 def guidance_worker(spec_json: str, rate_hz: str, params_json: str, req_name: str, res_name: str) -> None:

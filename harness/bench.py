@@ -407,8 +407,6 @@ def bench_flight(
     summary = summary_dict(log, metrics, judge(metrics, loaded.scenario.gates), loaded.scenario.duration_s)
     with tempfile.TemporaryDirectory() as tmp:
         write_all(out_dir or Path(tmp), log, summary, rrd_writer)
-    if rrd_writer is not None:
-        rrd_writer.close()
     t2 = time.perf_counter()
     fly_s, records_s = t1 - t0, t2 - t1
     c = {k: v.s for k, v in clocks.items()}

@@ -274,13 +274,16 @@ class PX4LikePlant:
 
     def reset(self, state: Array) -> None:
         """Start at `state` with the motors spun up to hover thrust."""
-        self._x = np.asarray(state, dtype=float).tolist()
-        self._motor_cmd = self.params.command_from_thrust(np.full(4, self.params.hover_thrust_n / 4.0)).tolist()
-        self.rate_ctrl.reset()
-        if self._c is not None:
+        x = np.asarray(state, dtype=float)
+        motor_cmd = self.params.command_from_thrust(np.full(4, self.params.hover_thrust_n / 4.0))
+        if self._c is not None:  # the C step's state is its buffer alone
             self._st[:] = 0.0
-            self._st[:13] = self._x
-            self._st[13:17] = self._motor_cmd
+            self._st[:13] = x
+            self._st[13:17] = motor_cmd
+            return
+        self._x = x.tolist()
+        self._motor_cmd = motor_cmd.tolist()
+        self.rate_ctrl.reset()
 
     def info(self) -> dict[str, object]:
         return {"type": self.name, "vehicle": self.params.name, "step": self.step_impl}

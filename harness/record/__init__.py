@@ -39,8 +39,8 @@ class RrdWriter:
     """run.rrd's process started ahead of the records (harness.record.rrd's `--serve` mode, run
     after a nice(RRD_NICE)): its interpreter and its rerun and numpy imports run while the flight
     flies instead of after it (BENCHMARKS.md: the records' time). `write_all(..., rrd_writer=)`
-    hands it the log; one never handed a log is killed at close(), and ends with its input when
-    the flight's process ends first."""
+    hands it the log and closes it; one never handed a log is killed at close(), and ends with its
+    input when the flight's process ends first."""
 
     def __init__(self, proc: subprocess.Popen[bytes]) -> None:
         self.proc = proc
@@ -135,27 +135,31 @@ def write_all(
 ) -> list[str]:
     """Write every artefact. The summary and CSV go first; a failure of one later writer (plots,
     the rerun recording, the report) never stops the others. The recording is written in a process
-    of its own beside the plots (rrd_writer's, started before the flight, when given); where that
-    fails it is written here, again. Returns what failed, as messages."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    write_summary(out_dir / "summary.json", summary)
-    write_csv(out_dir / "trajectory.csv", log)
-    problems: list[str] = []
-    rrd_job = _start_rrd_process(out_dir / "run.rrd", log, summary, rrd_writer)
-    plots: list[str] = []
+    of its own beside the plots (rrd_writer's, started before the flight, when given: closed here,
+    used or not); where that fails it is written here, again. Returns what failed, as messages."""
     try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        write_summary(out_dir / "summary.json", summary)
+        write_csv(out_dir / "trajectory.csv", log)
+        problems: list[str] = []
+        rrd_job = _start_rrd_process(out_dir / "run.rrd", log, summary, rrd_writer)
+        plots: list[str] = []
         try:
-            plots = write_plots(out_dir, log, summary)
-        except Exception as e:
-            problems.append(f"plots: {type(e).__name__}: {e}")
-        try:
-            write_report(out_dir, summary, plots)
-        except Exception as e:
-            problems.append(f"report: {type(e).__name__}: {e}")
-    finally:  # a Ctrl-C in the plots still leaves the recording
-        if rrd_job is None or _finish_rrd_process(rrd_job):
             try:
-                write_rrd(out_dir / "run.rrd", log, summary)
+                plots = write_plots(out_dir, log, summary)
             except Exception as e:
-                problems.append(f"run.rrd: {type(e).__name__}: {e}")
-    return problems
+                problems.append(f"plots: {type(e).__name__}: {e}")
+            try:
+                write_report(out_dir, summary, plots)
+            except Exception as e:
+                problems.append(f"report: {type(e).__name__}: {e}")
+        finally:  # a Ctrl-C in the plots still leaves the recording
+            if rrd_job is None or _finish_rrd_process(rrd_job):
+                try:
+                    write_rrd(out_dir / "run.rrd", log, summary)
+                except Exception as e:
+                    problems.append(f"run.rrd: {type(e).__name__}: {e}")
+        return problems
+    finally:
+        if rrd_writer is not None:
+            rrd_writer.close()
