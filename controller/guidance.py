@@ -275,7 +275,9 @@ class _LockstepWorker:
                     raise WorkerLost(f"interrupted, and no answer {INTERRUPT_GRACE_S:g} s after it")
                 raise WorkerLost(f"no answer in {timeout_s:g} s")
             chunk = os.read(fd, len(view) - got)
-            if not chunk:
+            if not chunk:  # its output closed: its exit code follows (EOF can come before the exit)
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    self.process.wait(timeout=1.0)
                 code = self.process.poll()
                 raise WorkerLost(f"it exited{'' if code is None else f' with code {code}'}{self._stderr_tail()}")
             view[got : got + len(chunk)] = chunk
