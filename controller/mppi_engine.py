@@ -468,6 +468,20 @@ class MPPIEngine:
         wp.launch(mk.observer_kernel, dim=1, inputs=[self.io], outputs=[self.sigma_hat], device=self.device)
 
     def _op_samples(self, k0: int, k1: int) -> None:
+        """Samples [k0, k1): one a thread on CUDA (sample_kernel), LANES a thread on the CPU
+        (mppi_lanes.sample_lanes_kernel, sample_kernel's samples bit for bit)."""
+        if not self.device.is_cuda:
+            wp.launch(
+                mppi_lanes.sample_lanes_kernel,
+                dim=(k1 - k0 + mppi_lanes.LANES - 1) // mppi_lanes.LANES,
+                inputs=[self.nominal, self.aux, self.use_aux, self.seed, self.sampling, self.L, k0, k1],
+                outputs=[self.samples],
+                device=self.device,
+            )
+            return
+        self._op_samples_scalar(k0, k1)
+
+    def _op_samples_scalar(self, k0: int, k1: int) -> None:
         wp.launch(
             mk.sample_kernel,
             dim=k1 - k0,
@@ -727,9 +741,9 @@ class MPPIEngine:
         return self.costs.numpy().copy()
 
     def samples_one_launch(self) -> Array:
-        """(K, N, 4) samples from one launch of sample_kernel at the current seed (the next
-        step's, for a test against the split step)."""
-        self._op_samples(0, self.K)
+        """(K, N, 4) samples from one launch of sample_kernel, one sample a thread, at the current
+        seed (the next step's, for a test against the split step and the CPU's lanes)."""
+        self._op_samples_scalar(0, self.K)
         return self.samples.numpy().copy()
 
     def launch_times_ms(self, steps: int = 50) -> dict[str, float]:

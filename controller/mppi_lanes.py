@@ -25,6 +25,7 @@ from controller.mppi_kernels import Cost, Model, Sampling
 LANES = 8  # one AVX2 register of float32; 16 (AVX-512) was slower here (the same throwaway timing)
 VL = wp.types.vector(length=LANES, dtype=float)
 VI = wp.types.vector(length=LANES, dtype=int)
+VU = wp.types.vector(length=LANES, dtype=wp.uint32)
 NL = wp.constant(LANES)
 
 # Warp's default CPU flags without the SLP vectorizer's depth cap (Warp 1.19's default:
@@ -236,3 +237,99 @@ def rollout_lanes_kernel(
     for j in range(NL):
         if r0 + j < end:
             costs[r0 + j] = total[j]
+
+
+@wp.kernel
+def sample_lanes_kernel(
+    nominal: wp.array(dtype=wp.vec4),
+    aux: wp.array(dtype=wp.vec4),
+    use_aux: wp.array(dtype=float),
+    seed: wp.array(dtype=int),
+    smp: Sampling,
+    L: int,
+    offset: int,
+    end: int,
+    samples: wp.array2d(dtype=wp.vec4),
+):
+    """mppi_kernels.sample_kernel's samples of k = offset + LANES tid ... + LANES - 1 (those below
+    `end`), bit for bit: lane j draws sample k's random sequence (its own PCG state, the same
+    uniforms in the same order, libm's log, sqrt, cos and sin on each), so the LANES independent
+    random chains overlap instead of waiting on each other; the AR(1) filter, Sigma_u and the clamp
+    are sample_kernel's operations on LANES-vectors. Lanes past `end` repeat the last sample and
+    store nothing; k = 0 and 1 (no noise) draw and discard."""
+    k0 = offset + NL * wp.tid()
+    n_steps = samples.shape[1]
+    st = VU()
+    guided = VI()
+    noisy = VL()
+    on = use_aux[0] != 0.0
+    for j in range(NL):
+        k = wp.min(k0 + j, end - 1)
+        st[j] = wp.rand_init(seed[0], L * n_steps + k)
+        guided[j] = wp.where(on and k % 2 == 0, 1, 0)
+        noisy[j] = wp.where(k >= 2, 1.0, 0.0)
+    c1 = wp.sqrt(1.0 - smp.corr * smp.corr)
+    e0 = VL()
+    e1 = VL()
+    e2 = VL()
+    e3 = VL()
+    for i in range(n_steps):
+        n0 = VL()
+        n1 = VL()
+        n2 = VL()
+        n3 = VL()
+        b0 = VL()
+        b1 = VL()
+        b2 = VL()
+        b3 = VL()
+        ua = VL()
+        va = VL()
+        ub = VL()
+        vb = VL()
+        for j in range(NL):  # the integer chains alone: the compiler puts the lanes in vectors
+            rng = st[j]
+            ua[j] = wp.randf(rng)
+            va[j] = wp.randf(rng)
+            ub[j] = wp.randf(rng)
+            vb[j] = wp.randf(rng)
+            st[j] = rng
+        ra = VL()
+        rb = VL()
+        for j in range(NL):
+            ra[j] = wp.sqrt(-2.0 * wp.log(wp.max(ua[j], 1.0e-12)))
+            rb[j] = wp.sqrt(-2.0 * wp.log(wp.max(ub[j], 1.0e-12)))
+        ta = 6.283185307179586 * va
+        tb = 6.283185307179586 * vb
+        for j in range(NL):
+            n0[j] = ra[j] * wp.cos(ta[j])
+            n1[j] = ra[j] * wp.sin(ta[j])
+            n2[j] = rb[j] * wp.cos(tb[j])
+            n3[j] = rb[j] * wp.sin(tb[j])
+        for j in range(NL):
+            base = nominal[i]
+            if guided[j] != 0:
+                base = aux[i]
+            b0[j] = base[0]
+            b1[j] = base[1]
+            b2[j] = base[2]
+            b3[j] = base[3]
+        if i == 0:
+            e0 = n0
+            e1 = n1
+            e2 = n2
+            e3 = n3
+        else:
+            e0 = smp.corr * e0 + c1 * n0
+            e1 = smp.corr * e1 + c1 * n1
+            e2 = smp.corr * e2 + c1 * n2
+            e3 = smp.corr * e3 + c1 * n3
+        u0 = b0 + smp.sigma[0] * e0
+        u1 = b1 + smp.sigma[1] * e1
+        u2 = b2 + smp.sigma[2] * e2
+        u3 = b3 + smp.sigma[3] * e3
+        for j in range(NL):
+            if k0 + j < end:
+                u = wp.vec4(b0[j], b1[j], b2[j], b3[j])
+                if noisy[j] != 0.0:
+                    u = wp.vec4(u0[j], u1[j], u2[j], u3[j])
+                samples[k0 + j, i] = wp.max(wp.min(u, smp.hi), smp.lo)

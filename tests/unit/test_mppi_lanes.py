@@ -2,7 +2,8 @@
 thread a rollout, mppi_kernels' scalar model) to float32 rounding: with and without the nested
 disturbances, with isotropic and per-axis drag (the second rotation), with substeps, for counts
 that are not a multiple of the lanes and for a range that starts and ends inside a group, with
-per-axis cost weights (an axis mixed up in the cost shows)."""
+per-axis cost weights (an axis mixed up in the cost shows). The CPU's samples eight at a time
+(sample_lanes_kernel) are sample_kernel's bit for bit."""
 
 from __future__ import annotations
 
@@ -65,3 +66,36 @@ def test_a_range_inside_the_groups_writes_only_its_rollouts() -> None:
     got = e.costs.numpy()
     np.testing.assert_allclose(got[begin:end], want[begin:end], rtol=2e-6, atol=0)
     assert (got[:begin] == -1.0).all() and (got[end:] == -1.0).all()
+
+
+@pytest.mark.parametrize("corr", [0.0, 0.6])
+@pytest.mark.parametrize("guided", [False, True])
+def test_lanes_draw_the_scalar_samples_bit_for_bit(corr: float, guided: bool) -> None:
+    """sample_lanes_kernel against sample_kernel (one sample a thread): white and AR(1) noise,
+    around the nominal and (even k) around U_aux, the clamp at both limits (a wide Sigma_u), k =
+    0 and 1 without noise, over a range that starts and ends inside a group of lanes."""
+    params = VehicleParams()
+    e = _engine(params, {"samples": 45, "rollouts": 2, "noise_corr": corr, "sigma_u": (15.0, 3.0, 2.0, 1.0)})
+    aux = np.tile([params.hover_thrust_n + 0.4, 0.2, -0.1, 0.05], (e.N, 1))
+    e.step(hover_state(np.array([0.0, 0.0, 1.0])), e.ref_buffer.copy(), np.zeros(6), aux if guided else None)
+    want = e.samples_one_launch()
+    assert np.ptp(want[2:, :, 0]) > 1.0 and np.ptp(want[:, 1:, 1]) > 0.5
+    hi = np.asarray(e.sampling.hi)
+    assert (want[..., 0] == 0.0).any() and (want[..., 0] == hi[0]).any()  # clamped both ways
+    np.testing.assert_array_equal(want[1], e.nominal.numpy())  # k = 1: the nominal, no noise
+    np.testing.assert_array_equal(want[0], aux.astype(np.float32) if guided else want[1])  # k = 0: U_aux or the nominal
+    e.samples.fill_(-7.0)
+    begin, end = 3, 3 + 4 * mppi_lanes.LANES + 5
+    wp.launch(
+        mppi_lanes.sample_lanes_kernel,
+        dim=(end - begin + mppi_lanes.LANES - 1) // mppi_lanes.LANES,
+        inputs=[e.nominal, e.aux, e.use_aux, e.seed, e.sampling, e.L, begin, end],
+        outputs=[e.samples],
+        device="cpu",
+    )
+    got = e.samples.numpy()
+    assert np.array_equal(got[begin:end], want[begin:end])
+    assert (got[:begin] == -7.0).all() and (got[end:] == -7.0).all()
+    e.samples.fill_(-7.0)
+    e._op_samples(0, e.K)  # the engine's CPU path: the lanes over all K
+    assert np.array_equal(e.samples.numpy(), want)
