@@ -25,10 +25,10 @@ launches (partials_kernel, block_weights_kernel, combine_kernel): two graph node
 
 On the CPU the samples are split into ranges (two for each of `cpu_threads` threads; default two
 threads where the process may use two cores); each range's sampling and rollouts
-(controller/mppi_lanes.py: eight rollouts a thread in the vector registers) is its own captured
-graph, replayed by whichever thread is free (Warp releases the GIL in CPU replays). Every sample
-and rollout is computed as in one launch, bit for bit; the lanes kernel's costs are
-rollout_kernel's to float32 rounding.
+(controller/mppi_lanes.py: eight samples, then eight rollouts, a thread in the vector registers)
+is its own captured graph, replayed by whichever thread is free (Warp releases the GIL in CPU
+replays). Every sample and rollout is computed as in one launch, bit for bit; the lanes samples
+are sample_kernel's bit for bit, the lanes costs rollout_kernel's to float32 rounding.
 
 Shapes: samples (K, N) vec4, costs (K*L,), mean/var/total/weights (K,), nominal/ustar (N,) vec4,
 ref (N+1, nx), states (N+1, nx) of the optimal sequence's rollout.

@@ -1,6 +1,7 @@
-"""The CPU's rollouts, LANES at a time: rollout_kernel's model and cost (mppi_kernels.step_model,
-state_cost, input_cost) written over LANES rollouts at once, every state component a LANES-vector
-(structure of arrays), so that the compiler puts the lanes in one vector register.
+"""The CPU's rollouts and samples, LANES at a time: rollout_kernel's model and cost
+(mppi_kernels.step_model, state_cost, input_cost) written over LANES rollouts at once, every state
+component a LANES-vector (structure of arrays), so that the compiler puts the lanes in one vector
+register; and sample_kernel's sampling over LANES samples (sample_lanes_kernel), bit for bit.
 
 A module of its own because it is compiled without the cap that Warp's default CPU flags put on
 LLVM's SLP vectorizer (-mllvm=-slp-recursion-max-depth=4, which keeps the 8-wide expressions
@@ -10,8 +11,9 @@ kernel alone, one core), not with a bench command: `sampi bench controllers` giv
 
 The arithmetic is rollout_kernel's, operation for operation, but the compiler fuses multiplies and
 adds differently in the two forms, so the costs agree to float32 rounding (a few 1e-7 relative:
-tests/unit/test_mppi_lanes.py), not bit for bit. The CUDA step keeps rollout_kernel (a thread a
-rollout).
+tests/unit/test_mppi_lanes.py), not bit for bit. The samples are: each lane runs its sample's own
+random chain through the same libm calls. The CUDA step keeps rollout_kernel and sample_kernel (a
+thread a rollout, a thread a sample).
 
 Shapes: samples (K, N) vec4, ref (N+1, nx), w_f/w_t (L, N) vec3, costs (K*L,).
 """
