@@ -51,14 +51,20 @@ def attitude_from_acc(acc_w_mps2: Array, yaw_rad: Array | float, gravity_mps2: f
     single = acc.ndim == 1
     acc = np.atleast_2d(acc)
     yaw = np.broadcast_to(np.asarray(yaw_rad, dtype=float), (len(acc),))
+    # (the fallbacks are built only where a row needs them: np.where over rows that all take its
+    # first branch is that branch, and this runs at every guidance post)
     f = acc + np.array([0.0, 0.0, gravity_mps2])
     n = np.linalg.norm(f, axis=1, keepdims=True)
-    z_b = np.where(n > 1e-6, f / np.maximum(n, 1e-12), np.array([0.0, 0.0, 1.0]))
-    x_c = np.column_stack([np.cos(yaw), np.sin(yaw), np.zeros_like(yaw)])
+    z_b = f / np.maximum(n, 1e-12)
+    if not (n > 1e-6).all():
+        z_b = np.where(n > 1e-6, z_b, np.array([0.0, 0.0, 1.0]))
+    cos_yaw, sin_yaw = np.cos(yaw), np.sin(yaw)
+    x_c = np.column_stack([cos_yaw, sin_yaw, np.zeros_like(yaw)])
     y_b = _cross(z_b, x_c)
     ny = np.linalg.norm(y_b, axis=1, keepdims=True)
-    y_fallback = np.column_stack([-np.sin(yaw), np.cos(yaw), np.zeros_like(yaw)])
-    y_b = np.where(ny > 1e-6, y_b / np.maximum(ny, 1e-12), y_fallback)
+    y_b = y_b / np.maximum(ny, 1e-12)
+    if not (ny > 1e-6).all():
+        y_b = np.where(ny > 1e-6, y_b, np.column_stack([-sin_yaw, cos_yaw, np.zeros_like(yaw)]))
     x_b = _cross(y_b, z_b)
     q = _quat_from_axes(x_b, y_b, z_b)
     return q[0] if single else q
@@ -78,17 +84,20 @@ def _quat_from_axes(x_b: Array, y_b: Array, z_b: Array) -> Array:
     r01, r11, r21 = y_b[:, 0], y_b[:, 1], y_b[:, 2]
     r02, r12, r22 = z_b[:, 0], z_b[:, 1], z_b[:, 2]
     # Shepperd: build from the largest of (w, x, y, z)^2, chosen per row
+    traces = [1 + r00 + r11 + r22, 1 + r00 - r11 - r22, 1 - r00 + r11 - r22, 1 - r00 - r11 + r22]
+    pick = np.argmax(np.stack(traces), axis=0)
+    if (pick == 0).all():  # every row from w (the near-level attitudes of a flight): that candidate alone
+        q = np.stack([traces[0], r21 - r12, r02 - r20, r10 - r01], axis=1)
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        return np.where(q[:, :1] < 0, -q, q)
     cands = np.stack(
         [
-            np.stack([1 + r00 + r11 + r22, r21 - r12, r02 - r20, r10 - r01], axis=1),
-            np.stack([r21 - r12, 1 + r00 - r11 - r22, r01 + r10, r02 + r20], axis=1),
-            np.stack([r02 - r20, r01 + r10, 1 - r00 + r11 - r22, r12 + r21], axis=1),
-            np.stack([r10 - r01, r02 + r20, r12 + r21, 1 - r00 - r11 + r22], axis=1),
+            np.stack([traces[0], r21 - r12, r02 - r20, r10 - r01], axis=1),
+            np.stack([r21 - r12, traces[1], r01 + r10, r02 + r20], axis=1),
+            np.stack([r02 - r20, r01 + r10, traces[2], r12 + r21], axis=1),
+            np.stack([r10 - r01, r02 + r20, r12 + r21, traces[3]], axis=1),
         ]
     )  # (4, M, 4): candidate j is 4 q_j q
-    pick = np.argmax(
-        np.stack([1 + r00 + r11 + r22, 1 + r00 - r11 - r22, 1 - r00 + r11 - r22, 1 - r00 - r11 + r22]), axis=0
-    )
     q = cands[pick, np.arange(len(pick))]
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     return np.where(q[:, :1] < 0, -q, q)
