@@ -3,6 +3,7 @@ flying, reports that don't render), one test per bug, and the README's exit-code
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -247,9 +248,11 @@ def test_view_streams_to_a_running_rerun_proxy(root: Path, tmp_path: Path) -> No
         pytest.skip("the rerun binary is not installed beside this Python")
     port = _free_port()
     saved = tmp_path / "live.rrd"
+    # its own process group: the `rerun` beside Python is a wrapper that starts the viewer's binary
+    # as its child, which outlives the wrapper's end
     srv = subprocess.Popen(
         [str(rerun_bin), "--save", str(saved), "--port", str(port), "--bind", "127.0.0.1"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
     )  # fmt: skip
     try:
         time.sleep(2.0)
@@ -258,7 +261,8 @@ def test_view_streams_to_a_running_rerun_proxy(root: Path, tmp_path: Path) -> No
         assert code == 0, text
         time.sleep(1.0)
     finally:
-        srv.terminate()
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(srv.pid, signal.SIGTERM)
         srv.wait(timeout=10)
     paths = {str(c.entity_path) for c in RrdReader(saved).stream().to_chunks()}
     assert {"/world/vehicle", "/plots/error_m", "/verdict"} <= paths
