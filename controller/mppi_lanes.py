@@ -12,7 +12,7 @@ kernel alone, one core), not with a bench command: `sampi bench controllers` giv
 The arithmetic is rollout_kernel's, operation for operation, but the compiler fuses multiplies and
 adds differently in the two forms, so the costs agree to float32 rounding (a few 1e-7 relative:
 tests/unit/test_mppi_lanes.py), not bit for bit. The samples are: each lane runs its sample's own
-random chain through the same libm calls. The CUDA step keeps rollout_kernel and sample_kernel (a
+random chain through the same math calls. The CUDA step keeps rollout_kernel and sample_kernel (a
 thread a rollout, a thread a sample).
 
 Shapes: samples (K, N) vec4, ref (N+1, nx), w_f/w_t (L, N) vec3, costs (K*L,).
@@ -255,7 +255,7 @@ def sample_lanes_kernel(
 ):
     """mppi_kernels.sample_kernel's samples of k = offset + LANES tid ... + LANES - 1 (those below
     `end`), bit for bit: lane j draws sample k's random sequence (its own PCG state, the same
-    uniforms in the same order, libm's log, sqrt, cos and sin on each), so the LANES independent
+    uniforms in the same order, the same log, sqrt, cos and sin on each), so the LANES independent
     random chains overlap instead of waiting on each other; the AR(1) filter, Sigma_u and the clamp
     are sample_kernel's operations on LANES-vectors. Lanes past `end` repeat the last sample and
     store nothing; k = 0 and 1 (no noise) draw and discard."""

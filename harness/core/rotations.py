@@ -86,7 +86,7 @@ def _quat_from_axes(x_b: Array, y_b: Array, z_b: Array) -> Array:
     # Shepperd: build from the largest of (w, x, y, z)^2, chosen per row
     traces = [1 + r00 + r11 + r22, 1 + r00 - r11 - r22, 1 - r00 + r11 - r22, 1 - r00 - r11 + r22]
     pick = np.argmax(np.stack(traces), axis=0)
-    if (pick == 0).all():  # every row from w (the near-level attitudes of a flight): that candidate alone
+    if (pick == 0).all():  # every row from w (near-level with |yaw| < 90 deg): that candidate alone
         q = np.stack([traces[0], r21 - r12, r02 - r20, r10 - r01], axis=1)
         q /= np.linalg.norm(q, axis=1, keepdims=True)
         return np.where(q[:, :1] < 0, -q, q)

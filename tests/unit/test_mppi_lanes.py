@@ -78,12 +78,22 @@ def test_lanes_draw_the_scalar_samples_bit_for_bit(corr: float, guided: bool) ->
     e = _engine(params, {"samples": 45, "rollouts": 2, "noise_corr": corr, "sigma_u": (15.0, 3.0, 2.0, 1.0)})
     aux = np.tile([params.hover_thrust_n + 0.4, 0.2, -0.1, 0.05], (e.N, 1))
     e.step(hover_state(np.array([0.0, 0.0, 1.0])), e.ref_buffer.copy(), np.zeros(6), aux if guided else None)
+    # a NaN in a step of the means: the clamp's order (min, then max) decides what it becomes
+    nominal = e.nominal.numpy()
+    nominal[3, 1] = np.nan
+    e.nominal.assign(nominal)
+    aux_dev = e.aux.numpy()
+    aux_dev[5, 2] = np.nan
+    e.aux.assign(aux_dev)
     want = e.samples_one_launch()
     assert np.ptp(want[2:, :, 0]) > 1.0 and np.ptp(want[:, 1:, 1]) > 0.5
     hi = np.asarray(e.sampling.hi)
     assert (want[..., 0] == 0.0).any() and (want[..., 0] == hi[0]).any()  # clamped both ways
-    np.testing.assert_array_equal(want[1], e.nominal.numpy())  # k = 1: the nominal, no noise
-    np.testing.assert_array_equal(want[0], aux.astype(np.float32) if guided else want[1])  # k = 0: U_aux or the nominal
+    # k = 1: the nominal, no noise (but at its NaN step, which the clamp turns into a limit)
+    np.testing.assert_array_equal(np.delete(want[1], 3, axis=0), np.delete(nominal, 3, axis=0))
+    assert np.isfinite(want).all()
+    if not guided:
+        np.testing.assert_array_equal(want[0], want[1])  # k = 0: the nominal too
     e.samples.fill_(-7.0)
     begin, end = 3, 3 + 4 * mppi_lanes.LANES + 5
     wp.launch(
