@@ -565,7 +565,10 @@ def test_ctrl_c_in_a_guided_flight_keeps_the_worker_and_what_was_flown(root: Pat
             "--lockstep" in _cmdline(p) and _ppid(p) == proc.pid for p in _pids()
         ):
             time.sleep(0.2)
-        time.sleep(3.0)  # the engine's build, then a second or two of flight
+        # the engine's build, then some flight: it writes nothing while it flies, so the test cannot
+        # see it start (3 s here failed once on a loaded machine, its output not kept: more time
+        # for the build is the likely mend, not a known one)
+        time.sleep(6.0)
         os.killpg(proc.pid, signal.SIGINT)
         text, _ = proc.communicate(timeout=60)
     finally:
