@@ -86,18 +86,18 @@ def _quat_from_axes(x_b: Array, y_b: Array, z_b: Array) -> Array:
     # Shepperd: build from the largest of (w, x, y, z)^2, chosen per row
     traces = [1 + r00 + r11 + r22, 1 + r00 - r11 - r22, 1 - r00 + r11 - r22, 1 - r00 - r11 + r22]
     pick = np.argmax(np.stack(traces), axis=0)
+    from_w = np.stack([traces[0], r21 - r12, r02 - r20, r10 - r01], axis=1)
     if (pick == 0).all():  # every row from w (near-level with |yaw| < 90 deg): that candidate alone
-        q = np.stack([traces[0], r21 - r12, r02 - r20, r10 - r01], axis=1)
-        q /= np.linalg.norm(q, axis=1, keepdims=True)
-        return np.where(q[:, :1] < 0, -q, q)
-    cands = np.stack(
-        [
-            np.stack([traces[0], r21 - r12, r02 - r20, r10 - r01], axis=1),
-            np.stack([r21 - r12, traces[1], r01 + r10, r02 + r20], axis=1),
-            np.stack([r02 - r20, r01 + r10, traces[2], r12 + r21], axis=1),
-            np.stack([r10 - r01, r02 + r20, r12 + r21, traces[3]], axis=1),
-        ]
-    )  # (4, M, 4): candidate j is 4 q_j q
-    q = cands[pick, np.arange(len(pick))]
+        q = from_w
+    else:
+        cands = np.stack(
+            [
+                from_w,
+                np.stack([r21 - r12, traces[1], r01 + r10, r02 + r20], axis=1),
+                np.stack([r02 - r20, r01 + r10, traces[2], r12 + r21], axis=1),
+                np.stack([r10 - r01, r02 + r20, r12 + r21, traces[3]], axis=1),
+            ]
+        )  # (4, M, 4): candidate j is 4 q_j q
+        q = cands[pick, np.arange(len(pick))]
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     return np.where(q[:, :1] < 0, -q, q)

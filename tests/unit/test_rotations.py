@@ -27,11 +27,15 @@ def _rows() -> tuple[np.ndarray, np.ndarray]:
     return acc, yaw
 
 
+def _alone(acc: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """Each row's attitude computed by itself."""
+    return np.stack([attitude_from_acc(a, y, G) for a, y in zip(acc, yaw, strict=True)])
+
+
 def test_each_row_has_the_value_it_has_alone() -> None:
     acc, yaw = _rows()
     batch = attitude_from_acc(acc, yaw, G)
-    alone = np.stack([attitude_from_acc(a, y, G) for a, y in zip(acc, yaw, strict=True)])
-    assert batch.tobytes() == alone.tobytes()
+    assert batch.tobytes() == _alone(acc, yaw).tobytes()
     regular = np.delete(np.arange(40), [5, 6, 9, 14, 21])  # a batch that needs no fallback
     assert attitude_from_acc(acc[regular], yaw[regular], G).tobytes() == batch[regular].tobytes()
 
@@ -46,8 +50,7 @@ def test_a_near_level_batch_is_each_row_alone() -> None:
     acc, yaw = _near_level()
     batch = attitude_from_acc(acc, yaw, G)
     assert (np.abs(batch[:, :1]) >= np.abs(batch[:, 1:])).all()  # w the largest: Shepperd's w candidate
-    alone = np.stack([attitude_from_acc(a, y, G) for a, y in zip(acc, yaw, strict=True)])
-    assert batch.tobytes() == alone.tobytes()
+    assert batch.tobytes() == _alone(acc, yaw).tobytes()
     _check_geometry(acc, yaw, batch)
 
 
