@@ -376,6 +376,9 @@ def bench_controllers(
     realtime_guidance: Annotated[
         bool, typer.Option(help="sa_mppi with its NMPC process beside it, paced to the wall clock")
     ] = False,
+    paced: Annotated[
+        bool, typer.Option(help="each step at its 10 ms tick after a sleep, as in a realtime flight")
+    ] = False,
     peer: Annotated[bool, typer.Option(help="also time pytorch_mppi (when torch and pytorch_mppi import)")] = True,
     launch: Annotated[list[str] | None, _LAUNCH_OPTION] = None,
 ) -> None:
@@ -398,11 +401,12 @@ def bench_controllers(
         _fail_input([f"--controller: unknown {', '.join(unknown)} (known: {', '.join(CONTROLLERS)})"])
     launches = _launch_choices(launch)
     rows = bench.bench_controllers(
-        device=device, names=names, steps=steps, realtime_guidance=realtime_guidance, launches=launches
+        device=device, names=names, steps=steps, realtime_guidance=realtime_guidance, launches=launches,
+        paced=paced,
     )
     title = f"controller step, {device}, {_machine_line()}" + (
         ", sa_mppi with its NMPC process" if realtime_guidance else ""
-    )
+    ) + (", paced at 10 ms" if paced or realtime_guidance else "")
     if launches:
         title += ", launches " + ", ".join(f"{k}={'on' if v else 'off'}" for k, v in launches.items())
     cols = ("controller", "device", "K", "L", "N", "median ms", "p99 ms", "max ms", "engine median", "engine p99",
@@ -421,6 +425,7 @@ def bench_controllers(
     result = _bench_record(
         f"sampi bench controllers --device {device} --steps {steps}"
         + (" --realtime-guidance" if realtime_guidance else "")
+        + (" --paced" if paced else "")
         + "".join(f" --launch {x}" for x in launch or []),
         results=bench.as_dicts(rows),
     )

@@ -244,6 +244,7 @@ class MPPIController:
             "update": lambda: self.update(float(ref.t_s[0]), state, ref),
             "engine_step": lambda: e.control(state, pva, None, observe),
             "graph_replay": e.replay,
+            "sample_kernel": e.run_samples,
             "rollout_kernel": e.run_rollouts,
             "reference_states_numpy": lambda: reference_states(ref, self.params.gravity_mps2),
         }

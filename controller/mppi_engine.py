@@ -721,6 +721,11 @@ class MPPIEngine:
         run_parallel([functools.partial(self._op_rollouts, k0, k1) for k0, k1 in self._ranges], self.cpu_threads)
         wp.synchronize_device(self.device)
 
+    def run_samples(self) -> None:
+        """The sampling alone over all K (split over the CPU threads as in the step), waited for."""
+        run_parallel([functools.partial(self._op_samples, k0, k1) for k0, k1 in self._ranges], self.cpu_threads)
+        wp.synchronize_device(self.device)
+
     def replay(self) -> None:
         """Replay the captured step alone and wait for all of it (the last inputs again)."""
         self._run("all", True)

@@ -55,6 +55,7 @@ class StepTiming:
     peak_rss_mib: float  # the whole process, after this controller ran
     gpu_mempool_high_mib: float | None
     guidance: str = "off"  # "realtime": the NMPC process ran beside the timed steps
+    paced: bool = False  # each step at its tick of the wall clock after a sleep (realtime guidance: always)
     cpu_threads: int | None = None  # the engine's CPU split
     launches: dict[str, bool] | None = None  # the engine's launch choices, resolved for the device
 
@@ -94,9 +95,12 @@ def bench_controllers(
     seed: int = 0,
     realtime_guidance: bool = False,
     launches: dict[str, bool] | None = None,
+    paced: bool = False,
 ) -> list[StepTiming]:
     """realtime_guidance: sa_mppi with its NMPC process (REALTIME_OVERRIDES), the steps paced at
-    the control rate on the wall clock and timed once the process publishes plans. launches:
+    the control rate on the wall clock and timed once the process publishes plans. paced: every
+    controller's steps paced so, each started at its 10 ms tick after a sleep, as a realtime
+    flight's (without it they run back to back). launches:
     launch choices (controller.mppi_launches.Launches fields) for the controllers with a Warp engine."""
     params = params or load_vehicle("table1")
     traj = make_trajectory(CircleConfig(type="circle", radius_m=1.0, period_s=5.0, ramp_s=0.0))
@@ -117,7 +121,7 @@ def bench_controllers(
         try:
             for k in range(warmup + steps):
                 t = 0.01 * k
-                if rt:
+                if rt or paced:
                     time.sleep(max(0.0, wall0 + t - time.monotonic()))
                 ref = ref_window(traj, t, ctrl.ref_steps, ctrl.ref_dt_s)
                 t0 = time.perf_counter()
@@ -148,6 +152,7 @@ def bench_controllers(
                 peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                 gpu_mempool_high_mib=_gpu_high_mib(device),
                 guidance="realtime" if rt else str(getattr(cfg, "guidance", "off")),
+                paced=rt or paced,
                 cpu_threads=getattr(getattr(ctrl, "engine", None), "cpu_threads", None),
                 launches=_engine_launches(ctrl),
             )
@@ -287,8 +292,8 @@ def profile_step(
     name: str = "sa_mppi", device: str = "cpu", repeats: int = 200, launches: dict[str, bool] | None = None
 ) -> dict[str, float]:
     """Median ms of the parts of one control step (the controller's profile_parts(): the whole
-    update(), the engine step, the graph replay alone, the rollout kernel alone, the numpy
-    reference states and the L1 observer)."""
+    update(), the engine step, the graph replay alone, the sampling alone, the rollout kernel
+    alone, the numpy reference states and the L1 observer)."""
     ctrl, x, ref = _stepped_controller(name, device, launches)
     out: dict[str, float] = {}
     for key, fn in ctrl.profile_parts(x, ref).items():

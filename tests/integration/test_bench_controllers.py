@@ -41,3 +41,26 @@ def test_a_bad_launch_choice_is_an_input_error(items: list[str], message: str) -
     res = CliRunner().invoke(app, ["bench", "controllers", "--steps", "10", *args])
     assert res.exit_code == 2
     assert message in res.output and "Traceback" not in res.output
+
+
+def test_paced_steps_wait_for_their_ticks_and_say_so(tmp_path: Path) -> None:
+    """`--paced`: each step starts at its 10 ms tick of the wall clock (the 30 warm-up steps and
+    the 20 timed ones take 0.49 s more than back to back), and the record says it was paced;
+    without it the same steps run back to back and the record says not."""
+    import time
+
+    out = tmp_path / "ctl.json"
+    args = ["bench", "controllers", "--controller", "px4_pid", "--steps", "20", "--no-peer", "--json", str(out)]
+    t0 = time.monotonic()
+    res = CliRunner().invoke(app, [*args, "--paced"])
+    paced_s = time.monotonic() - t0
+    assert res.exit_code == 0, res.output
+    assert "paced at 10 ms" in res.output
+    payload = json.loads(out.read_text())
+    assert payload["command"].endswith("--paced") and payload["results"][0]["paced"] is True
+    t0 = time.monotonic()
+    res = CliRunner().invoke(app, args)
+    plain_s = time.monotonic() - t0
+    assert res.exit_code == 0, res.output
+    assert json.loads(out.read_text())["results"][0]["paced"] is False and "paced" not in res.output
+    assert paced_s - plain_s >= 0.4  # 49 ticks of 10 ms waited for (the steps themselves: microseconds)
