@@ -717,12 +717,14 @@ class MPPIEngine:
     # --- for tests and diagnostics (public; not on the control path) ---------------------------
 
     def run_rollouts(self) -> None:
-        """The rollouts alone over all K*L (split over the CPU threads as in the step), waited for."""
+        """The rollouts alone over all K*L (split over the CPU threads as in the step, launched
+        from Python rather than replayed: with the launches' Python cost), waited for."""
         run_parallel([functools.partial(self._op_rollouts, k0, k1) for k0, k1 in self._ranges], self.cpu_threads)
         wp.synchronize_device(self.device)
 
     def run_samples(self) -> None:
-        """The sampling alone over all K (split over the CPU threads as in the step), waited for."""
+        """The sampling alone over all K (split over the CPU threads as in the step, launched from
+        Python rather than replayed: with the launches' Python cost), waited for."""
         run_parallel([functools.partial(self._op_samples, k0, k1) for k0, k1 in self._ranges], self.cpu_threads)
         wp.synchronize_device(self.device)
 
