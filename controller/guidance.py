@@ -45,9 +45,9 @@ from controller.guidance_worker import (
     result_size,
     write_all,
 )
-from controller.nmpc import NMPCConfig, NMPCSpec, make_nmpc
+from controller.nmpc import WINDOW_COLS, NMPCConfig, NMPCSpec, make_nmpc, pack_window, reference_grid_s, window_states
 from controller.shm import SharedSlot
-from harness.core import NU, NX, Array, RateLoop, StrictModel, TrackingCost, VehicleParams, percentiles
+from harness.core import NU, NX, Array, RateLoop, RefWindow, StrictModel, TrackingCost, VehicleParams, percentiles
 
 MAX_EVENTS = 50
 LOCKSTEP_TIMEOUT_S = 30.0  # simtime worker: an answer later than this is a lost worker
@@ -221,27 +221,27 @@ class _LockstepWorker:
     """The client side of `controller.guidance_worker --lockstep`: frames over its stdin and its
     answer pipe (its stdout; what the solver libraries print goes to its stderr)."""
 
-    def __init__(self, spec: NMPCSpec, params: VehicleParams, hold: _SignalHold) -> None:
-        self.n_ref, self.n_aux = spec.horizon_steps + 1, spec.horizon_steps
+    def __init__(self, spec: NMPCSpec, params: VehicleParams, hold: _SignalHold, n_win: int) -> None:
+        self.n_aux = spec.horizon_steps
         self._hold = hold
-        self._req = np.zeros(lockstep_request_size(self.n_ref), dtype="<f8")
+        self._req = np.zeros(lockstep_request_size(n_win), dtype="<f8")
         self._answer = bytearray(lockstep_answer_bytes(self.n_aux))
         self._stderr = tempfile.TemporaryFile()  # noqa: SIM115 - open for the process's lifetime
         # its own session: a terminal's Ctrl-C is the flight's to handle (it ends the worker by
         # closing its input; a flight that dies closes it too)
         self.process = subprocess.Popen(
             [sys.executable, "-m", "controller.guidance_worker", "--lockstep", spec.model_dump_json(),
-             params.model_dump_json()],
+             params.model_dump_json(), str(n_win)],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._stderr, env=_worker_env(), bufsize=0,
             start_new_session=True,
         )  # fmt: skip
         self.hello: str | None = None
 
-    def send(self, command: float, seq: int, t_s: float, elapsed_s: float | None, x0: Array, ref: Array,
+    def send(self, command: float, seq: int, t_s: float, elapsed_s: float | None, x0: Array, rows: Array,
              sigma: Array) -> None:  # fmt: skip
         b = self._req
         b[0], b[1], b[2], b[3] = command, seq, t_s, np.nan if elapsed_s is None else elapsed_s
-        pack_problem(b, LOCKSTEP_HEAD, x0, ref, sigma)
+        pack_problem(b, LOCKSTEP_HEAD, x0, rows, sigma)
         try:
             assert self.process.stdin is not None
             write_all(self.process.stdin, b.data.cast("B"))
@@ -335,14 +335,21 @@ class SimtimeGuidance:
     LOCKSTEP_TIMEOUT_S is replaced by an in-process solver for the rest of the flight (the event
     `worker_lost`; the first solve after it starts cold). A Ctrl-C or a SIGTERM is held while a
     request or an answer is in flight (handled once it is counted); one while waiting for a worker
-    that does not answer gives it up INTERRUPT_GRACE_S later, without solving its request here."""
+    that does not answer gives it up INTERRUPT_GRACE_S later, without solving its request here.
 
-    def __init__(self, cfg: GuidanceConfig, spec: NMPCSpec, params: VehicleParams) -> None:
+    post() takes the controller's reference window (its first window_rows points; default: the
+    NMPC's own N+1); the NMPC's reference states are made from it where it is solved (the worker),
+    not in the flight's process."""
+
+    def __init__(self, cfg: GuidanceConfig, spec: NMPCSpec, params: VehicleParams,
+                 window_rows: int | None = None) -> None:  # fmt: skip
         self.cfg = cfg
         self.spec = spec
         self.params = params
         self.period_s = 1.0 / cfg.rate_hz
         self.dt_s = spec.horizon_s / spec.horizon_steps
+        self._rows = np.zeros((window_rows or spec.horizon_steps + 1, WINDOW_COLS))  # the window, packed at a post
+        self._grid_s = reference_grid_s(spec)
         self.stats = GuidanceStats("simtime", cfg.rate_hz)
         self.nmpc: Any = None
         self._worker: _LockstepWorker | None = None
@@ -352,7 +359,7 @@ class SimtimeGuidance:
             import casadi  # noqa: F401 - a missing CasADi fails here, as in-process, not in the worker
 
             try:
-                self._worker = _LockstepWorker(spec, params, self._hold)
+                self._worker = _LockstepWorker(spec, params, self._hold, len(self._rows))
                 self.stats.functions = WAITING
             except OSError as e:  # no process here: solve in this one
                 self.stats.event(0.0, "worker_lost", f"simtime guidance worker did not start: {e}")
@@ -392,8 +399,7 @@ class SimtimeGuidance:
         if self._worker is not None and self._last_request is not None:  # the worker solved since
             self._seq += 1
             try:
-                self._worker.send(RESET, self._seq, 0.0, None, np.zeros(NX),
-                                  np.zeros((self.spec.horizon_steps + 1, NX)), np.zeros(6))  # fmt: skip
+                self._worker.send(RESET, self._seq, 0.0, None, np.zeros(NX), np.zeros_like(self._rows), np.zeros(6))
             except WorkerLost as e:
                 self._lose(0.0, e)
         if self.nmpc is not None:
@@ -408,13 +414,18 @@ class SimtimeGuidance:
         """Whether post() would solve now (the caller can skip building the reference)."""
         return t_s + 1e-9 >= self._next_t
 
-    def post(self, t_s: float, state: Array, ref: Array, sigma_hat: Array) -> None:
+    def post(self, t_s: float, state: Array, ref: RefWindow, sigma_hat: Array) -> None:
         if not self.due(t_s):
             return
+        pack_window(self._rows, ref, t_s)
         with self._held():
-            self._post(t_s, state, ref, sigma_hat)
+            self._post(t_s, state, self._rows, sigma_hat)
 
-    def _post(self, t_s: float, state: Array, ref: Array, sigma_hat: Array) -> None:
+    def _reference(self, rows: Array) -> Array:
+        """(N+1, nx) the NMPC's reference states from a window's rows, for a solve here."""
+        return window_states(rows, self._grid_s, self.params.gravity_mps2)
+
+    def _post(self, t_s: float, state: Array, rows: Array, sigma_hat: Array) -> None:
         while self._next_t <= t_s + 1e-9:
             self._next_t += self.period_s
         self._take_pending(t_s, superseded=True)
@@ -422,15 +433,15 @@ class SimtimeGuidance:
         self._last_solve_t = t_s
         if self._worker is not None:
             # kept to be solved here if the worker is lost before it answers
-            self._last_request = (t_s, elapsed, state.copy(), ref.copy(), sigma_hat.copy())
+            self._last_request = (t_s, elapsed, state.copy(), rows.copy(), sigma_hat.copy())
             self._seq += 1
             try:
-                self._worker.send(SOLVE, self._seq, t_s, elapsed, state, ref, sigma_hat)
+                self._worker.send(SOLVE, self._seq, t_s, elapsed, state, rows, sigma_hat)
                 self._pending = (t_s + self.cfg.latency_s, _REMOTE)
                 return
             except WorkerLost as e:
                 self._lose(t_s, e)
-        sol = self._solver().solve(state, ref, sigma_hat, elapsed_s=elapsed)
+        sol = self._solver().solve(state, self._reference(rows), sigma_hat, elapsed_s=elapsed)
         self._pending = (t_s + self.cfg.latency_s, self._count(t_s, sol.solve_ms, sol.ok, sol.u, sol.status))
 
     def _take_pending(self, t_s: float, superseded: bool = False) -> None:
@@ -486,8 +497,8 @@ class SimtimeGuidance:
         if self._pending is not None and self._pending[1] is _REMOTE:
             plan = None
             if resolve and self._last_request is not None:
-                t_req, elapsed, x0, ref, sigma = self._last_request
-                sol = self._solver().solve(x0, ref, sigma, elapsed_s=elapsed)
+                t_req, elapsed, x0, rows, sigma = self._last_request
+                sol = self._solver().solve(x0, self._reference(rows), sigma, elapsed_s=elapsed)
                 plan = self._count(t_req, sol.solve_ms, sol.ok, sol.u, sol.status)
             self._pending = (self._pending[0], plan)
 
@@ -526,17 +537,20 @@ def _worker_env() -> dict[str, str]:
 
 
 class RealtimeGuidance:
-    """The NMPC in its own process. The control loop posts and takes; it never waits."""
+    """The NMPC in its own process. The control loop posts and takes; it never waits. post()
+    takes the controller's reference window, as SimtimeGuidance's does; the process makes the
+    NMPC's reference states from it."""
 
-    def __init__(self, cfg: GuidanceConfig, spec: NMPCSpec, params: VehicleParams) -> None:
+    def __init__(self, cfg: GuidanceConfig, spec: NMPCSpec, params: VehicleParams,
+                 window_rows: int | None = None) -> None:  # fmt: skip
         self.cfg = cfg
         self.spec = spec
         self.params = params
-        self.n_ref = cfg.nmpc.horizon_steps + 1
         self.n_aux = cfg.nmpc.horizon_steps
         self.dt_aux = cfg.nmpc.horizon_s / cfg.nmpc.horizon_steps
         self.stats = GuidanceStats("realtime", cfg.rate_hz, functions="in the guidance process")
-        self._req_buf = np.zeros(request_size(self.n_ref))
+        self._rows = np.zeros((window_rows or spec.horizon_steps + 1, WINDOW_COLS))
+        self._req_buf = np.zeros(request_size(len(self._rows)))
         self._res_buf = np.zeros(result_size(self.n_aux))
         self.req: SharedSlot | None = None
         self.res: SharedSlot | None = None
@@ -562,7 +576,7 @@ class RealtimeGuidance:
         # multiprocessing's spawn: it re-imports the caller's main module)
         self.process = subprocess.Popen(
             [sys.executable, "-m", "controller.guidance_worker", self.spec.model_dump_json(), str(self.cfg.rate_hz),
-             self.params.model_dump_json(), self.req.name, self.res.name],
+             self.params.model_dump_json(), self.req.name, self.res.name, str(len(self._rows))],
             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=self._stderr, env=_worker_env(),
         )  # fmt: skip
         # a new process has startup_grace_s to beat for the first time
@@ -597,11 +611,12 @@ class RealtimeGuidance:
         """Post at the process's rate: it solves only the latest request anyway."""
         return self._last_post_t is None or t_s - self._last_post_t >= 1.0 / self.cfg.rate_hz - 1e-9
 
-    def post(self, t_s: float, state: Array, ref: Array, sigma_hat: Array) -> None:
+    def post(self, t_s: float, state: Array, ref: RefWindow, sigma_hat: Array) -> None:
         self._last_post_t = t_s
         b = self._req_buf
         b[0] = t_s
-        pack_problem(b, REALTIME_HEAD, state, ref, sigma_hat)
+        pack_window(self._rows, ref, t_s)
+        pack_problem(b, REALTIME_HEAD, state, self._rows, sigma_hat)
         assert self.req is not None
         if not self.req.write(b, wait=False):  # the process holds the slot (or hangs in it): skip a step
             self.stats.event(t_s, "post_skipped", "request slot busy")
@@ -655,7 +670,10 @@ class RealtimeGuidance:
 Guidance = SimtimeGuidance | RealtimeGuidance
 
 
-def make_guidance(cfg: GuidanceConfig, cost: TrackingCost, rate: RateLoop, params: VehicleParams) -> Guidance:
-    """The guidance NMPC with the controller's own cost weights and rate-loop model."""
+def make_guidance(cfg: GuidanceConfig, cost: TrackingCost, rate: RateLoop, params: VehicleParams,
+                  window_rows: int) -> Guidance:  # fmt: skip
+    """The guidance NMPC with the controller's own cost weights and rate-loop model; its posts take
+    the controller's reference window of window_rows points."""
     spec = NMPCSpec.of(cfg.nmpc, cost, rate)
-    return SimtimeGuidance(cfg, spec, params) if cfg.mode == "simtime" else RealtimeGuidance(cfg, spec, params)
+    kind = SimtimeGuidance if cfg.mode == "simtime" else RealtimeGuidance
+    return kind(cfg, spec, params, window_rows)

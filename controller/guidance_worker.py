@@ -1,19 +1,23 @@
 """The guidance processes.
 
-Realtime (`python -m controller.guidance_worker SPEC RATE PARAMS REQ RES`): solve the latest
+Realtime (`python -m controller.guidance_worker SPEC RATE PARAMS REQ RES W`): solve the latest
 posted request at its rate on the wall clock and publish the plan. Wire format of the two slots
 (controller.shm.SharedSlot), float64:
-request [t_s, x0 (nx), ref ((N+1) nx), sigma_hat (6)];
+request [t_s, x0 (nx), window (W WINDOW_COLS), sigma_hat (6)];
 result  [t_solve_s, solve_ms, ok, failures, heartbeat wall time, u (N nu)].
 
-Simtime worker (`python -m controller.guidance_worker --lockstep SPEC PARAMS`): solve every request
-read from stdin, in order, and write each answer to stdout (the simtime guidance's solves, beside
-the flight); whatever the solver libraries print goes to stderr instead. Frames, float64
+Simtime worker (`python -m controller.guidance_worker --lockstep SPEC PARAMS W`): solve every
+request read from stdin, in order, and write each answer to stdout (the simtime guidance's solves,
+beside the flight); whatever the solver libraries print goes to stderr instead. Frames, float64
 little-endian:
 request [command (0 solve, 1 reset: no answer), seq, t_s, elapsed_s (NaN: none), x0 (nx),
-         ref ((N+1) nx), sigma_hat (6)];
+         window (W WINDOW_COLS), sigma_hat (6)];
 answer  [ANSWER_MAGIC, seq, solve_ms, ok (1, 0; -1 in the hello, the first frame, seq 0), u (N nu)]
         + STATUS_BYTES of UTF-8 (the solve's status; the hello's: the NMPC's model functions).
+
+The window is the controller's reference as it is (W points, controller.nmpc.pack_window's rows);
+the worker makes the NMPC's reference states from it (controller.nmpc.window_states), so the
+flight's process spends no time on them.
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ from typing import IO, BinaryIO
 
 import numpy as np
 
-from controller.nmpc import NMPCSpec, make_nmpc
+from controller.nmpc import WINDOW_COLS, NMPCSpec, make_nmpc, reference_grid_s, window_states
 from controller.shm import SharedSlot
 from harness.core import NU, NX, VehicleParams
 
@@ -34,27 +38,28 @@ REALTIME_HEAD = 1  # realtime request: t_s, then the problem
 LOCKSTEP_HEAD = 4  # lockstep request: command, seq, t_s, elapsed_s, then the problem
 
 
-def problem_size(n_ref: int) -> int:
-    """A request's problem: x0 (nx), ref ((N+1) nx), sigma_hat (6)."""
-    return NX + n_ref * NX + 6
+def problem_size(n_win: int) -> int:
+    """A request's problem: x0 (nx), the window (W WINDOW_COLS), sigma_hat (6)."""
+    return NX + n_win * WINDOW_COLS + 6
 
 
-def pack_problem(buf: np.ndarray, at: int, x0: np.ndarray, ref: np.ndarray, sigma: np.ndarray) -> None:
-    """Write x0, ref's first n_ref rows and sigma_hat into buf from index at on."""
-    n_ref = (len(buf) - at - NX - 6) // NX
+def pack_problem(buf: np.ndarray, at: int, x0: np.ndarray, rows: np.ndarray, sigma: np.ndarray) -> None:
+    """Write x0, the window's rows (W, WINDOW_COLS) and sigma_hat into buf from index at on."""
+    end = at + NX + rows.size
     buf[at : at + NX] = x0
-    buf[at + NX : at + NX + n_ref * NX] = ref[:n_ref].ravel()
-    buf[at + NX + n_ref * NX :] = sigma
+    buf[at + NX : end] = rows.ravel()
+    buf[end:] = sigma
 
 
 def unpack_problem(buf: np.ndarray, at: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(x0 (nx,), ref (N+1, nx), sigma_hat (6,)): views into buf, from index at on."""
-    n_ref = (len(buf) - at - NX - 6) // NX
-    return buf[at : at + NX], buf[at + NX : at + NX + n_ref * NX].reshape(n_ref, NX), buf[at + NX + n_ref * NX :]
+    """(x0 (nx,), window rows (W, WINDOW_COLS), sigma_hat (6,)): views into buf, from index at on."""
+    n_win = (len(buf) - at - NX - 6) // WINDOW_COLS
+    end = at + NX + n_win * WINDOW_COLS
+    return buf[at : at + NX], buf[at + NX : end].reshape(n_win, WINDOW_COLS), buf[end:]
 
 
-def request_size(n_ref: int) -> int:
-    return REALTIME_HEAD + problem_size(n_ref)
+def request_size(n_win: int) -> int:
+    return REALTIME_HEAD + problem_size(n_win)
 
 
 def result_size(n_aux: int) -> int:
@@ -66,8 +71,8 @@ SOLVE, RESET = 0.0, 1.0
 ANSWER_MAGIC = 1296651598.0  # b"NMPM": a frame read out of step is not taken for an answer
 
 
-def lockstep_request_size(n_ref: int) -> int:
-    return LOCKSTEP_HEAD + problem_size(n_ref)
+def lockstep_request_size(n_win: int) -> int:
+    return LOCKSTEP_HEAD + problem_size(n_win)
 
 
 def lockstep_answer_bytes(n_aux: int) -> int:
@@ -97,7 +102,7 @@ def _read_exactly(stream: BinaryIO, buf: bytearray) -> bool:
     return True
 
 
-def lockstep_worker(spec_json: str, params_json: str) -> None:
+def lockstep_worker(spec_json: str, params_json: str, window_rows: str) -> None:
     """The simtime worker: every request, in order (the same solves as in the flight's process).
     Ctrl-C is the flight's to handle: the flight ends it by closing its input."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -109,28 +114,29 @@ def lockstep_worker(spec_json: str, params_json: str) -> None:
     spec = NMPCSpec.model_validate_json(spec_json)
     params = VehicleParams.model_validate_json(params_json)
     nmpc = make_nmpc(spec, params)
-    n_ref, n_aux = spec.horizon_steps + 1, spec.horizon_steps
+    grid_s, n_aux = reference_grid_s(spec), spec.horizon_steps
     stdin = sys.stdin.buffer
     write_all(answers, _answer(0.0, 0.0, -1.0, np.zeros((n_aux, NU)), getattr(nmpc, "functions", "nlpsol")))
-    raw = bytearray(8 * lockstep_request_size(n_ref))
+    raw = bytearray(8 * lockstep_request_size(int(window_rows)))
     req = np.frombuffer(raw, dtype="<f8")
     while _read_exactly(stdin, raw):  # the flight closes stdin when it ends
         if req[0] == RESET:
             nmpc.reset()
             continue
         elapsed = None if np.isnan(req[3]) else float(req[3])
-        x0, ref, sigma = (a.copy() for a in unpack_problem(req, LOCKSTEP_HEAD))  # the buffer is read into next
-        sol = nmpc.solve(x0, ref, sigma, elapsed_s=elapsed)
+        x0, rows, sigma = (a.copy() for a in unpack_problem(req, LOCKSTEP_HEAD))  # the buffer is read into next
+        sol = nmpc.solve(x0, window_states(rows, grid_s, params.gravity_mps2), sigma, elapsed_s=elapsed)
         write_all(answers, _answer(float(req[1]), sol.solve_ms, float(sol.ok), sol.u, sol.status))
 
 
-def guidance_worker(spec_json: str, rate_hz: str, params_json: str, req_name: str, res_name: str) -> None:
+def guidance_worker(spec_json: str, rate_hz: str, params_json: str, req_name: str, res_name: str,
+                    window_rows: str) -> None:  # fmt: skip
     """The guidance process: solve the latest request at rate_hz on the wall clock, publish."""
     spec = NMPCSpec.model_validate_json(spec_json)
     params = VehicleParams.model_validate_json(params_json)
     nmpc = make_nmpc(spec, params)
-    n_ref = spec.horizon_steps + 1
-    req = SharedSlot(request_size(n_ref), req_name)
+    grid_s = reference_grid_s(spec)
+    req = SharedSlot(request_size(int(window_rows)), req_name)
     res = SharedSlot(result_size(spec.horizon_steps), res_name)
     buf = np.zeros(req.n)
     out = np.zeros(res.n)
@@ -141,7 +147,8 @@ def guidance_worker(spec_json: str, rate_hz: str, params_json: str, req_name: st
         seq = req.try_read(buf)
         if seq is not None and seq > 0 and seq != last_seq:
             last_seq = seq
-            x0, ref, sigma = unpack_problem(buf, REALTIME_HEAD)
+            x0, rows, sigma = unpack_problem(buf, REALTIME_HEAD)
+            ref = window_states(rows, grid_s, params.gravity_mps2)
             sol = nmpc.solve(x0, ref, sigma, elapsed_s=None if last_t is None else buf[0] - last_t)
             last_t = float(buf[0])
             if not sol.ok:
@@ -157,6 +164,6 @@ def guidance_worker(spec_json: str, rate_hz: str, params_json: str, req_name: st
 
 if __name__ == "__main__":
     if sys.argv[1] == "--lockstep":
-        lockstep_worker(*sys.argv[2:4])
+        lockstep_worker(*sys.argv[2:5])
     else:
-        guidance_worker(*sys.argv[1:6])
+        guidance_worker(*sys.argv[1:7])

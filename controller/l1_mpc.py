@@ -16,8 +16,7 @@ from pydantic import Field, field_validator
 
 from controller.l1_augment import L1InputAugmentation
 from controller.l1_observer import L1Config, L1Observer, l1_from_yaml
-from controller.mppi import reference_states
-from controller.nmpc import NMPCConfig, NMPCSpec, make_nmpc
+from controller.nmpc import NMPCConfig, NMPCSpec, make_nmpc, reference_states
 from harness.core import (
     CTBR,
     RATE,

@@ -25,7 +25,6 @@ from controller.l1_observer import L1Config, l1_from_yaml
 from controller.mppi_launches import Launches
 from harness.core import (
     CTBR,
-    NX,
     Array,
     Command,
     ControllerConfigBase,
@@ -35,7 +34,6 @@ from harness.core import (
     Vec4,
     VehicleParams,
     Wrench,
-    attitude_from_acc,
 )
 
 if TYPE_CHECKING:
@@ -148,28 +146,10 @@ def build_engine(
     )  # fmt: skip
 
 
-def reference_states(ref: RefWindow, gravity_mps2: float) -> Array:
-    """(N+1, nx) reference states: position, velocity, the flatness attitude from the
-    reference acceleration and yaw, zero body rates."""
-    out = np.zeros((len(ref.t_s), NX))
-    out[:, 0:3] = ref.pos_w_m
-    out[:, 3:6] = ref.vel_w_mps
-    out[:, 6:10] = attitude_from_acc(ref.acc_w_mps2, ref.yaw_rad, gravity_mps2)
-    return out
-
-
 class MPPIController:
     """Controller protocol around MPPIEngine: the guidance and the outputs. The L1 observer, the
     reference states of the horizon, the rate loop's torque and the rate filter run on the
     engine's device, in its captured step (controller/l1_observer.py is their reference)."""
-
-    def _resample(self, t_rel: Array, ref_states: Array) -> Array:
-        """Reference states at the NMPC's step from the window at the MPPI's step."""
-        if len(t_rel) == len(self._nmpc_t) and np.allclose(t_rel, self._nmpc_t):
-            return ref_states
-        out = np.column_stack([np.interp(self._nmpc_t, t_rel, ref_states[:, c]) for c in range(NX)])
-        out[:, 6:10] /= np.linalg.norm(out[:, 6:10], axis=1, keepdims=True)
-        return out
 
     def __init__(self, cfg: AnyMPPIConfig, params: VehicleParams, control_dt_s: float, device: str, seed: int) -> None:
 
@@ -177,12 +157,13 @@ class MPPIController:
         self.name: str = cfg.type
         self.params = params
         self.ref_dt_s = cfg.horizon_s / cfg.horizon_steps
-        self.guidance = make_guidance(cfg.nmpc_guidance, cfg, cfg, params) if cfg.guidance == "on" else None
-        self.realtime = self.guidance is not None and cfg.nmpc_guidance.mode == "realtime"
         nm = cfg.nmpc_guidance.nmpc
-        self._nmpc_t = np.arange(nm.horizon_steps + 1) * (nm.horizon_s / nm.horizon_steps)
-        guidance_steps = int(np.ceil(nm.horizon_s / self.ref_dt_s - 1e-9)) if self.guidance else 0
+        guided = cfg.guidance == "on"
+        guidance_steps = int(np.ceil(nm.horizon_s / self.ref_dt_s - 1e-9)) if guided else 0
         self.ref_steps = max(cfg.horizon_steps, guidance_steps)
+        # the guidance gets the reference window as it is (its worker makes the NMPC's states)
+        self.guidance = make_guidance(cfg.nmpc_guidance, cfg, cfg, params, self.ref_steps + 1) if guided else None
+        self.realtime = self.guidance is not None and cfg.nmpc_guidance.mode == "realtime"
         self.device = device
         self.engine = build_engine(cfg, params, device, seed, control_dt_s)
         if self.guidance is not None:
@@ -246,7 +227,6 @@ class MPPIController:
             "graph_replay": e.replay,
             "sample_kernel": e.run_samples,
             "rollout_kernel": e.run_rollouts,
-            "reference_states_numpy": lambda: reference_states(ref, self.params.gravity_mps2),
         }
         if observe:
             parts["observer_alone"] = lambda: e.observe(state)
@@ -271,8 +251,7 @@ class MPPIController:
             if self.guidance.due(t_s):
                 # the NMPC needs this step's estimate in model mode; otherwise none enters a model
                 sigma = e.observe(state) if observe else _NO_ESTIMATE
-                ref_states = reference_states(ref, self.params.gravity_mps2)
-                self.guidance.post(t_s, state, self._resample(ref.t_s - t_s, ref_states), sigma)
+                self.guidance.post(t_s, state, ref, sigma)
             aux = self.guidance.latest(t_s, self.cfg.horizon_steps, self.ref_dt_s)
         n = self.cfg.horizon_steps + 1
         pva = self._pva

@@ -25,7 +25,7 @@ import numpy as np
 from pydantic import Field
 
 from controller.casadi_c import compile_c
-from harness.core import NU, NX, Array, RateLoop, StrictModel, TrackingCost, VehicleParams
+from harness.core import NU, NX, Array, RateLoop, RefWindow, StrictModel, TrackingCost, VehicleParams, attitude_from_acc
 
 
 class NMPCConfig(StrictModel):
@@ -61,6 +61,54 @@ class NMPCSpec(NMPCConfig, TrackingCost, RateLoop):
         data.update({k: getattr(cost, k) for k in TrackingCost.model_fields})
         data.update({k: getattr(rate, k) for k in RateLoop.model_fields})
         return cls.model_validate(data)
+
+
+# --- the reference: the controller's window as sent, the NMPC's states from it ---------------
+
+WINDOW_COLS = 11  # a window row: t - t_post (s), pos_w_m (3), vel_w_mps (3), acc_w_mps2 (3), yaw_rad
+
+
+def reference_states(ref: RefWindow, gravity_mps2: float) -> Array:
+    """(N+1, nx) reference states: position, velocity, the flatness attitude from the
+    reference acceleration and yaw, zero body rates."""
+    out = np.zeros((len(ref.t_s), NX))
+    out[:, 0:3] = ref.pos_w_m
+    out[:, 3:6] = ref.vel_w_mps
+    out[:, 6:10] = attitude_from_acc(ref.acc_w_mps2, ref.yaw_rad, gravity_mps2)
+    return out
+
+
+def reference_grid_s(spec: NMPCConfig) -> Array:
+    """(N+1,) the NMPC's reference points, seconds after the state it solves from."""
+    return np.arange(spec.horizon_steps + 1, dtype=np.float64) * float(spec.horizon_s / spec.horizon_steps)
+
+
+def pack_window(rows: Array, ref: RefWindow, t_s: float) -> None:
+    """Write the first W points of ref into rows (W, WINDOW_COLS), times relative to t_s (the
+    guidance's request: the flight's process only copies its window; the worker makes states)."""
+    w = len(rows)
+    if len(ref.t_s) < w:
+        raise ValueError(f"the reference window has {len(ref.t_s)} points; the guidance takes {w}")
+    rows[:, 0] = ref.t_s[:w] - t_s
+    rows[:, 1:4] = ref.pos_w_m[:w]
+    rows[:, 4:7] = ref.vel_w_mps[:w]
+    rows[:, 7:10] = ref.acc_w_mps2[:w]
+    rows[:, 10] = ref.yaw_rad[:w]
+
+
+def window_states(rows: Array, grid_s: Array, gravity_mps2: float) -> Array:
+    """(N+1, nx) the NMPC's reference states on grid_s (N+1,) from a window's rows (W,
+    WINDOW_COLS): reference_states at the window's points, interpolated onto the grid (the
+    quaternion renormalized) unless the window's points are the grid's."""
+    t_rel = rows[:, 0].copy()
+    window = RefWindow(t_s=t_rel, pos_w_m=rows[:, 1:4].copy(), vel_w_mps=rows[:, 4:7].copy(),
+                       acc_w_mps2=rows[:, 7:10].copy(), yaw_rad=rows[:, 10].copy())  # fmt: skip
+    states = reference_states(window, gravity_mps2)
+    if len(t_rel) == len(grid_s) and np.allclose(t_rel, grid_s):
+        return states
+    out = np.column_stack([np.interp(grid_s, t_rel, states[:, c]) for c in range(NX)])
+    out[:, 6:10] /= np.linalg.norm(out[:, 6:10], axis=1, keepdims=True)
+    return out
 
 
 @dataclass(frozen=True)

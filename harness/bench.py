@@ -229,8 +229,7 @@ def bench_guidance(
     """Time NMPC solves (2.0 s, 20 steps) warm-started along a circle, the state following the
     NMPC's own prediction (closed loop on the model), as the guidance process solves them.
     compiled: the Gauss-Newton solver's model functions compiled to C (NMPCConfig.compiled)."""
-    from controller.mppi import reference_states
-    from controller.nmpc import NMPCConfig, NMPCSpec, make_nmpc
+    from controller.nmpc import NMPCConfig, NMPCSpec, make_nmpc, reference_states
     from harness.core import RateLoop, TrackingCost
 
     params = load_vehicle("table1")

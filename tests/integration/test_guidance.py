@@ -22,20 +22,23 @@ import itertools
 
 from controller import guidance
 from controller.guidance import GuidanceConfig, Plan, SimtimeGuidance, shift_plan
-from controller.mppi import reference_states
-from controller.nmpc import GaussNewtonNMPC, NMPCSpec, discrete_model, make_nmpc
+from controller.nmpc import GaussNewtonNMPC, NMPCConfig, NMPCSpec, discrete_model, make_nmpc, reference_states
 from controller.shm import SharedSlot
 from harness import BLAS_THREAD_VARS
-from harness.core import POS, RATE, VehicleParams, hover_state, rk4_step
+from harness.core import POS, RATE, RefWindow, VehicleParams, hover_state, rk4_step
 from harness.flightlog import FlightLog
 from harness.trajectories import CircleConfig, HoverConfig, make_trajectory, ref_window
 
 
-def _ref(traj_cfg: object, t: float, cfg: NMPCSpec, params: VehicleParams) -> np.ndarray:
+def _window(traj_cfg: object, t: float, cfg: NMPCConfig) -> RefWindow:
+    """The reference at t on the NMPC's own grid (what a guidance post takes)."""
     traj = make_trajectory(traj_cfg)  # type: ignore[arg-type]
-    return reference_states(
-        ref_window(traj, t, cfg.horizon_steps, cfg.horizon_s / cfg.horizon_steps), params.gravity_mps2
-    )
+    return ref_window(traj, t, cfg.horizon_steps, cfg.horizon_s / cfg.horizon_steps)
+
+
+def _ref(traj_cfg: object, t: float, cfg: NMPCConfig, params: VehicleParams) -> np.ndarray:
+    """The NMPC's reference states at t (what its solve takes)."""
+    return reference_states(_window(traj_cfg, t, cfg), params.gravity_mps2)
 
 
 def test_nmpc_model_agrees_with_the_reference_model(params: VehicleParams) -> None:
@@ -113,7 +116,7 @@ def test_shift_plan_by_age() -> None:
 def test_simtime_guidance_rate_latency_and_staleness(params: VehicleParams, worker: bool) -> None:
     cfg = GuidanceConfig(rate_hz=20.0, latency_s=0.02, max_age_s=0.3, worker=worker)
     g = SimtimeGuidance(cfg, NMPCSpec(), params)
-    ref = _ref(HoverConfig(type="hover"), 0.0, cfg.nmpc, params)
+    ref = _window(HoverConfig(type="hover"), 0.0, cfg.nmpc)
     x = hover_state(np.array([0.0, 0.0, 1.0]))
     got = []
     for k in range(30):  # 0.3 s at 100 Hz
@@ -130,7 +133,7 @@ def test_simtime_guidance_rate_latency_and_staleness(params: VehicleParams, work
 @pytest.mark.parametrize("worker", [True, False])
 def test_a_failed_solve_is_counted_and_ignored(params: VehicleParams, worker: bool) -> None:
     g = SimtimeGuidance(GuidanceConfig(worker=worker), NMPCSpec(), params)
-    ref = _ref(HoverConfig(type="hover"), 0.0, g.cfg.nmpc, params)
+    ref = _window(HoverConfig(type="hover"), 0.0, g.cfg.nmpc)
     bad = hover_state(np.array([0.0, 0.0, 1.0]))
     bad[3] = np.nan
     g.post(0.0, bad, ref, np.zeros(6))
@@ -144,7 +147,7 @@ def test_a_failed_solve_is_counted_and_ignored(params: VehicleParams, worker: bo
 
 def test_a_lost_simtime_worker_is_replaced_in_the_flights_process(params: VehicleParams) -> None:
     g = SimtimeGuidance(GuidanceConfig(), NMPCSpec(), params)
-    ref = _ref(HoverConfig(type="hover"), 0.0, g.cfg.nmpc, params)
+    ref = _window(HoverConfig(type="hover"), 0.0, g.cfg.nmpc)
     x = hover_state(np.array([0.1, 0.0, 1.0]))
     plans = []
     for k in range(12):  # 0.24 s at 50 Hz; the worker is killed after its third plan
@@ -223,7 +226,7 @@ def _stopped_worker_wait(params: VehicleParams, send: object) -> tuple[float, fl
     g.ready()
     assert g._worker is not None
     process = g._worker.process
-    ref = _ref(HoverConfig(type="hover"), 0.0, g.cfg.nmpc, params)
+    ref = _window(HoverConfig(type="hover"), 0.0, g.cfg.nmpc)
     x = hover_state(np.array([0.0, 0.0, 1.0]))
     raised: object = None
     try:
@@ -286,12 +289,12 @@ def test_an_ignored_interrupt_stays_ignored(params: VehicleParams) -> None:
 
 def _fly_guidance(g: SimtimeGuidance, params: VehicleParams, seconds: float, dt: float) -> list[np.ndarray | None]:
     """post then latest every control tick, as MPPIController.update does; the plans taken."""
-    ref = _ref(CircleConfig(type="circle", radius_m=1.0, period_s=5.0, ramp_s=0.0), 0.0, g.cfg.nmpc, params)
-    x = hover_state(ref[0, POS] + np.array([0.1, -0.1, 0.05]))
+    circle = CircleConfig(type="circle", radius_m=1.0, period_s=5.0, ramp_s=0.0)
+    x = hover_state(_window(circle, 0.0, g.cfg.nmpc).pos_w_m[0] + np.array([0.1, -0.1, 0.05]))
     got = []
     for k in range(round(seconds / dt)):
         t = k * dt
-        g.post(t, x, ref, np.zeros(6))
+        g.post(t, x, _window(circle, t, g.cfg.nmpc), np.zeros(6))
         got.append(g.latest(t, 10, 0.1))
         x = x.copy()
         x[POS] += 0.001
@@ -525,7 +528,7 @@ def test_realtime_failed_solves_are_counted_and_ignored(params: VehicleParams) -
 
     g = RealtimeGuidance(GuidanceConfig(mode="realtime", rate_hz=50.0), NMPCSpec(), params)
     try:
-        ref = _ref(HoverConfig(type="hover"), 0.0, g.cfg.nmpc, params)
+        ref = _window(HoverConfig(type="hover"), 0.0, g.cfg.nmpc)
         bad = hover_state(np.array([0.0, 0.0, 1.0]))
         bad[4] = np.nan
         deadline = time.monotonic() + 20.0

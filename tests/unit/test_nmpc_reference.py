@@ -1,0 +1,80 @@
+"""The guidance's request carries the controller's reference window; the NMPC's reference states
+are made from it where the NMPC is solved (controller.nmpc.pack_window / window_states)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controller.guidance_worker import REALTIME_HEAD, pack_problem, request_size, unpack_problem
+from controller.nmpc import WINDOW_COLS, NMPCConfig, pack_window, reference_grid_s, reference_states, window_states
+from harness.core import NX, RefWindow
+from harness.trajectories import CircleConfig, StarConfig, make_trajectory, ref_window
+
+G = 9.81
+STAR = StarConfig(type="star", ramp_s=1.0)
+CIRCLE = CircleConfig(type="circle", radius_m=1.5, period_s=3.0, ramp_s=0.5)
+
+
+def _rows(ref: RefWindow, t_s: float) -> np.ndarray:
+    rows = np.full((len(ref.t_s), WINDOW_COLS), np.nan)
+    pack_window(rows, ref, t_s)
+    return rows
+
+
+@pytest.mark.parametrize("traj_cfg", [STAR, CIRCLE])
+@pytest.mark.parametrize("t_s", [0.0, 0.37, 2.51, 7.9])
+def test_a_window_on_the_nmpcs_grid_gives_its_reference_states_bit_for_bit(traj_cfg: object, t_s: float) -> None:
+    """What the flight's process computed before its window was sent as it is."""
+    cfg = NMPCConfig()
+    ref = ref_window(make_trajectory(traj_cfg), t_s, cfg.horizon_steps, cfg.horizon_s / cfg.horizon_steps)  # type: ignore[arg-type]
+    got = window_states(_rows(ref, t_s), reference_grid_s(cfg), G)
+    want = reference_states(ref, G)
+    assert got.shape == (cfg.horizon_steps + 1, NX)
+    assert np.array_equal(got, want)
+
+
+@pytest.mark.parametrize("traj_cfg", [STAR, CIRCLE])
+def test_a_finer_window_is_interpolated_onto_the_nmpcs_grid(traj_cfg: object) -> None:
+    """An MPPI window at 0.05 s (41 points) for the NMPC's 0.1 s grid: the states at the grid's
+    points, the attitude a unit quaternion."""
+    cfg = NMPCConfig()
+    traj = make_trajectory(traj_cfg)  # type: ignore[arg-type]
+    t_s = 3.3
+    fine = ref_window(traj, t_s, 40, 0.05)
+    got = window_states(_rows(fine, t_s), reference_grid_s(cfg), G)
+    want = reference_states(ref_window(traj, t_s, cfg.horizon_steps, 0.1), G)
+    assert got.shape == want.shape
+    assert np.allclose(np.linalg.norm(got[:, 6:10], axis=1), 1.0, atol=1e-12)
+    assert np.abs(got[:, 0:6] - want[:, 0:6]).max() < 1e-9  # the grid's points are the window's (every other one)
+    assert np.abs(got[:, 6:10] - want[:, 6:10]).max() < 1e-9
+
+
+def test_times_are_relative_to_the_post() -> None:
+    """A window that starts 0.1 s before the post: the NMPC's first state is the reference at
+    the post, not the window's first point."""
+    cfg = NMPCConfig()
+    traj = make_trajectory(CIRCLE)
+    early = ref_window(traj, 2.0, 21, 0.1)  # 2.0 .. 4.1 s
+    got = window_states(_rows(early, 2.1), reference_grid_s(cfg), G)
+    want = reference_states(ref_window(traj, 2.1, cfg.horizon_steps, 0.1), G)
+    assert np.abs(got[:, 0:6] - want[:, 0:6]).max() < 1e-9
+    assert not np.allclose(got[0, 0:3], early.pos_w_m[0])
+
+
+def test_a_window_shorter_than_the_guidance_takes_is_refused() -> None:
+    ref = ref_window(make_trajectory(CIRCLE), 0.0, 10, 0.1)
+    with pytest.raises(ValueError, match="11 points; the guidance takes 21"):
+        pack_window(np.zeros((21, WINDOW_COLS)), ref, 0.0)
+
+
+def test_the_request_round_trips_state_window_and_estimate() -> None:
+    ref = ref_window(make_trajectory(STAR), 1.7, 20, 0.1)
+    rows = _rows(ref, 1.7)
+    x0 = np.arange(NX, dtype=float)
+    sigma = np.array([0.1, -0.2, 0.3, 1e-3, -2e-3, 3e-3])
+    buf = np.full(request_size(len(rows)), np.nan)
+    pack_problem(buf, REALTIME_HEAD, x0, rows, sigma)
+    got_x0, got_rows, got_sigma = unpack_problem(buf, REALTIME_HEAD)
+    assert np.array_equal(got_x0, x0) and np.array_equal(got_rows, rows) and np.array_equal(got_sigma, sigma)
+    assert np.isnan(buf[0]) and not np.isnan(buf[REALTIME_HEAD:]).any()  # the head is the caller's
