@@ -292,7 +292,7 @@ def profile_step(
 ) -> dict[str, float]:
     """Median ms of the parts of one control step (the controller's profile_parts(): the whole
     update(), the engine step, the graph replay alone, the sampling alone, the rollout kernel
-    alone, the numpy reference states and the L1 observer)."""
+    alone and the L1 observer)."""
     ctrl, x, ref = _stepped_controller(name, device, launches)
     out: dict[str, float] = {}
     for key, fn in ctrl.profile_parts(x, ref).items():

@@ -287,14 +287,20 @@ def test_an_ignored_interrupt_stays_ignored(params: VehicleParams) -> None:
     assert not [e for e in s["events"] if e["event"] == "worker_lost"]
 
 
-def _fly_guidance(g: SimtimeGuidance, params: VehicleParams, seconds: float, dt: float) -> list[np.ndarray | None]:
-    """post then latest every control tick, as MPPIController.update does; the plans taken."""
-    circle = CircleConfig(type="circle", radius_m=1.0, period_s=5.0, ramp_s=0.0)
-    x = hover_state(_window(circle, 0.0, g.cfg.nmpc).pos_w_m[0] + np.array([0.1, -0.1, 0.05]))
+CIRCLE = CircleConfig(type="circle", radius_m=1.0, period_s=5.0, ramp_s=0.0, yaw_rad=0.3)
+
+
+def _fly_guidance(g: SimtimeGuidance, params: VehicleParams, seconds: float, dt: float,
+                  window: tuple[int, float] | None = None) -> list[np.ndarray | None]:  # fmt: skip
+    """post then latest every control tick, as MPPIController.update does; the plans taken.
+    window: the posts' reference window (steps, dt_s); default the NMPC's own grid."""
+    x = hover_state(_window(CIRCLE, 0.0, g.cfg.nmpc).pos_w_m[0] + np.array([0.1, -0.1, 0.05]))
+    traj = make_trajectory(CIRCLE)
     got = []
     for k in range(round(seconds / dt)):
         t = k * dt
-        g.post(t, x, _window(circle, t, g.cfg.nmpc), np.zeros(6))
+        ref = _window(CIRCLE, t, g.cfg.nmpc) if window is None else ref_window(traj, t, *window)
+        g.post(t, x, ref, np.zeros(6))
         got.append(g.latest(t, 10, 0.1))
         x = x.copy()
         x[POS] += 0.001
@@ -322,6 +328,69 @@ def test_a_latency_of_a_period_or_more_still_gives_plans_and_never_piles_up(
         (a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b))
         for a, b in zip(runs[True], runs[False], strict=True)
     )
+
+
+def test_a_window_that_is_not_the_nmpcs_grid_is_solved_alike_in_the_worker_and_here(params: VehicleParams) -> None:
+    """The MPPI's window (41 points at 0.05 s) as the posts carry it: the worker's plans are the
+    in-process ones bit for bit, before and after a reset (its RESET frame the window's size), and
+    they are the plans of the NMPC's own window only to interpolation's error."""
+    runs: dict[bool, list[list[np.ndarray | None]]] = {}
+    for worker in (True, False):
+        g = SimtimeGuidance(GuidanceConfig(worker=worker), NMPCSpec(), params, window_rows=41)
+        g.ready()
+        try:
+            runs[worker] = [_fly_guidance(g, params, 0.2, 0.01, window=(40, 0.05))]
+            g.reset()
+            runs[worker].append(_fly_guidance(g, params, 0.2, 0.01, window=(40, 0.05)))
+            s = g.summary()
+        finally:
+            g.close()
+        assert s["solves"] == 20 and s["failures"] == 0, s["events"]
+        assert not [e for e in s["events"] if e["event"] == "worker_lost"]
+    for a, b in zip(runs[True][0] + runs[True][1], runs[False][0] + runs[False][1], strict=True):
+        assert (a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b))
+    assert all(np.array_equal(a, b) for a, b in zip(runs[True][0][1:], runs[True][1][1:], strict=True))  # type: ignore[arg-type]
+    g = SimtimeGuidance(GuidanceConfig(worker=False), NMPCSpec(), params)
+    try:
+        own = _fly_guidance(g, params, 0.2, 0.01)
+    finally:
+        g.close()
+    assert all(np.abs(a - b).max() < 0.05 for a, b in zip(own[1:], runs[False][0][1:], strict=True))  # type: ignore[operator]
+    assert any(not np.array_equal(a, b) for a, b in zip(own[1:], runs[False][0][1:], strict=True))  # type: ignore[arg-type]
+
+
+def test_a_lost_workers_request_is_solved_here_as_it_was_posted(
+    params: VehicleParams, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """With latency_s a guidance period, a request's answer is read at the next post, after that
+    post's window was packed: the lost worker's request is solved here from its own window."""
+    cfg = GuidanceConfig(rate_hz=50.0, latency_s=0.02)
+    g = SimtimeGuidance(cfg, NMPCSpec(), params)
+    g.ready()
+    assert g._worker is not None
+    read = g._worker._read
+
+    def lost_at_the_third(seq: int, timeout_s: float) -> tuple[float, float, np.ndarray, str]:
+        if seq == 3:  # the request posted at 0.04: its answer never comes
+            raise guidance.WorkerLost("no answer (the test's)")
+        return read(seq, timeout_s)
+
+    monkeypatch.setattr(g._worker, "_read", lost_at_the_third)
+    traj = make_trajectory(CIRCLE)
+    x = hover_state(_window(CIRCLE, 0.0, cfg.nmpc).pos_w_m[0])
+    try:
+        for t in (0.0, 0.02, 0.04):
+            g.post(t, x, ref_window(traj, t, 20, 0.1), np.zeros(6))
+        g.post(0.06, x, ref_window(traj, 0.06, 20, 0.1), np.zeros(6))  # reads 0.04's answer: lost
+        got = g.latest(0.06, 20, 0.1)
+        s = g.summary()
+    finally:
+        g.close()
+    assert [e["event"] for e in s["events"]] == ["worker_lost"]
+    cold = make_nmpc(NMPCSpec(), params)  # the flight's process solves cold after the loss
+    want = cold.solve(x, reference_states(ref_window(traj, 0.04, 20, 0.1), params.gravity_mps2), np.zeros(6),
+                      elapsed_s=0.02)  # fmt: skip
+    assert got is not None and np.array_equal(got, shift_plan(Plan(0.04, want.u, 0.1), 0.06, 20, 0.1))
 
 
 def test_a_simtime_latency_longer_than_a_period_is_refused() -> None:
@@ -551,6 +620,29 @@ def test_realtime_failed_solves_are_counted_and_ignored(params: VehicleParams) -
         assert plan is not None and plan.shape == (10, 4)
     finally:
         g.close()
+
+
+def test_the_realtime_process_takes_a_window_that_is_not_the_nmpcs_grid(params: VehicleParams) -> None:
+    """The realtime process sized for the MPPI's window (41 points at 0.05 s): plans, no failure."""
+    from controller.guidance import RealtimeGuidance
+
+    g = RealtimeGuidance(GuidanceConfig(mode="realtime", rate_hz=50.0), NMPCSpec(), params, window_rows=41)
+    traj = make_trajectory(CIRCLE)
+    x = hover_state(_window(CIRCLE, 0.0, g.cfg.nmpc).pos_w_m[0])
+    try:
+        deadline, t, plan = time.monotonic() + 20.0, 0.0, None
+        while plan is None and time.monotonic() < deadline:
+            g.post(t, x, ref_window(traj, t, 40, 0.05), np.zeros(6))
+            time.sleep(0.02)
+            t += 0.02
+            plan = g.latest(t, 10, 0.1)
+        s = g.summary()
+    finally:
+        g.close()
+    assert plan is not None and plan.shape == (10, 4) and np.isfinite(plan).all()
+    assert s["failures"] == 0 and s["restarts"] == 0, s["events"]
+    # the circle's first plan: thrust near hover, not a garbled request's
+    assert np.abs(plan[:, 0] - params.hover_thrust_n).max() < 0.5 * params.hover_thrust_n
 
 
 def test_ctrl_c_in_a_guided_flight_keeps_the_worker_and_what_was_flown(root: Path, tmp_path: Path) -> None:

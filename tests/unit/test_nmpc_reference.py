@@ -12,8 +12,8 @@ from harness.core import NX, RefWindow
 from harness.trajectories import CircleConfig, StarConfig, make_trajectory, ref_window
 
 G = 9.81
-STAR = StarConfig(type="star", ramp_s=1.0)
-CIRCLE = CircleConfig(type="circle", radius_m=1.5, period_s=3.0, ramp_s=0.5)
+STAR = StarConfig(type="star", ramp_s=1.0, yaw_rad=0.7)
+CIRCLE = CircleConfig(type="circle", radius_m=1.5, period_s=3.0, ramp_s=0.5, yaw_rad=-1.2)
 
 
 def _rows(ref: RefWindow, t_s: float) -> np.ndarray:
@@ -48,6 +48,23 @@ def test_a_finer_window_is_interpolated_onto_the_nmpcs_grid(traj_cfg: object) ->
     assert np.allclose(np.linalg.norm(got[:, 6:10], axis=1), 1.0, atol=1e-12)
     assert np.abs(got[:, 0:6] - want[:, 0:6]).max() < 1e-9  # the grid's points are the window's (every other one)
     assert np.abs(got[:, 6:10] - want[:, 6:10]).max() < 1e-9
+
+
+@pytest.mark.parametrize(("steps", "dt_s"), [(30, 0.07), (20, 0.15)])
+def test_a_window_off_the_nmpcs_grid_is_interpolated_onto_it(steps: int, dt_s: float) -> None:
+    """Points that are not the grid's (0.07 s), or as many points as the grid at another spacing
+    (an MPPI horizon of 3 s over 20 steps): interpolated, the attitude renormalized."""
+    cfg = NMPCConfig()
+    traj = make_trajectory(CIRCLE)
+    t_s = 4.2
+    got = window_states(_rows(ref_window(traj, t_s, steps, dt_s), t_s), reference_grid_s(cfg), G)
+    want = reference_states(ref_window(traj, t_s, cfg.horizon_steps, 0.1), G)
+    assert got.shape == want.shape
+    assert np.allclose(np.linalg.norm(got[:, 6:10], axis=1), 1.0, atol=1e-12)
+    # linear interpolation's error between points dt_s apart on this circle: under 0.02 m, 0.03 m/s
+    assert np.abs(got[:, 0:3] - want[:, 0:3]).max() < 0.03
+    assert np.abs(got[:, 3:6] - want[:, 3:6]).max() < 0.06
+    assert np.abs(np.abs((got[:, 6:10] * want[:, 6:10]).sum(axis=1)) - 1.0).max() < 1e-3
 
 
 def test_times_are_relative_to_the_post() -> None:
