@@ -349,6 +349,7 @@ class SimtimeGuidance:
         self.period_s = 1.0 / cfg.rate_hz
         self.dt_s = spec.horizon_s / spec.horizon_steps
         self._rows = np.zeros((window_rows or spec.horizon_steps + 1, WINDOW_COLS))  # the window, packed at a post
+        self._span_s = float(spec.horizon_s)  # what the window must cover (pack_window refuses less)
         self._grid_s = reference_grid_s(spec)
         self.stats = GuidanceStats("simtime", cfg.rate_hz)
         self.nmpc: Any = None
@@ -417,7 +418,7 @@ class SimtimeGuidance:
     def post(self, t_s: float, state: Array, ref: RefWindow, sigma_hat: Array) -> None:
         if not self.due(t_s):
             return
-        pack_window(self._rows, ref, t_s)
+        pack_window(self._rows, ref, t_s, self._span_s)
         with self._held():
             self._post(t_s, state, self._rows, sigma_hat)
 
@@ -550,6 +551,7 @@ class RealtimeGuidance:
         self.dt_aux = cfg.nmpc.horizon_s / cfg.nmpc.horizon_steps
         self.stats = GuidanceStats("realtime", cfg.rate_hz, functions="in the guidance process")
         self._rows = np.zeros((window_rows or spec.horizon_steps + 1, WINDOW_COLS))
+        self._span_s = float(spec.horizon_s)
         self._req_buf = np.zeros(request_size(len(self._rows)))
         self._res_buf = np.zeros(result_size(self.n_aux))
         self.req: SharedSlot | None = None
@@ -615,7 +617,7 @@ class RealtimeGuidance:
         self._last_post_t = t_s
         b = self._req_buf
         b[0] = t_s
-        pack_window(self._rows, ref, t_s)
+        pack_window(self._rows, ref, t_s, self._span_s)
         pack_problem(b, REALTIME_HEAD, state, self._rows, sigma_hat)
         assert self.req is not None
         if not self.req.write(b, wait=False):  # the process holds the slot (or hangs in it): skip a step

@@ -83,12 +83,21 @@ def reference_grid_s(spec: NMPCConfig) -> Array:
     return np.arange(spec.horizon_steps + 1, dtype=np.float64) * float(spec.horizon_s / spec.horizon_steps)
 
 
-def pack_window(rows: Array, ref: RefWindow, t_s: float) -> None:
+def pack_window(rows: Array, ref: RefWindow, t_s: float, span_s: float | None = None) -> None:
     """Write the first W points of ref into rows (W, WINDOW_COLS), times relative to t_s (the
-    guidance's request: the flight's process only copies its window; the worker makes states)."""
+    guidance's request: the flight's process only copies its window; the worker makes states).
+    span_s: the NMPC's horizon, which those W points must cover from t_s on (window_states would
+    otherwise hold the window's end points, a reference that stops)."""
     w = len(rows)
     if len(ref.t_s) < w:
         raise ValueError(f"the reference window has {len(ref.t_s)} points; the guidance takes {w}")
+    if span_s is not None:
+        first, last = float(ref.t_s[0]) - t_s, float(ref.t_s[w - 1]) - t_s
+        if first > 1e-9 or last < span_s - 1e-9:
+            raise ValueError(
+                f"the reference window's {w} points cover {first:.3f} to {last:.3f} s after the request; "
+                f"the guidance's NMPC needs 0 to {span_s:.3f} s"
+            )
     rows[:, 0] = ref.t_s[:w] - t_s
     rows[:, 1:4] = ref.pos_w_m[:w]
     rows[:, 4:7] = ref.vel_w_mps[:w]

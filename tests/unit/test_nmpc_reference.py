@@ -85,6 +85,44 @@ def test_a_window_shorter_than_the_guidance_takes_is_refused() -> None:
         pack_window(np.zeros((21, WINDOW_COLS)), ref, 0.0)
 
 
+@pytest.mark.parametrize(("t0_s", "steps", "dt_s", "post_s", "ok"), [
+    (0.0, 20, 0.1, 0.0, True),  # the NMPC's own grid, exactly 2.0 s
+    (0.0, 40, 0.05, 0.0, True),  # the MPPI's finer window over the same 2.0 s
+    (1.9, 22, 0.1, 2.0, True),  # starts before the request (the test above)
+    (0.0, 20, 0.05, 0.0, False),  # 21 points over 1.0 s: the NMPC's last second would be a held point
+    (0.0, 20, 0.1, 0.05, False),  # ends 0.05 s short of the horizon after the request
+    (0.1, 20, 0.1, 0.0, False),  # starts after the request
+])  # fmt: skip
+def test_a_window_must_cover_the_nmpcs_horizon(t0_s: float, steps: int, dt_s: float, post_s: float, ok: bool) -> None:
+    """window_states holds a window's end points past its ends: a window that stops short of the
+    NMPC's horizon is refused where it is packed, not tracked as a reference that stops."""
+    ref = ref_window(make_trajectory(CIRCLE), t0_s, steps, dt_s)
+    rows = np.zeros((steps + 1, WINDOW_COLS))
+    if ok:
+        pack_window(rows, ref, post_s, span_s=NMPCConfig().horizon_s)
+        assert rows[0, 0] <= 1e-12 and rows[-1, 0] >= 2.0 - 1e-9
+    else:
+        with pytest.raises(ValueError, match=r"the guidance's NMPC needs 0 to 2\.000 s"):
+            pack_window(rows, ref, post_s, span_s=NMPCConfig().horizon_s)
+
+
+def test_the_guidance_refuses_a_window_short_of_its_horizon(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Through SimtimeGuidance.post: 11 points 0.05 s apart cover 0.5 s of the NMPC's 2.0 s and are
+    refused; 11 points 0.2 s apart are passed on to the solve (recorded here, not solved)."""
+    from controller.guidance import GuidanceConfig, make_guidance
+    from harness.core import RateLoop, TrackingCost, VehicleParams, hover_state
+
+    g = make_guidance(GuidanceConfig(worker=False), TrackingCost(), RateLoop(), VehicleParams(), 11)
+    solved: list[np.ndarray] = []
+    monkeypatch.setattr(g, "_post", lambda t_s, state, rows, sigma: solved.append(rows.copy()))
+    traj = make_trajectory(CIRCLE)
+    with pytest.raises(ValueError, match=r"cover 0\.000 to 0\.500 s"):
+        g.post(0.0, hover_state(np.zeros(3)), ref_window(traj, 0.0, 10, 0.05), np.zeros(6))
+    assert solved == []
+    g.post(0.0, hover_state(np.zeros(3)), ref_window(traj, 0.0, 10, 0.2), np.zeros(6))
+    assert len(solved) == 1 and solved[0][-1, 0] == pytest.approx(2.0)
+
+
 def test_the_request_round_trips_state_window_and_estimate() -> None:
     ref = ref_window(make_trajectory(STAR), 1.7, 20, 0.1)
     rows = _rows(ref, 1.7)

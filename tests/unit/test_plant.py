@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.core import CTBR, RATE, Effect, VehicleParams, Wrench, hover_state, rk4_step
+from harness.core import CTBR, QUAT, RATE, Effect, VehicleParams, Wrench, hover_state, rk4_step
 from harness.core.cbuild import NO_COMPILER, c_compiler
 from harness.plants.px4_like import Mixer, PX4LikeConfig, PX4LikePlant, _rk4
 
@@ -145,9 +145,11 @@ def _random_state(rng: np.random.Generator) -> np.ndarray:
 
 
 def test_the_float_rk4_is_the_core_models(params: VehicleParams) -> None:
-    """The plant integrates harness.core's dynamics written out on floats: the same operations
-    (the quaternion norm's sum in a fixed order, numpy's dot's on x86-64: at most one ulp apart
-    where a BLAS sums otherwise)."""
+    """The plant integrates harness.core's dynamics written out on floats: the same operations,
+    but for the quaternion's norm: the plant sums its squares in a fixed order, the core's
+    np.linalg.norm takes BLAS's dot, whose kernel depends on the CPU (an AVX-512 one with fused
+    multiply-adds sums otherwise). One ulp apart in the norm's square is at most a few in the
+    normalized quaternion (2 measured on such a CPU, 2026-12-21); everything else within one."""
     plant = PX4LikePlant(params, PX4LikeConfig(compiled=False))
     rng = np.random.default_rng(5)
     for _ in range(2000):
@@ -158,7 +160,8 @@ def test_the_float_rk4_is_the_core_models(params: VehicleParams) -> None:
         got = np.array(
             _rk4(x.tolist(), 1e-3, thrust, *tau.tolist(), plant._model, f.tolist(), td.tolist(), air.tolist())
         )
-        np.testing.assert_array_max_ulp(got, want, maxulp=1)
+        np.testing.assert_array_max_ulp(np.delete(got, QUAT), np.delete(want, QUAT), maxulp=1)
+        np.testing.assert_array_max_ulp(got[QUAT], want[QUAT], maxulp=4)
 
 
 def _random_walk(plant_a: PX4LikePlant, plant_b: PX4LikePlant, params: VehicleParams, seed: int) -> int:
