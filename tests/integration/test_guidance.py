@@ -116,12 +116,11 @@ def test_shift_plan_by_age() -> None:
 def test_simtime_guidance_rate_latency_and_staleness(params: VehicleParams, worker: bool) -> None:
     cfg = GuidanceConfig(rate_hz=20.0, latency_s=0.02, max_age_s=0.3, worker=worker)
     g = SimtimeGuidance(cfg, NMPCSpec(), params)
-    ref = _window(HoverConfig(type="hover"), 0.0, cfg.nmpc)
     x = hover_state(np.array([0.0, 0.0, 1.0]))
     got = []
     for k in range(30):  # 0.3 s at 100 Hz
         t = 0.01 * k
-        g.post(t, x, ref, np.zeros(6))
+        g.post(t, x, _window(HoverConfig(type="hover"), t, cfg.nmpc), np.zeros(6))
         got.append(g.latest(t, 10, 0.1) is not None)
     assert g.stats.solves == 6  # at 0.00, 0.05, ..., 0.25
     assert got[:2] == [False, False] and all(got[2:])  # available 20 ms after the first solve
@@ -140,14 +139,13 @@ def test_a_failed_solve_is_counted_and_ignored(params: VehicleParams, worker: bo
     assert g.latest(0.05, 10, 0.1) is None and g.stats.failures == 1
     assert g.stats.events[0]["event"] == "failed_solve"
     good = hover_state(np.array([0.0, 0.0, 1.0]))
-    g.post(0.06, good, ref, np.zeros(6))
+    g.post(0.06, good, _window(HoverConfig(type="hover"), 0.06, g.cfg.nmpc), np.zeros(6))
     assert g.latest(0.07, 10, 0.1) is not None and g.summary()["solves"] == 2
     g.close()
 
 
 def test_a_lost_simtime_worker_is_replaced_in_the_flights_process(params: VehicleParams) -> None:
     g = SimtimeGuidance(GuidanceConfig(), NMPCSpec(), params)
-    ref = _window(HoverConfig(type="hover"), 0.0, g.cfg.nmpc)
     x = hover_state(np.array([0.1, 0.0, 1.0]))
     plans = []
     for k in range(12):  # 0.24 s at 50 Hz; the worker is killed after its third plan
@@ -156,7 +154,7 @@ def test_a_lost_simtime_worker_is_replaced_in_the_flights_process(params: Vehicl
             assert g._worker is not None and g.summary()["functions"].startswith("in the worker: ")
             g._worker.process.kill()
             g._worker.process.wait()
-        g.post(t, x, ref, np.zeros(6))
+        g.post(t, x, _window(HoverConfig(type="hover"), t, g.cfg.nmpc), np.zeros(6))
         plans.append(g.latest(t + 0.01, 10, 0.1))
     assert all(p is not None for p in plans)
     summary = g.summary()
@@ -597,13 +595,13 @@ def test_realtime_failed_solves_are_counted_and_ignored(params: VehicleParams) -
 
     g = RealtimeGuidance(GuidanceConfig(mode="realtime", rate_hz=50.0), NMPCSpec(), params)
     try:
-        ref = _window(HoverConfig(type="hover"), 0.0, g.cfg.nmpc)
+        hover = HoverConfig(type="hover")
         bad = hover_state(np.array([0.0, 0.0, 1.0]))
         bad[4] = np.nan
         deadline = time.monotonic() + 20.0
         t = 0.0
         while g.stats.failures == 0 and time.monotonic() < deadline:
-            g.post(t, bad, ref, np.zeros(6))
+            g.post(t, bad, _window(hover, t, g.cfg.nmpc), np.zeros(6))
             assert g.latest(t, 10, 0.1) is None  # never a plan from a failed solve
             time.sleep(0.02)
             t += 0.02
@@ -613,7 +611,7 @@ def test_realtime_failed_solves_are_counted_and_ignored(params: VehicleParams) -
         deadline = time.monotonic() + 10.0
         plan = None
         while plan is None and time.monotonic() < deadline:
-            g.post(t, good, ref, np.zeros(6))
+            g.post(t, good, _window(hover, t, g.cfg.nmpc), np.zeros(6))
             time.sleep(0.02)
             t += 0.02
             plan = g.latest(t, 10, 0.1)
