@@ -53,7 +53,7 @@ from controller import mppi_kernels as mk
 from controller import mppi_lanes
 from controller.l1_augment import L1InputAugmentation
 from controller.l1_observer import L1Config, L1Observer
-from controller.mppi_launches import Launches
+from controller.mppi_launches import Launches, early_output_host
 from harness.core import NX, Array, RateLoop, TrackingCost, VehicleParams, lowpass_alpha
 
 CHUNK = 64  # CPU: samples a partial sum in the weighted sum
@@ -274,7 +274,7 @@ class MPPIEngine:
         self.post_partials = bool(self.launches.post_partials)
         self.mapped_output = bool(self.launches.mapped_output)
         self.early_output = bool(self.launches.early_output)
-        if self.early_output and platform.machine().lower() not in ("x86_64", "amd64"):
+        if self.early_output and not early_output_host():
             # x86 keeps the host's loads in order (the ticket, then the output); an Arm host (the
             # Jetson) would need an acquire load, which numpy's reads are not
             raise ValueError(f"early_output is only for x86-64 hosts (this is {platform.machine()})")

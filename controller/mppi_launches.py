@@ -3,14 +3,27 @@ controllers (controller.mppi) and what the engine resolves for its device. Impor
 
 from __future__ import annotations
 
+import platform
+
 from pydantic import Field, model_validator
 
 from harness.core import StrictModel
 
-# CUDA: the fused prepare and the mapped output by default; off until they are measured on a GPU
-# (both are tested against the unfused, copied step: tests/unit/test_mppi_device.py)
+# CUDA defaults, from `sampi bench controllers --device cuda:0` on an H100 (BENCHMARKS.md,
+# 2026-12-21): the mapped output with the early return took sa_mppi's update() from 0.059-0.060 to
+# 0.050 ms median (mppi 0.067-0.068 -> 0.058-0.059) but sa_mppi's max to 0.16-0.18 ms (0.08 without),
+# so only the mapped output is on (sa_mppi 0.055, mppi 0.062 ms); the fused prepare made sa_mppi
+# slower (0.071: its one launch 42 us against 12.5 + 22), so it stays off. Every choice is tested
+# against the unfused, copied step (tests/unit/test_mppi_device.py).
 FUSED_PREPARE_DEFAULT = False
-MAPPED_OUTPUT_DEFAULT = False
+MAPPED_OUTPUT_DEFAULT = True
+EARLY_OUTPUT_DEFAULT = False  # measured: a lower median (0.049-0.051 ms) but sa_mppi's max 0.16-0.18 ms
+EARLY_OUTPUT_HOSTS = ("x86_64", "amd64")  # x86 keeps the host's loads in order (MPPIEngine._wait_done)
+
+
+def early_output_host() -> bool:
+    """Whether this host may take early_output: x86-64 only (MPPIEngine refuses it elsewhere)."""
+    return platform.machine().lower() in EARLY_OUTPUT_HOSTS
 
 
 class Launches(StrictModel):
@@ -41,10 +54,11 @@ class Launches(StrictModel):
         None, description="the step's end over blocks of samples (default: CUDA with more than 1024 samples)"
     )
     mapped_output: bool | None = Field(
-        None, description="CUDA: the output stored straight into mapped host memory, no copy node (default: off)"
+        None, description="CUDA: the output stored straight into mapped host memory, no copy node (default: on)"
     )
     early_output: bool | None = Field(
-        None, description="CUDA, x86-64 host, mapped_output: return once the output is in host memory (default: off)"
+        None, description="CUDA, x86-64 host, mapped_output: return once the output is in host memory (default: "
+        "off)",
     )
 
     @model_validator(mode="after")
@@ -70,5 +84,5 @@ class Launches(StrictModel):
             fused_prepare=pick(self.fused_prepare, FUSED_PREPARE_DEFAULT and cuda and fused_sampling),
             post_partials=pick(self.post_partials, partials),
             mapped_output=mapped_output,
-            early_output=bool(self.early_output) and mapped_output,
+            early_output=pick(self.early_output, EARLY_OUTPUT_DEFAULT and early_output_host()) and mapped_output,
         )

@@ -33,7 +33,7 @@ def test_a_launch_choice_is_flown_and_recorded(tmp_path: Path) -> None:
         (["bogus=on"], "unknown 'bogus'"),
         (["fused_prepare=yes"], "must be on or off"),
         (["fused_prepare=on", "fused_sampling=off"], "fused_prepare needs fused_sampling"),
-        (["early_output=on"], "early_output needs mapped_output"),
+        (["early_output=on", "mapped_output=off"], "early_output needs mapped_output"),
     ],
 )
 def test_a_bad_launch_choice_is_an_input_error(items: list[str], message: str) -> None:

@@ -230,11 +230,11 @@ def test_fused_prepare_gives_the_step_of_prepare_kernel(name: str, samples: int,
     else:
         cfg = SAMPPIConfig(samples=samples, rollouts=rollouts, gamma=0.3, guidance="off", rate_lpf_hz=20.0)
     choices = [
-        Launches(fused_prepare=True, mapped_output=True),
-        Launches(fused_prepare=False, mapped_output=True),
+        Launches(fused_prepare=True, mapped_output=True, early_output=False),
+        Launches(fused_prepare=False, mapped_output=True, early_output=False),
         Launches(fused_prepare=True, mapped_output=False),
         Launches(fused_prepare=True, mapped_output=True, early_output=True),
-        Launches(fused_prepare=True, mapped_output=True, post_partials=True),
+        Launches(fused_prepare=True, mapped_output=True, early_output=False, post_partials=True),
     ]
     fused, two, copied, early, parts = (build_engine(cfg, params, device, 3, 0.01, c) for c in choices)
     assert fused.fused_prepare and not two.fused_prepare and fused.cpu_threads == 1
@@ -276,6 +276,29 @@ def test_fused_prepare_gives_the_step_of_prepare_kernel(name: str, samples: int,
     assert np.abs(fused.ref.numpy()[:, 7:10]).max() > 1e-2  # the reference attitude is not level
     if rollouts > 1:
         assert np.abs(fused.w_f.numpy()).max() > 0
+
+
+@pytest.mark.parametrize("machine", ["x86_64", "aarch64"])
+def test_the_devices_launch_defaults(machine: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """On CUDA the output is mapped into host memory (BENCHMARKS.md, the H100 on 2026-12-21); the
+    early return and the fused prepare are off, on any host; on the CPU none of them. Set choices
+    stand; early_output follows a mapped_output turned off."""
+    import platform
+
+    from controller.mppi_launches import early_output_host
+
+    monkeypatch.setattr(platform, "machine", lambda: machine)
+    assert early_output_host() == (machine == "x86_64")
+    cuda = Launches().resolved(cuda=True, partials=True)
+    assert cuda == Launches(fused_sampling=True, fused_prepare=False, post_partials=True, mapped_output=True,
+                            early_output=False)  # fmt: skip
+    assert Launches().resolved(cuda=False, partials=False) == Launches(
+        fused_sampling=False, fused_prepare=False, post_partials=False, mapped_output=False, early_output=False
+    )
+    assert Launches(early_output=True).resolved(cuda=True, partials=False).early_output is True
+    assert Launches(early_output=True).resolved(cuda=False, partials=False).early_output is False
+    assert Launches(mapped_output=False).resolved(cuda=True, partials=False).early_output is False
+    assert Launches(fused_prepare=True).resolved(cuda=True, partials=False).fused_prepare is True
 
 
 def test_a_config_launches_choice_reaches_the_engine() -> None:
