@@ -614,10 +614,10 @@ class RealtimeGuidance:
         return self._last_post_t is None or t_s - self._last_post_t >= 1.0 / self.cfg.rate_hz - 1e-9
 
     def post(self, t_s: float, state: Array, ref: RefWindow, sigma_hat: Array) -> None:
+        pack_window(self._rows, ref, t_s, self._span_s)  # a refused window changes nothing
         self._last_post_t = t_s
         b = self._req_buf
         b[0] = t_s
-        pack_window(self._rows, ref, t_s, self._span_s)
         pack_problem(b, REALTIME_HEAD, state, self._rows, sigma_hat)
         assert self.req is not None
         if not self.req.write(b, wait=False):  # the process holds the slot (or hangs in it): skip a step

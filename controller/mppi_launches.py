@@ -9,15 +9,16 @@ from pydantic import Field, model_validator
 
 from harness.core import StrictModel
 
-# CUDA defaults, from `sampi bench controllers --device cuda:0` on an H100 (BENCHMARKS.md,
-# 2026-12-21): the mapped output with the early return took sa_mppi's update() from 0.059-0.060 to
-# 0.050 ms median (mppi 0.067-0.068 -> 0.058-0.059) but sa_mppi's max to 0.16-0.18 ms (0.08 without),
-# so only the mapped output is on (sa_mppi 0.055, mppi 0.062 ms); the fused prepare made sa_mppi
-# slower (0.071: its one launch 42 us against 12.5 + 22), so it stays off. Every choice is tested
-# against the unfused, copied step (tests/unit/test_mppi_device.py).
+# CUDA defaults, from `sampi bench controllers --device cuda:0` on three H100s (BENCHMARKS.md,
+# 2026-12-21): the mapped output took sa_mppi's update() from 0.058-0.063 to 0.055-0.056 ms median
+# (mppi 0.067-0.069 -> 0.062-0.063) and is on. The early return on top gave 0.049-0.051 (mppi
+# 0.056-0.059), but on one machine of the three sa_mppi's max rose to 0.16-0.18 ms in every run
+# (0.08 without; 0.06-0.09 on the other two), so it is off. The fused prepare made sa_mppi slower
+# (0.071: its one launch 42 us against 12.5 + 22) and is off. Every choice is tested against the
+# unfused, copied step (tests/unit/test_mppi_device.py).
 FUSED_PREPARE_DEFAULT = False
 MAPPED_OUTPUT_DEFAULT = True
-EARLY_OUTPUT_DEFAULT = False  # measured: a lower median (0.049-0.051 ms) but sa_mppi's max 0.16-0.18 ms
+EARLY_OUTPUT_DEFAULT = False  # a lower median, but sa_mppi's max 0.16-0.18 ms on one H100 of three
 EARLY_OUTPUT_HOSTS = ("x86_64", "amd64")  # x86 keeps the host's loads in order (MPPIEngine._wait_done)
 
 

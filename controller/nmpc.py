@@ -66,6 +66,7 @@ class NMPCSpec(NMPCConfig, TrackingCost, RateLoop):
 # --- the reference: the controller's window as sent, the NMPC's states from it ---------------
 
 WINDOW_COLS = 11  # a window row: t - t_post (s), pos_w_m (3), vel_w_mps (3), acc_w_mps2 (3), yaw_rad
+WINDOW_TOL_S = 1e-9  # how far short of the horizon a window's times may fall (float rounding of t + k dt)
 
 
 def reference_states(ref: RefWindow, gravity_mps2: float) -> Array:
@@ -93,7 +94,7 @@ def pack_window(rows: Array, ref: RefWindow, t_s: float, span_s: float | None = 
         raise ValueError(f"the reference window has {len(ref.t_s)} points; the guidance takes {w}")
     if span_s is not None:
         first, last = float(ref.t_s[0]) - t_s, float(ref.t_s[w - 1]) - t_s
-        if first > 1e-9 or last < span_s - 1e-9:
+        if first > WINDOW_TOL_S or last < span_s - WINDOW_TOL_S:
             raise ValueError(
                 f"the reference window's {w} points cover {first:.3f} to {last:.3f} s after the request; "
                 f"the guidance's NMPC needs 0 to {span_s:.3f} s"

@@ -426,8 +426,9 @@ def _rk4(
     td: list[float],
     air: list[float],
 ) -> list[float]:
-    """harness.core.rk4_step on floats, operation for operation (the quaternion's norm by numpy's
-    dot, as np.linalg.norm takes it)."""
+    """harness.core.rk4_step on floats, operation for operation, but for the quaternion's norm:
+    its squares summed in a fixed order here, where np.linalg.norm takes BLAS's dot, whose order
+    depends on the CPU (the same sum on some x86-64 kernels, a few ulp off with AVX-512's FMAs)."""
     h = 0.5 * dt_s
     k1 = _deriv(x, thrust, tx, ty, tz, model, fd, td, air)
     k2 = _deriv([a + h * b for a, b in zip(x, k1)], thrust, tx, ty, tz, model, fd, td, air)  # noqa: B905
@@ -436,6 +437,6 @@ def _rk4(
     c = dt_s / 6.0
     xn = [a + c * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]  # noqa: B905
     q0, q1, q2, q3 = xn[6:10]
-    n = math.sqrt(((q0 * q0 + q1 * q1) + q2 * q2) + q3 * q3)  # np.linalg.norm's order (a dot)
+    n = math.sqrt(((q0 * q0 + q1 * q1) + q2 * q2) + q3 * q3)  # in order, on every machine
     xn[6:10] = [q0 / n, q1 / n, q2 / n, q3 / n]
     return xn

@@ -590,6 +590,25 @@ def test_sa_mppi_with_guidance_beats_it_without_on_the_star(root: Path, tmp_path
     assert s_on["mae_m"] < 0.7 * s_off["mae_m"], (s_on["mae_m"], s_off["mae_m"])  # type: ignore[operator]
 
 
+def test_the_realtime_guidance_refuses_a_window_short_of_its_horizon(params: VehicleParams) -> None:
+    """The process's post takes the NMPC's horizon too; a refused window posts nothing (the next
+    post is not put off a period)."""
+    from controller.guidance import RealtimeGuidance
+
+    g = RealtimeGuidance(GuidanceConfig(mode="realtime", rate_hz=50.0), NMPCSpec(), params, window_rows=11)
+    try:
+        traj = make_trajectory(CIRCLE)
+        x = hover_state(np.array([0.0, 0.0, 1.0]))
+        short = r"cover 0\.000 to 1\.900 s after the request; the guidance's NMPC needs 0 to 2\.000 s"
+        with pytest.raises(ValueError, match=short):
+            g.post(0.0, x, ref_window(traj, 0.0, 10, 0.19), np.zeros(6))
+        assert g.due(0.0)
+        g.post(0.0, x, ref_window(traj, 0.0, 10, 0.2), np.zeros(6))
+        assert not g.due(0.0)
+    finally:
+        g.close()
+
+
 def test_realtime_failed_solves_are_counted_and_ignored(params: VehicleParams) -> None:
     from controller.guidance import RealtimeGuidance
 

@@ -278,27 +278,34 @@ def test_fused_prepare_gives_the_step_of_prepare_kernel(name: str, samples: int,
         assert np.abs(fused.w_f.numpy()).max() > 0
 
 
-@pytest.mark.parametrize("machine", ["x86_64", "aarch64"])
+@pytest.mark.parametrize("machine", ["x86_64", "AMD64", "aarch64"])
 def test_the_devices_launch_defaults(machine: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    """On CUDA the output is mapped into host memory (BENCHMARKS.md, the H100 on 2026-12-21); the
+    """On CUDA the output is mapped into host memory (BENCHMARKS.md, the H100s on 2026-12-21); the
     early return and the fused prepare are off, on any host; on the CPU none of them. Set choices
-    stand; early_output follows a mapped_output turned off."""
+    stand; early_output follows a mapped_output turned off; an early return by default would be
+    taken on x86-64 hosts only."""
     import platform
 
+    from controller import mppi_launches
     from controller.mppi_launches import early_output_host
 
     monkeypatch.setattr(platform, "machine", lambda: machine)
-    assert early_output_host() == (machine == "x86_64")
+    x86 = machine != "aarch64"
+    assert early_output_host() == x86
     cuda = Launches().resolved(cuda=True, partials=True)
     assert cuda == Launches(fused_sampling=True, fused_prepare=False, post_partials=True, mapped_output=True,
                             early_output=False)  # fmt: skip
     assert Launches().resolved(cuda=False, partials=False) == Launches(
         fused_sampling=False, fused_prepare=False, post_partials=False, mapped_output=False, early_output=False
     )
+    off = Launches(mapped_output=False).resolved(cuda=True, partials=False)
+    assert off.mapped_output is False and off.early_output is False
     assert Launches(early_output=True).resolved(cuda=True, partials=False).early_output is True
     assert Launches(early_output=True).resolved(cuda=False, partials=False).early_output is False
-    assert Launches(mapped_output=False).resolved(cuda=True, partials=False).early_output is False
     assert Launches(fused_prepare=True).resolved(cuda=True, partials=False).fused_prepare is True
+    monkeypatch.setattr(mppi_launches, "EARLY_OUTPUT_DEFAULT", True)
+    assert Launches().resolved(cuda=True, partials=False).early_output is x86
+    assert Launches(mapped_output=False).resolved(cuda=True, partials=False).early_output is False
 
 
 def test_a_config_launches_choice_reaches_the_engine() -> None:

@@ -85,19 +85,25 @@ def test_a_window_shorter_than_the_guidance_takes_is_refused() -> None:
         pack_window(np.zeros((21, WINDOW_COLS)), ref, 0.0)
 
 
-@pytest.mark.parametrize(("t0_s", "steps", "dt_s", "post_s", "ok"), [
-    (0.0, 20, 0.1, 0.0, True),  # the NMPC's own grid, exactly 2.0 s
-    (0.0, 40, 0.05, 0.0, True),  # the MPPI's finer window over the same 2.0 s
-    (1.9, 22, 0.1, 2.0, True),  # starts before the request (the test above)
-    (0.0, 20, 0.05, 0.0, False),  # 21 points over 1.0 s: the NMPC's last second would be a held point
-    (0.0, 20, 0.1, 0.05, False),  # ends 0.05 s short of the horizon after the request
-    (0.1, 20, 0.1, 0.0, False),  # starts after the request
+@pytest.mark.parametrize(("t0_s", "steps", "dt_s", "post_s", "ok", "rows_n"), [
+    (0.0, 20, 0.1, 0.0, True, None),  # the NMPC's own grid, exactly 2.0 s
+    (0.0, 40, 0.05, 0.0, True, None),  # the MPPI's finer window over the same 2.0 s
+    (1.9, 22, 0.1, 2.0, True, None),  # starts before the request (the test above)
+    (0.0, 20, 0.05, 0.0, False, None),  # 21 points over 1.0 s: the NMPC's last second would be a held point
+    (0.0, 20, 0.1, 0.05, False, None),  # ends 0.05 s short of the horizon after the request
+    (0.1, 20, 0.1, 0.0, False, None),  # starts after the request
+    (0.3, 20, 0.1, 0.3, True, None),  # (0.3 + 2.0) - 0.3 is 1.9999999999999998: float rounding, taken
+    (0.0, 20, 0.0995, 0.0, False, None),  # 1.99 s: 10 ms short
+    (0.001, 20, 0.1, 0.0, False, None),  # starts 1 ms after the request
+    (0.0, 40, 0.05, 0.0, False, 21),  # 41 points over 2.0 s, but the guidance takes its first 21 (1.0 s)
 ])  # fmt: skip
-def test_a_window_must_cover_the_nmpcs_horizon(t0_s: float, steps: int, dt_s: float, post_s: float, ok: bool) -> None:
+def test_a_window_must_cover_the_nmpcs_horizon(
+    t0_s: float, steps: int, dt_s: float, post_s: float, ok: bool, rows_n: int | None
+) -> None:
     """window_states holds a window's end points past its ends: a window that stops short of the
     NMPC's horizon is refused where it is packed, not tracked as a reference that stops."""
     ref = ref_window(make_trajectory(CIRCLE), t0_s, steps, dt_s)
-    rows = np.zeros((steps + 1, WINDOW_COLS))
+    rows = np.zeros((rows_n or steps + 1, WINDOW_COLS))
     if ok:
         pack_window(rows, ref, post_s, span_s=NMPCConfig().horizon_s)
         assert rows[0, 0] <= 1e-12 and rows[-1, 0] >= 2.0 - 1e-9
@@ -116,8 +122,11 @@ def test_the_guidance_refuses_a_window_short_of_its_horizon(monkeypatch: pytest.
     solved: list[np.ndarray] = []
     monkeypatch.setattr(g, "_post", lambda t_s, state, rows, sigma: solved.append(rows.copy()))
     traj = make_trajectory(CIRCLE)
-    with pytest.raises(ValueError, match=r"cover 0\.000 to 0\.500 s"):
+    short = r"cover 0\.000 to 0\.500 s after the request; the guidance's NMPC needs 0 to 2\.000 s"
+    with pytest.raises(ValueError, match=short):
         g.post(0.0, hover_state(np.zeros(3)), ref_window(traj, 0.0, 10, 0.05), np.zeros(6))
+    with pytest.raises(ValueError, match=r"cover 0\.000 to 1\.900 s"):  # short of the NMPC's horizon only
+        g.post(0.0, hover_state(np.zeros(3)), ref_window(traj, 0.0, 10, 0.19), np.zeros(6))
     assert solved == []
     g.post(0.0, hover_state(np.zeros(3)), ref_window(traj, 0.0, 10, 0.2), np.zeros(6))
     assert len(solved) == 1 and solved[0][-1, 0] == pytest.approx(2.0)
