@@ -349,7 +349,6 @@ class SimtimeGuidance:
         self.period_s = 1.0 / cfg.rate_hz
         self.dt_s = spec.horizon_s / spec.horizon_steps
         self._rows = np.zeros((window_rows or spec.horizon_steps + 1, WINDOW_COLS))  # the window, packed at a post
-        self._span_s = float(spec.horizon_s)  # what the window must cover (pack_window refuses less)
         self._grid_s = reference_grid_s(spec)
         self.stats = GuidanceStats("simtime", cfg.rate_hz)
         self.nmpc: Any = None
@@ -418,7 +417,7 @@ class SimtimeGuidance:
     def post(self, t_s: float, state: Array, ref: RefWindow, sigma_hat: Array) -> None:
         if not self.due(t_s):
             return
-        pack_window(self._rows, ref, t_s, self._span_s)
+        pack_window(self._rows, ref, t_s, self.spec.horizon_s)  # it refuses a window short of the horizon
         with self._held():
             self._post(t_s, state, self._rows, sigma_hat)
 
@@ -551,7 +550,6 @@ class RealtimeGuidance:
         self.dt_aux = cfg.nmpc.horizon_s / cfg.nmpc.horizon_steps
         self.stats = GuidanceStats("realtime", cfg.rate_hz, functions="in the guidance process")
         self._rows = np.zeros((window_rows or spec.horizon_steps + 1, WINDOW_COLS))
-        self._span_s = float(spec.horizon_s)
         self._req_buf = np.zeros(request_size(len(self._rows)))
         self._res_buf = np.zeros(result_size(self.n_aux))
         self.req: SharedSlot | None = None
@@ -614,7 +612,7 @@ class RealtimeGuidance:
         return self._last_post_t is None or t_s - self._last_post_t >= 1.0 / self.cfg.rate_hz - 1e-9
 
     def post(self, t_s: float, state: Array, ref: RefWindow, sigma_hat: Array) -> None:
-        pack_window(self._rows, ref, t_s, self._span_s)  # a refused window changes nothing
+        pack_window(self._rows, ref, t_s, self.spec.horizon_s)  # a refused window changes nothing
         self._last_post_t = t_s
         b = self._req_buf
         b[0] = t_s

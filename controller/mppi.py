@@ -23,7 +23,7 @@ from pydantic import ConfigDict, Field, field_validator
 from controller.guidance import GuidanceConfig, make_guidance
 from controller.l1_observer import L1Config, l1_from_yaml
 from controller.mppi_launches import Launches
-from controller.nmpc import WINDOW_TOL_S
+from controller.nmpc import window_steps
 from harness.core import (
     CTBR,
     Array,
@@ -160,8 +160,7 @@ class MPPIController:
         self.ref_dt_s = cfg.horizon_s / cfg.horizon_steps
         nm = cfg.nmpc_guidance.nmpc
         guided = cfg.guidance == "on"
-        # the window covers the NMPC's horizon to pack_window's tolerance, whatever the step
-        guidance_steps = int(np.ceil((nm.horizon_s - WINDOW_TOL_S) / self.ref_dt_s)) if guided else 0
+        guidance_steps = window_steps(nm.horizon_s, self.ref_dt_s) if guided else 0
         self.ref_steps = max(cfg.horizon_steps, guidance_steps)
         # the guidance gets the reference window as it is (its worker makes the NMPC's states)
         self.guidance = make_guidance(cfg.nmpc_guidance, cfg, cfg, params, self.ref_steps + 1) if guided else None

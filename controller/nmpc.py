@@ -84,6 +84,12 @@ def reference_grid_s(spec: NMPCConfig) -> Array:
     return np.arange(spec.horizon_steps + 1, dtype=np.float64) * float(spec.horizon_s / spec.horizon_steps)
 
 
+def window_steps(span_s: float, dt_s: float) -> int:
+    """How many steps of dt_s a window takes to cover span_s (the NMPC's horizon), to the
+    tolerance pack_window allows."""
+    return int(np.ceil((span_s - WINDOW_TOL_S) / dt_s))
+
+
 def pack_window(rows: Array, ref: RefWindow, t_s: float, span_s: float | None = None) -> None:
     """Write the first W points of ref into rows (W, WINDOW_COLS), times relative to t_s (the
     guidance's request: the flight's process only copies its window; the worker makes states).

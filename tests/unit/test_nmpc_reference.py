@@ -7,7 +7,15 @@ import numpy as np
 import pytest
 
 from controller.guidance_worker import REALTIME_HEAD, pack_problem, request_size, unpack_problem
-from controller.nmpc import WINDOW_COLS, NMPCConfig, pack_window, reference_grid_s, reference_states, window_states
+from controller.nmpc import (
+    WINDOW_COLS,
+    NMPCConfig,
+    pack_window,
+    reference_grid_s,
+    reference_states,
+    window_states,
+    window_steps,
+)
 from harness.core import NX, RefWindow
 from harness.trajectories import CircleConfig, StarConfig, make_trajectory, ref_window
 
@@ -110,6 +118,16 @@ def test_a_window_must_cover_the_nmpcs_horizon(
     else:
         with pytest.raises(ValueError, match=r"the guidance's NMPC needs 0 to 2\.000 s"):
             pack_window(rows, ref, post_s, span_s=NMPCConfig().horizon_s)
+
+
+@pytest.mark.parametrize(("dt_s", "steps"), [(0.1, 20), (0.05, 40), (0.3, 7), (2.0 / 30, 30), (0.15, 14)])
+def test_window_steps_cover_the_horizon_and_pack(dt_s: float, steps: int) -> None:
+    """The MPPI's window length (window_steps) is what pack_window takes: no fewer points, none
+    more than needed, at a flight's times."""
+    assert window_steps(2.0, dt_s) == steps
+    for t_s in (0.0, 0.37, 123.45):
+        ref = ref_window(make_trajectory(CIRCLE), t_s, steps, dt_s)
+        pack_window(np.zeros((steps + 1, WINDOW_COLS)), ref, t_s, span_s=2.0)
 
 
 def test_the_guidance_refuses_a_window_short_of_its_horizon(monkeypatch: pytest.MonkeyPatch) -> None:
