@@ -225,7 +225,8 @@ def run(
                            echo=lambda line: out.print(line, highlight=False, soft_wrap=True))  # fmt: skip
         except PreflightInputError as e:
             _fail_input(str(e).splitlines())
-        code, lines = run_command(loaded, overrides, str(scenario), out_dir, device, connect, mocap, sys.argv, gate)
+        code, lines = run_command(loaded, overrides, str(scenario), out_dir, device, connect, mocap, sys.argv, gate,
+                                  echo=lambda line: out.print(line, highlight=False, soft_wrap=True))  # fmt: skip
         for line in lines:
             (console if code == EXIT_INVALID else out).print(line, highlight=False, soft_wrap=True)
         raise typer.Exit(code)

@@ -49,11 +49,21 @@ def sigterm_raises() -> Iterator[None]:
         signal.signal(signal.SIGTERM, old)
 
 
+# Resting on the ground: within GROUND_CONTACT_M of the floor while the reference is more than
+# REF_AIRBORNE_M above it, for GROUNDED_S in a row (a vehicle whose ground holds it at the floor, as
+# sim-vehicle's and a real one's do, never goes below it; 2 cm is above a mocap's noise, 0.2 s is 20
+# ticks at 100 Hz, long enough that a bounce off the floor is not read as resting on it).
+GROUND_CONTACT_M = 0.02
+REF_AIRBORNE_M = 0.2
+GROUNDED_S = 0.2
+
+
 def check_crash(state: Array, ref_pos_w_m: Array, limits: Limits) -> ExitStatus | None:
-    """The crash (or divergence) reason for this state, or None. Pure."""
+    """The crash (or divergence) reason for this state, or None. Pure. At the floor is a crash:
+    a ground that holds the vehicle stops it there."""
     if not np.all(np.isfinite(state)):
         return ExitStatus.DIVERGED
-    if state[2] < limits.floor_m:
+    if state[2] <= limits.floor_m:
         return ExitStatus.GROUND
     body_z_up = quat_to_rot(state[QUAT])[2, 2]  # cos(tilt)
     if body_z_up < np.cos(limits.max_tilt_rad) - 1e-12:
@@ -61,6 +71,11 @@ def check_crash(state: Array, ref_pos_w_m: Array, limits: Limits) -> ExitStatus 
     if np.linalg.norm(state[POS] - ref_pos_w_m) > limits.max_error_m:
         return ExitStatus.FLY_AWAY
     return None
+
+
+def resting_on_floor(state: Array, ref_pos_w_m: Array, limits: Limits) -> bool:
+    """On the floor (within GROUND_CONTACT_M) while the reference is in the air. Pure."""
+    return bool(state[2] - limits.floor_m < GROUND_CONTACT_M and ref_pos_w_m[2] - limits.floor_m > REF_AIRBORNE_M)
 
 
 def fly(
@@ -92,6 +107,7 @@ def fly(
     status = ExitStatus.COMPLETED
     error = ""
     k = 0
+    resting_ticks, grounded_ticks = 0, max(1, round(GROUNDED_S * scn.rates.control_hz))
     try:
         # a diverging state overflows on its way to inf/nan: that is reported as DIVERGED, not as
         # a screen of numpy warnings
@@ -116,6 +132,9 @@ def fly(
                 x = plant.state
                 ref = ref_window(traj, t, ctrl.ref_steps, ctrl.ref_dt_s)
                 crash = check_crash(x, ref.pos_w_m[0], scn.limits)
+                resting_ticks = resting_ticks + 1 if resting_on_floor(x, ref.pos_w_m[0], scn.limits) else 0
+                if crash is None and resting_ticks >= grounded_ticks:
+                    crash = ExitStatus.GROUNDED
                 if crash is not None:
                     status = crash
                     break

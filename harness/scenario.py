@@ -55,11 +55,17 @@ class Gates(StrictModel):
 
 
 class Limits(StrictModel):
-    """Crash bounds: leaving them ends the flight."""
+    """Crash bounds: leaving them ends the flight. At or below floor_m is a crash (GROUND); resting
+    within GROUND_CONTACT_M of it while the reference is in the air is one too (GROUNDED, see
+    harness.runner). A vehicle flown over MAVLink first flies to the scenario's start point: if it
+    ends that approach further than max_start_error_m from it, the scenario is not flown (NO_START):
+    0.5 m is twice the worst approach measured on sim-vehicle (px4_pid on star_composite's 3 m/s
+    wind and 2 N downward force: 0.27 m) and half the 1 m of a vehicle left on the ground."""
 
     floor_m: float = 0.0
     max_error_m: float = Field(3.0, gt=0)
     max_tilt_rad: float = Field(math.pi / 2, gt=0, le=math.pi)
+    max_start_error_m: float = Field(0.5, gt=0)
 
 
 class Scenario(StrictModel):

@@ -39,7 +39,12 @@ class Plant(Protocol):
         """The four motor thrusts (4,), N."""
         ...
 
-    def reset(self, state: Array) -> None: ...
+    def reset(self, state: Array, motor_thrusts_n: Array | None = None) -> None:
+        """Start at `state` with the motors at `motor_thrusts_n` (4,), N (default: hover thrust) and
+        the rate loop cleared. A ground contact calls it every plant step with the motors as they
+        are (the ground holds the body; the motors keep spinning up; PX4 clears the rate loop's
+        integral while landed)."""
+        ...
 
     def step(self, dt_s: float, command: Command, effect: Effect) -> None: ...
 

@@ -10,6 +10,7 @@ class ExitStatus(Enum):
 
     COMPLETED = "completed the scenario"
     GROUND = "hit the ground"
+    GROUNDED = "rested on the ground while the reference was in the air"
     TILT = "tilted beyond the tilt limit"
     FLY_AWAY = "position error beyond the bound"
     DIVERGED = "the simulation diverged (non-finite state)"
@@ -17,6 +18,7 @@ class ExitStatus(Enum):
     TERMINATED = "terminated by a signal"
     CONTROLLER_ERROR = "the controller raised an error"
     ABORTED = "aborted in flight (watchdog or link)"
+    NO_START = "never reached the scenario's start point"
 
     @property
     def completed(self) -> bool:
@@ -25,7 +27,7 @@ class ExitStatus(Enum):
     @property
     def crashed(self) -> bool:
         """A physical crash: the vehicle left the flight envelope (never a numerical failure)."""
-        return self in (ExitStatus.GROUND, ExitStatus.TILT, ExitStatus.FLY_AWAY)
+        return self in (ExitStatus.GROUND, ExitStatus.GROUNDED, ExitStatus.TILT, ExitStatus.FLY_AWAY)
 
     @property
     def stopped(self) -> bool:

@@ -82,6 +82,7 @@ class BackendOptions:
     prestream_s: float = 1.2  # PX4 enters OFFBOARD after > 1 s of setpoints above 2 Hz
     geofence_margin_m: float = 0.5
     hang_s: float = 1.0  # after an abort, interrupt a controller that has not returned
+    echo: Any = None  # fn(line): what the run says as it goes (a note before arming)
 
 
 @dataclass
@@ -129,6 +130,7 @@ class VehicleLink:
         self.rx: dict[str, int] = {}
         self.state_times_us: list[int] = []
         self.mocap: MocapInput | None = None
+        self.autopilot_version: Any = None
         self.listeners: list[Any] = []  # fn(msg, wall) for every message, on the reader thread (preflight)
         self._stop = threading.Event()
         self._reader = threading.Thread(target=self._read, name="mavlink-reader", daemon=True)
@@ -209,6 +211,10 @@ class VehicleLink:
                 self.cond.notify_all()
         elif name == "STATUSTEXT":
             self.statustexts.append((now, str(msg.text)))
+        elif name == "AUTOPILOT_VERSION":
+            with self.cond:
+                self.autopilot_version = msg
+                self.cond.notify_all()
         elif name == "PARAM_VALUE":
             self.params[param_name(msg.param_id)] = float(msg.param_value)
 
@@ -273,6 +279,25 @@ class VehicleLink:
             except ParamError as e:
                 raise BackendError(f"parameter {n}: {e.result.name.lower()} reading it from the vehicle") from None
         return out
+
+    def served_scenario(self, timeout_s: float = 1.0) -> tuple[str, dict[str, list[int]]] | None:
+        """A sampi sim-vehicle's scenario name and the digests of what it flies (AUTOPILOT_VERSION,
+        asked for when MAVSDK has not yet had it); None for any other autopilot (a PX4)."""
+        if self.autopilot_version is None:
+            self.command(S.MAV_CMD_REQUEST_MESSAGE, S.MAVLINK_MSG_ID_AUTOPILOT_VERSION, timeout_s=timeout_s)
+        deadline = time.monotonic() + timeout_s
+        with self.cond:
+            while self.autopilot_version is None and time.monotonic() < deadline:
+                self.cond.wait(max(0.0, deadline - time.monotonic()))
+        from harness.mavlink.sim_vehicle import SIM_VEHICLE_UID
+
+        av = self.autopilot_version
+        if av is None or int(av.uid) != SIM_VEHICLE_UID:
+            return None
+        name = bytes(av.uid2).rstrip(b"\0").decode(errors="replace")
+        digests = {"trajectory": list(av.flight_custom_version), "disturbances": list(av.middleware_custom_version),
+                   "vehicle": list(av.os_custom_version)}  # fmt: skip
+        return name, digests
 
     def close(self) -> None:
         self._stop.set()
@@ -381,8 +406,13 @@ class VehiclePlant:
 
     name = "mavlink"
 
-    def __init__(self, vl: VehicleLink, params: VehicleParams, control_hz: int, plant_hz: int, opt: BackendOptions):
+    def __init__(
+        self, vl: VehicleLink, params: VehicleParams, control_hz: int, plant_hz: int, opt: BackendOptions,
+        max_start_error_m: float = math.inf,
+    ) -> None:
         self.vl, self.params, self.opt = vl, params, opt
+        self.max_start_error_m = max_start_error_m
+        self.start_missed = False
         self.control_us = round(1e6 / control_hz)
         self.substeps = plant_hz // control_hz
         self.controller: Controller | None = None
@@ -438,8 +468,9 @@ class VehiclePlant:
             self._send(cmd, self._tick)
             self._next_tick()
 
-    def reset(self, state: Array) -> None:
-        """Fly from where the vehicle is to state's position (the scenario's start) and settle."""
+    def reset(self, state: Array, motor_thrusts_n: Array | None = None) -> None:
+        """Fly from where the vehicle is to state's position (the scenario's start) and settle (the
+        motors are the vehicle's own: motor_thrusts_n is not used)."""
         assert self.controller is not None
         ctrl = self.controller
         tick = self._tick
@@ -464,6 +495,12 @@ class VehiclePlant:
         self.approach_s = (self._tick.t_us - t_start) * 1e-6
         self.start_error_m = float(np.linalg.norm(self._tick.x[POS] - p1))
         self.t0_us = self._tick.t_us
+        if not self.start_error_m <= self.max_start_error_m:  # NaN too: no state, no start
+            self.start_missed = True
+            why = (f"{self.start_error_m:.3f} m from it after the {self.approach_s:.1f} s approach "
+                   f"(limits.max_start_error_m {self.max_start_error_m:g} m)")  # fmt: skip
+            self.event(f"the scenario is not flown: {why}")
+            raise VehicleAbort(why)
         self.event(f"scenario starts, {self.start_error_m:.3f} m from its start point")
 
     def _check(self) -> None:
@@ -588,6 +625,7 @@ def fly_mavlink(
     vl = VehicleLink(opt)
     try:
         vl.connect()
+        sim_note = check_sim_vehicle(vl, loaded)
         params = vl.read_params(PARAMS_READ)
         streams = (S.MAVLINK_MSG_ID_ODOMETRY, S.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, S.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
         for mid in streams:
@@ -599,7 +637,7 @@ def fly_mavlink(
         if preflight_gate is not None:
             preflight_gate(vl)
         vp = loaded.plant_vehicle or loaded.vehicle
-        plant = VehiclePlant(vl, vp, scn.rates.control_hz, scn.rates.plant_hz, opt)
+        plant = VehiclePlant(vl, vp, scn.rates.control_hz, scn.rates.plant_hz, opt, scn.limits.max_start_error_m)
         h, v = params.get("GF_MAX_HOR_DIST", 0.0), params.get("GF_MAX_VER_DIST", 0.0)
         plant.geofence = (max(h - opt.geofence_margin_m, 0.0) if h > 0 else 0.0,
                           max(v - opt.geofence_margin_m, 0.0) if v > 0 else 0.0)  # fmt: skip
@@ -609,9 +647,38 @@ def fly_mavlink(
             raise BackendError(str(e)) from None
         plant.controller = flight.controller
         backend: dict[str, Any] = {"connect": str(vl.url), "params": params, "mocap": opt.mocap}
+        if sim_note is not None:
+            backend["sim_vehicle"] = sim_note
         return _fly(vl, plant, flight, fly, backend)
     finally:
         vl.close()
+
+
+def check_sim_vehicle(vl: VehicleLink, loaded: Any) -> dict[str, Any] | None:
+    """Against a sampi sim-vehicle: what it flies against this scenario. Other disturbances or
+    another vehicle are refused (BackendError, exit 2: the flight would not be the scenario's);
+    another trajectory only is noted (the vehicle does not fly the trajectory) and printed now.
+    None for any other autopilot."""
+    served = vl.served_scenario()
+    if served is None:
+        return None
+    from harness.mavlink.sim_vehicle import digest8, served_parts
+
+    name, theirs = served
+    differ = [part for part, value in served_parts(loaded).items() if digest8(value) != theirs.get(part)]
+    scn = loaded.scenario
+    note = {"scenario": name, "differs_in": differ}
+    serious = [d for d in differ if d != "trajectory"]
+    if serious:
+        raise BackendError(
+            f"the sim-vehicle at {vl.url} flies scenario {name!r} with other {' and '.join(serious)} than "
+            f"{scn.name!r}: the flight would not be this scenario's; start it as "
+            f"sampi sim-vehicle --scenario {loaded.path}"
+        )
+    if differ and vl.opt.echo is not None:
+        vl.opt.echo(f"note: the sim-vehicle flies scenario {name!r}, with another trajectory than {scn.name!r} "
+                    "(the same disturbances and vehicle: the vehicle does not fly the trajectory)")  # fmt: skip
+    return note
 
 
 def _fly(vl: VehicleLink, plant: VehiclePlant, flight: Any, fly: Any, backend: dict[str, Any]) -> MavlinkRun:
@@ -657,7 +724,10 @@ def _fly(vl: VehicleLink, plant: VehiclePlant, flight: Any, fly: Any, backend: d
     backend["landing"] = land_and_wait(vl, plant, opt.land_timeout_s)
     if log is None:
         raise BackendError("the flight was interrupted before the runner could record it")
-    if plant.abort_reason is not None and log.exit_status in (
+    if plant.start_missed:
+        log.exit_status = ExitStatus.NO_START
+        log.error = log.error.removeprefix("VehicleAbort: ")
+    elif plant.abort_reason is not None and log.exit_status in (
         ExitStatus.CONTROLLER_ERROR, ExitStatus.INTERRUPTED, ExitStatus.COMPLETED
     ):
         log.exit_status = ExitStatus.ABORTED
@@ -714,6 +784,7 @@ def run_command(
     mocap: str | None,
     argv: list[str],
     preflight_gate: PreflightGate | None = None,
+    echo: Any = None,
 ) -> tuple[int, list[str]]:
     """`sampi run --backend mavlink`: fly, judge, write; returns (exit code, lines to print).
     Nothing is written when nothing was flown (exit 2). A preflight that refuses (exit 1) leaves
@@ -725,7 +796,7 @@ def run_command(
 
     mavsdk_log: list[str] = []
     quiet_mavsdk(mavsdk_log)
-    opt = BackendOptions(connect=connect, mocap=mocap)
+    opt = BackendOptions(connect=connect, mocap=mocap, echo=echo)
     try:
         run = fly_mavlink(loaded, opt, device=device, preflight_gate=preflight_gate)
     except BackendError as e:

@@ -29,10 +29,12 @@ by the controller; when no setpoint came for `idle_s` of wall time (before the s
 or when the controller hangs) the clock runs on the wall again, so heartbeats, failsafes and
 landings go on. The scenario's disturbances apply in both.
 
-The ground: a disarmed or idle vehicle rests on z = 0 (it does not integrate); it lifts off when
-the commanded thrust exceeds its weight (the motors start at hover thrust then) and lands when it
-reaches z = 0. Internal modes (HOLD, TAKEOFF, LAND, the failsafes) fly with the PX4-style PID of
-`controller.px4_pid` tuned on this vehicle.
+The ground: a disarmed vehicle rests on z = 0 with its motors stopped (it does not integrate). An
+armed one is integrated with its motors (spinning up from rest through their lag) and every force
+on it, and the ground holds it at z = 0, level, at its yaw: it lifts off when its own thrust and
+the disturbances' forces carry it up (above LIFTOFF_M it is in the air: EXTENDED_SYS_STATE says
+IN_AIR), and touches down when it comes back to z = 0. Internal modes (HOLD, TAKEOFF, LAND, the
+failsafes) fly with the PX4-style PID of `controller.px4_pid` tuned on this vehicle.
 
 Faults (`--fault NAME`, for `sampi preflight`): see FAULTS.
 """
@@ -76,6 +78,7 @@ from harness.scenario_io import LoadedScenario, load_vehicle
 DEFAULT_CONNECT = "udpin://127.0.0.1:14540"
 HOME_LLA = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
 MAX_RATE_RADPS = 30.0
+LIFTOFF_M = 0.05  # the land detector's hysteresis: in the air above 5 cm, on the ground again at z = 0
 
 FAULTS: dict[str, str] = {
     "low_battery": "battery at 15 % and 3.45 V per cell",
@@ -182,6 +185,30 @@ class _Stream:
     next_us: int = 0
 
 
+# AUTOPILOT_VERSION.uid of this vehicle: its flight/middleware/os_custom_version then carry 8-byte
+# digests of the trajectory, the disturbances and the vehicle it flies, and uid2 its scenario's name
+SIM_VEHICLE_UID = 0x5A4D5049
+
+
+def served_parts(loaded: LoadedScenario) -> dict[str, Any]:
+    """What a sim-vehicle of `loaded` flies, as plain data: the trajectory (the client's; the vehicle
+    does not fly it), the disturbances and the plant's vehicle (its file with the mismatch applied)."""
+    scn = loaded.scenario
+    vp = plant_params(loaded.plant_vehicle or loaded.vehicle, scn.plant.mismatch)  # type: ignore[attr-defined]
+    return {
+        "trajectory": scn.trajectory.model_dump(mode="json"),
+        "disturbances": [d.model_dump(mode="json") for d in scn.disturbances],
+        "vehicle": {**vp.model_dump(mode="json"), "plant": scn.plant.model_dump(mode="json")},
+    }
+
+
+def digest8(obj: Any) -> list[int]:
+    """The first 8 bytes of the SHA-256 of obj's canonical JSON."""
+    import hashlib
+
+    return list(hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).digest()[:8])
+
+
 def default_loaded(vehicle: str | None = None) -> LoadedScenario:
     """A scenario for a bare `sim-vehicle`: the px4_like plant, still air, table1 (or `vehicle`)."""
     scn = Scenario.model_validate(
@@ -206,6 +233,10 @@ class SimVehicle:
             PX4PIDConfig(), BuildContext(params=self.vp, control_dt_s=self.control_us * 1e-6, device="cpu", seed=0)
         )
         self.flight: Flight = build(loaded, controller=self.autopilot)
+        # what this vehicle flies, told to a client in AUTOPILOT_VERSION (harness.mavlink.backend
+        # refuses a scenario whose disturbances or vehicle are not these)
+        self.scenario_name = scn.name
+        self.served_digests = {k: digest8(v) for k, v in served_parts(loaded).items()}
         self.plant = self.flight.plant
         self.dist = self.flight.disturbances
         self.fault = self.opt.fault
@@ -239,7 +270,7 @@ class SimVehicle:
         self._ground_yaw = 0.0
         x0 = np.zeros(13)
         x0[QUAT] = (1.0, 0.0, 0.0, 0.0)
-        self.plant.reset(x0)
+        self.plant.reset(x0, np.zeros(4))  # on the ground, motors stopped
         self._ground_state = x0
         self._stale: tuple[int, Array] | None = None
         self.streams = {name: _Stream(round(1e6 / hz)) for name, hz in DEFAULT_RATES_HZ.items()}
@@ -319,7 +350,7 @@ class SimVehicle:
         return self.t_us * 1e-6
 
     def state(self) -> Array:
-        return self._ground_state.copy() if self.on_ground else self.plant.state
+        return self.plant.state
 
     def _advance_control_period(self) -> None:
         for _ in range(self.control_us // self.plant_us):
@@ -330,41 +361,47 @@ class SimVehicle:
         self._anchor = (now, self.t_us)
 
     def _plant_step(self) -> None:
+        """One plant step with the ground: a disarmed vehicle on the ground does not move; an armed
+        one is integrated with its motors, whatever they give (its own thrust, the disturbances'
+        forces), and the ground holds it at z = 0, level, at its yaw, with the motors as they are
+        (the plant's reset with its own motor thrusts). It lifts off when the net force carries it
+        above LIFTOFF_M; it touches down when it reaches z = 0."""
         if self.t_us % self.control_us == 0:
             self._control_tick()
-        cmd = self._cmd
-        if self.on_ground:
-            if self.armed and cmd.thrust_n > self.vp.hover_thrust_n * 1.02:
-                self.plant.reset(self._ground_state)
-                self.on_ground = False
-                self.flown = True
-                self.landed_since_us = None
-                self._event("liftoff")
-            else:
-                self.t_us += self.plant_us
-                self._mocap_tick()
-                return
+        if self.on_ground and not self.armed:
+            self.t_us += self.plant_us
+            self._mocap_tick()
+            return
         dt = self.plant_us * 1e-6
         x = self.plant.state
-        self.plant.step(dt, cmd, self.dist.effect(self.t_s, x))
+        self.plant.step(dt, self._cmd, self.dist.effect(self.t_s, x))
         self.t_us += self.plant_us
         x = self.plant.state
         if not np.all(np.isfinite(x)):
             self._event("the simulation diverged: reset on the ground, disarmed")
             self._touchdown(np.zeros(3), 0.0)
             self.armed = False
-        elif x[2] < 0.0:
-            r = quat_to_rot(x[QUAT])
-            self._touchdown(x[POS], math.atan2(r[1, 0], r[0, 0]))
+        elif x[2] <= 0.0:
+            if not self.on_ground:
+                r = quat_to_rot(x[QUAT])
+                self._touchdown(x[POS], math.atan2(r[1, 0], r[0, 0]))
+            self.plant.reset(self._ground_state, self.plant.motor_thrusts_n)
+        elif self.on_ground and x[2] > LIFTOFF_M:
+            self.on_ground = False
+            self.flown = True
+            self.landed_since_us = None
+            self._event("liftoff")
         self._mocap_tick()
 
     def _touchdown(self, pos: Array, yaw: float) -> None:
+        """On the ground at pos's x, y and this yaw: the rest state the ground holds."""
         g = np.zeros(13)
         g[0], g[1] = pos[0], pos[1]
         g[QUAT] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
         self._ground_state = g
         self.on_ground = True
         self.landed_since_us = self.t_us
+        self.plant.reset(g, self.plant.motor_thrusts_n if self.armed else np.zeros(4))
         self._event("touchdown")
 
     def _control_tick(self) -> None:
@@ -463,6 +500,8 @@ class SimVehicle:
             return
         self.armed = False
         self.owner = None
+        if self.on_ground:  # the motors stop
+            self.plant.reset(self._ground_state, np.zeros(4))
         self._event(f"disarmed: {why}")
         if self.mode == "OFFBOARD":
             self._set_mode("HOLD")
@@ -555,8 +594,6 @@ class SimVehicle:
             force = abs(p[1] - 21196) < 0.5
             if not self.on_ground and not force:
                 return denied
-            if not self.on_ground:
-                self._ground_state = self.plant.state
             self._disarm(f"commanded by system {msg.get_srcSystem()}")
             return ok
         if cmd == S.MAV_CMD_DO_SET_MODE:
@@ -857,9 +894,7 @@ class SimVehicle:
             flags = (S.ESTIMATOR_ATTITUDE | S.ESTIMATOR_ACCEL_ERROR) if bad else good
             self._send(m.estimator_status_encode(t_us, flags, ratio, ratio, ratio, ratio, 0.0, 0.0, 0.01, 0.01))
         elif name == "ACTUATOR_OUTPUT_STATUS":
-            motors = self.vp.command_from_thrust(self.plant.motor_thrusts_n) if not self.on_ground else np.zeros(4)
-            if not self.armed:
-                motors = np.zeros(4)
+            motors = self.vp.command_from_thrust(self.plant.motor_thrusts_n) if self.armed else np.zeros(4)
             self._send(m.actuator_output_status_encode(t_us, 4, [*(float(u) for u in motors), *([0.0] * 28)]))
         elif name == "SYSTEM_TIME":
             self._send(m.system_time_encode(int(time.time() * 1e6), ms))
@@ -868,8 +903,10 @@ class SimVehicle:
                     | S.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | S.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
                     | S.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)  # fmt: skip
             version = (1 << 24) | (16 << 16) | (0 << 8) | 255  # v1.16.0 release
-            self._send(m.autopilot_version_encode(caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
-                                                  0x5A4D5049))  # fmt: skip
+            d = self.served_digests
+            uid2 = list(self.scenario_name.encode()[:18].ljust(18, b"\0"))
+            self._send(m.autopilot_version_encode(caps, version, 0, 0, 0, d["trajectory"], d["disturbances"],
+                                                  d["vehicle"], 0, 0, SIM_VEHICLE_UID, uid2))  # fmt: skip
 
     def _cell_v(self) -> float:
         if self.fault == "low_battery":

@@ -322,8 +322,9 @@ class JSBSimPlant:
     def motor_thrusts_n(self) -> Array:
         return self.params.thrust_from_command(self._motor_cmd)
 
-    def reset(self, state: Array) -> None:
-        """Start JSBSim at `state` (13-state, ENU/FLU) with the motors at hover thrust."""
+    def reset(self, state: Array, motor_thrusts_n: Array | None = None) -> None:
+        """Start JSBSim at `state` (13-state, ENU/FLU) with the motors at motor_thrusts_n (4,), N
+        (default: hover thrust)."""
         x = np.asarray(state, dtype=float)
         fdm = self.fdm
         # R_NED<-FRD from R_ENU<-FLU: NED = M ENU with M the axis swap (north, east, down) = (y, x, -z)
@@ -351,8 +352,8 @@ class JSBSimPlant:
             fdm["atmosphere/turbulence/milspec/severity"] = turb.poe_index()
         else:
             fdm["atmosphere/turb-type"] = 0
-        hover = np.full(4, self.params.hover_thrust_n / 4.0)
-        self._motor_cmd = self.params.command_from_thrust(hover)
+        thrusts = np.full(4, self.params.hover_thrust_n / 4.0) if motor_thrusts_n is None else motor_thrusts_n
+        self._motor_cmd = self.params.command_from_thrust(thrusts)
         # the forces are in place before run_ic, so that JSBSim's multistep integrators start from
         # the hover derivatives and not from free fall
         self._set_forces(self.motor_thrusts_n, Effect())

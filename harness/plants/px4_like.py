@@ -272,10 +272,12 @@ class PX4LikePlant:
         cmd = self._st[13:17].copy() if self._c is not None else np.array(self._motor_cmd)
         return self.params.thrust_from_command(cmd)
 
-    def reset(self, state: Array) -> None:
-        """Start at `state` with the motors spun up to hover thrust."""
+    def reset(self, state: Array, motor_thrusts_n: Array | None = None) -> None:
+        """Start at `state` with the motors at motor_thrusts_n (4,), N (default: spun up to hover
+        thrust), the rate loop cleared."""
         x = np.asarray(state, dtype=float)
-        motor_cmd = self.params.command_from_thrust(np.full(4, self.params.hover_thrust_n / 4.0))
+        thrusts = np.full(4, self.params.hover_thrust_n / 4.0) if motor_thrusts_n is None else motor_thrusts_n
+        motor_cmd = self.params.command_from_thrust(thrusts)
         if self._c is not None:  # the C step's state is its buffer alone
             self._st[:] = 0.0
             self._st[:13] = x

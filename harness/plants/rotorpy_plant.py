@@ -176,14 +176,18 @@ class RotorPyPlant:
     def motor_thrusts_n(self) -> Array:
         return self.k_eta * self._s[16:20] ** 2
 
-    def reset(self, state: Array) -> None:
-        """Start at `state` (13-state) with the rotors at the hover speed."""
+    def reset(self, state: Array, motor_thrusts_n: Array | None = None) -> None:
+        """Start at `state` (13-state) with the rotors at the speeds of motor_thrusts_n (4,), N
+        (default: the hover speed)."""
         x = np.asarray(state, dtype=float)
         s = np.zeros(20)
         s[0:6] = x[0:6]
         s[6:9], s[9] = x[7:10], x[6]
         s[10:13] = x[10:13]
-        s[16:20] = self.w_hover
+        if motor_thrusts_n is None:
+            s[16:20] = self.w_hover
+        else:
+            s[16:20] = np.sqrt(np.maximum(np.asarray(motor_thrusts_n, dtype=float), 0.0) / self.k_eta)
         self._s = s
         self.front.reset()
 

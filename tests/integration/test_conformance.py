@@ -81,6 +81,30 @@ def test_every_plant_holds_a_hover(name: str, params: VehicleParams) -> None:
     assert isinstance(plant.info(), dict)
 
 
+@pytest.mark.parametrize("name", sorted(PLANTS))
+def test_every_plant_starts_with_the_motors_it_is_given(name: str, params: VehicleParams) -> None:
+    """reset(state, motor_thrusts_n) (a ground contact holding the body, the motors spinning on):
+    the plant reports those motors, and from motors at rest under a full command they spin up
+    through their lag (not at once), so a vehicle on the ground lifts off as its motors come up."""
+    try:
+        plant = make_plant(PLANTS[name].config.model_validate({"type": name, **EXAMPLES["plant"][name]}), params)
+    except PlantBuildError as e:
+        pytest.skip(str(e))
+    x0 = hover_state(np.array([0.0, 0.0, 1.0]))
+    given = np.array([0.5, 1.0, 1.5, 2.0])
+    plant.reset(x0, given)
+    assert plant.motor_thrusts_n == pytest.approx(given, rel=1e-6)
+    assert plant.state == pytest.approx(x0, abs=1e-12)  # (JSBSim's own frames round)
+    plant.reset(x0, np.zeros(4))
+    assert plant.motor_thrusts_n == pytest.approx(np.zeros(4), abs=1e-9)
+    full = CTBR(4 * params.motor_thrust_max_n, np.zeros(3))
+    plant.step(1e-3, full, Effect())
+    first = plant.motor_thrusts_n.sum()
+    for _ in range(199):
+        plant.step(1e-3, full, Effect())
+    assert 0.0 < first < 0.2 * plant.motor_thrusts_n.sum()
+
+
 @pytest.mark.parametrize("name", sorted(CONTROLLERS))
 def test_every_controller_returns_a_command_within_the_vehicle_limits(name: str, params: VehicleParams) -> None:
     entry = CONTROLLERS[name]

@@ -351,7 +351,7 @@ def test_the_cli_flies_a_subprocess_sim_vehicle_and_refuses_a_malformed_url(tmp_
                            cwd=ROOT, capture_output=True, text=True, timeout=60)  # fmt: skip
         assert r.returncode in (0, 1), r.stderr
         summary = json.loads((out / "summary.json").read_text())
-        assert summary["backend"] == "mavlink" and summary["exit_status"] == "completed"
+        assert summary["backend"] == "mavlink" and summary["exit_status"] == "completed", summary["exit_message"]
         assert summary["mavlink"]["landing"].startswith("landed")
         assert (out / "trajectory.csv").is_file() and (out / "preflight.md").is_file()
     finally:
@@ -395,3 +395,72 @@ def test_px4_modes_and_thrust_setpoints_round_trip() -> None:
     assert frames.normalized_to_thrust(frames.thrust_to_normalized(cmd.thrust_n, vp), vp) == pytest.approx(
         cmd.thrust_n
     )
+
+
+def test_a_composite_scenario_lifts_off_against_its_downward_force_and_flies(port: int, tmp_path: Path) -> None:
+    """star_composite (3 m/s wind, 2 N down along body z) over MAVLink, 3 s: the sim-vehicle's
+    ground holds it until its motors out-pull the weight and the force, then it flies the star
+    (before: the liftoff reset the motors to hover thrust, the force put it back on the ground the
+    next millisecond, and a flight at z = 0 throughout was 'completed')."""
+    loaded, _ = apply_overrides(load_scenario(ROOT / "scenarios" / "star_composite.yaml"), duration_s=3.0)
+    v = _lockstep(loaded, port)
+    try:
+        run = fly_mavlink(loaded, BackendOptions(connect=f"udpin://127.0.0.1:{port}"))
+    finally:
+        v.stop()
+    assert run.log is not None and run.log.exit_status.completed, run.log and run.log.error
+    events = [e.what for e in v.events]
+    assert events.count("liftoff") == 1, events[:20]
+    assert run.backend["start_error_m"] < loaded.scenario.limits.max_start_error_m
+    z = run.log.state[:, 2]
+    assert z.min() > 0.4 and run.log.motor_thrusts_n.sum(axis=1).min() > loaded.vehicle.hover_thrust_n
+    assert compute_metrics(run.log).mae_m < 0.6
+
+
+def test_a_vehicle_that_cannot_lift_off_never_starts_the_scenario(port: int, tmp_path: Path) -> None:
+    """30 N down on a 0.77 kg vehicle with 32 N of motors: it never leaves the ground; the run is
+    NO_START with its start error, exit 1, in the terminal lines and report.md (before: 'completed
+    the scenario', 'no crash')."""
+    from harness.mavlink.backend import run_command
+
+    loaded, overrides = apply_overrides(load_scenario(ROOT / "scenarios" / "hover.yaml"), duration_s=2.0)
+    heavy = {"type": "body_force", "force_b_n": [0.0, 0.0, -30.0]}
+    scn = loaded.scenario.model_validate({**loaded.scenario.model_dump(), "disturbances": [heavy]})
+    loaded = loaded.model_copy(update={"scenario": scn})
+    v = _lockstep(loaded, port)
+    try:
+        code, lines = run_command(loaded, overrides, "heavy.yaml", tmp_path, "cpu", f"udpin://127.0.0.1:{port}",
+                                  None, ["sampi"])  # fmt: skip
+    finally:
+        v.stop()
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert code == 1 and summary["exit_status"] == "no_start" and not summary["passed"]
+    assert "never reached the scenario's start point" in summary["exit_message"]
+    assert "limits.max_start_error_m" in summary["exit_message"]
+    assert any("never reached" in line for line in lines), lines
+    assert "never reached the scenario's start point" in (tmp_path / "report.md").read_text()
+    assert summary["mavlink"]["start_error_m"] > 0.9
+
+
+def test_a_sim_vehicle_flying_other_disturbances_is_refused_and_another_trajectory_noted(port: int) -> None:
+    """Before: star_composite flown against a circle_wind sim-vehicle passed, unnamed."""
+    served, _ = apply_overrides(load_scenario(ROOT / "scenarios" / "circle_wind.yaml"), duration_s=1.0)
+    asked, _ = apply_overrides(load_scenario(ROOT / "scenarios" / "star_composite.yaml"), duration_s=1.0)
+    v = _lockstep(served, port)
+    try:
+        with pytest.raises(BackendError, match="flies scenario 'circle_wind' with other disturbances than"):
+            fly_mavlink(asked, BackendOptions(connect=f"udpin://127.0.0.1:{port}"))
+    finally:
+        v.stop()
+    assert v.stats["setpoints_accepted"] == 0 and not v.armed  # refused before anything flew
+    p = free_port()
+    nominal, _ = apply_overrides(load_scenario(ROOT / "scenarios" / "circle_nominal.yaml"), duration_s=0.5)
+    star, _ = apply_overrides(load_scenario(ROOT / "scenarios" / "star_nominal.yaml"), duration_s=0.5)
+    said: list[str] = []
+    v = _lockstep(nominal, p)
+    try:
+        run = fly_mavlink(star, BackendOptions(connect=f"udpin://127.0.0.1:{p}", echo=said.append))
+    finally:
+        v.stop()
+    assert run.backend["sim_vehicle"] == {"scenario": "circle_nominal", "differs_in": ["trajectory"]}
+    assert len(said) == 1 and "another trajectory" in said[0]

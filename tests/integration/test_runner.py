@@ -26,6 +26,41 @@ def test_check_crash_reasons() -> None:
     bad[3] = np.nan
     assert check_crash(bad, np.zeros(3), lim) is ExitStatus.DIVERGED
     assert ExitStatus.TILT.crashed and not ExitStatus.INTERRUPTED.crashed
+    at_floor = hover_state(np.array([0.0, 0.0, 0.0]))  # held there by a ground (sim-vehicle's, a real one)
+    assert check_crash(at_floor, np.array([0.0, 0.0, 1.0]), lim) is ExitStatus.GROUND
+    assert ExitStatus.GROUNDED.crashed and not ExitStatus.NO_START.completed and ExitStatus.NO_START.stopped
+
+
+class _Resting:
+    """A vehicle that sits 1 cm above the floor whatever it is commanded (a ground holding it, a
+    mocap or an estimate reading a little above the floor)."""
+
+    name = "resting"
+    motor_thrusts_n = np.zeros(4)
+
+    def __init__(self, z_m: float) -> None:
+        self.state = hover_state(np.array([0.0, 0.0, z_m]))
+
+    def reset(self, state: Array, motor_thrusts_n: Array | None = None) -> None:
+        pass
+
+    def step(self, dt_s: float, command: Command, effect: object) -> None:
+        pass
+
+    def info(self) -> dict[str, object]:
+        return {}
+
+
+def test_a_vehicle_resting_on_the_floor_under_an_airborne_reference_is_grounded(root: Path) -> None:
+    """Never 'completed': 0.2 s on the floor while the reference is at 1 m ends the flight as
+    GROUNDED; the same vehicle under a reference on the floor flies its whole duration."""
+    loaded = apply_overrides(load_scenario(root / "scenarios" / "hover.yaml"), duration_s=2.0)[0]
+    log = run_scenario(loaded, plant=_Resting(0.01))  # type: ignore[arg-type]
+    assert log.exit_status is ExitStatus.GROUNDED
+    assert log.exit_t_s == pytest.approx(0.19, abs=1e-9)  # the 20th tick on the floor ends it
+    low = loaded.model_copy(update={"scenario": loaded.scenario.model_copy(
+        update={"trajectory": loaded.scenario.trajectory.model_copy(update={"altitude_m": 0.1})})})  # fmt: skip
+    assert run_scenario(low, plant=_Resting(0.01)).exit_status is ExitStatus.COMPLETED  # type: ignore[arg-type]
 
 
 def test_same_seed_same_flight_other_seed_other_flight(root: Path) -> None:
