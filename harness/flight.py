@@ -12,6 +12,7 @@ from controller.registry import BuildContext, ControllerBuildError, build_contro
 from harness.core import Controller, Plant, Trajectory
 from harness.disturbances import Combined, make_disturbances
 from harness.plants import PlantBuildError, make_plant, model_differences, plant_params
+from harness.rig import IdealRig, Rig
 from harness.scenario import Scenario
 from harness.scenario_io import LoadedScenario
 from harness.trajectories import make_trajectory
@@ -29,6 +30,7 @@ class Flight:
     disturbances: Combined
     trajectory: Trajectory
     plant_info: dict[str, object] = field(default_factory=dict)
+    rig: Rig = field(default_factory=IdealRig)
 
     @property
     def control_dt_s(self) -> float:
@@ -36,9 +38,10 @@ class Flight:
 
 
 def build(
-    loaded: LoadedScenario, device: str = "cpu", controller: Controller | None = None, plant: Plant | None = None
+    loaded: LoadedScenario, device: str = "cpu", controller: Controller | None = None, plant: Plant | None = None,
+    rig: Rig | None = None,
 ) -> Flight:
-    """Build every part of the flight. `controller` / `plant` replace the scenario's (tests,
+    """Build every part of the flight. `controller` / `plant` / `rig` replace the scenario's (tests,
     benches and the MAVLink backend pass their own). Raises FlightBuildError."""
     scn = loaded.scenario
     model = loaded.vehicle
@@ -63,4 +66,5 @@ def build(
         disturbances=make_disturbances(list(scn.disturbances), p_params, scn.seed),
         trajectory=make_trajectory(scn.trajectory),
         plant_info=info,
+        rig=rig or IdealRig(),
     )

@@ -11,7 +11,9 @@ from harness.core import POS, Array, ExitStatus
 class FlightLog:
     """The recorded flight at the control rate; T rows.
 
-    state (T, nx); ref_pos_w_m, ref_vel_w_mps (T, 3); thrust_cmd_n (T,); body_cmd (T, 3) is
+    state (T, nx) is the truth the metrics judge (the plant's; over MAVLink the vehicle's ground truth
+    where it sends one, else its estimate); seen_state (T, nx), when not None, what the controller
+    read instead (late, noisy: the rig's); ref_pos_w_m, ref_vel_w_mps (T, 3); thrust_cmd_n (T,); body_cmd (T, 3) is
     rates (rad/s) for CTBR or torques (N m) for a wrench, named by command_kind; motor_thrusts_n
     (T, 4); step_ms (T,) the controller's wall time; telemetry: name -> (T,).
     A realtime flight also has tick_late_ms (T,).
@@ -40,6 +42,8 @@ class FlightLog:
     planned_s: float = 0.0  # the scenario's duration
     realtime: bool = False  # paced to the wall clock (realtime guidance)
     tick_late_ms: Array | None = None  # realtime: (T,) how late each tick started after its wall-clock slot
+    seen_state: Array | None = None  # (T, nx): what the controller read, where the rig made it other than `state`
+    rig_info: dict[str, object] = field(default_factory=dict)  # the rig's record (harness.rig)
 
     @property
     def pos_w_m(self) -> Array:

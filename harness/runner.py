@@ -87,7 +87,7 @@ def fly(
     interrupted). on_tick(t_s, state, ref_pos_w_m) is called after each recorded control tick
     (the live view)."""
     scn = flight.scenario
-    plant, ctrl, dist, traj = flight.plant, flight.controller, flight.disturbances, flight.trajectory
+    plant, ctrl, dist, traj, rig = flight.plant, flight.controller, flight.disturbances, flight.trajectory, flight.rig
     control_dt = 1.0 / scn.rates.control_hz
     substeps = scn.rates.plant_hz // scn.rates.control_hz
     plant_dt = 1.0 / scn.rates.plant_hz
@@ -101,6 +101,7 @@ def fly(
     body = np.zeros((n_ticks, 3))
     motors = np.zeros((n_ticks, 4))
     step_ms = np.zeros(n_ticks)
+    seen_log = None if rig.ideal else np.zeros((n_ticks, NX))
     tick_late_ms = np.zeros(n_ticks) if ctrl.realtime else None
     telemetry: dict[str, Array] = {}
     kind = "ctbr"
@@ -125,7 +126,7 @@ def fly(
             ctrl.reset(0.0, x0)
             wall0 = time.monotonic()
             for k in range(n_ticks):
-                t = k * control_dt
+                t = rig.tick_time_s(k, k * control_dt)
                 if tick_late_ms is not None:  # pace simulated time to the wall clock for realtime guidance
                     time.sleep(max(0.0, wall0 + t - time.monotonic()))
                     tick_late_ms[k] = (time.monotonic() - wall0 - t) * 1e3
@@ -138,11 +139,14 @@ def fly(
                 if crash is not None:
                     status = crash
                     break
+                x_seen = x if seen_log is None else rig.seen(plant, x)
                 t0 = time.perf_counter()
-                cmd = ctrl.update(t, x, ref)
+                cmd = ctrl.update(t, x_seen, ref)
                 step_ms[k] = (time.perf_counter() - t0) * 1e3
                 t_log[k] = t
                 state_log[k] = x
+                if seen_log is not None:
+                    seen_log[k] = x_seen
                 ref_pos[k] = ref.pos_w_m[0]
                 ref_vel[k] = ref.vel_w_mps[0]
                 thrust[k] = cmd.thrust_n
@@ -206,6 +210,8 @@ def fly(
         planned_s=scn.duration_s,
         realtime=tick_late_ms is not None,
         tick_late_ms=None if tick_late_ms is None else tick_late_ms[:n],
+        seen_state=None if seen_log is None else seen_log[:n],
+        rig_info=rig.info(),
     )
 
 

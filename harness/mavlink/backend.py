@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import _thread
 import contextlib
+import gc
 import json
 import math
 import socket
@@ -75,7 +76,18 @@ class BackendOptions:
     heartbeat_timeout_s: float = 5.0
     command_timeout_s: float = 2.0
     link_timeout_s: float = 1.0
-    stall_periods: float = 2.0
+    # our stall limit in the vehicle's time: a tick's state comes at most one control period plus
+    # one estimator step (PX4: 8 ms) after the last, its step has the control period (10 ms), so
+    # 50 ms is a controller that missed about three deadlines in a row; it must stay below PX4's
+    # COM_OF_LOSS_T (0.5 s: PX4's own failsafe stands behind it) and at most 100 ms
+    stall_s: float = 0.05
+    state_rate_hz: float = 250.0  # ODOMETRY asked for at this rate: PX4 sends it at its EKF2's (124-125 Hz)
+    truth_rate_hz: float = 50.0  # HIL_STATE_QUATERNION (SITL's ground truth) asked for at this rate
+    mode_rate_hz: float = 20.0  # CURRENT_MODE asked for at this rate (HEARTBEAT stays at 1 Hz)
+    mocap_pos_std_m: float = 0.001  # the mocap's pose noise, sent as ODOMETRY's pose covariance
+    mocap_att_std_rad: float = 0.005
+    converge_timeout_s: float = 20.0  # with mocap, before arming: how long the estimate may take to agree
+    converge_m: float = 0.1  # ... within this distance of the mocap
     land_timeout_s: float = 30.0
     approach_speed_mps: float = 0.5
     settle_s: float = 2.0
@@ -90,6 +102,16 @@ class _State:
     t_us: int = -1
     x: Array = field(default_factory=lambda: np.full(NX, np.nan))
     wall: float = 0.0
+
+
+@dataclass
+class _Truth:
+    """A ground-truth sample (HIL_STATE_QUATERNION): the vehicle time of the newest estimate when
+    it arrived (SITL stamps it 0), its arrival, and the state in the local ENU frame."""
+
+    t_us: int
+    wall: float
+    x: Array
 
 
 class VehicleLink:
@@ -117,6 +139,14 @@ class VehicleLink:
         self.state = _State()
         self.att_rates_frd = np.zeros(3)
         self.motors_norm = np.full(4, np.nan)
+        self.motors_raw: str | None = None  # how ACTUATOR_OUTPUT_STATUS read: "pwm_us" or "normalized"
+        self.truth: list[_Truth] = []  # HIL_STATE_QUATERNION (SITL's ground truth), when the vehicle sends it
+        self.truth_lla = (math.nan, math.nan, math.nan)  # the newest truth's geodetic position
+        self.raw_estimate_pos: Array | None = None  # ODOMETRY's position before the mocap is merged in
+        self.origin_lla: tuple[float, float, float] | None = None  # GPS_GLOBAL_ORIGIN (deg, deg, m)
+        self.takeoff_alt_m: float | None = None  # the truth's altitude at arming: z = 0 there
+        self.local_frame = "ned"  # "mocap_frd" when PX4's frame is the mocap's (vision yaw fused)
+        self.mode_changes: list[tuple[float, str, str]] = []  # (wall, mode, from which message)
         self.mode = "UNKNOWN"
         self.armed = False
         self.autopilot_id = -1
@@ -185,15 +215,18 @@ class VehicleLink:
                 return
             self.autopilot_id = int(msg.autopilot)
             self.target = (msg.get_srcSystem(), msg.get_srcComponent())
-            self.mode = px4_mode_name(msg.custom_mode)
+            self._set_mode(px4_mode_name(msg.custom_mode), "HEARTBEAT", now)
             self.armed = bool(msg.base_mode & S.MAV_MODE_FLAG_SAFETY_ARMED)
             self.heartbeat_walls.append(now)
+        elif name == "CURRENT_MODE":
+            self._set_mode(px4_mode_name(msg.custom_mode), "CURRENT_MODE", now)
         elif name == "ODOMETRY":
             body = msg.child_frame_id == S.MAV_FRAME_BODY_FRD
             x = frames.state_from_odometry(
                 np.array([msg.x, msg.y, msg.z]), np.array(msg.q), np.array([msg.vx, msg.vy, msg.vz]), body,
-                np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed]),
+                np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed]), local=self.local_frame,
             )  # fmt: skip
+            self.raw_estimate_pos = x[POS].copy()
             if self.mocap is not None:
                 x = self.mocap.merge(x)
             with self.cond:
@@ -201,10 +234,15 @@ class VehicleLink:
                     self.state = _State(int(msg.time_usec), x, now)
                     self.state_times_us.append(int(msg.time_usec))
                 self.cond.notify_all()
+        elif name == "HIL_STATE_QUATERNION":
+            self._on_truth(msg, now)
+        elif name == "GPS_GLOBAL_ORIGIN":
+            self.origin_lla = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
         elif name == "EXTENDED_SYS_STATE":
             self.landed_state = int(msg.landed_state)
         elif name == "ACTUATOR_OUTPUT_STATUS":
-            self.motors_norm = np.array(msg.actuator[:4], dtype=float)
+            raw = np.array(msg.actuator[:4], dtype=float)
+            self.motors_raw, self.motors_norm = frames.motor_outputs_normalized(raw)
         elif name == "COMMAND_ACK":
             with self.cond:
                 self.acks[int(msg.command)] = int(msg.result)
@@ -217,6 +255,26 @@ class VehicleLink:
                 self.cond.notify_all()
         elif name == "PARAM_VALUE":
             self.params[param_name(msg.param_id)] = float(msg.param_value)
+
+    def _set_mode(self, mode: str, source: str, wall: float) -> None:
+        if mode != self.mode:
+            self.mode_changes.append((wall, mode, source))
+        self.mode = mode
+
+    def _on_truth(self, msg: Any, wall: float) -> None:
+        """HIL_STATE_QUATERNION -> the local ENU truth: horizontally from the estimator's origin
+        (GPS_GLOBAL_ORIGIN; before it came, from the first sample), in height from the take-off point
+        (the truth's altitude at arming); stamped with the newest estimate's vehicle time."""
+        lat, lon, alt = msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3
+        self.truth_lla = (lat, lon, alt)
+        if self.origin_lla is None:
+            self.origin_lla = (lat, lon, alt)
+        ground = self.takeoff_alt_m if self.takeoff_alt_m is not None else self.origin_lla[2]
+        x = frames.state_from_hil_state(
+            (lat, lon, alt), self.origin_lla, ground, np.array(msg.attitude_quaternion),
+            np.array([msg.vx, msg.vy, msg.vz]) * 0.01, np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed]),
+        )  # fmt: skip
+        self.truth.append(_Truth(self.state.t_us, wall, x))
 
     # --- commands over our own link ---------------------------------------------------------
 
@@ -243,6 +301,8 @@ class VehicleLink:
         return self.command(S.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz) == S.MAV_RESULT_ACCEPTED
 
     def send_setpoint(self, cmd: Command, params: VehicleParams, t_us: int) -> None:
+        """SET_ATTITUDE_TARGET; its time_boot_ms is the tick's slot on the vehicle's clock, t_us (PX4
+        does not read it; sim-vehicle's lockstep advances to the next slot's state by it)."""
         if not isinstance(cmd, CTBR):
             raise VehicleAbort("the MAVLink backend flies CTBR commands only (this controller gave a wrench)")
         thrust = frames.thrust_to_normalized(float(cmd.thrust_n), params)
@@ -313,9 +373,14 @@ class MocapInput:
     """A motion-capture stream (JSON datagrams {"t_us", "pos_m", "q_wb"} in the mocap's ENU-like
     world frame) on udpin://HOST:PORT: its pose replaces the vehicle's in the controller's state
     (velocity and rates stay the vehicle's), and it is forwarded to PX4 as ODOMETRY in
-    MAV_FRAME_LOCAL_FRD, decimated to `forward_hz` (30-50 Hz)."""
+    MAV_FRAME_LOCAL_FRD, decimated to `forward_hz` (30-50 Hz), as VISION (PX4 v1.16 routes MOCAP to
+    a topic EKF2 does not read) with the pose's variances on the covariance's diagonal (PX4 reads
+    the diagonal element by element: zeros would say a perfect pose)."""
 
-    def __init__(self, url: str, link: Link, target: tuple[int, int], forward_hz: float) -> None:
+    def __init__(
+        self, url: str, link: Link, target: tuple[int, int], forward_hz: float, pos_std_m: float = 0.001,
+        att_std_rad: float = 0.005,
+    ) -> None:
         u = parse_url(url)
         if u.scheme != "udpin":
             raise BackendError(f"--mocap {url}: expected udpin://HOST:PORT")
@@ -329,6 +394,7 @@ class MocapInput:
         self.sock.settimeout(0.01)
         self.link, self.target = link, target
         self.period_s = 1.0 / forward_hz
+        self.pose_covariance = pose_covariance(pos_std_m, att_std_rad)
         self.latest: tuple[float, Array, Array] | None = None  # (wall, pos, q)
         self.received = 0
         self.forwarded = 0
@@ -358,10 +424,10 @@ class MocapInput:
             if t_rx >= self._next:
                 self._next = max(self._next + self.period_s, t_rx - self.period_s)
                 p_frd, q_frd = frames.mocap_to_local_frd(pos, q)
-                nan21 = [math.nan] + [0.0] * 20
+                nan21 = [math.nan] + [0.0] * 20  # no velocity: unknown
                 msg = self.link.mav.odometry_encode(
                     t_us, S.MAV_FRAME_LOCAL_FRD, S.MAV_FRAME_BODY_FRD, *p_frd, q_frd, math.nan, math.nan, math.nan,
-                    math.nan, math.nan, math.nan, nan21, nan21, 0, S.MAV_ESTIMATOR_TYPE_MOCAP, 100,
+                    math.nan, math.nan, math.nan, self.pose_covariance, nan21, 0, S.MAV_ESTIMATOR_TYPE_VISION, 100,
                 )  # fmt: skip
                 self.link.send(msg)
                 self.forwarded += 1
@@ -379,6 +445,18 @@ class MocapInput:
         self._stop.set()
         self._thread.join(timeout=1.0)
         self.sock.close()
+
+
+# ODOMETRY's covariances: the upper triangle of a 6x6, row-major; the diagonal's places
+COVARIANCE_DIAGONAL = (0, 6, 11, 15, 18, 20)
+
+
+def pose_covariance(pos_std_m: float, att_std_rad: float) -> list[float]:
+    """ODOMETRY.pose_covariance (21,) with these variances on its diagonal (x, y, z, roll, pitch, yaw)."""
+    cov = [0.0] * 21
+    for i, j in enumerate(COVARIANCE_DIAGONAL):
+        cov[j] = (pos_std_m if i < 3 else att_std_rad) ** 2
+    return cov
 
 
 class _Approach:
@@ -402,7 +480,13 @@ class _Approach:
 class VehiclePlant:
     """The vehicle as the runner's plant. reset(x0) flies to x0 with the scenario's controller
     (arming and OFFBOARD come before); each control tick's first step() sends the command, its last
-    waits for the next state. Raises VehicleAbort when the watchdog or our geofence fired."""
+    waits for the next tick's state. Raises VehicleAbort when the watchdog or our geofence fired.
+
+    Ticks: tick k of the scenario is the first new state at or after t0 + k control periods of
+    vehicle time (PX4 stamps its states on EKF2's 8 ms grid: ticks 8 or 16 ms apart, 10 ms on
+    average, so a 12 s scenario lasts 12 s of vehicle time); VehicleRig tells the runner that time.
+    `state` is the truth where the vehicle sends one (SITL's HIL_STATE_QUATERNION), else its
+    estimate; `estimate` is what the controller reads (ODOMETRY, the mocap's pose merged in)."""
 
     name = "mavlink"
 
@@ -422,16 +506,25 @@ class VehiclePlant:
         self.abort_t_s: float | None = None
         self.last_sp_state_us = -1
         self.setpoints_sent = 0
+        self.stale_refused = 0  # sends refused: no new state since the last (never a command on a stale state)
         self.t0_us = 0
         self.tick_us: list[int] = []
+        self.tick_wall: list[float] = []
         self.approach_s = 0.0
         self.start_error_m = math.nan
         self.geofence: tuple[float, float] | None = None  # (horizontal, vertical) m, with the margin
         self.events: list[dict[str, object]] = []
         self.watching = False
+        self._keep: tuple[threading.Event, threading.Thread] | None = None
+        self._send_lock = threading.Lock()
 
     @property
     def state(self) -> Array:
+        truth = self.vl.truth
+        return truth[-1].x.copy() if truth else self._tick.x.copy()
+
+    @property
+    def estimate(self) -> Array:
         return self._tick.x.copy()
 
     @property
@@ -451,28 +544,63 @@ class VehiclePlant:
             self.abort_t_s = self.vl.state.t_us * 1e-6
             self.event(f"abort: {reason}")
 
-    def _send(self, cmd: Command, tick: _State) -> None:
-        self.vl.send_setpoint(cmd, self.params, tick.t_us)
-        self.last_sp_state_us = tick.t_us
-        self.setpoints_sent += 1
+    def _send(self, cmd: Command, tick: _State, slot_us: int | None = None) -> bool:
+        """Send cmd computed on tick's state, for the tick's slot slot_us on the vehicle's clock (the
+        state's own time when not given): never with an abort pending, never twice on one state."""
+        with self._send_lock:
+            if self.abort_reason is not None:
+                return False
+            if tick.t_us <= self.last_sp_state_us:
+                self.stale_refused += 1
+                return False
+            self.vl.send_setpoint(cmd, self.params, tick.t_us if slot_us is None else slot_us)
+            self.last_sp_state_us = tick.t_us
+            self.setpoints_sent += 1
+            return True
 
-    def _next_tick(self) -> None:
+    def _next_tick(self, target_us: int) -> None:
+        """The first state newer than this tick's and at or after target_us (vehicle time)."""
         timeout = self.opt.link_timeout_s + self.opt.hang_s
-        self._tick = self.vl.wait_state(self._tick.t_us + self.control_us, timeout)
+        self._tick = self.vl.wait_state(max(target_us, self._tick.t_us + 1), timeout)
 
-    def stream(self, cmd: Command, duration_s: float) -> None:
-        """Send `cmd` once per state for duration_s of vehicle time (before OFFBOARD)."""
-        self._tick = self.vl.wait_state(0, self.opt.link_timeout_s + self.opt.hang_s)
-        t_end = self._tick.t_us + duration_s * 1e6
-        while self._tick.t_us < t_end:
-            self._send(cmd, self._tick)
-            self._next_tick()
+    def keep_alive(self, cmd: Command) -> None:
+        """Send cmd on every new state from another thread until stop_keep_alive(): the stream stays
+        alive through the setup (arming, OFFBOARD, the runner's start) whatever the main thread does."""
+        self.stop_keep_alive()
+        stop = threading.Event()
+
+        def run() -> None:
+            tick = self.vl.wait_state(0, self.opt.link_timeout_s + self.opt.hang_s)
+            while not stop.is_set():
+                self._tick = tick
+                self._send(cmd, tick)
+                with contextlib.suppress(VehicleAbort):
+                    tick = self.vl.wait_state(tick.t_us + 1, 0.05)
+
+        thread = threading.Thread(target=run, name="setpoint-keepalive", daemon=True)
+        self._keep = (stop, thread)
+        thread.start()
+
+    def stop_keep_alive(self) -> None:
+        if self._keep is not None:
+            stop, thread = self._keep
+            stop.set()
+            thread.join(timeout=1.0)
+            self._keep = None
+
+    def wait_vehicle_s(self, duration_s: float) -> None:
+        """Wait duration_s of vehicle time (the keep-alive streams meanwhile)."""
+        start = self.vl.wait_state(0, self.opt.link_timeout_s + self.opt.hang_s).t_us
+        self.vl.wait_state(start + round(duration_s * 1e6), duration_s * 20 + self.opt.link_timeout_s)
 
     def reset(self, state: Array, motor_thrusts_n: Array | None = None) -> None:
         """Fly from where the vehicle is to state's position (the scenario's start) and settle (the
         motors are the vehicle's own: motor_thrusts_n is not used)."""
         assert self.controller is not None
         ctrl = self.controller
+        self.stop_keep_alive()
+        # the first state the keep-alive has not answered (in lockstep its setpoint brings it)
+        self._tick = self.vl.wait_state(self.last_sp_state_us + 1, self.opt.link_timeout_s + self.opt.hang_s)
         tick = self._tick
         p0, p1 = tick.x[POS].copy(), np.asarray(state[POS], dtype=float)
         from harness.core.rotations import quat_to_rot
@@ -484,14 +612,16 @@ class VehiclePlant:
         ctrl.reset(0.0, tick.x)
         t_start = tick.t_us
         self.event(f"approach {p0.round(2).tolist()} -> {p1.round(2).tolist()} in {duration:.1f} s")
+        k = 0
         while True:
             self._check()
             t = (self._tick.t_us - t_start) * 1e-6
             if t >= duration + self.opt.settle_s:
                 break
             ref = ref_window(traj, t, ctrl.ref_steps, ctrl.ref_dt_s)
-            self._send(ctrl.update(t, self._tick.x, ref), self._tick)
-            self._next_tick()
+            self._send(ctrl.update(t, self._tick.x, ref), self._tick, t_start + k * self.control_us)
+            k += 1
+            self._next_tick(t_start + k * self.control_us)
         self.approach_s = (self._tick.t_us - t_start) * 1e-6
         self.start_error_m = float(np.linalg.norm(self._tick.x[POS] - p1))
         self.t0_us = self._tick.t_us
@@ -514,15 +644,34 @@ class VehiclePlant:
                 raise VehicleAbort(self.abort_reason)
 
     def step(self, dt_s: float, command: Command, effect: Effect) -> None:
-        k = self._k % self.substeps
+        k, tick = self._k % self.substeps, self._k // self.substeps
         self._k += 1
         if k == 0:
             self._check()
             self.tick_us.append(self._tick.t_us)
-            self._send(command, self._tick)
+            self.tick_wall.append(self._tick.wall)
+            self._send(command, self._tick, self.t0_us + tick * self.control_us)
         if k == self.substeps - 1:
-            self._next_tick()
+            self._next_tick(self.t0_us + (tick + 1) * self.control_us)
             self._check()
+
+
+class VehicleRig:
+    """A vehicle's own rig: the controller reads the vehicle's estimate, in the vehicle's time."""
+
+    ideal = False
+
+    def __init__(self, plant: VehiclePlant) -> None:
+        self.plant = plant
+
+    def tick_time_s(self, k: int, nominal_s: float) -> float:
+        return (self.plant._tick.t_us - self.plant.t0_us) * 1e-6
+
+    def seen(self, plant: Any, x_true: Array) -> Array:
+        return self.plant.estimate
+
+    def info(self) -> dict[str, object]:
+        return {"name": "vehicle", "state": "the vehicle's estimate (ODOMETRY)", "time": "the vehicle's"}
 
 
 class Watchdog:
@@ -533,7 +682,7 @@ class Watchdog:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="watchdog", daemon=True)
         self.fired_wall: float | None = None
-        self.stall_us = int(opt.stall_periods * plant.control_us)
+        self.stall_us = round(opt.stall_s * 1e6)
 
     def start(self) -> Watchdog:
         self._thread.start()
@@ -627,13 +776,29 @@ def fly_mavlink(
         vl.connect()
         sim_note = check_sim_vehicle(vl, loaded)
         params = vl.read_params(PARAMS_READ)
-        streams = (S.MAVLINK_MSG_ID_ODOMETRY, S.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, S.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
-        for mid in streams:
-            if not vl.set_interval(mid, scn.rates.control_hz):
-                raise BackendError(f"the vehicle refused SET_MESSAGE_INTERVAL for message {mid}")
+        loss_s = params.get("COM_OF_LOSS_T", math.inf)
+        if not (0 < opt.stall_s <= 0.1 and opt.stall_s < loss_s):
+            raise BackendError(f"the stall limit {opt.stall_s:g} s must be at most 0.1 s and below the vehicle's "
+                               f"COM_OF_LOSS_T ({loss_s:g} s)")  # fmt: skip
+        streams = {"ODOMETRY": (S.MAVLINK_MSG_ID_ODOMETRY, opt.state_rate_hz),
+                   "ATTITUDE_QUATERNION": (S.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, scn.rates.control_hz),
+                   "LOCAL_POSITION_NED": (S.MAVLINK_MSG_ID_LOCAL_POSITION_NED, scn.rates.control_hz)}  # fmt: skip
+        for name, (mid, hz) in streams.items():
+            if not vl.set_interval(mid, hz):
+                raise BackendError(f"the vehicle refused SET_MESSAGE_INTERVAL for {name}")
         vl.set_interval(S.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 10.0)
+        asked = {  # what only some vehicles send: whether each was accepted, and (later) whether it came
+            "CURRENT_MODE": vl.set_interval(S.MAVLINK_MSG_ID_CURRENT_MODE, opt.mode_rate_hz),
+            "HIL_STATE_QUATERNION": vl.set_interval(S.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, opt.truth_rate_hz),
+            "ACTUATOR_OUTPUT_STATUS": vl.set_interval(S.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS, 10.0),
+            "GPS_GLOBAL_ORIGIN": vl.command(S.MAV_CMD_REQUEST_MESSAGE, S.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
+                                            timeout_s=0.5) == S.MAV_RESULT_ACCEPTED,
+        }  # fmt: skip
         if opt.mocap:
-            vl.mocap = MocapInput(opt.mocap, vl.link, vl.target, opt.mocap_forward_hz)
+            vl.mocap = MocapInput(opt.mocap, vl.link, vl.target, opt.mocap_forward_hz, opt.mocap_pos_std_m,
+                                  opt.mocap_att_std_rad)  # fmt: skip
+            if int(params.get("EKF2_EV_CTRL", 0)) & EV_CTRL_YAW:
+                vl.local_frame = "mocap_frd"
         if preflight_gate is not None:
             preflight_gate(vl)
         vp = loaded.plant_vehicle or loaded.vehicle
@@ -642,16 +807,20 @@ def fly_mavlink(
         plant.geofence = (max(h - opt.geofence_margin_m, 0.0) if h > 0 else 0.0,
                           max(v - opt.geofence_margin_m, 0.0) if v > 0 else 0.0)  # fmt: skip
         try:
-            flight = build(loaded, device=device, plant=plant, controller=controller)
+            flight = build(loaded, device=device, plant=plant, controller=controller, rig=VehicleRig(plant))
         except FlightBuildError as e:
             raise BackendError(str(e)) from None
         plant.controller = flight.controller
-        backend: dict[str, Any] = {"connect": str(vl.url), "params": params, "mocap": opt.mocap}
+        backend: dict[str, Any] = {"connect": str(vl.url), "params": params, "mocap": opt.mocap,
+                                   "local_frame": vl.local_frame, "asked": asked}  # fmt: skip
         if sim_note is not None:
             backend["sim_vehicle"] = sim_note
         return _fly(vl, plant, flight, fly, backend)
     finally:
         vl.close()
+
+
+EV_CTRL_YAW = 8  # EKF2_EV_CTRL bit 3: fuse the vision yaw (PX4's local frame becomes the vision's)
 
 
 def check_sim_vehicle(vl: VehicleLink, loaded: Any) -> dict[str, Any] | None:
@@ -681,33 +850,93 @@ def check_sim_vehicle(vl: VehicleLink, loaded: Any) -> dict[str, Any] | None:
     return note
 
 
+def _warm_up(ctrl: Controller, x: Array) -> float:
+    """One update on the vehicle's state before arming (kernels built, graphs captured, solvers
+    made: the first update's cost is paid here, not as a stall in OFFBOARD); its wall time, ms."""
+    traj = _Approach(x[POS].copy(), x[POS].copy(), 0.0, 1.0)
+    t0 = time.perf_counter()
+    ctrl.reset(0.0, x)
+    ctrl.update(0.0, x, ref_window(traj, 0.0, ctrl.ref_steps, ctrl.ref_dt_s))
+    return (time.perf_counter() - t0) * 1e3
+
+
+def _wait_converged(vl: VehicleLink, plant: VehiclePlant, opt: BackendOptions) -> None:
+    """With mocap, before arming: wait until the vehicle's own estimate (ODOMETRY before the mocap
+    is merged) stays within converge_m of the mocap for 1 s; raises BackendError after
+    converge_timeout_s (PX4 refuses to arm before its heading estimate is stable)."""
+    assert vl.mocap is not None
+    deadline = time.monotonic() + opt.converge_timeout_s
+    since: float | None = None
+    diff = math.nan
+    while time.monotonic() < deadline:
+        latest, est = vl.mocap.latest, vl.raw_estimate_pos
+        if latest is not None and est is not None:
+            diff = float(np.linalg.norm(est - latest[1]))
+            now = time.monotonic()
+            since = (since or now) if diff < opt.converge_m else None
+            if since is not None and now - since >= 1.0:
+                plant.event(f"estimate converged to the mocap ({diff:.3f} m)")
+                return
+        time.sleep(0.02)
+    raise BackendError(
+        f"the vehicle's estimate did not converge to the mocap within {opt.converge_timeout_s:g} s (last difference "
+        f"{diff:.2f} m, limit {opt.converge_m:g} m): check EKF2_EV_CTRL and the mocap's frame"
+    )
+
+
+def _px4_says(vl: VehicleLink, since_wall: float) -> str:
+    """The vehicle's STATUSTEXTs since since_wall, joined (PX4's reason for a refusal)."""
+    texts = [t for w, t in vl.statustexts if w >= since_wall]
+    return "; ".join(dict.fromkeys(texts))
+
+
 def _fly(vl: VehicleLink, plant: VehiclePlant, flight: Any, fly: Any, backend: dict[str, Any]) -> MavlinkRun:
+    """Before arming: the collection, the controller's first update, the mocap's convergence. Then
+    arm, keep the setpoint stream alive (idle) through the setup, OFFBOARD, the watchdog, fly."""
     from mavsdk.plugins.action import ActionError
 
     opt = plant.opt
+    gc.collect()  # what exists now is never collected again (the runner's own pass is then short)
+    gc.freeze()
     try:
-        vl.action.arm()
-    except ActionError as e:
+        x0 = vl.wait_state(0, opt.link_timeout_s + opt.hang_s).x
+        plant.event(f"controller warmed up ({_warm_up(flight.controller, x0):.0f} ms)")
+        if vl.mocap is not None:
+            _wait_converged(vl, plant, opt)
+        asked_at = time.monotonic()
+        try:
+            vl.action.arm()
+        except ActionError as e:
+            time.sleep(0.3)  # PX4's STATUSTEXT with the reason follows the ACK
+            says = _px4_says(vl, asked_at - 0.5)
+            raise BackendError(f"the vehicle refused to arm: {e.result.name.lower()}"
+                               + (f" (the vehicle says: {says})" if says else "")) from None  # fmt: skip
+    except (BackendError, VehicleAbort) as e:
+        gc.unfreeze()
         flight.controller.close()
-        raise BackendError(f"the vehicle refused to arm: {e.result.name.lower()}") from None
+        raise BackendError(str(e)) from None
     plant.event("armed")
+    if vl.truth:
+        vl.takeoff_alt_m = vl.truth_lla[2]
     idle = CTBR(0.0, np.zeros(3))
     watchdog = Watchdog(vl, plant, opt)
     try:
-        plant.stream(idle, opt.prestream_s)
+        plant.keep_alive(idle)
+        plant.wait_vehicle_s(opt.prestream_s)
         result = vl.command(S.MAV_CMD_DO_SET_MODE, S.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0)
         if result != S.MAV_RESULT_ACCEPTED:
             raise BackendError(f"the vehicle refused OFFBOARD (COMMAND_ACK result {result})")
         plant.event("offboard")
         deadline = time.monotonic() + opt.command_timeout_s
         while vl.mode != "OFFBOARD" and time.monotonic() < deadline:
-            plant._send(idle, plant._tick)
-            plant._next_tick()
+            time.sleep(0.005)
         if vl.mode != "OFFBOARD":
             raise BackendError("the vehicle accepted OFFBOARD but its heartbeat never showed it")
     except (BackendError, VehicleAbort, KeyboardInterrupt) as e:
+        plant.stop_keep_alive()
         with contextlib.suppress(Exception):
             vl.action.disarm()
+        gc.unfreeze()
         flight.controller.close()
         if isinstance(e, KeyboardInterrupt):
             return MavlinkRun(None, backend, exit_code=130)
@@ -719,8 +948,10 @@ def _fly(vl: VehicleLink, plant: VehiclePlant, flight: Any, fly: Any, backend: d
     except KeyboardInterrupt:  # the watchdog's interrupt landed outside the runner's own handler
         log = None
     finally:
+        plant.stop_keep_alive()
         plant.watching = False
         watchdog.stop()
+        gc.unfreeze()
     backend["landing"] = land_and_wait(vl, plant, opt.land_timeout_s)
     if log is None:
         raise BackendError("the flight was interrupted before the runner could record it")
@@ -736,20 +967,47 @@ def _fly(vl: VehicleLink, plant: VehiclePlant, flight: Any, fly: Any, backend: d
     ticks = np.asarray(plant.tick_us[:n], dtype=float)
     if len(ticks) == n and n:
         log.telemetry["vehicle_t_s"] = ticks * 1e-6
-        log.telemetry["tick_lag_ms"] = (ticks - plant.t0_us) * 1e-3 - log.t_s * 1e3
-        log.t_s = (ticks - plant.t0_us) * 1e-6
+        log.telemetry["tick_lag_ms"] = log.t_s * 1e3 - np.arange(n) * log.control_dt_s * 1e3
+    backend["judged_on"] = _judge_on_truth(log, vl, ticks)
     backend.update(
         {
             "setpoints_sent": plant.setpoints_sent,
+            "stale_refused": plant.stale_refused,
             "approach_s": plant.approach_s,
             "start_error_m": plant.start_error_m,
             "abort": plant.abort_reason,
             "events": plant.events,
             "statustexts": [t for _, t in vl.statustexts][-50:],
             "vehicle_t0_s": plant.t0_us * 1e-6,
+            "came": {name: vl.rx.get(name, 0) for name in backend.get("asked", {})},
+            "motors": vl.motors_raw or "not sent by the vehicle (m1..m4 NaN)",
+            "mode_changes": [{"wall": round(w, 3), "mode": m, "from": src} for w, m, src in vl.mode_changes][-30:],
         }
     )
     return MavlinkRun(log, backend)
+
+
+def _judge_on_truth(log: FlightLog, vl: VehicleLink, ticks_us: Array) -> str:
+    """Where the vehicle sent a ground truth: log.state becomes the truth at each tick (linear in
+    the truth samples' vehicle times, each the newest estimate's stamp at its arrival: up to one
+    estimator step early), log.seen_state keeps what the controller read. Returns what was judged."""
+    truth = list(vl.truth)  # (the reader thread appends to it)
+    if len(truth) < 2 or not len(ticks_us):
+        return "the vehicle's estimate (ODOMETRY): the vehicle sent no ground truth"
+    t = np.array([s.t_us for s in truth], dtype=float)
+    keep = np.concatenate([[True], np.diff(t) > 0])  # one sample per vehicle time
+    t, xs = t[keep], np.array([s.x for s in truth])[keep]
+    if log.seen_state is None:
+        log.seen_state = log.state.copy()
+    state = np.empty_like(log.state)
+    for c in range(state.shape[1]):
+        state[:, c] = np.interp(ticks_us, t, xs[:, c])
+    q = state[:, 6:10]
+    state[:, 6:10] = q / np.linalg.norm(q, axis=1, keepdims=True)
+    log.state = state
+    err = np.linalg.norm(log.seen_state[:, :3] - state[:, :3], axis=1)
+    log.telemetry["estimate_error_m"] = err
+    return f"the ground truth (HIL_STATE_QUATERNION, {len(t)} samples); estimate error median {np.median(err):.3f} m"
 
 
 class PreflightGate(Protocol):

@@ -156,12 +156,67 @@ def ned_to_geodetic(pos_ned_m: Array, home_lat_deg: float, home_lon_deg: float, 
 
 
 def state_from_odometry(
-    pos_ned_m: Array, q_ned_frd: Array, vel_mps: Array, vel_in_body_frd: bool, rate_frd_radps: Array
+    pos_ned_m: Array, q_ned_frd: Array, vel_mps: Array, vel_in_body_frd: bool, rate_frd_radps: Array,
+    local: str = "ned",
 ) -> Array:
     """An ODOMETRY message (position in LOCAL_NED; velocity in BODY_FRD when vel_in_body_frd, else
-    LOCAL_NED) -> our 13-state (nx,)."""
-    vel_ned = enu_to_ned(vel_body_frd_to_world_enu(vel_mps, q_ned_frd)) if vel_in_body_frd else vel_mps
-    return state_from_px4(pos_ned_m, vel_ned, q_ned_frd, rate_frd_radps)
+    LOCAL_NED) -> our 13-state (nx,). With local = "mocap_frd" PX4's local frame is a mocap's
+    (EKF2 fusing the vision yaw takes the vision frame, MAV_FRAME_LOCAL_FRD, as its own): what PX4
+    calls NED is then the mocap's FRD, and the state comes back in the mocap's ENU-like frame."""
+    if local == "ned":
+        vel_ned = enu_to_ned(vel_body_frd_to_world_enu(vel_mps, q_ned_frd)) if vel_in_body_frd else vel_mps
+        return state_from_px4(pos_ned_m, vel_ned, q_ned_frd, rate_frd_radps)
+    if local != "mocap_frd":
+        raise ValueError(f"unknown local frame {local!r}")
+    x = np.empty(NX)
+    x[POS], x[QUAT] = mocap_from_local_frd(np.asarray(pos_ned_m, dtype=float), q_ned_frd)
+    r_wb = quat_to_rot(x[QUAT])
+    vel = np.asarray(vel_mps, dtype=float)
+    x[VEL] = r_wb @ frd_to_flu(vel) if vel_in_body_frd else local_frd_to_flu(vel)
+    x[RATE] = frd_to_flu(rate_frd_radps)
+    return x
+
+
+def state_to_local_frd(x: Array) -> tuple[Array, Array, Array, Array]:
+    """Our 13-state in a mocap's ENU-like frame -> (pos, vel, q, rate) as PX4 reports them when its
+    local frame is the mocap's MAV_FRAME_LOCAL_FRD (state_from_odometry's local = "mocap_frd")."""
+    x = np.asarray(x, dtype=float)
+    p, q = mocap_to_local_frd(x[POS], x[QUAT])
+    return p, local_flu_to_frd(x[VEL]), q, flu_to_frd(x[RATE])
+
+
+def geodetic_to_ned(lla: tuple[float, float, float], origin_lla: tuple[float, float, float]) -> Array:
+    """(lat_deg, lon_deg, alt_m) -> local NED (3,) at origin_lla: ned_to_geodetic's inverse."""
+    lat, lon, alt = lla
+    lat0, lon0, alt0 = origin_lla
+    n = math.radians(lat - lat0) * EARTH_RADIUS_M
+    e = math.radians(lon - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
+    return np.array([n, e, alt0 - alt])
+
+
+def state_from_hil_state(
+    lla: tuple[float, float, float], origin_lla: tuple[float, float, float], ground_alt_m: float,
+    q_ned_frd: Array, vel_ned_mps: Array, rate_frd_radps: Array,
+) -> Array:
+    """HIL_STATE_QUATERNION (SITL's ground truth: geodetic position, NED velocity, NED<-FRD
+    attitude, FRD rates; the caller scales its integers: 1e-7 deg, mm, cm/s) -> our 13-state in the
+    local ENU frame at origin_lla, z measured from ground_alt_m (the take-off point)."""
+    ned = geodetic_to_ned(lla, origin_lla)
+    ned[2] = ground_alt_m - lla[2]
+    return state_from_px4(ned, vel_ned_mps, q_ned_frd, rate_frd_radps)
+
+
+PWM_MIN_US, PWM_MAX_US = 1000.0, 2000.0  # PX4's default PWM_MAIN_MIN / MAX
+
+
+def motor_outputs_normalized(raw: Array) -> tuple[str, Array]:
+    """ACTUATOR_OUTPUT_STATUS' first four outputs -> (how they read, normalized [0, 1]). PX4 sends
+    its raw outputs: PWM in microseconds on hardware (taken with PX4's default 1000-2000 us range),
+    or already normalized values; a value above 2 is read as PWM."""
+    raw = np.asarray(raw, dtype=float)
+    if np.nanmax(np.abs(raw), initial=0.0) > 2.0:
+        return "pwm_us", np.clip((raw - PWM_MIN_US) / (PWM_MAX_US - PWM_MIN_US), 0.0, 1.0)
+    return "normalized", np.clip(raw, 0.0, 1.0)
 
 
 def mocap_to_local_frd(pos_w_m: Array, q_wb: Array) -> tuple[Array, Array]:

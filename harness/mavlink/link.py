@@ -1,5 +1,5 @@
-"""The wire: connection URLs, a MAVLink 2 connection (pymavlink's PX4 dialect, `common`), PX4's
-custom modes and the few MAVLink constants the harness uses.
+"""The wire: connection URLs, a MAVLink 2 connection (pymavlink's `development` dialect: `common`
+and CURRENT_MODE), PX4's custom modes and the few MAVLink constants the harness uses.
 
 URLs are MAVSDK's: `udpin://HOST:PORT` (listen there), `udpout://HOST:PORT` (send there),
 `tcpout://HOST:PORT`, `serial:///dev/ttyTHS1:921600`. A `Link` is one socket (or serial port) with
@@ -15,7 +15,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from pymavlink.dialects.v20 import common as mav
+from pymavlink.dialects.v20 import development as mav  # common, and CURRENT_MODE (PX4 v1.16 sends it)
 
 MAVLink = mav.MAVLink
 MAVLinkMessage = Any  # pymavlink's MAVLink_message (untyped)

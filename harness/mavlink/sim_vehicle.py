@@ -48,7 +48,7 @@ import socket
 import threading
 import time
 from collections import Counter, deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -56,7 +56,7 @@ import numpy as np
 
 from controller.px4_pid import PX4PIDConfig
 from controller.registry import BuildContext, build_controller
-from harness.core import CTBR, POS, QUAT, VEL, Array, Command, Controller, RefWindow, VehicleParams, quat_to_rot
+from harness.core import CTBR, POS, QUAT, Array, Command, Controller, RefWindow, VehicleParams, quat_to_rot
 from harness.flight import Flight, build
 from harness.mavlink import frames
 from harness.mavlink.link import (
@@ -72,6 +72,7 @@ from harness.mavlink.link import (
     px4_custom_mode,
 )
 from harness.plants import plant_params
+from harness.rig.state import Estimator, StateBias, StateConfig, StateNoise
 from harness.scenario import Scenario
 from harness.scenario_io import LoadedScenario, load_vehicle
 
@@ -92,6 +93,14 @@ FAULTS: dict[str, str] = {
     "not_px4": "HEARTBEAT says ArduPilot (and parameters are encoded as ArduPilot does)",
 }
 LATENCY_FAULT_S = 0.15
+
+# `sim-vehicle --estimate NAME`: the estimate's error. "gps": PX4 v1.16 SITL + SIH's EKF2 on its GPS
+# (the real-PX4 trial of 2026-12-21: 0.3-0.8 m off the truth at rest, 0.27-1.0 m in flight), as a
+# drifting position error of 0.5 m std with a 30 s time constant and 2 cm of white noise
+ESTIMATE_PRESETS: dict[str, StateConfig] = {
+    "truth": StateConfig(grid_s=0.008),
+    "gps": StateConfig(grid_s=0.008, noise=StateNoise(pos_m=0.02, vel_mps=0.02), bias=StateBias(pos_m=0.5, tau_s=30.0)),
+}
 
 S = mav  # MAVLink constants
 
@@ -144,9 +153,16 @@ def default_params(vp: VehicleParams) -> dict[str, tuple[float | int, int]]:
 DEFAULT_RATES_HZ: dict[str, float] = {
     "HEARTBEAT": 1.0, "SYS_STATUS": 2.0, "BATTERY_STATUS": 1.0, "ATTITUDE_QUATERNION": 50.0, "ATTITUDE": 10.0,
     "LOCAL_POSITION_NED": 30.0, "ODOMETRY": 30.0, "GLOBAL_POSITION_INT": 10.0, "EXTENDED_SYS_STATE": 5.0,
-    "HOME_POSITION": 0.5, "ESTIMATOR_STATUS": 1.0, "ACTUATOR_OUTPUT_STATUS": 10.0, "SYSTEM_TIME": 1.0,
+    "HOME_POSITION": 0.5, "ESTIMATOR_STATUS": 1.0, "SYSTEM_TIME": 1.0,
+    # sent only when asked for (SET_MESSAGE_INTERVAL), as PX4 v1.16 on its onboard link does
+    "ACTUATOR_OUTPUT_STATUS": 0.0, "HIL_STATE_QUATERNION": 0.0, "CURRENT_MODE": 0.0, "GPS_GLOBAL_ORIGIN": 0.0,
 }  # fmt: skip
 STATE_STREAMS = ("ODOMETRY", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "GLOBAL_POSITION_INT")
+ESTIMATE_STREAMS = ("ODOMETRY", "LOCAL_POSITION_NED")  # EKF2's output: at most its rate (8 ms: 125 Hz)
+EKF2_GRID_S = 0.008  # PX4 v1.16's EKF2 runs at 125 Hz and stamps its output with the sample time
+NO_INTERVAL = ("HEARTBEAT",)  # PX4 answers SET_MESSAGE_INTERVAL for these with MAV_RESULT_FAILED
+VISION_ALIGN_S = 1.0  # vision yaw fused this long before the heading estimate is stable (arming allowed)
+PWM_MIN_US, PWM_MAX_US = 1000.0, 2000.0  # the raw outputs of ACTUATOR_OUTPUT_STATUS (PX4's default range)
 
 
 @dataclass
@@ -163,6 +179,9 @@ class SimOptions:
     mocap_latency_s: float = 0.0
     mocap_dropout: float = 0.0
     seed: int = 0
+    # EKF2's estimate of the truth: on its 8 ms grid, with this error (harness.rig.state: the rig's
+    # one estimator); `--estimate gps` gives it a GPS-like drifting error (ESTIMATE_PRESETS)
+    estimate: StateConfig = field(default_factory=lambda: StateConfig(grid_s=EKF2_GRID_S))
 
 
 @dataclass
@@ -273,12 +292,16 @@ class SimVehicle:
         self.plant.reset(x0, np.zeros(4))  # on the ground, motors stopped
         self._ground_state = x0
         self._stale: tuple[int, Array] | None = None
-        self.streams = {name: _Stream(round(1e6 / hz)) for name, hz in DEFAULT_RATES_HZ.items()}
+        self.streams = {name: _Stream(round(1e6 / hz) if hz > 0 else -1) for name, hz in DEFAULT_RATES_HZ.items()}
         self._delayed: deque[tuple[float, bytes]] = deque()
         self._last_lockstep_wall = -1e9
         self._anchor = (time.monotonic(), 0)
         self._statustext_last: dict[str, float] = {}
         self._rng = np.random.default_rng(self.opt.seed)
+        self.estimator = Estimator(self.opt.estimate, np.random.default_rng([self.opt.seed, 1]))
+        self._vision: tuple[int, Array, Array] | None = None  # (vehicle time, pos, q) of the newest VISION pose
+        self._vision_since_us: int | None = None  # when the vision stream (re)started
+        self._offboard_failsafe = False  # in HOLD for lost offboard signal: back to OFFBOARD when it returns
         self._mocap_sock: socket.socket | None = None
         self._mocap_addr: tuple[str, int] | None = None
         self._mocap_next_us = 0
@@ -352,9 +375,19 @@ class SimVehicle:
     def state(self) -> Array:
         return self.plant.state
 
-    def _advance_control_period(self) -> None:
+    def _advance_control_period(self, slot_us: int = 0) -> None:
+        """Lockstep: one control period, then on to the first estimator sample stamped a control
+        period after the setpoint's slot (its time_boot_ms, the client's tick on this clock; 0: not
+        said), so that a client ticking on the first new state of each slot always has its next."""
         for _ in range(self.control_us // self.plant_us):
             self._plant_step()
+        target = slot_us + self.control_us
+        if 0 < slot_us <= self.t_us:
+            for _ in range(self.control_us // self.plant_us):  # at most one more period
+                latest = self.estimator.latest
+                if latest is None or latest[0] >= target:
+                    break
+                self._plant_step()
         self._emit_due()
         now = time.monotonic()
         self._last_lockstep_wall = now
@@ -370,6 +403,7 @@ class SimVehicle:
             self._control_tick()
         if self.on_ground and not self.armed:
             self.t_us += self.plant_us
+            self.estimator.push(self.t_us, self.plant.state)
             self._mocap_tick()
             return
         dt = self.plant_us * 1e-6
@@ -391,6 +425,7 @@ class SimVehicle:
             self.flown = True
             self.landed_since_us = None
             self._event("liftoff")
+        self.estimator.push(self.t_us, self.plant.state)
         self._mocap_tick()
 
     def _touchdown(self, pos: Array, yaw: float) -> None:
@@ -460,7 +495,10 @@ class SimVehicle:
         )
         return self.autopilot.update(self.t_s, x, ref)
 
-    def _set_mode(self, mode: str) -> None:
+    def _set_mode(self, mode: str, announce: bool = True) -> None:
+        """Enter mode. A commanded change is announced at once (a HEARTBEAT, as PX4 answers a
+        DO_SET_MODE); a failsafe's (announce False) only in the next HEARTBEAT (1 Hz) and the
+        CURRENT_MODE stream, when asked for."""
         if mode == self.mode:
             return
         x = self.state()
@@ -471,18 +509,22 @@ class SimVehicle:
         self.autopilot.reset(self.t_s, x)
         self._event(f"mode {self.mode} -> {mode}")
         self.mode = mode
-        self._emit("HEARTBEAT")
+        if announce:
+            self._emit("HEARTBEAT")
 
     def _failsafe(self, action: int, why: str) -> None:
         self.failsafe = True
         self.stats["failsafes"] += 1
         if action in (6, 7):
             self._disarm(f"failsafe ({why}): {'terminate' if action == 6 else 'disarm'}")
-            self._set_mode("HOLD")
+            self._set_mode("HOLD", announce=False)
         elif action in (3, 4):
-            self._set_mode("LAND")
+            self._set_mode("LAND", announce=False)
         else:
-            self._set_mode("HOLD")
+            self._set_mode("HOLD", announce=False)
+            # PX4 v1.16's failsafe returns to the intended mode when its condition clears: a setpoint
+            # arriving again puts it back in OFFBOARD by itself (the real-PX4 trial saw this)
+            self._offboard_failsafe = why == "no offboard signal"
         self._statustext(S.MAV_SEVERITY_CRITICAL, f"Failsafe: {why}, activating {self.mode}")
 
     def _geofence_action(self, action: int) -> None:
@@ -500,6 +542,7 @@ class SimVehicle:
             return
         self.armed = False
         self.owner = None
+        self._offboard_failsafe = False
         if self.on_ground:  # the motors stop
             self.plant.reset(self._ground_state, np.zeros(4))
         self._event(f"disarmed: {why}")
@@ -580,8 +623,9 @@ class SimVehicle:
                         self.stats["foreign_commands"] += 1
                         return denied
                     return ok
-                if not self._prearm_ok():
-                    self._statustext(S.MAV_SEVERITY_CRITICAL, "Arming denied: pre-arm checks failed")
+                why = self._prearm_ok()
+                if why is not None:
+                    self._statustext(S.MAV_SEVERITY_CRITICAL, why)
                     return denied
                 self.armed = True
                 self.owner = msg.get_srcSystem()
@@ -619,9 +663,11 @@ class SimVehicle:
             elif self._foreign(msg) and self.mode == "OFFBOARD" and mode != "HOLD":
                 self.stats["foreign_commands"] += 1
                 return denied
+            self._offboard_failsafe = False
             self._set_mode(mode)
             return ok
         if cmd == S.MAV_CMD_NAV_LAND:
+            self._offboard_failsafe = False
             if self.armed and not self.on_ground:
                 self._set_mode("LAND")
             return ok
@@ -665,13 +711,18 @@ class SimVehicle:
         name = self._msg_name(msg_id)
         if name is None:
             return S.MAV_RESULT_UNSUPPORTED
+        if name in NO_INTERVAL:
+            return S.MAV_RESULT_FAILED
         st = self.streams[name]
+        default = DEFAULT_RATES_HZ[name]
         if interval_us < 0:
             st.interval_us = -1
         elif interval_us == 0:
-            st.interval_us = round(1e6 / DEFAULT_RATES_HZ[name])
+            st.interval_us = round(1e6 / default) if default > 0 else -1
         else:
             st.interval_us = max(int(interval_us), self.plant_us)
+        if name in ESTIMATE_STREAMS and st.interval_us > 0:  # no faster than EKF2 makes them
+            st.interval_us = max(st.interval_us, round(EKF2_GRID_S * 1e6))
         if self.fault == "slow_rate" and name in STATE_STREAMS and st.interval_us > 0:
             st.interval_us = max(st.interval_us, 50_000)
         st.next_us = self.t_us
@@ -709,10 +760,15 @@ class SimVehicle:
             self._stream_start_us = self.t_us
         self._sp_sender = src
         self._sp = _Setpoint(float(msg.thrust), rates, self.t_us)
+        if self._offboard_failsafe and self.armed and self.mode == "HOLD":
+            self._offboard_failsafe = False
+            self.failsafe = False
+            self._event("offboard signal back: the failsafe returns to OFFBOARD")
+            self._set_mode("OFFBOARD", announce=False)
         if self.mode == "OFFBOARD" and self.armed:
             self._cmd = self._mode_command()
         if self.opt.lockstep:
-            self._advance_control_period()
+            self._advance_control_period(int(msg.time_boot_ms) * 1000)
 
     def _reject(self, kind: str, text: str) -> None:
         self.stats[f"setpoints_rejected_{kind}"] += 1
@@ -761,8 +817,26 @@ class SimVehicle:
             self._send(self.link.mav.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
 
     def _on_odometry(self, msg: Any) -> None:
-        """Vision / mocap input (MAV_FRAME_LOCAL_FRD or LOCAL_NED): recorded, not fused."""
+        """External pose input, routed as PX4 v1.16 routes it: VISION (and VIO) to EKF2, which fuses
+        its position (and, with EKF2_EV_CTRL's yaw bit, takes its frame); MOCAP to a topic EKF2 does
+        not read (counted, not fused). Pose variances of zero are counted (PX4 copies the diagonal
+        element by element: zero says a perfect pose)."""
         self.mocap_rx.append((time.monotonic(), msg))
+        if msg.estimator_type not in (S.MAV_ESTIMATOR_TYPE_VISION, S.MAV_ESTIMATOR_TYPE_VIO):
+            self.stats["external_odometry_not_fused"] += 1
+            return
+        cov = list(msg.pose_covariance)
+        if not math.isnan(cov[0]) and min(cov[j] for j in (0, 6, 11, 15, 18, 20)) <= 0.0:
+            self.stats["vision_zero_variance"] += 1
+        if msg.frame_id == S.MAV_FRAME_LOCAL_FRD:
+            pos, q = frames.mocap_from_local_frd(np.array([msg.x, msg.y, msg.z]), np.array(msg.q))
+        else:
+            x = frames.state_from_px4(np.array([msg.x, msg.y, msg.z]), np.zeros(3), np.array(msg.q), np.zeros(3))
+            pos, q = x[POS], x[QUAT]
+        if self._vision is None or self.t_us - self._vision[0] >= 500_000:
+            self._vision_since_us = self.t_us
+        self._vision = (self.t_us, pos, q)
+        self.stats["vision_fused"] += 1
 
     # --- sending ----------------------------------------------------------------------------
 
@@ -797,8 +871,15 @@ class SimVehicle:
                 if st.next_us <= self.t_us:
                     st.next_us = self.t_us + st.interval_us
 
-    def _prearm_ok(self) -> bool:
-        return self.fault != "estimator_unhealthy"
+    def _prearm_ok(self) -> str | None:
+        """None, or why arming is denied (PX4's STATUSTEXT)."""
+        if self.fault == "estimator_unhealthy":
+            return "Arming denied: pre-arm checks failed"
+        if self._vision_frame() and self._vision_since_us is not None and (
+            self.t_us - self._vision_since_us < VISION_ALIGN_S * 1e6
+        ):
+            return "Preflight Fail: heading estimate not stable"
+        return None
 
     def _landed_state(self) -> int:
         if self.on_ground:
@@ -809,13 +890,35 @@ class SimVehicle:
             return S.MAV_LANDED_STATE_TAKEOFF
         return S.MAV_LANDED_STATE_IN_AIR
 
+    def _vision_fused(self) -> bool:
+        """EKF2 fuses the vision pose: VISION odometry received within the last 0.5 s with
+        EKF2_EV_CTRL's horizontal position bit (1) set."""
+        v = self._vision
+        return v is not None and self.t_us - v[0] < 500_000 and int(self.param("EKF2_EV_CTRL")) & 1 == 1
+
+    def _vision_frame(self) -> bool:
+        """EKF2 fuses the vision yaw (EKF2_EV_CTRL bit 3): its local frame is the vision's."""
+        return self._vision_fused() and int(self.param("EKF2_EV_CTRL")) & 8 == 8
+
     def _estimate(self, name: str) -> tuple[int, Array]:
-        """(time_us, state) of the estimate a state message reports (frozen under stale_position)."""
+        """(stamp_us, state) of the estimate a state message reports: EKF2's on its grid (the
+        estimator of harness.rig.state), the vision pose where it is fused, frozen under
+        stale_position."""
         if self.fault == "stale_position" and name in ("ODOMETRY", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"):
             if self._stale is None:
                 self._stale = (self.t_us, self.state())
             return self._stale
-        return self.t_us, self.state()
+        latest = self.estimator.latest
+        stamp, x = latest if latest is not None else (self.t_us, self.state())
+        if self._vision_fused():
+            assert self._vision is not None
+            x = x.copy()
+            x[POS], x[QUAT] = self._vision[1], self._vision[2]
+        return stamp, x
+
+    def _px4_state(self, x: Array) -> tuple[Array, Array, Array, Array]:
+        """(pos, vel, q, rate) in PX4's local frame: NED, or the vision's FRD when its yaw is fused."""
+        return frames.state_to_local_frd(x) if self._vision_frame() else frames.state_to_px4(x)
 
     def _emit(self, name: str) -> None:  # one branch per message, in one place
         m = self.link.mav
@@ -865,14 +968,13 @@ class SimVehicle:
                 self._send(m.attitude_quaternion_encode(ms, *q, *w))
         elif name in ("LOCAL_POSITION_NED", "ODOMETRY", "GLOBAL_POSITION_INT"):
             te, x = self._estimate(name)
-            p, v, q, w = frames.state_to_px4(x)
+            p, v, q, w = self._px4_state(x)
             if name == "LOCAL_POSITION_NED":
                 self._send(m.local_position_ned_encode((te // 1000) & 0xFFFFFFFF, *p, *v))
-            elif name == "ODOMETRY":
-                vb = frames.vel_world_enu_to_body_frd(x[VEL], x[QUAT])
+            elif name == "ODOMETRY":  # as PX4 v1.16: the velocity in the local frame (child_frame_id LOCAL_NED)
                 cov = [math.nan] + [0.0] * 20
-                self._send(m.odometry_encode(te, S.MAV_FRAME_LOCAL_NED, S.MAV_FRAME_BODY_FRD, *p, q, *vb, *w, cov, cov,
-                                             0, S.MAV_ESTIMATOR_TYPE_AUTOPILOT, 100))  # fmt: skip
+                self._send(m.odometry_encode(te, S.MAV_FRAME_LOCAL_NED, S.MAV_FRAME_LOCAL_NED, *p, q, *v, *w, cov,
+                                             cov, 0, S.MAV_ESTIMATOR_TYPE_AUTOPILOT, 100))  # fmt: skip
             else:
                 lat, lon, alt = frames.ned_to_geodetic(p, *HOME_LLA)
                 hdg = int(math.degrees(frames.euler_from_quat(q)[2]) % 360 * 100)
@@ -895,7 +997,21 @@ class SimVehicle:
             self._send(m.estimator_status_encode(t_us, flags, ratio, ratio, ratio, ratio, 0.0, 0.0, 0.01, 0.01))
         elif name == "ACTUATOR_OUTPUT_STATUS":
             motors = self.vp.command_from_thrust(self.plant.motor_thrusts_n) if self.armed else np.zeros(4)
-            self._send(m.actuator_output_status_encode(t_us, 4, [*(float(u) for u in motors), *([0.0] * 28)]))
+            pwm = PWM_MIN_US + (PWM_MAX_US - PWM_MIN_US) * motors  # raw outputs, as PX4 sends them
+            self._send(m.actuator_output_status_encode(t_us, 4, [*(float(u) for u in pwm), *([0.0] * 28)]))
+        elif name == "HIL_STATE_QUATERNION":  # SITL's ground truth: time_usec 0, integers as PX4 scales them
+            x = self.plant.state
+            pn, vn, q, w = frames.state_to_px4(x)
+            lat, lon, alt = frames.ned_to_geodetic(pn, *HOME_LLA)
+            self._send(m.hil_state_quaternion_encode(0, q, *w, round(lat * 1e7), round(lon * 1e7),
+                                                     round(alt * 1000), *(round(c * 100) for c in vn),
+                                                     0, 0, 0, 0, 0))  # fmt: skip
+        elif name == "CURRENT_MODE":
+            intended = "OFFBOARD" if self._offboard_failsafe else self.mode
+            self._send(m.current_mode_encode(0, px4_custom_mode(self.mode), px4_custom_mode(intended)))
+        elif name == "GPS_GLOBAL_ORIGIN":
+            lat, lon, alt = HOME_LLA
+            self._send(m.gps_global_origin_encode(int(lat * 1e7), int(lon * 1e7), int(alt * 1000), t_us))
         elif name == "SYSTEM_TIME":
             self._send(m.system_time_encode(int(time.time() * 1e6), ms))
         elif name == "AUTOPILOT_VERSION":

@@ -143,21 +143,15 @@ def test_mavsdk_connects_sees_health_battery_position_arms_offboard_and_lands(si
 
 
 def test_mavutil_reads_heartbeat_and_odometry_at_the_requested_rates(sim: SimVehicle, port: int) -> None:
+    """As PX4 v1.16: ODOMETRY at the rate asked for, stamped on EKF2's 8 ms grid and no faster than
+    it (125 Hz); a faster HEARTBEAT is refused (MAV_RESULT_FAILED) and it stays at 1 Hz."""
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil
 
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="common", source_system=200)
-    try:
-        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=3)
-        assert hb is not None and hb.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4
-        assert hb.type == mavutil.mavlink.MAV_TYPE_QUADROTOR and px4_mode_name(hb.custom_mode) == "HOLD"
-        requests = ((mavutil.mavlink.MAVLINK_MSG_ID_ODOMETRY, 50.0), (mavutil.mavlink.MAVLINK_MSG_ID_HEARTBEAT, 5.0))
-        for msg_id, hz in requests:
-            conn.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 1e6 / hz, 0, 0, 0,
-                                       0, 0)  # fmt: skip
-            ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=2)
-            assert ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED
-        odo_t, hb_n, end = [], 0, time.monotonic() + 2.0
+
+    def rates(seconds: float) -> tuple[list[int], int]:
+        odo_t, hb_n, end = [], 0, time.monotonic() + seconds
         while time.monotonic() < end:
             m = conn.recv_match(type=["ODOMETRY", "HEARTBEAT"], blocking=True, timeout=0.5)
             if m is None:
@@ -166,10 +160,32 @@ def test_mavutil_reads_heartbeat_and_odometry_at_the_requested_rates(sim: SimVeh
                 odo_t.append(m.time_usec)
             else:
                 hb_n += 1
+        return odo_t, hb_n
+
+    def ask(msg_id: int, hz: float) -> int:
+        conn.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 1e6 / hz, 0, 0, 0,
+                                   0, 0)  # fmt: skip
+        ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=2)
+        assert ack is not None
+        return int(ack.result)
+
+    try:
+        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=3)
+        assert hb is not None and hb.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4
+        assert hb.type == mavutil.mavlink.MAV_TYPE_QUADROTOR and px4_mode_name(hb.custom_mode) == "HOLD"
+        assert ask(mavutil.mavlink.MAVLINK_MSG_ID_ODOMETRY, 50.0) == mavutil.mavlink.MAV_RESULT_ACCEPTED
+        assert ask(mavutil.mavlink.MAVLINK_MSG_ID_HEARTBEAT, 5.0) == mavutil.mavlink.MAV_RESULT_FAILED
+        odo_t, hb_n = rates(2.0)
         span_s = (odo_t[-1] - odo_t[0]) * 1e-6
         rate = (len(odo_t) - 1) / span_s  # in the vehicle's clock
         assert 45.0 <= rate <= 55.0, rate
-        assert 0.5 * 5.0 * span_s <= hb_n <= 1.5 * 5.0 * span_s + 2, (hb_n, span_s)
+        assert all(t % 8000 == 0 for t in odo_t)  # EKF2's sample times
+        assert hb_n <= 1.5 * span_s + 2, (hb_n, span_s)
+        assert ask(mavutil.mavlink.MAVLINK_MSG_ID_ODOMETRY, 400.0) == mavutil.mavlink.MAV_RESULT_ACCEPTED
+        odo_t, _ = rates(1.5)
+        odo_t = odo_t[5:]
+        rate = (len(odo_t) - 1) / ((odo_t[-1] - odo_t[0]) * 1e-6)
+        assert 115.0 <= rate <= 126.0, rate  # capped at EKF2's 125 Hz
     finally:
         conn.close()
 
@@ -187,11 +203,24 @@ def test_setpoint_loss_triggers_the_failsafe_within_com_of_loss_t(sim: SimVehicl
         c.stream(hover_norm(sim), 0.5)
         t_last = time.monotonic()
         loss_s = sim.param("COM_OF_LOSS_T")
-        hb = c.wait(lambda m: m.get_type() == "HEARTBEAT" and px4_mode_name(m.custom_mode) != "OFFBOARD", loss_s + 1)
-        assert hb is not None, "no failsafe"
+        # a failsafe's mode change shows at once in CURRENT_MODE (asked for at 20 Hz), not in a HEARTBEAT
+        assert c.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_CURRENT_MODE, 50_000) == 0
+        cm = c.wait(lambda m: m.get_type() == "CURRENT_MODE" and px4_mode_name(m.custom_mode) != "OFFBOARD", loss_s + 1)
+        assert cm is not None, "no failsafe"
         assert time.monotonic() - t_last <= loss_s + 0.2
-        assert px4_mode_name(hb.custom_mode) == "HOLD"  # COM_OBL_RC_ACT = 5
+        assert px4_mode_name(cm.custom_mode) == "HOLD"  # COM_OBL_RC_ACT = 5
+        assert px4_mode_name(cm.intended_custom_mode) == "OFFBOARD"
         assert sim.stats["failsafes"] == 1
+        # PX4 v1.16's failsafe goes back to OFFBOARD by itself when setpoints come again
+        c.setpoint(hover_norm(sim))
+        back = c.wait(lambda m: m.get_type() == "CURRENT_MODE" and px4_mode_name(m.custom_mode) == "OFFBOARD", 1.0)
+        assert back is not None, "no return to OFFBOARD"
+        n_before = len(c.msgs)
+        assert c.command(mav.MAV_CMD_DO_SET_MODE, 1, 4, 3) == mav.MAV_RESULT_ACCEPTED  # hold, commanded
+        c.pump(0.1)  # a commanded change is announced at once: a HEARTBEAT (PX4 answers DO_SET_MODE so)
+        assert any(m.get_type() == "HEARTBEAT" and px4_mode_name(m.custom_mode) == "HOLD" for _, m in c.msgs[n_before:])
+        c.stream(hover_norm(sim), 0.3)  # a commanded hold stays a hold
+        assert sim.mode == "HOLD"
     finally:
         c.close()
 
@@ -265,21 +294,29 @@ def test_same_scenario_in_process_and_over_mavlink_give_comparable_mae(port: int
     mae_here = compute_metrics(run_scenario(loaded)).mae_m
     assert 0.8 <= mae_link / mae_here <= 1.25, (mae_link, mae_here)
     assert run.backend["landing"].startswith("landed")
-    dt = np.diff(run.log.t_s)
-    assert np.allclose(dt, 0.01, atol=1e-9)  # lockstep: the vehicle's clock, one control period a tick
+    # the vehicle's clock: states on EKF2's 8 ms grid, a tick at the first state of each 10 ms slot
+    # (8 or 16 ms apart), so the 6 s scenario lasts 6 s of vehicle time, not 9.6 s at 16 ms a tick
+    dt_ms = np.round(np.diff(run.log.t_s) * 1e3, 6)
+    assert set(dt_ms.tolist()) <= {8.0, 16.0}, sorted(set(dt_ms.tolist()))
+    assert len(run.log.t_s) == 600 and 5.99 <= run.log.t_s[-1] <= 5.99 + 0.008 + 1e-9
+    assert run.backend["judged_on"].startswith("the ground truth")
 
 
 class _Staller:
-    """px4_pid that hangs once for `hang_s` at t = 0.5 s of the scenario."""
+    """px4_pid that hangs once for `hang_s` at t = 0.5 s of the scenario (its third reset: the
+    warm-up before arming and the approach come first)."""
 
     def __init__(self, inner: Any, hang_s: float) -> None:
         self.inner, self.hang_s, self.done = inner, hang_s, False
         self.name, self.ref_steps, self.ref_dt_s, self.realtime = "staller", 0, inner.ref_dt_s, False
-        self.scenario = False
+        self.resets = 0
+
+    @property
+    def scenario(self) -> bool:
+        return self.resets >= 3
 
     def reset(self, t_s: float, state: Any) -> None:
-        self.scenario = self.scenario or hasattr(self, "_approached")
-        self._approached = True
+        self.resets += 1
         self.inner.reset(t_s, state)
 
     def update(self, t_s: float, state: Any, ref: Any) -> Any:
@@ -381,8 +418,12 @@ def test_mocap_is_forwarded_as_local_frd_odometry_at_30_to_50_hz(port: int) -> N
     assert len(rx) > 20
     rate = (len(rx) - 1) / span
     assert 25.0 <= rate <= 52.0, rate  # 50 Hz nominal on the wall clock; dropouts thin it
-    assert all(m.frame_id == mav.MAV_FRAME_LOCAL_FRD and m.estimator_type == mav.MAV_ESTIMATOR_TYPE_MOCAP
+    # VISION (PX4 v1.16 routes MOCAP where EKF2 does not read it), with the pose's variances
+    assert all(m.frame_id == mav.MAV_FRAME_LOCAL_FRD and m.estimator_type == mav.MAV_ESTIMATOR_TYPE_VISION
                for _, m in rx)  # fmt: skip
+    cov = np.array(rx[0][1].pose_covariance)
+    assert cov[[0, 6, 11]] == pytest.approx([1e-6] * 3) and cov[[15, 18, 20]] == pytest.approx([2.5e-5] * 3)
+    assert v.stats["vision_fused"] == len(rx) and v.stats["vision_zero_variance"] == 0
     heights = [frames.mocap_from_local_frd(np.array([m.x, m.y, m.z]), np.array(m.q))[0][2] for _, m in rx]
     assert 0.9 < max(heights) < 1.1  # hovered at 1 m: the FRD z (down) flips back to up
 
