@@ -16,9 +16,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import harness.preflight.checks as ck
 from harness.core import VehicleParams
 from harness.mavlink.backend import BackendError, BackendOptions, MocapInput, VehicleLink, quiet_mavsdk
-from harness.preflight import checks as ck
 from harness.preflight.limits import PreflightLimits, load_limits
 from harness.preflight.measure import measure_link, measure_local, wait_heartbeat
 from harness.preflight.report import COLUMNS, rows, write_json, write_markdown

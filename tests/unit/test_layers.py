@@ -1,6 +1,6 @@
 """Imports run one way: cli -> harness orchestration -> parts (controller/, plants, disturbances,
 trajectories) -> harness.core. Every import counts: top-level, lazy (inside functions) and
-TYPE_CHECKING ones."""
+TYPE_CHECKING ones; `from pkg import x` counts pkg/__init__ as well as pkg.x."""
 
 from __future__ import annotations
 
@@ -29,9 +29,13 @@ def _imports(path: Path, mods: dict[str, Path]) -> Iterator[str]:
             for alias in node.names:
                 yield alias.name
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            # `from pkg import x` reads x off pkg, so pkg/__init__ runs first (and everything it
+            # imports), even when x is a submodule: an edge to pkg as well as to pkg.x.
+            yield node.module
             for alias in node.names:
                 full = f"{node.module}.{alias.name}"
-                yield full if full in mods else node.module
+                if full in mods:
+                    yield full
 
 
 def import_graph() -> dict[str, set[str]]:
@@ -113,3 +117,17 @@ def test_the_core_knows_no_repository_paths() -> None:
 def test_a_breach_would_be_found(tmp_path: Path) -> None:
     """The cycle finder is not vacuous: a two-module cycle is reported."""
     assert _cycles({"a": {"b"}, "b": {"a"}}) == [["a", "b", "a"]]
+
+
+def test_from_a_package_import_counts_the_package_init(tmp_path: Path) -> None:
+    """`from pkg import sub` inside pkg runs pkg/__init__ first: the walker draws an edge to pkg as
+    well as to pkg.sub, so a cycle through a package's __init__ (pkg/__init__ -> pkg.run -> pkg)
+    is found."""
+    run = tmp_path / "run.py"
+    run.write_text("from pkg import checks as ck\nimport pkg.limits\n")
+    mods = {"pkg": tmp_path / "__init__.py", "pkg.checks": tmp_path / "c.py", "pkg.limits": tmp_path / "l.py",
+            "pkg.run": run}
+    assert set(_imports(run, mods)) == {"pkg", "pkg.checks", "pkg.limits"}
+    assert _cycles({"pkg": {"pkg.run"}, "pkg.run": {"pkg", "pkg.checks"}, "pkg.checks": set()}) == [
+        ["pkg", "pkg.run", "pkg"]
+    ]
