@@ -10,7 +10,10 @@ The baseline file (fixtures/baselines/ci.json) holds the subset and the numbers:
      "updated": {...}}                                                 provenance of the numbers
 
 Scenario paths are relative to the baseline file. A lower-is-better metric regresses when
-now > baseline + max(abs, rel * |baseline|); an improvement never fails. `crashed` regresses when
+now > baseline + margin, margin = max(rel * |baseline|, min(abs, ABS_AT_MOST * |baseline|)): the
+absolute floor absorbs floating-point differences between machines, and is at most half the
+baseline, so that no regression past 1.5x passes, however small the metric (a 0.5 mm hover MAE
+must not pass at 4 mm under a 2 mm floor). An improvement never fails. `crashed` regresses when
 a run crashes that did not, `whole_flight` when a run that flew its whole duration no longer does;
 a run that raises regresses every metric. Wall-clock times are never gated (they are shown).
 """
@@ -29,6 +32,7 @@ from harness.suite.matrix import RunSpec, SuiteInputError
 
 LOWER_BETTER = ("mae_m", "rmse_m", "max_error_m", "motor_smoothness_n")
 FLAGS = ("crashed", "whole_flight")  # booleans: True is worse for crashed, False for whole_flight
+ABS_AT_MOST = 0.5  # the absolute floor of a tolerance is at most this fraction of the baseline
 DEFAULT_TOLERANCES: dict[str, dict[str, float]] = {
     "mae_m": {"abs": 0.002, "rel": 0.05},
     "rmse_m": {"abs": 0.002, "rel": 0.05},
@@ -105,6 +109,12 @@ class Row:
         return self.verdict == "REGRESSION"
 
 
+def regression_margin(base: float, abs_tol: float, rel_tol: float) -> float:
+    """How far above the baseline a lower-is-better metric may go: the relative tolerance, or the
+    absolute floor where that is larger, the floor capped at ABS_AT_MOST of the baseline."""
+    return max(rel_tol * abs(base), min(abs_tol, ABS_AT_MOST * abs(base)))
+
+
 def judge_metric(metric: str, base: Any, now: Any, tol: dict[str, float]) -> tuple[str, str]:
     """(verdict, tolerance text) of one metric, one-sided."""
     if metric in FLAGS:
@@ -119,7 +129,7 @@ def judge_metric(metric: str, base: Any, now: Any, tol: dict[str, float]) -> tup
     abs_tol, rel_tol = float(tol.get("abs", 0.0)), float(tol.get("rel", 0.0))
     if base is None:
         return ("new" if now is not None else "REGRESSION"), f"+max({abs_tol:g}, {rel_tol:g}x)"
-    margin = max(abs_tol, rel_tol * abs(float(base)))
+    margin = regression_margin(float(base), abs_tol, rel_tol)
     text = f"<= {float(base) + margin:.6g} (+{margin:.3g})"
     if now is None or not math.isfinite(float(now)):
         return "REGRESSION", text

@@ -74,7 +74,8 @@ def test_the_gate_is_one_sided() -> None:
     assert judge_metric("mae_m", 0.1, 0.104, tol)[0] == "pass"
     assert judge_metric("mae_m", 0.1, 0.106, tol)[0] == "REGRESSION"
     assert judge_metric("mae_m", 0.1, 0.01, tol)[0] == "improved"  # never a failure
-    assert judge_metric("mae_m", 0.001, 0.0029, tol)[0] == "pass"  # the absolute floor
+    assert judge_metric("mae_m", 0.001, 0.0014, tol)[0] == "pass"  # the absolute floor, at most half the baseline
+    assert judge_metric("mae_m", 0.001, 0.0029, tol)[0] == "REGRESSION"
     assert judge_metric("mae_m", 0.1, None, tol)[0] == "REGRESSION"  # the run raised
     assert judge_metric("crashed", False, True, {})[0] == "REGRESSION"
     assert judge_metric("crashed", True, False, {})[0] == "improved"
@@ -89,3 +90,17 @@ def test_compare_judges_growth_only() -> None:
     assert _judge(0.1, 0.05, 0.002, 0.05) == "better"
     assert _judge(0.1, 0.103, 0.002, 0.05) == "same"
     assert _judge(0.1, None, 0.002, 0.05) == "WORSE"
+
+
+@pytest.mark.parametrize("base", [5e-4, 2.5e-4, 1e-5])
+def test_an_8x_regression_of_a_sub_millimetre_metric_fails_the_gate(base: float) -> None:
+    """The absolute floor (2 mm for MAE) is for floating-point noise: it cannot hide an 8x (or a
+    2x) regression of a 0.5 mm, 0.25 mm or 0.01 mm metric, under the shipped tolerances."""
+    shipped = json.loads((Path(__file__).resolve().parents[2] / "fixtures/baselines/ci.json").read_text())
+    for metric, tol in shipped["tolerances"].items():
+        assert judge_metric(metric, base, 8 * base, tol)[0] == "REGRESSION", metric
+        assert judge_metric(metric, base, 2 * base, tol)[0] == "REGRESSION", metric
+        assert judge_metric(metric, base, 1.01 * base, tol)[0] == "pass", metric
+    rows = gate_compare(shipped, [{"run_id": "hover_px4_pid", "status": "ok", "mae_m": 8 * 0.000848,
+                                   "exit_status": "completed"}])  # fmt: skip
+    assert next(r for r in rows if r.run == "hover_px4_pid" and r.metric == "mae_m").regressed
