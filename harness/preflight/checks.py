@@ -87,7 +87,8 @@ class LocalData:
     controller: str | None = None
     device: str = "cpu"
     control_period_ms: float | None = None
-    step_ms: dict[str, float] | None = None  # median, p99, max
+    step_ms: dict[str, float] | None = None  # median, p99, max, steps: the first timed window
+    step_ms_again: dict[str, float] | None = None  # a second window, timed when only the first's p99 failed
     guidance: dict[str, Any] | None = None  # mode, rate_hz, solves_per_s, solve_ms, started, error
     disk_path: str = "."
     disk_free_mib: float | None = None
@@ -483,19 +484,63 @@ def thrust_margin(loc: LocalData, lim: PreflightLimits) -> Check:
     return Check("thrust_margin", "pass" if frac <= lim.thrust_max_fraction else "fail", value, limit, action, data)
 
 
+def step_window(times_ms: list[float] | Any) -> dict[str, float]:
+    """The statistics of one timed window of controller steps (ms)."""
+    ms = np.asarray(times_ms, dtype=float)
+    return {"median": float(np.median(ms)), "p99": float(np.percentile(ms, 99)), "max": float(ms.max()),
+            "steps": float(len(ms))}  # fmt: skip
+
+
+def deadline_budget_ms(lim: PreflightLimits, control_period_ms: float) -> float:
+    return lim.deadline_fraction * control_period_ms
+
+
+def time_again(window: dict[str, float], budget_ms: float) -> bool:
+    """Whether a second window is timed: when the p99 is over the budget but the median is well
+    inside it. Three slow steps of 300 fail a p99, and one burst of the machine's load (another
+    program, the OS) gives them to any controller; the controller's own cost shows in both windows."""
+    return window["p99"] > budget_ms and window["median"] <= budget_ms
+
+
 def controller_deadline(loc: LocalData, lim: PreflightLimits) -> Check:
+    """The controller's step, judged on its p99 over `deadline_steps`; a p99 over the budget with
+    the median inside it is judged on a second window (the controller fails only when both are
+    over: a burst of the machine's load is not the controller's cost), a median over it fails."""
     if loc.step_ms is None or loc.control_period_ms is None:
         why = "no --scenario" if loc.scenario is None else "the controller could not be built"
         return Check("controller_deadline", "skip", why, "-", "-", {})
-    budget = lim.deadline_fraction * loc.control_period_ms
-    p99 = loc.step_ms["p99"]
+    budget = deadline_budget_ms(lim, loc.control_period_ms)
+    first, again = loc.step_ms, loc.step_ms_again
     action = ("the controller is too slow on this machine: use the GPU (--device cuda:0), a smaller K / L, "
               "realtime guidance (its own process), or a quieter machine (close other programs)")  # fmt: skip
-    value = (f"{loc.controller} on {loc.device}: p99 {p99:.2f} ms, median {loc.step_ms['median']:.2f} ms, max "
-             f"{loc.step_ms['max']:.2f} ms")  # fmt: skip
-    limit = f"p99 <= {budget:g} ms ({lim.deadline_fraction:g} of {loc.control_period_ms:g} ms)"
-    data = {"controller": loc.controller, "device": loc.device, **loc.step_ms, "budget_ms": budget}
-    return Check("controller_deadline", "pass" if p99 <= budget else "fail", value, limit, action, data)
+    limit = (f"p99 <= {budget:g} ms ({lim.deadline_fraction:g} of {loc.control_period_ms:g} ms); a p99 over it "
+             "with the median inside is timed again, and fails only if again over")  # fmt: skip
+    data: dict[str, Any] = {"controller": loc.controller, "device": loc.device, **first, "budget_ms": budget}
+
+    def stats(w: dict[str, float]) -> str:
+        return f"p99 {w['p99']:.2f} ms, median {w['median']:.2f} ms, max {w['max']:.2f} ms"
+
+    head = f"{loc.controller} on {loc.device}: "
+    if first["median"] > budget:
+        status: Status = "fail"
+        value = head + f"{stats(first)}: the median is over the budget (the controller's own cost)"
+    elif first["p99"] <= budget:
+        status, value = "pass", head + stats(first)
+    elif again is None:
+        status, value = "fail", head + f"{stats(first)} (not timed again)"
+    else:
+        data["again"] = again
+        n = int(first.get("steps", 0))
+        if again["p99"] <= budget:
+            status = "pass"
+            value = head + (f"{stats(again)} on a second {int(again.get('steps', 0))} steps; the first {n} had p99 "
+                            f"{first['p99']:.2f} ms with a median {first['median']:.2f} ms: a burst of the machine's "
+                            "load, not the controller's cost")  # fmt: skip
+        else:
+            status = "fail"
+            value = head + (f"p99 over the budget in two windows: {stats(first)}, then {stats(again)} (slow steps "
+                            "every time: the controller, or a machine that is never quiet)")  # fmt: skip
+    return Check("controller_deadline", status, value, limit, action, data)
 
 
 def guidance(loc: LocalData, lim: PreflightLimits) -> Check:

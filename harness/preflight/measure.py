@@ -25,7 +25,7 @@ from harness.core import VEL, Array, VehicleParams, hover_state, percentiles
 from harness.mavlink import frames
 from harness.mavlink.backend import VehicleLink
 from harness.mavlink.link import mav, param_from_wire, param_name
-from harness.preflight.checks import RATIOS, LinkData, LocalData
+from harness.preflight.checks import RATIOS, LinkData, LocalData, deadline_budget_ms, step_window, time_again
 from harness.preflight.limits import PreflightLimits
 from harness.scenario_io import LoadedScenario
 from harness.trajectories import make_trajectory, ref_window
@@ -251,7 +251,8 @@ def measure_local(
 
 def time_controller(loaded: LoadedScenario, device: str, lim: PreflightLimits, loc: LocalData) -> None:
     """The scenario's controller, built as a flight builds it, stepped along its trajectory (the
-    state on the reference, 3 cm off, level): 30 warm-up steps, then lim.deadline_steps timed. A realtime
+    state on the reference, 3 cm off, level): 30 warm-up steps, then lim.deadline_steps timed, and
+    as many again when only their p99 is over the budget (checks.time_again). A realtime
     guidance runs in its own process meanwhile, the steps paced at the control rate on the wall
     clock (as in flight), once the process has published a plan."""
     from harness.flight import FlightBuildError, build
@@ -291,24 +292,29 @@ def time_controller(loaded: LoadedScenario, device: str, lim: PreflightLimits, l
                 return
         start_s = time.monotonic() - wall0
         warmup = 30
-        times: list[float] = []
         solves0, solve_n0, wall_t0 = 0, 0, time.monotonic()
         paced0 = time.monotonic() - k * dt
-        for j in range(warmup + lim.deadline_steps):
-            t = (k + j) * dt
-            if realtime:
-                time.sleep(max(0.0, paced0 + t - time.monotonic()))
-            ref = ref_window(traj, t, ctrl.ref_steps, ctrl.ref_dt_s)
-            x = state(t)
-            t0 = time.perf_counter()
-            ctrl.update(t, x, ref)
-            if j >= warmup:
-                times.append((time.perf_counter() - t0) * 1e3)
-            if j == warmup - 1 and guidance is not None:  # the solves after the warm-up
-                solves0, solve_n0, wall_t0 = guidance.stats.solves, len(guidance.stats.solve_ms), time.monotonic()
-        ms = np.asarray(times)
-        loc.step_ms = {"median": float(np.median(ms)), "p99": float(np.percentile(ms, 99)), "max": float(ms.max()),
-                       "steps": float(len(ms))}  # fmt: skip
+
+        def timed(first: int, n: int) -> list[float]:
+            nonlocal solves0, solve_n0, wall_t0
+            times: list[float] = []
+            for j in range(first, first + n):
+                t = (k + j) * dt
+                if realtime:
+                    time.sleep(max(0.0, paced0 + t - time.monotonic()))
+                ref = ref_window(traj, t, ctrl.ref_steps, ctrl.ref_dt_s)
+                x = state(t)
+                t0 = time.perf_counter()
+                ctrl.update(t, x, ref)
+                if j >= warmup:
+                    times.append((time.perf_counter() - t0) * 1e3)
+                if j == warmup - 1 and guidance is not None:  # the solves after the warm-up
+                    solves0, solve_n0, wall_t0 = guidance.stats.solves, len(guidance.stats.solve_ms), time.monotonic()
+            return times
+
+        loc.step_ms = step_window(timed(0, warmup + lim.deadline_steps))
+        if time_again(loc.step_ms, deadline_budget_ms(lim, 1e3 * dt)):  # only the p99 failed: time once more
+            loc.step_ms_again = step_window(timed(warmup + lim.deadline_steps, lim.deadline_steps))
         if guidance is not None:
             functions = guidance.summary()["functions"]  # the simtime worker's answers counted first
             st = guidance.stats

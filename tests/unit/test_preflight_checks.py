@@ -4,6 +4,8 @@ left to the battery check, the geofence margin, the hover thrust predicted from 
 
 from __future__ import annotations
 
+import time
+import types
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -23,6 +25,7 @@ from harness.record.report import _preflight_line
 from harness.scenario_io import ScenarioError, load_vehicle
 
 LIM = PreflightLimits()
+ROOT = Path(__file__).resolve().parents[2]
 GOOD_PARAMS = {"COM_OF_LOSS_T": 0.5, "COM_OBL_RC_ACT": 5, "COM_RCL_EXCEPT": 4, "EKF2_EV_CTRL": 15,
                "MPC_THR_HOVER": 0.2367, "THR_MDL_FAC": 0.0, "GF_ACTION": 2, "GF_MAX_HOR_DIST": 10.0,
                "GF_MAX_VER_DIST": 5.0, "BAT1_N_CELLS": 4}  # fmt: skip
@@ -162,6 +165,65 @@ def test_thrust_margin_and_deadline_compare_with_their_limits() -> None:
     slow = replace(fast, step_ms={"median": 3.0, "p99": 5.1, "max": 6.0})
     assert ck.controller_deadline(slow, LIM).status == "fail"
     assert ck.controller_deadline(local(scenario=None), LIM).status == "skip"
+
+
+def _series(spikes: int, fast_ms: float = 0.12, spike_ms: float = 8.3, n: int = 300) -> list[float]:
+    """A px4_pid timing window: `fast_ms` steps, `spikes` of them in one burst at `spike_ms`
+    (the machine's load for a moment: 3 of 300 over the budget fail a p99)."""
+    return [spike_ms if 100 <= i < 100 + spikes else fast_ms for i in range(n)]
+
+
+def test_one_burst_of_the_machines_load_does_not_fail_the_controller_deadline() -> None:
+    burst, quiet = ck.step_window(_series(4)), ck.step_window(_series(0))
+    assert burst["p99"] > 5.0 and burst["median"] == pytest.approx(0.12)  # one window: the p99 fails
+    assert ck.time_again(burst, 5.0) and not ck.time_again(quiet, 5.0)
+    fast = local(controller="px4_pid", control_period_ms=10.0, step_ms=burst, step_ms_again=quiet)
+    c = ck.controller_deadline(fast, LIM)
+    assert c.status == "pass" and "burst" in c.value and c.data["again"] == quiet
+    assert ck.controller_deadline(replace(fast, step_ms_again=None), LIM).status == "fail"  # never timed again
+    spiky = replace(fast, step_ms_again=ck.step_window(_series(5)))  # slow steps every time: the controller's
+    c = ck.controller_deadline(spiky, LIM)
+    assert c.status == "fail" and "two windows" in c.value
+    slow = ck.step_window(_series(0, fast_ms=5.5))  # the median over the budget: no second window
+    assert not ck.time_again(slow, 5.0)
+    c = ck.controller_deadline(replace(fast, step_ms=slow, step_ms_again=None), LIM)
+    assert c.status == "fail" and "median" in c.value
+
+
+@pytest.mark.parametrize(("spikes", "timed_again"), [(4, True), (0, False)])
+def test_the_deadline_is_timed_again_only_when_the_first_p99_failed(
+    monkeypatch: pytest.MonkeyPatch, spikes: int, timed_again: bool
+) -> None:
+    """time_controller times a second window after a burst in the first (on a scripted clock:
+    the controller's steps take what the series says), and judges on it."""
+    import harness.flight
+    from harness.preflight import measure
+    from harness.scenario_io import load_scenario
+
+    real_build = harness.flight.build
+    durations = [0.1] * 30 + _series(spikes) + _series(0)  # warm-up, the first window, a second
+    clock = {"s": 0.0, "steps": 0}
+
+    def build(*a: Any, **kw: Any) -> Any:
+        flight = real_build(*a, **kw)
+        update = flight.controller.update
+
+        def timed_update(*ua: Any, **ukw: Any) -> Any:
+            clock["s"] += durations[int(clock["steps"])] / 1e3
+            clock["steps"] += 1
+            return update(*ua, **ukw)
+
+        flight.controller.update = timed_update
+        return flight
+
+    fake_time = types.SimpleNamespace(perf_counter=lambda: clock["s"], monotonic=time.monotonic, sleep=time.sleep)
+    monkeypatch.setattr(harness.flight, "build", build)
+    monkeypatch.setattr(measure, "time", fake_time)
+    loc = local(control_period_ms=10.0)
+    measure.time_controller(load_scenario(ROOT / "scenarios" / "hover.yaml"), "cpu", LIM, loc)
+    assert loc.step_ms is not None and (loc.step_ms_again is not None) == timed_again
+    assert clock["steps"] == 30 + 300 + (300 if timed_again else 0)
+    assert ck.controller_deadline(loc, LIM).status == "pass"
 
 
 def test_a_non_px4_autopilot_fails_only_the_autopilot_check() -> None:
