@@ -273,7 +273,7 @@ def run(
         task = progress.add_task("fly", total=scn.duration_s)
         log = fly(flight, on_progress=lambda t: progress.update(task, completed=t), on_tick=tick if live else None)
     metrics = compute_metrics(log)
-    verdict = judge(metrics, scn.gates)
+    verdict = judge(metrics, scn.gates_for())
     extra = {
         "scenario_file": str(scenario),
         "device": device,
@@ -295,7 +295,7 @@ def run(
         value = f"{g.value:.4f}" if isinstance(g.value, float) else str(g.value)
         result = ("[green]pass[/]" if g.passed else "[red]FAIL[/]") + (f" ({g.note})" if g.note else "")
         rows.append([g.name, value, str(g.limit), result])
-    print_table(f"{scn.name}: {verdict.word}", ("gate", "value", "limit", "result"), rows)
+    print_table(f"{scn.name}: {verdict.word} (gates: {verdict.gate_set})", ("gate", "value", "limit", "result"), rows)
     out.print(
         f"{summary['exit_message']}; MAE {metrics.mae_m:.4f} m, RMSE {metrics.rmse_m:.4f} m, "
         f"step median {metrics.step_ms['median']:.3f} ms",

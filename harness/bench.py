@@ -408,7 +408,7 @@ def bench_flight(
     log = fly(flight)
     t1, c1 = time.perf_counter(), time.process_time()
     metrics = compute_metrics(log)
-    summary = summary_dict(log, metrics, judge(metrics, loaded.scenario.gates), loaded.scenario.duration_s)
+    summary = summary_dict(log, metrics, judge(metrics, loaded.scenario.gates_for()), loaded.scenario.duration_s)
     with tempfile.TemporaryDirectory() as tmp:
         write_all(out_dir or Path(tmp), log, summary, rrd_writer)
     t2 = time.perf_counter()

@@ -1,4 +1,4 @@
-"""Gates: Metrics x Scenario.gates -> Verdict. Pure.
+"""Gates: Metrics x the controller's gate set (Scenario.gates_for) -> Verdict. Pure.
 
 How the end of a flight is judged (the README's exit-code table holds the same rows):
 
@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass
 
 from harness.core import ExitStatus
 from harness.metrics import Metrics
-from harness.scenario import Gates
+from harness.scenario import DEFAULT_GATES, Gates, GateSet
 
 
 @dataclass(frozen=True)
@@ -36,6 +36,7 @@ class Verdict:
     gates: list[GateResult]
     completed: bool  # False: the flight stopped for a reason that is never a pass
     status: ExitStatus = ExitStatus.COMPLETED
+    gate_set: str = DEFAULT_GATES  # which of the scenario's sets judged: `default` or a controller type
 
     @property
     def passed(self) -> bool:
@@ -69,7 +70,10 @@ def _le(name: str, value: float, limit: float | None, whole_needed: bool) -> lis
     return [GateResult(name, value, limit, bool(math.isfinite(value) and value <= limit))]
 
 
-def judge(metrics: Metrics, gates: Gates) -> Verdict:
+def judge(metrics: Metrics, gates: Gates | GateSet) -> Verdict:
+    """The verdict under `scenario.gates_for()` (the flying controller's set), or under one bare
+    set of Gates (recorded as the default)."""
+    gate_set, gates = gates if isinstance(gates, GateSet) else GateSet(DEFAULT_GATES, gates)
     status = metrics.exit_status
     crashed = status.crashed
     whole_needed = crashed and gates.crash == "allowed"
@@ -89,4 +93,4 @@ def judge(metrics: Metrics, gates: Gates) -> Verdict:
                 GateResult("whole_flight", f"{metrics.flown_s:.2f} of {metrics.planned_s:.2f} s", "the whole duration",
                            False, "under crash: allowed the crash is no failure, but the flight must complete")
             )  # fmt: skip
-    return Verdict(gates=out, completed=not status.stopped, status=status)
+    return Verdict(gates=out, completed=not status.stopped, status=status, gate_set=gate_set)

@@ -7,9 +7,9 @@ command line are applied there too, so that they are validated like the file and
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal, NamedTuple
 
-from pydantic import Field, model_validator
+from pydantic import BeforeValidator, Field, field_validator, model_validator
 
 from controller.px4_pid import PX4PIDConfig
 from controller.registry import CONTROLLERS
@@ -19,8 +19,6 @@ from harness.plants import PLANTS, PX4LikeConfig
 from harness.trajectories import TRAJECTORIES
 
 if TYPE_CHECKING:
-    from typing import Any
-
     from harness.plants import PlantConfigBase
 
     ControllerConfig = ControllerConfigBase
@@ -46,12 +44,47 @@ class Rates(StrictModel):
 
 
 class Gates(StrictModel):
-    """Pass/fail gates. A limit left out is not judged."""
+    """Pass/fail gates: one set. A limit left out is not judged."""
 
     mae_m_max: float | None = Field(None, gt=0)
     rmse_m_max: float | None = Field(None, gt=0)
     max_error_m_max: float | None = Field(None, gt=0)
     crash: Literal["must_not", "allowed", "expected"] = "must_not"
+
+
+DEFAULT_GATES = "default"  # the gate set of every controller the scenario names no set for
+
+
+class GateSet(NamedTuple):
+    """The gates that judge one flight and the name of their set (`default` or a controller type)."""
+
+    name: str
+    gates: Gates
+
+
+def _gate_table(value: Any) -> Any:
+    """`gates` is one set (the flat form: the default set) or sets per controller, `{default: {...},
+    sa_mppi: {...}}`: a mapping naming `default` or a controller type is the second form."""
+    if isinstance(value, Gates):
+        return {DEFAULT_GATES: value}
+    if not isinstance(value, dict):
+        return value
+    sets = [k for k in value if k == DEFAULT_GATES or k in CONTROLLERS]
+    if not sets:
+        return {DEFAULT_GATES: value}
+    limits = [k for k in value if k in Gates.model_fields]
+    if limits:
+        raise ValueError(
+            f"either one set of limits (the default) or sets per controller ({', '.join(sets)}), not both: "
+            f"put {', '.join(limits)} under `default:`"
+        )
+    return value
+
+
+# the flat form, or {default: Gates, <controller type>: Gates, ...}; stored as the second
+GateTable = Annotated[
+    dict[str, Gates], BeforeValidator(_gate_table, json_schema_input_type=Gates | dict[str, Gates])
+]
 
 
 class Limits(StrictModel):
@@ -73,8 +106,35 @@ class Scenario(StrictModel):
     disturbances: list[DisturbanceConfig] = Field(default_factory=list)
     controller: ControllerConfig = Field(default_factory=PX4PIDConfig)
     rates: Rates = Field(default_factory=Rates)
-    gates: Gates = Field(default_factory=Gates)
+    gates: GateTable = Field(default_factory=lambda: {DEFAULT_GATES: Gates()})
     limits: Limits = Field(default_factory=Limits)
+
+    @field_validator("gates")
+    @classmethod
+    def _complete_gate_sets(cls, table: dict[str, Gates]) -> dict[str, Gates]:
+        """Sets per controller name `default` and known controllers; a controller's set is the
+        default's with the fields it names replaced (`mae_m_max: null` drops a limit)."""
+        unknown = [k for k in table if k != DEFAULT_GATES and k not in CONTROLLERS]
+        if unknown:
+            raise ValueError(
+                f"{', '.join(map(repr, unknown))} is not a controller type; gate sets are `default` and "
+                f"one of {', '.join(CONTROLLERS.names())}"
+            )
+        if DEFAULT_GATES not in table:
+            raise ValueError("gates per controller need a `default:` set (for every other controller)")
+        base = table[DEFAULT_GATES]
+        return {
+            name: g if name == DEFAULT_GATES else base.model_copy(update={f: getattr(g, f) for f in g.model_fields_set})
+            for name, g in table.items()
+        }
+
+    def gates_for(self, controller_type: str | None = None) -> GateSet:
+        """The gate set that judges a flight of `controller_type` (left out: the scenario's own
+        controller, after any --controller override): its own set, else the default."""
+        name = self.controller.type if controller_type is None else controller_type
+        if name in self.gates:
+            return GateSet(name, self.gates[name])
+        return GateSet(DEFAULT_GATES, self.gates[DEFAULT_GATES])
 
     def problems(self) -> list[tuple[tuple[str, ...], str]]:
         """Checks across fields, as (field path, message): empty when the scenario can fly."""

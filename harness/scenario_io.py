@@ -25,7 +25,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from harness.core import VehicleParams
-from harness.scenario import Scenario
+from harness.scenario import DEFAULT_GATES, Scenario
 
 
 class ScenarioError(Exception):
@@ -240,6 +240,8 @@ def where(path: Path | None, root: yaml.Node | None, loc: tuple[Any, ...]) -> st
             type_node = keys.get("type", (None, None))[1]
             if part not in keys and isinstance(type_node, yaml.ScalarNode) and type_node.value == part:
                 continue  # a union tag
+            if part not in keys and part == DEFAULT_GATES and dotted == "gates":
+                continue  # the flat form of `gates` is the default set: the file names no `default:`
             if part in keys:
                 key, node = keys[part]
                 line = key.start_mark.line + 1

@@ -738,7 +738,7 @@ def run_command(
     log = run.log
     scn = loaded.scenario
     metrics = compute_metrics(log)
-    verdict = judge(metrics, scn.gates)
+    verdict = judge(metrics, scn.gates_for())
     run.backend["mavsdk_log"] = mavsdk_log[-50:]
     extra = {
         "scenario_file": scenario_file, "device": device, "backend": "mavlink", "mavlink": run.backend,

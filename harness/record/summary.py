@@ -45,6 +45,7 @@ def summary_dict(
         "deadlines": metrics.deadlines,
         "thrust_smoothness_n": metrics.thrust_smoothness_n,
         "motor_smoothness_n": metrics.motor_smoothness_n,
+        "gate_set": verdict.gate_set,
         "gates": verdict.as_list(),
         "passed": verdict.passed,
         "verdict": verdict.word,

@@ -83,7 +83,7 @@ def pool_init(controllers: tuple[str, ...], device: str) -> None:
 
 def _record(job: Job, summary: dict[str, Any], timing: dict[str, float]) -> dict[str, Any]:
     keys = (
-        "verdict", "passed", "completed", "crashed", "exit_status", "exit_message", "mae_m", "rmse_m",
+        "verdict", "gate_set", "passed", "completed", "crashed", "exit_status", "exit_message", "mae_m", "rmse_m",
         "error_std_m", "max_error_m", "flown_s", "step_ms", "thrust_smoothness_n", "motor_smoothness_n",
     )  # fmt: skip
     rec = {**job.meta, "status": "ok", **{k: summary.get(k) for k in keys}}
@@ -136,7 +136,7 @@ def _run(job: Job) -> tuple[dict[str, Any], dict[str, bytes]]:
     t2 = time.perf_counter()
     scn = job.loaded.scenario
     metrics = compute_metrics(log)
-    verdict = judge(metrics, scn.gates)
+    verdict = judge(metrics, scn.gates_for())
     extra = {
         "scenario_file": job.meta.get("scenario_file"), "device": job.device, "run_id": job.run_id,
         "sweep": job.meta.get("sweep", {}), "provenance": {**job.provenance, "overrides": job.overrides},

@@ -23,7 +23,7 @@ def flown(root: Path) -> tuple[FlightLog, dict[str, object]]:
     loaded = apply_overrides(load_scenario(root / "scenarios" / "hover.yaml"), duration_s=1.0)[0]
     log = run_scenario(loaded)
     metrics = compute_metrics(log)
-    return log, record.summary_dict(log, metrics, judge(metrics, loaded.scenario.gates), 1.0)
+    return log, record.summary_dict(log, metrics, judge(metrics, loaded.scenario.gates_for()), 1.0)
 
 
 def _entities(path: Path) -> set[str]:
