@@ -182,6 +182,9 @@ def run(
     preflight_limits: Annotated[
         Path | None, typer.Option(help="--backend mavlink: the preflight's thresholds (YAML)")
     ] = None,
+    junit: Annotated[Path | None, typer.Option(help="also write JUnit XML here (a case a gate, and the flight)")] = (
+        None
+    ),
 ) -> None:
     """Fly SCENARIO in simulated time, write the logs and report, exit with the verdict."""
     from harness.scenario_io import ScenarioError, apply_overrides, load_scenario
@@ -214,6 +217,10 @@ def run(
         stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
         out_dir = Path("reports/runs") / f"{scn.name}-{stamp}"
     _check_out_dir(out_dir, force)
+    from harness.junit import check_junit_path, run_cases, write_junit
+
+    if check_junit_path(junit):
+        _fail_input([check_junit_path(junit)])
     if backend != "sim":  # the vehicle over MAVLink: harness.mavlink.backend does the run
         if backend != "mavlink":
             _fail_input([f"--backend: must be sim or mavlink (got {backend!r})"])
@@ -228,6 +235,13 @@ def run(
         code, lines = run_command(loaded, overrides, str(scenario), out_dir, device, connect, mocap, sys.argv, gate)
         for line in lines:
             (console if code == EXIT_INVALID else out).print(line, highlight=False, soft_wrap=True)
+        if junit is not None and (out_dir / "summary.json").is_file():  # a flight was flown and recorded
+            import json
+
+            summary = json.loads((out_dir / "summary.json").read_text())
+            problem = write_junit(junit, f"sampi run {scn.name}", run_cases(summary), float(summary.get("flown_s", 0)))
+            if problem:
+                console.print(f"[yellow]warning:[/] could not write {problem}", highlight=False, soft_wrap=True)
         raise typer.Exit(code)
     try:
         flight = build(loaded, device=device)
@@ -282,6 +296,8 @@ def run(
     }
     summary = summary_dict(log, metrics, verdict, scn.duration_s, extra=extra)
     problems = write_all(out_dir, log, summary, rrd_writer)
+    if junit is not None:
+        problems += [p for p in [write_junit(junit, f"sampi run {scn.name}", run_cases(summary), metrics.flown_s)] if p]
     if live is not None:
         try:
             live.finish(summary, log.t_s)
@@ -325,6 +341,46 @@ def validate(scenarios: Annotated[list[Path], typer.Argument(help="scenario YAML
         s = loaded.scenario
         out.print(f"ok  {path}: {s.name}, {s.trajectory.type}, {s.controller.type}, {s.duration_s} s", highlight=False)
     raise typer.Exit(EXIT_INVALID if bad else EXIT_PASS)
+
+
+@app.command("list")
+def list_types(
+    role: Annotated[
+        str | None, typer.Argument(help="controllers, plants, trajectories or disturbances (left out: all)")
+    ] = None,
+) -> None:
+    """The types a scenario can name, with what each is, the extra it needs and where it comes from
+    (sampi, or another package's entry point)."""
+    from harness.catalog import COLUMNS, ROLES, listing
+
+    if role is not None and role not in ROLES:
+        _fail_input([f"ROLE: must be one of {', '.join(ROLES)} (got {role!r})"])
+    for name in [role] if role else list(ROLES):
+        print_table(name, COLUMNS, listing(name))
+
+
+@app.command()
+def schema(
+    out_file: Annotated[Path | None, typer.Option("--out", help="write it to this file (default: print it)")] = None,
+) -> None:
+    """The JSON Schema of a scenario file (for editors: yaml-language-server's `$schema`), with
+    every registered controller, plant, trajectory and disturbance."""
+    import json
+
+    from harness.catalog import scenario_schema
+
+    text = json.dumps(scenario_schema(), indent=2) + "\n"
+    if out_file is None:
+        sys.stdout.write(text)
+        raise typer.Exit(EXIT_PASS)
+    if out_file.is_dir():
+        _fail_input([f"--out {out_file}: is a folder; give a file name (e.g. {out_file / 'scenario.schema.json'})"])
+    try:
+        out_file.parent.mkdir(parents=True, exist_ok=True)
+        out_file.write_text(text)
+    except OSError as e:
+        _fail_input([f"--out {out_file}: cannot write it: {e.strerror or e}"])
+    out.print(f"wrote {out_file}", highlight=False)
 
 
 bench_app = typer.Typer(no_args_is_help=True, help="Benchmarks: timings are measured here, never in tests.")
@@ -662,8 +718,10 @@ def suite(
     resume: Annotated[bool, typer.Option("--resume", help="go on with --out, skipping its finished runs")] = False,
     device: Annotated[str, typer.Option(help="cpu or cuda:0 (for the Warp controllers)")] = "cpu",
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress output")] = False,
+    junit: Annotated[Path | None, typer.Option(help="also write JUnit XML here (one case a run)")] = None,
 ) -> None:
     """Fly the matrix PATH x controllers x plants x seeds x sweeps; write results.jsonl, tables and a report."""
+    from harness.junit import check_junit_path, suite_cases, write_junit
     from harness.provenance import provenance
     from harness.suite.commands import prepare
     from harness.suite.matrix import SuiteInputError
@@ -674,6 +732,8 @@ def suite(
                        ray_address, out_dir, resume, device)  # fmt: skip
     except SuiteInputError as e:
         _fail_input(e.messages)
+    if check_junit_path(junit):
+        _fail_input([check_junit_path(junit)])
     bar = Progress(
         TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} runs"),
         TimeRemainingColumn(), console=console, disable=quiet or not console.is_terminal,
@@ -695,6 +755,10 @@ def suite(
         out.print(f"resumed: {oc.skipped} of {oc.total} runs were already finished", highlight=False)
     out.print(f"{oc.ran} runs flown, {oc.failed} did not pass ({oc.errors} raised), {oc.wall_s:.1f} s", highlight=False)
     out.print(f"wrote {prep.out_dir}/ (results.jsonl, table.md, table.csv, report.md, report.html)", highlight=False)
+    if junit is not None:
+        problem = write_junit(junit, "sampi suite", suite_cases(oc.records), oc.wall_s)
+        if problem:
+            console.print(f"[yellow]warning:[/] could not write {problem}", highlight=False, soft_wrap=True)
     if oc.stopped:
         console.print(f"{oc.stopped}: {oc.skipped + oc.ran} of {oc.total} runs finished; --resume flies the rest",
                       highlight=False)  # fmt: skip
@@ -818,13 +882,14 @@ def preflight(
     device: Annotated[str, typer.Option(help="the controller's device for the deadline check")] = "cpu",
     mocap: Annotated[str | None, typer.Option(help="mocap stream, udpin://HOST:PORT (checked and forwarded)")] = None,
     window: Annotated[float | None, typer.Option(help="measuring window, s (default 2)")] = None,
+    junit: Annotated[Path | None, typer.Option(help="also write JUnit XML here (one case a check)")] = None,
 ) -> None:
     """The checklist before a flight: link, vehicle state, battery, streams, PX4 parameters, this
     machine. Exit 0 all passed (warnings allowed), 1 a check failed, 2 invalid input."""
     from harness.preflight import preflight_command
 
     code, title, columns, rows, lines = preflight_command(connect, scenario, vehicle, json_file, md_file, limits,
-                                                          device, mocap, window)  # fmt: skip
+                                                          device, mocap, window, junit_path=junit)  # fmt: skip
     if code == EXIT_INVALID:
         _fail_input([line.removeprefix("error: ") for line in lines])
     colour = {"FAIL": "[red]FAIL[/]", "WARN": "[yellow]WARN[/]", "pass": "[green]pass[/]"}

@@ -32,7 +32,7 @@ def _l1_mpc(cfg: l1_mpc.L1MPCConfig, ctx: BuildContext) -> Controller:
     return l1_mpc.L1MPC(cfg, ctx.params, ctx.control_dt_s)
 
 
-CONTROLLERS: Registry[Controller] = Registry("controller")
+CONTROLLERS: Registry[Controller] = Registry("controller", group="sampi.controllers")
 CONTROLLERS.register("px4_pid", px4_pid.PX4PIDConfig, _px4_pid, summary="PX4-style cascaded PID (CPU)")
 CONTROLLERS.register("mppi", mppi.MPPIConfig, _mppi, extra="warp", summary="MPPI, K = 5000 (Warp)")
 CONTROLLERS.register("l1_mppi", mppi.L1MPPIConfig, _mppi, extra="warp", summary="MPPI with the L1 observer (Warp)")

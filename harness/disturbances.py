@@ -247,7 +247,7 @@ class Combined:
         return Effect(force, torque, air)
 
 
-DISTURBANCES: Registry[Disturbance] = Registry("disturbance")
+DISTURBANCES: Registry[Disturbance] = Registry("disturbance", group="sampi.disturbances")
 DISTURBANCES.register("wind", WindConfig, Wind, summary="steady wind (air velocity)")
 DISTURBANCES.register("fan_gust", FanGustConfig, FanGust, summary="a fan jet (air velocity field), scheduled")
 DISTURBANCES.register("body_force", BodyForceConfig, BodyForce, summary="unmodeled constant body force and torque")

@@ -251,7 +251,7 @@ def peaks(traj: Trajectory, duration_s: float, dt_s: float = 0.01) -> dict[str, 
     }
 
 
-TRAJECTORIES: Registry[Trajectory] = Registry("trajectory")
+TRAJECTORIES: Registry[Trajectory] = Registry("trajectory", group="sampi.trajectories")
 TRAJECTORIES.register("hover", HoverConfig, Hover, summary="hold a point")
 TRAJECTORIES.register("circle", CircleConfig, Circle, summary="circle of radius_m")
 TRAJECTORIES.register("lemniscate", LemniscateConfig, Lemniscate, summary="figure eight of half-width size_m")

@@ -96,7 +96,9 @@ class Link:
                 try:
                     import serial  # type: ignore[import-untyped]
                 except ImportError:
-                    raise LinkError(f"{url}: serial links need pyserial (pip install pyserial)") from None
+                    raise LinkError(
+                        f"{url}: serial links need pyserial (install the 'vehicle' extra: pip install -e '.[vehicle]')"
+                    ) from None
                 self._serial = serial.Serial(url.host, url.port, timeout=0)
         except OSError as e:
             raise LinkError(f"{url}: cannot open: {e.strerror or e}") from None

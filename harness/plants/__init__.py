@@ -12,7 +12,7 @@ from harness.plants.jsbsim_plant import JSBSimConfig, JSBSimPlant
 from harness.plants.px4_like import PX4LikeConfig, PX4LikePlant
 from harness.plants.rotorpy_plant import RotorPyConfig, RotorPyPlant
 
-PLANTS: Registry[Plant] = Registry("plant")
+PLANTS: Registry[Plant] = Registry("plant", group="sampi.plants")
 PLANTS.register("px4_like", PX4LikeConfig, PX4LikePlant, summary="core rigid body, lagged motors, PX4 rate PID, mixer")
 PLANTS.register("rotorpy", RotorPyConfig, RotorPyPlant, extra="rotorpy", summary="RotorPy aerodynamics, air-relative")
 PLANTS.register("jsbsim", JSBSimConfig, JSBSimPlant, extra="sim", summary="JSBSim 6-DOF, atmosphere, turbulence")

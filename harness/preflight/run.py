@@ -18,6 +18,7 @@ from typing import Any
 
 import harness.preflight.checks as ck
 from harness.core import VehicleParams
+from harness.junit import check_junit_path, preflight_cases, write_junit
 from harness.mavlink.backend import BackendError, BackendOptions, MocapInput, VehicleLink, quiet_mavsdk
 from harness.preflight.limits import PreflightLimits, load_limits
 from harness.preflight.measure import measure_link, measure_local, wait_heartbeat
@@ -132,12 +133,15 @@ def preflight_command(
     mocap: str | None = None,
     window_s: float | None = None,
     log_dir: Path = Path("reports"),
+    junit_path: Path | None = None,
 ) -> tuple[int, str, tuple[str, ...], list[list[str]], list[str]]:
     """`sampi preflight`: (exit code, table title, columns, rows, lines after the table). On
     invalid input the rows are empty and the lines are the errors. Without --json / --md the record
-    goes to reports/preflight/<time>.json and .md."""
+    goes to reports/preflight/<time>.json and .md; `junit_path`: JUnit XML too, one case a check."""
     if not (device == "cpu" or device.startswith("cuda")):
         return 2, "", COLUMNS, [], [f"error: --device: must be cpu or cuda[:N] (got {device!r})"]
+    if check_junit_path(junit_path):
+        return 2, "", COLUMNS, [], [f"error: {check_junit_path(junit_path)}"]
     try:
         loaded, vp, lim = _inputs(scenario, vehicle, limits_file, window_s)
     except PreflightInputError as e:
@@ -165,7 +169,13 @@ def preflight_command(
         md_path = log_dir / "preflight" / f"{stamp}.md"
     result.write(json_path, md_path)
     lines = [f"verdict: {result.verdict}" + (f" (failed: {', '.join(result.failed)})" if result.failed else "")]
-    lines.append("wrote " + ", ".join(str(p) for p in (json_path, md_path) if p is not None))
+    written = [p for p in (json_path, md_path) if p is not None]
+    if junit_path is not None:
+        cases = preflight_cases([c.as_dict() for c in result.checks])
+        problem = write_junit(junit_path, f"sampi preflight {vl.url}", cases, result.duration_s)
+        lines += [f"warning: could not write {problem}"] if problem else []
+        written += [] if problem else [junit_path]
+    lines.append("wrote " + ", ".join(str(p) for p in written))
     title = f"preflight {vl.url}: {result.verdict} ({result.duration_s:.1f} s)"
     return (0 if result.passed else 1), title, COLUMNS, rows(result.checks), lines
 

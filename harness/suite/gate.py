@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import math
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -203,20 +202,18 @@ def markdown(rows: list[Row], records: list[dict[str, Any]], baseline_path: Path
 
 
 def junit(rows: list[Row], records: list[dict[str, Any]], wall_s: float) -> bytes:
-    suite = ET.Element("testsuite", name="sampi gate", tests=str(len(rows)),
-                       failures=str(sum(r.regressed for r in rows)), errors="0", time=f"{wall_s:.3f}")  # fmt: skip
+    """One testcase a metric of a run (classname gate.<run>), a failure where it regressed."""
+    from harness.junit import Case, junit_xml
+
     timing = {r["run_id"]: (r.get("timing") or {}).get("wall_s", 0.0) for r in records}
-    for r in rows:
-        case = ET.SubElement(suite, "testcase", classname=f"gate.{r.run}", name=r.metric,
-                             time=f"{timing.get(r.run, 0.0) / (len(LOWER_BETTER) + len(FLAGS)):.3f}")  # fmt: skip
-        if r.regressed:
-            fail = ET.SubElement(case, "failure", message=f"{r.metric} {_fmt(r.now)} (baseline {_fmt(r.baseline)}, "
-                                 f"tolerance {r.tolerance})")  # fmt: skip
-            fail.text = f"run {r.run}: {r.metric} regressed: baseline {_fmt(r.baseline)}, now {_fmt(r.now)}"
-    root = ET.Element("testsuites")
-    root.append(suite)
-    ET.indent(root)
-    return ET.tostring(root, encoding="utf-8", xml_declaration=True) + b"\n"
+    per = len(LOWER_BETTER) + len(FLAGS)
+    cases = [
+        Case(f"gate.{r.run}", r.metric, timing.get(r.run, 0.0) / per,
+             failure=f"{r.metric} {_fmt(r.now)} (baseline {_fmt(r.baseline)}, tolerance {r.tolerance})" if r.regressed
+             else "", text=f"run {r.run}: {r.metric} regressed: baseline {_fmt(r.baseline)}, now {_fmt(r.now)}")
+        for r in rows
+    ]  # fmt: skip
+    return junit_xml("sampi gate", cases, wall_s)
 
 
 @dataclass

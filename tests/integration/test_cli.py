@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from typer.testing import CliRunner
@@ -100,3 +101,52 @@ def test_validate(root: Path) -> None:
     )
     assert code == 2
     assert "ok" in text and "syntax.yaml:4: YAML syntax error" in text
+
+
+def test_the_flying_controllers_gates_judge_and_junit_has_a_case_a_gate(tmp_path: Path) -> None:
+    """The file flies mppi; --controller px4_pid takes px4_pid's set (summary.json names it), and
+    --junit writes one case a gate and one for the flight; the default set would have failed."""
+    scn = tmp_path / "sets.yaml"
+    scn.write_text("name: sets\nduration_s: 1.0\ntrajectory: {type: hover}\ncontroller: {type: mppi}\n"
+                   "disturbances:\n  - {type: actuator_noise, std_n: 0.05}\n"
+                   "gates:\n  default: {mae_m_max: 1.0e-6}\n  px4_pid: {mae_m_max: 0.05}\n")  # fmt: skip
+    code, text = _run("run", str(scn), "--controller", "px4_pid", "--out", str(tmp_path / "r"), "--junit",
+                      str(tmp_path / "j" / "run.xml"), "-q")  # fmt: skip
+    assert code == 0, text
+    s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert s["gate_set"] == "px4_pid" and s["gates"][0]["limit"] == 0.05 and "(gates: px4_pid)" in text
+    suite = ET.parse(tmp_path / "j" / "run.xml").getroot().find("testsuite")
+    assert suite is not None and suite.get("failures") == "0" and suite.get("errors") == "0"
+    assert [c.get("name") for c in suite.iter("testcase")] == ["mae_m", "crash", "flight"]
+
+    scn.write_text(scn.read_text().replace("px4_pid: {mae_m_max: 0.05}", "px4_pid: {mae_m_max: 1.0e-6}"))
+    code, text = _run("run", str(scn), "--controller", "px4_pid", "--out", str(tmp_path / "r2"), "--junit",
+                      str(tmp_path / "run2.xml"), "-q")  # fmt: skip
+    assert code == 1, text
+    suite = ET.parse(tmp_path / "run2.xml").getroot().find("testsuite")
+    assert suite is not None and suite.get("failures") == "1"
+    failure = next(c for c in suite.iter("testcase") if c.get("name") == "mae_m").find("failure")
+    assert failure is not None and "gate set px4_pid" in str(failure.get("message"))
+
+
+def test_a_junit_path_that_is_a_folder_is_bad_input_before_flying(root: Path, tmp_path: Path) -> None:
+    out = tmp_path / "never"
+    code, text = _run("run", str(root / "scenarios" / "hover.yaml"), "--out", str(out), "--junit", str(tmp_path))
+    assert code == 2 and f"--junit {tmp_path}: is a folder" in text and not out.exists()
+
+
+def test_list_reads_the_registries_and_schema_is_json(tmp_path: Path) -> None:
+    from controller.registry import CONTROLLERS
+    from harness.trajectories import TRAJECTORIES
+
+    code, text = _run("list", "controllers")
+    assert code == 0 and all(name in text for name in CONTROLLERS.names()), text
+    assert "SA-MPPI" in text and "the warp extra" in text
+    code, text = _run("list")
+    assert code == 0 and all(name in text for name in TRAJECTORIES.names()) and "disturbances" in text
+    code, text = _run("list", "robots")
+    assert code == 2 and "ROLE: must be one of controllers, plants, trajectories, disturbances" in text
+    code, text = _run("schema")
+    assert code == 0 and json.loads(text)["title"] == "sampi scenario"
+    code, text = _run("schema", "--out", str(tmp_path / "s" / "scenario.schema.json"))
+    assert code == 0 and json.loads((tmp_path / "s" / "scenario.schema.json").read_text())["type"] == "object"

@@ -14,6 +14,7 @@ import socket
 import subprocess
 import sys
 import time
+import xml.etree.ElementTree as ET
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -73,8 +74,10 @@ def failed(record: dict[str, Any]) -> set[str]:
     """The failed checks but the timings, whose verdict must agree with what they measured."""
     checks = {c["name"]: c for c in record["checks"]}
     d = checks["controller_deadline"]
-    if d["status"] != "skip":
-        assert (d["status"] == "pass") == (d["data"]["p99"] <= d["data"]["budget_ms"]), d
+    if d["status"] != "skip":  # a second window judges when only the first's p99 was over
+        data, budget = d["data"], d["data"]["budget_ms"]
+        again = data.get("again", data)
+        assert (d["status"] == "pass") == (data["median"] <= budget and min(data["p99"], again["p99"]) <= budget), d
     return set(record["failed"]) - TIMINGS
 
 
@@ -85,9 +88,12 @@ def status(record: dict[str, Any], name: str) -> str:
 def test_a_healthy_sim_vehicle_passes_every_check(healthy: tuple[SimVehicle, str], tmp_path: Path) -> None:
     _, url = healthy
     t0 = time.monotonic()
-    _, rec = preflight(url, tmp_path)
+    _, rec = preflight(url, tmp_path, junit_path=tmp_path / "pf.xml")
     assert time.monotonic() - t0 < 20.0  # bounded, not a timing: the window is 1 s
     assert failed(rec) == set() and rec["warned"] == []
+    suite = ET.parse(tmp_path / "pf.xml").getroot().find("testsuite")  # one case a check
+    assert suite is not None and [c.get("name") for c in suite.iter("testcase")] == list(CHECK_NAMES)
+    assert suite.get("failures") == str(len(rec["failed"])) and suite.get("skipped") == "3"
     skipped = {c["name"] for c in rec["checks"] if c["status"] == "skip"}
     assert skipped == {"mocap", "EKF2_EV_CTRL", "guidance"}  # no --mocap; px4_pid has no guidance
     assert status(rec, "controller_deadline") in ("pass", "fail")  # measured
@@ -182,6 +188,10 @@ def test_bad_input_is_exit_2_with_one_line_and_nothing_written(tmp_path: Path) -
         code, _, _, rows, lines = preflight_command(url, scenario, None, tmp_path / "x.json", None, limits)
         assert code == 2 and rows == [] and any(match in line for line in lines), (match, lines)
         assert time.monotonic() - t0 < 3.0
+    code, _, _, rows, lines = preflight_command(f"udpin://127.0.0.1:{free_port()}", HOVER, None, tmp_path / "x.json",
+                                                None, junit_path=tmp_path)  # fmt: skip
+    assert code == 2 and rows == [] and lines == [f"error: --junit {tmp_path}: is a folder; give a file name "
+                                                  f"(e.g. {tmp_path / 'junit.xml'})"]  # fmt: skip
     assert not (tmp_path / "x.json").exists()
 
 

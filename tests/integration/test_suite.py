@@ -37,10 +37,23 @@ def suite_dir(root: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     fx = root / "fixtures" / "scenarios"
     code, text = _run("suite", str(root / "scenarios" / "hover.yaml"), str(fx / "falls.yaml"),
                       str(fx / "impossible_gate.yaml"), "--controllers", "px4_pid", "--seeds", "2", "--duration", "1",
-                      "--jobs", "2", "--out", str(out))  # fmt: skip
+                      "--jobs", "2", "--out", str(out), "--junit", str(out.parent / "junit.xml"))  # fmt: skip
     assert code == 1, text  # the impossible gate fails, the suite goes on
     assert "6 runs flown" in text and "[6/6]" in text, text  # plain progress lines off a terminal
     return out
+
+
+def test_the_suites_junit_has_one_case_a_run(suite_dir: Path) -> None:
+    import xml.etree.ElementTree as ET
+
+    suite = ET.parse(suite_dir.parent / "junit.xml").getroot().find("testsuite")
+    assert suite is not None
+    cases = {c.get("name"): c for c in suite.iter("testcase")}
+    recs = {r["run_id"]: r for r in _records(suite_dir)}
+    assert set(cases) == set(recs) and suite.get("tests") == "6"
+    failed = {k for k, c in cases.items() if c.find("failure") is not None}
+    assert failed == {k for k, r in recs.items() if not r["passed"]} and suite.get("failures") == str(len(failed))
+    assert all(r["gate_set"] == "default" for r in recs.values())  # px4_pid: hover.yaml's default set
 
 
 def test_the_suite_writes_every_run_and_the_tables(suite_dir: Path) -> None:
