@@ -9,4 +9,13 @@ disturbances:
   - {type: actuator_noise, std_n: 0.05}
   - {type: process_noise}
 controller: {type: px4_pid}
-gates: {mae_m_max: 0.13, rmse_m_max: 0.15, crash: must_not}  # measured MAE 0.1026, RMSE 0.1159 m (px4_pid, 2026-12-13); limits 1.25x
+# Gates per controller: 1.5x the worst MAE / RMSE (m) measured 2026-12-21 on the 2-CPU development
+# machine (CPU, sampi suite --controllers ... --seeds N; px4_pid seeds 7-9, sa_mppi seeds 7-8, mppi
+# seeds 7-8, l1_mppi seeds 7-8, l1_mpc seeds 7-8); seeds and machines move these a little; a
+# regression beyond that fails.
+gates:
+  default: {mae_m_max: 0.16, rmse_m_max: 0.18, crash: must_not}  # px4_pid 0.1028 / 0.1162
+  sa_mppi: {mae_m_max: 0.0093, rmse_m_max: 0.012}                # sa_mppi 0.0061 / 0.0076
+  mppi: {mae_m_max: 0.12, rmse_m_max: 0.13}                      # mppi 0.0790 / 0.0806
+  l1_mppi: {mae_m_max: 0.12, rmse_m_max: 0.13}                   # l1_mppi 0.0791 / 0.0807
+  l1_mpc: {mae_m_max: 0.079, rmse_m_max: 0.08}                   # l1_mpc 0.0520 / 0.0528

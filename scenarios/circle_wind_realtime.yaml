@@ -11,4 +11,8 @@ disturbances:
 controller:
   type: sa_mppi
   nmpc_guidance: {mode: realtime, rate_hz: 50, max_age_s: 0.3}
-gates: {mae_m_max: 0.11, rmse_m_max: 0.13, crash: must_not}  # measured MAE 0.0536, RMSE 0.0635 m (sa_mppi, 2026-12-13); limits 2x: realtime, paced by the wall clock, varies run to run
+# Gates per controller: 2x the worst MAE / RMSE (m) measured 2026-12-21 on the 2-CPU development
+# machine (CPU, sampi run --seed; sa_mppi seeds 21-22); realtime, paced by the wall clock: it varies
+# run to run.
+gates:
+  default: {mae_m_max: 0.016, rmse_m_max: 0.019, crash: must_not}  # sa_mppi 0.0076 / 0.0094

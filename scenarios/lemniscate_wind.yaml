@@ -8,4 +8,13 @@ disturbances:
   - {type: actuator_noise, std_n: 0.05}
   - {type: process_noise}
 controller: {type: px4_pid}
-gates: {mae_m_max: 0.13, rmse_m_max: 0.15, crash: must_not}  # measured MAE 0.0973, RMSE 0.1149 m (px4_pid, 2026-12-13); limits 1.25x
+# Gates per controller: 1.5x the worst MAE / RMSE (m) measured 2026-12-21 on the 2-CPU development
+# machine (CPU, sampi suite --controllers ... --seeds N; px4_pid seeds 12-14, sa_mppi seeds 12-13,
+# mppi seeds 12-13, l1_mppi seeds 12-13, l1_mpc seeds 12-13); seeds and machines move these a
+# little; a regression beyond that fails.
+gates:
+  default: {mae_m_max: 0.15, rmse_m_max: 0.18, crash: must_not}  # px4_pid 0.0974 / 0.1149
+  sa_mppi: {mae_m_max: 0.0088, rmse_m_max: 0.011}                # sa_mppi 0.0059 / 0.0069
+  mppi: {mae_m_max: 0.12, rmse_m_max: 0.12}                      # mppi 0.0783 / 0.0800
+  l1_mppi: {mae_m_max: 0.12, rmse_m_max: 0.12}                   # l1_mppi 0.0781 / 0.0799
+  l1_mpc: {mae_m_max: 0.078, rmse_m_max: 0.079}                  # l1_mpc 0.0514 / 0.0523

@@ -13,4 +13,13 @@ disturbances:
 controller:
   type: sa_mppi
   nmpc_guidance: {mode: simtime, rate_hz: 50, latency_s: 0.01}
-gates: {mae_m_max: 0.016, rmse_m_max: 0.017, crash: must_not}  # measured MAE 0.0128, RMSE 0.0130 m (sa_mppi, 2026-12-13); limits 1.25x
+# Gates per controller: 1.5x the worst MAE / RMSE (m) measured 2026-12-21 on the 2-CPU development
+# machine (CPU, sampi suite --controllers ... --seeds N; sa_mppi seeds 14-16, px4_pid seeds 14-16,
+# mppi seeds 14-15, l1_mppi seeds 14-15, l1_mpc seeds 14-15); seeds and machines move these a
+# little; a regression beyond that fails.
+gates:
+  default: {mae_m_max: 0.023, rmse_m_max: 0.024, crash: must_not}  # sa_mppi 0.0149 / 0.0154
+  px4_pid: {mae_m_max: 0.37, rmse_m_max: 0.42}                     # px4_pid 0.2450 / 0.2790
+  mppi: {mae_m_max: 0.26, rmse_m_max: 0.27}                        # mppi 0.1716 / 0.1746
+  l1_mppi: {mae_m_max: 0.12, rmse_m_max: 0.13}                     # l1_mppi 0.0776 / 0.0813
+  l1_mpc: {mae_m_max: 0.077, rmse_m_max: 0.08}                     # l1_mpc 0.0512 / 0.0527

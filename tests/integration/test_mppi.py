@@ -174,7 +174,8 @@ runner = CliRunner()
 
 # MAE measured on these flights (2026-12-14, CPU, spread-normalized costs, l1_mppi with the input
 # augmentation); the bound is 1.5x, so a regression fails while floating-point differences between
-# machines do not. The scenarios' own gates are px4_pid's.
+# machines do not. The scenarios carry a gate set for each of these controllers too (measured on
+# the whole flight, 1.5x): the shorter flights here pass them, judged by their controller's set.
 MAE_BOUND_M = {
     ("mppi", "hover"): 1.5 * 0.0096, ("mppi", "circle_nominal"): 1.5 * 0.0138,
     ("l1_mppi", "hover"): 1.5 * 0.0095, ("l1_mppi", "circle_nominal"): 1.5 * 0.0144,
@@ -193,9 +194,9 @@ def test_closed_loop_within_measured_bounds(
         ["run", str(root / "scenarios" / f"{scenario}.yaml"), "--controller", controller, "--duration", duration,
          "--out", str(out), "-q"],
     )  # fmt: skip
-    assert result.exit_code in (0, 1), result.output
+    assert result.exit_code == 0, result.output
     s = json.loads((out / "summary.json").read_text())
-    assert s["controller"] == controller and not s["crashed"] and s["completed"]
+    assert s["controller"] == controller and not s["crashed"] and s["completed"] and s["gate_set"] == controller
     assert s["mae_m"] < MAE_BOUND_M[(controller, scenario)], s["mae_m"]
     info = s["controller_info"]
     assert info["device"] == "cpu"
