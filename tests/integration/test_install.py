@@ -12,15 +12,35 @@ import pytest
 
 
 @pytest.fixture(scope="module")
-def installed(tmp_path_factory: pytest.TempPathFactory, root: Path) -> Path:
+def built(tmp_path_factory: pytest.TempPathFactory, root: Path) -> tuple[Path, str]:
+    """The wheel and what its build printed on stderr."""
     wheels = tmp_path_factory.mktemp("wheels")
-    target = tmp_path_factory.mktemp("site")
     build = subprocess.run(
         [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(wheels), str(root)],
         capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert build.returncode == 0, build.stderr
     (wheel,) = wheels.glob("sampi-*.whl")
+    return wheel, build.stderr
+
+
+def test_the_wheel_builds_without_warnings_and_holds_every_fixture(built: tuple[Path, str], root: Path) -> None:
+    """setuptools warns (35 lines each) about every fixtures/ data folder it is not told is a
+    package: `make demo` printed some 300 lines of them."""
+    import zipfile
+
+    wheel, stderr = built
+    assert "sampi_fixtures" not in stderr and "Warning" not in stderr, stderr
+    names = set(zipfile.ZipFile(wheel).namelist())
+    files = [p for p in (root / "fixtures").rglob("*") if p.is_file() and "__pycache__" not in p.parts]
+    want = {"sampi_fixtures/" + p.relative_to(root / "fixtures").as_posix() for p in files}
+    assert len(want) > 20 and want <= names, sorted(want - names)
+
+
+@pytest.fixture(scope="module")
+def installed(tmp_path_factory: pytest.TempPathFactory, built: tuple[Path, str]) -> Path:
+    target = tmp_path_factory.mktemp("site")
+    wheel, _ = built
     inst = subprocess.run(
         [sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(target), str(wheel)],
         capture_output=True, text=True, timeout=300,
