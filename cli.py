@@ -17,15 +17,64 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
+from typer.core import TyperGroup
 
 from harness import one_blas_thread
+from harness.texttable import TextTable
 
 one_blas_thread()  # before anything loads numpy
 
+
+
+class _Group(TyperGroup):
+    """A command list with each command's whole first sentence (click cuts it at the help's width
+    with '...')."""
+
+    def format_commands(self, ctx: Any, formatter: Any) -> None:
+        rows = []
+        for name in self.list_commands(ctx):
+            cmd = self.get_command(ctx, name)
+            if cmd is not None and not cmd.hidden:
+                rows.append((name, cmd.get_short_help_str(limit=sys.maxsize)))
+        if rows:
+            with formatter.section("Commands"):
+                formatter.write_dl(rows)
+
+
+def _wrap_at_spaces_only() -> None:
+    """click wraps help text at hyphens too (`[default: no-` / `realtime-guidance]`, `(one-` /
+    `sided)`): its wrapper, wherever this typer keeps click, breaks lines at spaces only."""
+    import importlib
+
+    for name in ("typer._click._textwrap", "click._textwrap"):
+        try:
+            module = importlib.import_module(name)
+        except ImportError:
+            continue
+        base = module.TextWrapper
+        if getattr(base, "spaces_only", False):
+            continue
+
+        class SpacesOnly(base):  # type: ignore[misc, valid-type]
+            spaces_only = True
+
+            def __init__(self, *args: Any, **kwargs: Any) -> None:
+                kwargs.setdefault("break_on_hyphens", False)
+                super().__init__(*args, **kwargs)
+
+        setattr(module, "TextWrapper", SpacesOnly)  # noqa: B010
+
+
+_wrap_at_spaces_only()
+
+# The help is click's plain text (rich_markup_mode=None): rich's panels cut option names in a
+# narrow terminal (`--realtime-guida…`) and print `<bool>` beside every flag.
 app = typer.Typer(
+    cls=_Group,
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,
     help="Hardware-in-the-loop test harness and flight-ops CLI for agile quadrotor flight (SA-MPPI).",
 )
 # Piped into a CI log: no colour codes, no 80-column wrapping (rich wraps at 80 when it cannot
@@ -87,20 +136,50 @@ def _write_json(path: Path, payload: dict[str, object]) -> None:
 
 
 def print_table(title: str, columns: tuple[str, ...] | list[str], rows: list[list[str]]) -> None:
-    """A rich table on a terminal; tab-free plain text lines (title, header, rows) otherwise."""
+    """A rich table on a terminal, plain text lines otherwise (rows may hold rich markup)."""
+    _render(title, tuple(columns), rows, [[_plain(v) for v in r] for r in rows])
+
+
+def show_table(table: TextTable) -> None:
+    """A harness table (plain text): its verdict words coloured on a terminal."""
+    from rich.markup import escape
+
+    def colour(cell: str) -> str:
+        word, sep, rest = cell.partition(" ")
+        c = _COLOURS.get(word)
+        return f"[{c}]{escape(word)}[/]{sep}{escape(rest)}" if c else escape(cell)
+
+    _render(table.title, table.columns, [[colour(c) for c in r] for r in table.rows], table.rows)
+
+
+_COLOURS = {"pass": "green", "FAIL": "red", "WARN": "yellow", "REGRESSION": "red", "WORSE": "red"}
+
+
+def _render(title: str, columns: tuple[str, ...], rich_rows: list[list[str]], plain_rows: list[list[str]]) -> None:
+    """On a terminal a rich table whose columns are never narrower than their longest word (a run id,
+    a metric name is never cut with an ellipsis: long text wraps in its column), or, where its
+    borders leave too little room, the plain lines at the terminal's width; elsewhere the plain
+    lines (harness.texttable) at most COLUMNS wide, else DEFAULT_WIDTH."""
+    import os
+
+    from harness.texttable import DEFAULT_WIDTH, TextTable, column_widths, plain_lines
+
+    plain_rows = [[str(c) for c in r] for r in plain_rows]
     if out.is_terminal:
-        table = Table(title=title, show_header=True)
-        for col in columns:
-            table.add_column(col)
-        for row in rows:
-            table.add_row(*row)
-        out.print(table)
-        return
-    widths = [max([len(str(c))] + [len(_plain(r[i])) for r in rows]) for i, c in enumerate(columns)]
-    out.print(title, highlight=False, markup=False)
-    out.print("  ".join(str(c).ljust(w) for c, w in zip(columns, widths, strict=True)), highlight=False, markup=False)
-    for r in rows:
-        out.print("  ".join(_plain(v).ljust(w) for v, w in zip(r, widths, strict=True)), highlight=False, markup=False)
+        room = out.width - 3 * len(columns) - 1  # the cells' padding and the borders
+        widths = column_widths(columns, plain_rows, room)
+        if sum(widths) <= room:
+            table = Table(title=title, show_header=True)
+            for col, n in zip(columns, widths, strict=True):
+                table.add_column(col, width=n, overflow="fold")
+            for row in rich_rows:
+                table.add_row(*row)
+            out.print(table)
+            return
+    cols = os.environ.get("COLUMNS", "")
+    width = out.width if out.is_terminal else int(cols) if cols.isdigit() and int(cols) > 0 else DEFAULT_WIDTH
+    for line in plain_lines(TextTable(title, columns, plain_rows), width):
+        out.print(line, highlight=False, markup=False, soft_wrap=True)
 
 
 def _plain(text: str) -> str:
@@ -227,7 +306,10 @@ def run(
             _fail_input(str(e).splitlines())
         code, lines = run_command(loaded, overrides, str(scenario), out_dir, device, connect, mocap, sys.argv, gate)
         for line in lines:
-            (console if code == EXIT_INVALID else out).print(line, highlight=False, soft_wrap=True)
+            if isinstance(line, TextTable):
+                show_table(line)
+            else:
+                (console if code == EXIT_INVALID else out).print(line, highlight=False, soft_wrap=True)
         raise typer.Exit(code)
     try:
         flight = build(loaded, device=device)
@@ -290,12 +372,7 @@ def run(
     for p in problems:
         console.print(f"[yellow]warning:[/] could not write {p}", highlight=False, soft_wrap=True)
 
-    rows = []
-    for g in verdict.gates:
-        value = f"{g.value:.4f}" if isinstance(g.value, float) else str(g.value)
-        result = ("[green]pass[/]" if g.passed else "[red]FAIL[/]") + (f" ({g.note})" if g.note else "")
-        rows.append([g.name, value, str(g.limit), result])
-    print_table(f"{scn.name}: {verdict.word}", ("gate", "value", "limit", "result"), rows)
+    show_table(verdict.table(scn.name))
     out.print(
         f"{summary['exit_message']}; MAE {metrics.mae_m:.4f} m, RMSE {metrics.rmse_m:.4f} m, "
         f"step median {metrics.step_ms['median']:.3f} ms",
@@ -327,7 +404,7 @@ def validate(scenarios: Annotated[list[Path], typer.Argument(help="scenario YAML
     raise typer.Exit(EXIT_INVALID if bad else EXIT_PASS)
 
 
-bench_app = typer.Typer(no_args_is_help=True, help="Benchmarks: timings are measured here, never in tests.")
+bench_app = typer.Typer(cls=_Group, no_args_is_help=True, help="Benchmarks: timings are measured here, never in tests.")
 app.add_typer(bench_app, name="bench")
 _LAUNCH_OPTION = typer.Option(
     help="a launch choice of the Warp engine, NAME=on|off (repeatable; names: the controller's `launches` "
@@ -684,8 +761,8 @@ def suite(
         bar.update(task, completed=p.done, description=f"failed {p.failed}")
         if plain:
             eta = "-" if p.eta_s is None else str(_dt.timedelta(seconds=round(p.eta_s)))
-            console.print(f"[{p.done}/{p.total}] {p.record.get('verdict')} {p.record['run_id']} (failed {p.failed}, "
-                          f"ETA {eta})", highlight=False, markup=False, soft_wrap=True)  # fmt: skip
+            console.print(f"[{p.done}/{p.total}] {_run_line(p.record)} (failed {p.failed}, ETA {eta})",
+                          highlight=False, markup=False, soft_wrap=True)  # fmt: skip
 
     with bar:
         task = bar.add_task("failed 0", total=len(prep.specs))
@@ -700,6 +777,14 @@ def suite(
                       highlight=False)  # fmt: skip
         _exit_now(EXIT_INTERRUPTED if oc.stopped == "interrupted" else EXIT_TERMINATED)
     raise typer.Exit(EXIT_PASS if oc.passed else EXIT_FAIL)
+
+
+def _run_line(rec: dict[str, Any]) -> str:
+    """A suite's line for one finished run: its verdict, id, MAE and wall time."""
+    mae = rec.get("mae_m")
+    wall = (rec.get("timing") or {}).get("wall_s")
+    return (f"{rec.get('verdict') or rec.get('status')} {rec['run_id']}: MAE "
+            + ("-" if mae is None else f"{mae:.4f} m") + ("" if wall is None else f", {wall:.1f} s"))
 
 
 @app.command()
@@ -767,6 +852,8 @@ def compare(
     except SuiteInputError as e:
         _fail_input(e.messages)
     plots = c.write(target, a, b, result)
+    if result.note:
+        console.print(f"[yellow]warning:[/] {result.note}", highlight=False, soft_wrap=True)
     print_table(f"A {run_a}  vs  B {run_b}", c.COLUMNS,
                 [[f"[red]{x}[/]" if x == "WORSE" else x for x in row] for row in c.table_rows(result)])  # fmt: skip
     for side, keys in (("A", result.only_a), ("B", result.only_b)):
@@ -799,9 +886,13 @@ def sim_vehicle(
     from harness.mavlink.sim_vehicle import serve_command
 
     code, lines = serve_command(connect, lockstep, scenario, vehicle, fault, duration, stats, mocap_out,
-                                mocap_rate, mocap_latency, mocap_dropout)  # fmt: skip
+                                mocap_rate, mocap_latency, mocap_dropout,
+                                echo=lambda line: out.print(line, highlight=False, soft_wrap=True))  # fmt: skip
     for line in lines:
-        (console if code else out).print(line, highlight=False, soft_wrap=True)
+        if isinstance(line, TextTable):
+            show_table(line)
+        else:
+            (console if code else out).print(line, highlight=False, soft_wrap=True)
     raise typer.Exit(code)
 
 

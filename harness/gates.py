@@ -20,6 +20,7 @@ from dataclasses import asdict, dataclass
 from harness.core import ExitStatus
 from harness.metrics import Metrics
 from harness.scenario import Gates
+from harness.texttable import TextTable
 
 
 @dataclass(frozen=True)
@@ -59,6 +60,18 @@ class Verdict:
 
     def as_list(self) -> list[dict[str, object]]:
         return [asdict(g) for g in self.gates]
+
+    def table(self, scenario: str) -> TextTable:
+        """The gate table a run prints (in process and over MAVLink alike)."""
+        rows = []
+        for g in self.gates:
+            value = f"{g.value:.4f}" if isinstance(g.value, float) else str(g.value)
+            result = ("pass" if g.passed else "FAIL") + (f" ({g.note})" if g.note else "")
+            rows.append([g.name, value, str(g.limit), result])
+        return TextTable(f"{scenario}: {self.word}", GATE_COLUMNS, rows)
+
+
+GATE_COLUMNS = ("gate", "value", "limit", "result")
 
 
 def _le(name: str, value: float, limit: float | None, whole_needed: bool) -> list[GateResult]:

@@ -48,6 +48,7 @@ from harness.core import CTBR, NX, POS, QUAT, Array, Command, Controller, Effect
 from harness.flightlog import FlightLog
 from harness.mavlink import frames
 from harness.mavlink.link import Link, LinkError, mav, param_name, parse_url, px4_mode_name
+from harness.texttable import TextTable
 from harness.trajectories import ref_window
 
 S = mav
@@ -714,8 +715,9 @@ def run_command(
     mocap: str | None,
     argv: list[str],
     preflight_gate: PreflightGate | None = None,
-) -> tuple[int, list[str]]:
-    """`sampi run --backend mavlink`: fly, judge, write; returns (exit code, lines to print).
+) -> tuple[int, list[str | TextTable]]:
+    """`sampi run --backend mavlink`: fly, judge, write; returns (exit code, lines to print: the
+    gate table is the one the in-process run prints, Verdict.table).
     Nothing is written when nothing was flown (exit 2). A preflight that refuses (exit 1) leaves
     its preflight.md / preflight.json in out_dir and nothing else."""
     from harness.gates import judge
@@ -749,7 +751,7 @@ def run_command(
     summary = summary_dict(log, metrics, verdict, scn.duration_s, extra=extra)
     out_dir.mkdir(parents=True, exist_ok=True)
     write_all(out_dir, log, summary)
-    lines = [f"{g.name}: {g.value} (limit {g.limit}) {'pass' if g.passed else 'FAIL'}" for g in verdict.gates]
+    lines: list[str | TextTable] = [verdict.table(scn.name)]
     lines.append(f"{summary['exit_message']}; MAE {metrics.mae_m:.4f} m over {metrics.flown_s:.2f} s (vehicle time)")
     lines.append(f"landing: {run.backend.get('landing')}")
     lines.append(f"verdict: {verdict.word}")

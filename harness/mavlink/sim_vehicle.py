@@ -46,6 +46,7 @@ import socket
 import threading
 import time
 from collections import Counter, deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -72,6 +73,7 @@ from harness.mavlink.link import (
 from harness.plants import plant_params
 from harness.scenario import Scenario
 from harness.scenario_io import LoadedScenario, load_vehicle
+from harness.texttable import TextTable
 
 DEFAULT_CONNECT = "udpin://127.0.0.1:14540"
 HOME_LLA = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
@@ -904,8 +906,10 @@ def serve_command(
     mocap_rate_hz: float = 200.0,
     mocap_latency_s: float = 0.0,
     mocap_dropout: float = 0.0,
-) -> tuple[int, list[str]]:
-    """`sampi sim-vehicle`: serve until Ctrl-C / SIGTERM / duration_s; (exit code, lines)."""
+    echo: Callable[[str], None] | None = None,
+) -> tuple[int, list[str | TextTable]]:
+    """`sampi sim-vehicle`: serve until Ctrl-C / SIGTERM / duration_s; (exit code, lines: the
+    counters as a table). echo(line) says, before it serves, where it sends and that it waits."""
     import signal
 
     from harness.mavlink.link import LinkError
@@ -931,6 +935,8 @@ def serve_command(
         sim._stop.set()
 
     old = signal.signal(signal.SIGTERM, stop)
+    if echo is not None:
+        echo(serving_line(sim, loaded, connect, duration_s))
     try:
         sim.serve(max_wall_s=duration_s)
     except KeyboardInterrupt:
@@ -941,4 +947,21 @@ def serve_command(
     summary = sim.summary()
     if stats_file is not None:
         stats_file.write_text(json.dumps(summary, indent=2) + "\n")
-    return 0, [f"sim-vehicle: {summary['vehicle_time_s']:.1f} s vehicle time, {summary['stats']}"]
+    rows = [[name, str(n)] for name, n in sorted(summary["stats"].items())]
+    rows += [["messages received", str(sum(summary["received"].values()))], ["events", str(len(summary["events"]))]]
+    title = f"sim-vehicle: {summary['vehicle_time_s']:.1f} s vehicle time in {summary['wall_s']:.1f} s wall time"
+    lines: list[str | TextTable] = [TextTable(title, ("counter", "count"), rows)]
+    if not summary["stats"].get("setpoints_accepted"):
+        lines.append("no setpoint was accepted (no client flew it)")
+    return 0, lines
+
+
+def serving_line(sim: SimVehicle, loaded: LoadedScenario, connect: str, duration_s: float | None) -> str:
+    """What `sampi sim-vehicle` says before it serves: what it flies, where it sends, that it waits."""
+    url = sim.link.url
+    vehicle = loaded.plant_vehicle or loaded.vehicle
+    clock = "lockstep: its clock waits for setpoints" if sim.opt.lockstep else "realtime: its clock runs on the wall"
+    until = f"for {duration_s:g} s" if duration_s is not None else "until Ctrl-C or SIGTERM"
+    to = f"sends to {url.host}:{url.port}" if url.scheme == "udpout" else f"on {url.scheme}://{url.host}:{url.port}"
+    return (f"sim-vehicle: {sim.plant.name} plant, vehicle {vehicle.name}, as PX4 system {sim.opt.system_id}; {to} "
+            f"(the client listens there: --connect {connect}); waiting for a client, {until} ({clock})")

@@ -85,7 +85,7 @@ class Comparison:
     pairs: list[tuple[str, dict[str, Any], dict[str, Any]]]  # (cell, record A, record B) to plot
     only_a: list[str]
     only_b: list[str]
-    note: str = ""
+    note: str = ""  # a warning to print (two runs of different scenarios)
 
     @property
     def worse(self) -> bool:
@@ -104,6 +104,7 @@ def _judge(a: float | None, b: float | None, abs_tol: float, rel_tol: float) -> 
 
 
 def compare(a: Side, b: Side, abs_tol: float = 0.002, rel_tol: float = 0.05) -> Comparison:
+    note = ""
     if a.kind != b.kind:
         raise SuiteInputError([f"RUN_B {b.path}: a {b.kind} folder, but RUN_A {a.path} is a {a.kind} folder"])
     if a.kind == "run":
@@ -112,6 +113,9 @@ def compare(a: Side, b: Side, abs_tol: float = 0.002, rel_tol: float = 0.05) -> 
         cells = {key: ([ra], [rb])}
         only_a: list[str] = []
         only_b: list[str] = []
+        if ra.get("scenario") != rb.get("scenario"):
+            note = (f"A flew {ra.get('scenario')} and B flew {rb.get('scenario')}: different scenarios, so the "
+                    "numbers are of different flights")  # fmt: skip
     else:
         ga: dict[str, list[dict[str, Any]]] = {}
         gb: dict[str, list[dict[str, Any]]] = {}
@@ -146,7 +150,7 @@ def compare(a: Side, b: Side, abs_tol: float = 0.002, rel_tol: float = 0.05) -> 
         sa = min(ras, key=lambda r: r["seed"])
         sb = next((r for r in rbs if r["seed"] == sa["seed"]), rbs[0])
         pairs.append((key, sa, sb))
-    return Comparison(rows, pairs, only_a, only_b)
+    return Comparison(rows, pairs, only_a, only_b, note)
 
 
 def _ok_metric(rs: list[dict[str, Any]], m: str) -> float | None:
@@ -169,6 +173,11 @@ def table_rows(c: Comparison) -> list[list[str]]:
 
 
 COLUMNS = ("cell", "metric", "A", "B", "B - A", "verdict")
+
+
+def _md_cell(text: str) -> str:
+    """A Markdown table cell: its `|` (the cell labels' separator) escaped."""
+    return text.replace("|", "\\|")
 
 
 def write(out_dir: Path, a: Side, b: Side, c: Comparison) -> list[str]:
@@ -210,8 +219,11 @@ def write(out_dir: Path, a: Side, b: Side, c: Comparison) -> list[str]:
         plt.close(fig)
         plots.append(name)
     lines = [f"# compare: {'B is WORSE' if c.worse else 'B is not worse'}", "", f"A: `{a.path}`  ", f"B: `{b.path}`",
-             "", "| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]  # fmt: skip
-    lines += ["| " + " | ".join(row) + " |" for row in table_rows(c)]
+             ""]  # fmt: skip
+    if c.note:
+        lines += [f"**Warning**: {c.note}.", ""]
+    lines += ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    lines += ["| " + " | ".join(_md_cell(x) for x in row) + " |" for row in table_rows(c)]
     if c.only_a or c.only_b:
         lines += ["", "Not compared (in one side only): " + ", ".join([*(f"A: {k}" for k in c.only_a),
                                                                          *(f"B: {k}" for k in c.only_b)])]  # fmt: skip
@@ -219,7 +231,8 @@ def write(out_dir: Path, a: Side, b: Side, c: Comparison) -> list[str]:
     lines += [f"![{p}]({p})\n" for p in plots]
     (out_dir / "compare.md").write_text("\n".join(lines) + "\n")
     (out_dir / "compare.json").write_text(json.dumps(
-        {"a": str(a.path), "b": str(b.path), "worse": c.worse, "only_a": c.only_a, "only_b": c.only_b,
+        {"a": str(a.path), "b": str(b.path), "worse": c.worse, "warning": c.note, "only_a": c.only_a,
+         "only_b": c.only_b,
          "rows": [{"cell": r.cell, "metric": r.metric, "a": r.a, "b": r.b, "verdict": r.verdict} for r in c.rows]},
         indent=2) + "\n")  # fmt: skip
     return plots

@@ -340,9 +340,10 @@ def test_bad_input_is_a_clear_error_never_a_hang(port: int) -> None:
 def test_the_cli_flies_a_subprocess_sim_vehicle_and_refuses_a_malformed_url(tmp_path: Path) -> None:
     p = free_port()
     exe = [sys.executable, str(ROOT / "cli.py")]
+    sim_out = (tmp_path / "sim.txt").open("w")
     sim = subprocess.Popen([*exe, "sim-vehicle", "--connect", f"udpin://127.0.0.1:{p}", "--lockstep",
                             "--scenario", str(ROOT / "scenarios" / "hover.yaml"), "--duration", "40",
-                            "--stats", str(tmp_path / "stats.json")], cwd=ROOT)  # fmt: skip
+                            "--stats", str(tmp_path / "stats.json")], cwd=ROOT, stdout=sim_out)  # fmt: skip
     try:
         out = tmp_path / "run"
         # --force-preflight: the preflight's deadline check is a timing (tests/integration/test_preflight.py)
@@ -354,11 +355,21 @@ def test_the_cli_flies_a_subprocess_sim_vehicle_and_refuses_a_malformed_url(tmp_
         assert summary["backend"] == "mavlink" and summary["exit_status"] == "completed"
         assert summary["mavlink"]["landing"].startswith("landed")
         assert (out / "trajectory.csv").is_file() and (out / "preflight.md").is_file()
+        # the gate table of the in-process run (Verdict.table), not lines of its own
+        lines = r.stdout.splitlines()
+        i = lines.index(f"hover: {summary['verdict']}")
+        assert lines[i + 1].split() == ["gate", "value", "limit", "result"], r.stdout
+        assert lines[i + 2].split()[:2] == ["mae_m", f"{summary['mae_m']:.4f}"], r.stdout
     finally:
         sim.terminate()
         sim.wait(timeout=10)
+        sim_out.close()
     stats = json.loads((tmp_path / "stats.json").read_text())
     assert stats["stats"]["setpoints_accepted"] > 300
+    said = (tmp_path / "sim.txt").read_text().splitlines()
+    assert f"sends to 127.0.0.1:{p}" in said[0] and "waiting for a client" in said[0], said  # before it serves
+    counters = {line.rsplit(None, 1)[0]: line.rsplit(None, 1)[1] for line in said[2:] if line.strip()}
+    assert counters.get("setpoints_accepted") == str(stats["stats"]["setpoints_accepted"]), said  # a table
     bad = subprocess.run([*exe, "run", str(ROOT / "scenarios" / "hover.yaml"), "--backend", "mavlink", "--connect",
                           "udpin:/127.0.0.1", "--out", str(tmp_path / "bad")],
                          cwd=ROOT, capture_output=True, text=True, timeout=30)  # fmt: skip

@@ -10,6 +10,7 @@ must agree with its own numbers, but it is never required to pass (a loaded CI m
 from __future__ import annotations
 
 import json
+import os
 import socket
 import subprocess
 import sys
@@ -193,13 +194,16 @@ def test_the_cli_prints_the_table_writes_the_record_and_exits_1_on_a_fault(tmp_p
     try:
         r = subprocess.run([*exe, "preflight", "--connect", f"udpin://127.0.0.1:{p}", "--scenario", str(HOVER),
                             "--window", "1", "--json", str(tmp_path / "p.json"), "--md", str(tmp_path / "p.md")],
-                           cwd=ROOT, capture_output=True, text=True, timeout=60)  # fmt: skip
+                           cwd=ROOT, capture_output=True, text=True, timeout=60,
+                           env={**os.environ, "COLUMNS": "100"})  # fmt: skip
     finally:
         sim.terminate()
         sim.wait(timeout=10)
     assert r.returncode == 1, r.stderr
     row = next(line for line in r.stdout.splitlines() if line.startswith("geofence "))
-    assert "FAIL" in row and "set GF_ACTION" in r.stdout and "verdict: FAIL" in r.stdout
+    assert "FAIL" in row and "set GF_ACTION" in " ".join(r.stdout.split()) and "verdict: FAIL" in r.stdout
+    table = r.stdout.split("verdict:")[0].splitlines()
+    assert max(len(line) for line in table) <= 100, r.stdout  # COLUMNS: long cells wrap in their column
     assert failed(json.loads((tmp_path / "p.json").read_text())) == {"geofence"}
     assert (tmp_path / "p.md").is_file() and "Traceback" not in r.stderr
     bad = subprocess.run([*exe, "preflight", "--connect", "127.0.0.1:14540"], cwd=ROOT, capture_output=True,

@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -40,6 +41,9 @@ def suite_dir(root: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
                       "--jobs", "2", "--out", str(out))  # fmt: skip
     assert code == 1, text  # the impossible gate fails, the suite goes on
     assert "6 runs flown" in text and "[6/6]" in text, text  # plain progress lines off a terminal
+    for r in _records(out):  # each run's line has its MAE and its wall time
+        line = f"{r['verdict']} {r['run_id']}: MAE {r['mae_m']:.4f} m, {r['timing']['wall_s']:.1f} s"  # type: ignore[index]
+        assert line in text, (line, text)
     return out
 
 
@@ -229,6 +233,12 @@ def test_compare_runs_and_suites(suite_dir: Path, tmp_path: Path) -> None:
     falls = runs / "falls__px4_pid__px4_like__seed0"  # a crash and a larger error than the hover
     code, text = _run("compare", str(good), str(falls), "--out", str(tmp_path / "c1"))
     assert code == 1 and "WORSE" in text, text
+    assert "warning: A flew hover and B flew falls: different scenarios" in " ".join(text.split()), text
+    assert "warning" not in _run("compare", str(good), str(good), "--out", str(tmp_path / "c5"))[1]
+    md = (tmp_path / "c1" / "compare.md").read_text()
+    rows = [line for line in md.splitlines() if line.startswith("| ") and "hover" in line]
+    assert rows and all(len(re.findall(r"(?<!\\)\|", row)) == 7 for row in rows), md  # 6 columns: `|` escaped
+    assert "**Warning**: A flew hover and B flew falls" in md
     code, text = _run("compare", str(falls), str(good), "--out", str(tmp_path / "c2"))
     assert code == 0, text
     code, text = _run("compare", str(suite_dir), str(suite_dir), "--out", str(tmp_path / "c3"))
