@@ -34,8 +34,10 @@ def test_the_flight_is_the_recorded_one(
         cmd += ["--controller", controller]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=root, timeout=300)
     assert proc.returncode in (0, 1), proc.stdout + proc.stderr  # the gates are for the whole flight
-    want = np.genfromtxt(root / "fixtures" / "golden" / f"{golden}.csv", delimiter=",", skip_header=1)
-    got = np.genfromtxt(out / "trajectory.csv", delimiter=",", skip_header=1)
+    want = np.genfromtxt(root / "fixtures" / "golden" / f"{golden}.csv", delimiter=",", names=True)
+    got = np.genfromtxt(out / "trajectory.csv", delimiter=",", names=True)
+    assert want.dtype.names and got.dtype.names and set(want.dtype.names) <= set(got.dtype.names)  # columns by name
     assert got.shape == want.shape
-    # 6 significant digits: one unit in the last printed place of values up to 10
-    assert np.allclose(got, want, rtol=2e-5, atol=2e-4), np.abs(got - want).max()
+    for name in want.dtype.names:  # the columns the goldens were recorded with (later ones are appended)
+        # 6 significant digits: one unit in the last printed place of values up to 10
+        assert np.allclose(got[name], want[name], rtol=2e-5, atol=2e-4), (name, np.abs(got[name] - want[name]).max())
