@@ -4,7 +4,8 @@
 - altitude_composite.png: altitude under the composite disturbance (wind + body force);
 - motors_mppi_vs_sa_mppi.png: the motor thrusts of MPPI and SA-MPPI in the same scenario;
 - step_time.png: the controller step time (wall clock) per controller, every step of every run;
-- mae_vs_<key>.png: MAE (mean +- std over seeds) against each swept value;
+- mae_vs_<key>.png: MAE (mean +- std over the seeds of one cell) against each swept value, one
+  line per scenario, controller (plant) and value of the other swept keys;
 - guidance_on_off.png: MAE of the MPPI family with the NMPC guidance on and off, paired by
   trajectory, condition and controller (a --sweep controller.guidance=on,off, or an ablation file).
 
@@ -192,32 +193,45 @@ class _Figures:
         if not keys:
             self.skipped.append("MAE against a swept value: the suite has no --sweep")
             return
+        many_plants = len({r["plant"] for r in self.records}) > 1
         for key in keys:
-            series: dict[tuple[str, str], dict[str, list[float]]] = {}
+            # one line per scenario, controller (plant) and value of the other swept keys: a point
+            # pools only the seeds of one cell
+            series: dict[str, dict[str, list[float]]] = {}
             for r in self.records:
                 if key not in r.get("sweep", {}) or not _ok(r) or r.get("exit_status") != "completed":
                     continue
                 x = json.dumps(r["sweep"][key])
-                series.setdefault((r["scenario"], r["controller"]), {}).setdefault(x, []).append(r["mae_m"])
+                others = {k: v for k, v in r["sweep"].items() if k != key}
+                label = " / ".join([r["scenario"], r["controller"], *([r["plant"]] if many_plants else []),
+                                    *([table.sweep_label(others)] if others else [])])  # fmt: skip
+                series.setdefault(label, {}).setdefault(x, []).append(r["mae_m"])
             if not series:
                 self.skipped.append(f"MAE against {key}: no run flew the whole scenario")
                 continue
             xs = list(dict.fromkeys(json.dumps(r["sweep"][key]) for r in self.records if key in r.get("sweep", {})))
             numeric = all(isinstance(json.loads(x), int | float) and not isinstance(json.loads(x), bool) for x in xs)
-            fig, ax = self.plt.subplots(figsize=(6, 3.5))
-            for (scn, ctrl), pts in series.items():
+            counts = sorted({len(v) for pts in series.values() for v in pts.values()})
+            seeds = f"{counts[0]}" if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
+            fig, ax = self.plt.subplots(figsize=(6, 3.8))
+            for label, pts in series.items():
                 order = sorted(pts, key=lambda x: json.loads(x)) if numeric else [x for x in xs if x in pts]
                 pos = [json.loads(x) for x in order] if numeric else [xs.index(x) for x in order]
-                st = [table.mean_std_ci(pts[x]) for x in order]
+                st = [table.mean_std_ci(pts[x], floor=0.0) for x in order]
                 ax.errorbar(pos, [s.mean for s in st], yerr=[0 if math.isnan(s.std) else s.std for s in st],
-                            marker="o", capsize=3, label=f"{scn} / {ctrl}")  # fmt: skip
+                            marker="o", capsize=3, label=label)  # fmt: skip
             if not numeric:
                 ax.set_xticks(range(len(xs)), xs)
             ax.set_xlabel(key)
             ax.set_ylabel("MAE (m)")
-            ax.legend(fontsize=7)
+            pooled = f"each point: mean ± std over {seeds} seeds (runs that flew the whole scenario)"
+            ax.set_title(f"MAE against {key}\n{pooled}", fontsize=9)
+            ax.legend(fontsize=7, title="scenario / controller" + (" / plant" if many_plants else "")
+                      + (" / the other swept values" if len(keys) > 1 else ""), title_fontsize=7)  # fmt: skip
             name = f"mae_vs_{key.replace('[', '_').replace(']', '').replace('.', '_')}.png"
-            self.save(fig, name, f"MAE (mean ± std over seeds) against {key}")
+            self.save(fig, name, f"MAE against {key}: {pooled}; one line per scenario and controller"
+                      + (", plant" if many_plants else "") + (" and value of the other swept keys" if len(keys) > 1
+                                                               else ""))  # fmt: skip
 
     def guidance(self) -> None:
         rows: dict[str, dict[str, list[float]]] = {}

@@ -1,9 +1,10 @@
 """table.md and table.csv: the suite's results laid out like the paper's Tables II and III.
 
 One table per condition (nominal, wind, composite, ...): rows are controllers, columns the
-scenarios (with the plant and the sweep values when the suite has several). A cell is the MAE
-mean +- std over the seeds that flew the whole scenario, the 95 % confidence interval of that
-mean (Student's t), the mean RMSE and the crash count; the best mean MAE of a column (among the
+scenarios (with the plant and the sweep values when the suite has several), headed with their
+trajectory as the paper heads them (Circle, Lemniscate, Star). A cell is the MAE mean +- std over
+the seeds that flew the whole scenario, the 95 % confidence interval of that mean (Student's t,
+its lower end clipped at 0), the mean RMSE and the crash count; the best mean MAE of a column (among the
 cells with no crash and no error) is marked. Pure functions of the records, except the writers.
 """
 
@@ -48,8 +49,9 @@ class Stats:
     ci_high: float
 
 
-def mean_std_ci(values: list[float]) -> Stats:
-    """Mean, sample std and the 95 % t confidence interval of the mean (nan where undefined)."""
+def mean_std_ci(values: list[float], floor: float | None = None) -> Stats:
+    """Mean, sample std and the 95 % t confidence interval of the mean (nan where undefined);
+    the interval's lower end clipped at `floor` where the quantity cannot go below it (an MAE: 0)."""
     n = len(values)
     if n == 0:
         nan = float("nan")
@@ -59,7 +61,8 @@ def mean_std_ci(values: list[float]) -> Stats:
         return Stats(1, mean, float("nan"), float("nan"), float("nan"))
     std = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1))
     half = t975(n - 1) * std / math.sqrt(n)
-    return Stats(n, mean, std, mean - half, mean + half)
+    low = mean - half if floor is None else max(floor, mean - half)
+    return Stats(n, mean, std, low, mean + half)
 
 
 @dataclass(frozen=True)
@@ -74,6 +77,8 @@ class Cell:
     mae: Stats
     rmse_mean: float
     best: bool = False
+    scenario: str = ""
+    trajectory: str = ""  # the column's trajectory type: its label in the paper's words (Circle, Star)
 
 
 def sweep_label(sweep: dict[str, Any]) -> str:
@@ -105,7 +110,8 @@ def cells(records: list[dict[str, Any]]) -> list[Cell]:
         maes = [float(r["mae_m"]) for r in ok if r.get("mae_m") is not None]
         rmses = [float(r["rmse_m"]) for r in ok if r.get("rmse_m") is not None]
         out.append(Cell(cond, col, ctrl, len(rs), crashes, errors, len(rs) - len(ok) - crashes - errors,
-                        mean_std_ci(maes), sum(rmses) / len(rmses) if rmses else float("nan")))  # fmt: skip
+                        mean_std_ci(maes, floor=0.0), sum(rmses) / len(rmses) if rmses else float("nan"),
+                        scenario=rs[0]["scenario"], trajectory=str(rs[0].get("trajectory") or "")))  # fmt: skip
     return _mark_best(out)
 
 
@@ -166,6 +172,19 @@ def layout(cs: list[Cell]) -> dict[str, tuple[list[str], list[str], dict[tuple[s
     return dict(sorted(out.items(), key=lambda kv: order.get(kv[0], len(order))))
 
 
+def column_labels(cols: list[str], grid: dict[tuple[str, str], Cell]) -> list[str]:
+    """The columns of one condition's table as the paper names them: the trajectory (Circle,
+    Lemniscate, Star), then the plant and the sweep values where the suite has several; the
+    scenario's name beside it where two columns would read the same."""
+    by_col = {c.column: c for c in grid.values()}
+    base = []
+    for col in cols:
+        c = by_col[col]
+        name = c.trajectory.capitalize() if c.trajectory else c.scenario
+        base.append(name + col[len(c.scenario) :] if col.startswith(c.scenario) else col)
+    return [f"{b} ({by_col[col].scenario})" if base.count(b) > 1 else b for b, col in zip(base, cols, strict=True)]
+
+
 def markdown(records: list[dict[str, Any]]) -> str:
     cs = cells(records)
     n_seeds = sorted({r["seed"] for r in records})
@@ -173,11 +192,12 @@ def markdown(records: list[dict[str, Any]]) -> str:
         "# Suite results",
         "",
         f"{len(records)} runs; seeds {', '.join(map(str, n_seeds))}. Cells: MAE (m) mean ± std over the seeds that "
-        "flew the whole scenario, [95 % confidence interval of the mean, Student's t], mean RMSE (m), crashes. "
-        "**Bold**: the best mean MAE of the column (cells with no crash or error).",
+        "flew the whole scenario, [95 % confidence interval of the mean, Student's t; its lower end clipped at 0, "
+        "as an MAE is never negative], mean RMSE (m), crashes. **Bold**: the best mean MAE of the column (cells "
+        "with no crash or error). Columns: the trajectory (the scenario's name where two share one).",
     ]
     for cond, (cols, rows, grid) in layout(cs).items():
-        lines += ["", f"## {cond or 'all'}", "", "| controller | " + " | ".join(cols) + " |",
+        lines += ["", f"## {cond or 'all'}", "", "| controller | " + " | ".join(column_labels(cols, grid)) + " |",
                   "|---|" + "---|" * len(cols)]  # fmt: skip
         for ctrl in rows:
             texts = [cell_text(grid[(ctrl, c)]) if (ctrl, c) in grid else "" for c in cols]

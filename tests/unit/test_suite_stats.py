@@ -6,6 +6,7 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from harness.suite import results
@@ -89,3 +90,47 @@ def test_compare_judges_growth_only() -> None:
     assert _judge(0.1, 0.05, 0.002, 0.05) == "better"
     assert _judge(0.1, 0.103, 0.002, 0.05) == "same"
     assert _judge(0.1, None, 0.002, 0.05) == "WORSE"
+
+
+def test_an_mae_interval_never_goes_below_zero() -> None:
+    s = mean_std_ci([0.0002, 0.003], floor=0.0)
+    assert s.ci_low == 0.0 and s.ci_high > s.mean  # unclipped it is negative
+    assert mean_std_ci([0.0002, 0.003]).ci_low < 0.0
+    recs = [_rec("hover", "a", 1, 0.0002, cond="nominal"), _rec("hover", "a", 2, 0.003, cond="nominal")]
+    (cell,) = cells(recs)
+    assert cell.mae.ci_low == 0.0
+    md = markdown(recs)
+    assert "[0.0000, " in md and "lower end clipped at 0" in md and "[-" not in md
+
+
+def test_columns_are_named_as_the_paper_names_them() -> None:
+    recs = [_rec(scn, "a", 1, 0.1) | {"trajectory": scn.split("_")[0]}
+            for scn in ("circle_wind", "lemniscate_wind", "star_wind")]  # fmt: skip
+    assert "| controller | Circle | Lemniscate | Star |" in markdown(recs)
+    recs.append(_rec("circle_fan", "a", 1, 0.2) | {"trajectory": "circle"})  # two circles in one condition
+    assert "| controller | Circle (circle_wind) | Lemniscate | Star | Circle (circle_fan) |" in markdown(recs)
+
+
+def test_the_sweep_figure_pools_only_the_seeds_and_says_so(tmp_path: Path) -> None:
+    from harness.suite.report import _Figures
+
+    recs = [_rec("hover", "a", seed, 0.01 * seed + gain + 10 * other) | {"sweep": {"gain": gain, "other": other}}
+            for seed in (1, 2, 3) for gain in (1, 2) for other in (0, 1)]  # fmt: skip
+    for r in recs:
+        r["run_dir"] = "x"
+    figs: list[object] = []
+
+    class Keep(_Figures):
+        def save(self, fig: object, name: str, caption: str) -> None:
+            figs.append(fig)
+            self.made.append((name, caption))
+
+    f = Keep(tmp_path, recs)
+    f.sweeps()
+    (name, caption), *_ = f.made
+    assert name == "mae_vs_gain.png" and "mean ± std over 3 seeds" in caption and "other swept keys" in caption
+    ax = figs[0].axes[0]  # type: ignore[attr-defined]
+    assert len(ax.containers) == 2  # one line per value of `other`, none pooled across it
+    assert "over 3 seeds" in ax.get_title()
+    for bars in ax.containers:
+        assert np.ptp(bars.lines[0].get_ydata()) == pytest.approx(1.0)  # gain 1 -> 2 within one value of other
