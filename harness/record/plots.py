@@ -212,8 +212,8 @@ def write_plots(out_dir: Path, log: FlightLog, summary: dict[str, Any] | None = 
     if not ctbr:
         fig, axes = time_axes(3, 5.6)
         for i, ax in enumerate(axes):
-            ax.plot(t, log.body_cmd[:, i], color="tab:blue", lw=1.0, label="commanded")
-            ax.set_ylabel(f"t{'xyz'[i]} (N m)")
+            ax.plot(t, log.body_cmd[:, i] * 1e3, color="tab:blue", lw=1.0, label="commanded")
+            ax.set_ylabel(f"t{'xyz'[i]} (mN m)")  # mN m: tick labels a small quad's torques leave room for
         axes[0].set_title("commanded body torques (FLU)")
         save(fig, "torques.png")
 
