@@ -355,6 +355,10 @@ def test_the_cli_flies_a_subprocess_sim_vehicle_and_refuses_a_malformed_url(tmp_
         assert summary["backend"] == "mavlink" and summary["exit_status"] == "completed"
         assert summary["mavlink"]["landing"].startswith("landed")
         assert (out / "trajectory.csv").is_file() and (out / "preflight.md").is_file()
+        report = (out / "report.md").read_text()  # the flight over the wire, in the report's words
+        for part in ("## MAVLink flight", "| approach |", "| start error |", "| landing | landed",
+                     "scenario starts", "## STATUSTEXTs from the vehicle"):  # fmt: skip
+            assert part in report, (part, report)
         # the gate table of the in-process run (Verdict.table), not lines of its own
         lines = r.stdout.splitlines()
         i = lines.index(f"hover: {summary['verdict']}")
