@@ -93,6 +93,7 @@ FAULTS: dict[str, str] = {
     "armed": "boots armed",
     "geofence_off": "GF_ACTION = 0 and no geofence distances",
     "not_px4": "HEARTBEAT says ArduPilot (and parameters are encoded as ArduPilot does)",
+    "failsafe_hold": "4 s after entering OFFBOARD a failsafe (as a low battery's) switches it to HOLD, unannounced",
 }
 LATENCY_FAULT_S = 0.15
 
@@ -444,6 +445,8 @@ class SimVehicle:
     def _control_tick(self) -> None:
         """Once per control period: failsafes, the mode's command, battery, auto-disarm."""
         p = self.param
+        if self.fault == "failsafe_hold" and self.mode == "OFFBOARD" and self.t_us - self._mode_t0_us >= 4_000_000:
+            self._failsafe(5, "battery low")
         if self.mode == "OFFBOARD" and self.armed:
             last = self._sp.t_us if self._sp is not None else -(10**12)
             if self.t_us - last > p("COM_OF_LOSS_T") * 1e6:
@@ -757,6 +760,8 @@ class SimVehicle:
             self._reject("range", f"setpoint out of range (thrust {msg.thrust:.3f}, rates {rates.round(2).tolist()})")
             return
         self.stats["setpoints_accepted"] += 1
+        if self.armed and self.flown and self.mode != "OFFBOARD":
+            self.stats["setpoints_outside_offboard"] += 1  # after a failsafe: a client that has not noticed
         prev = self._sp
         if prev is None or self._sp_sender != src or self.t_us - prev.t_us >= 500_000:
             self._stream_start_us = self.t_us
