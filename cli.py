@@ -10,6 +10,7 @@ from __future__ import annotations
 import datetime as _dt
 import sys
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -17,12 +18,71 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
+from typer.core import TyperGroup
 
 from harness import one_blas_thread
 
 one_blas_thread()  # before anything loads numpy
 
+EXIT_PASS, EXIT_FAIL, EXIT_INVALID, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 130, 143
+
+
+# click's exceptions as typer raises them (typer >= 0.22 carries its own copy of click)
+_CLICK_ERRORS: Any = sys.modules[typer.BadParameter.__module__]
+
+
+def usage_error_line(e: Any) -> str:
+    """A usage error (an unknown option, a value of the wrong type or out of range, a missing
+    argument) as the project's one line: `error: --seed: <why> (got 'abc')`."""
+    missing = type(e).__name__ == "MissingParameter"
+    if isinstance(e, _CLICK_ERRORS.BadParameter) and not missing and (e.param is not None or e.param_hint is not None):
+        hint = e.param_hint if e.param_hint is not None else (e.param.opts or [e.param.human_readable_name])
+        name = (hint if isinstance(hint, str) else " / ".join(hint)).replace("'", "")
+        cause = e.__cause__
+        got = ""
+        if cause is not None and hasattr(cause, "errors"):  # typer's coercion through pydantic: the input
+            inputs = [err.get("input") for err in cause.errors() if "input" in err]
+            got = f" (got {inputs[0]!r})" if inputs else ""
+        return f"error: {name}: {e.message}{got}"
+    where = f" (see '{e.ctx.command_path} --help')" if e.ctx is not None else ""
+    return f"error: {e.format_message()}{where}"
+
+
+class _Commands(TyperGroup):
+    """The command group. Click's usage errors, which typer draws as a boxed panel under the usage
+    text, are one `error:` line and exit 2 here, like every other invalid input."""
+
+    def main(
+        self,
+        args: Sequence[str] | None = None,
+        prog_name: str | None = None,
+        complete_var: str | None = None,
+        standalone_mode: bool = True,
+        windows_expand_args: bool = True,
+        **extra: Any,
+    ) -> Any:
+        kw = {"args": args, "prog_name": prog_name, "complete_var": complete_var,
+              "windows_expand_args": windows_expand_args, **extra}  # fmt: skip
+        if not standalone_mode:
+            return super().main(standalone_mode=False, **kw)
+        try:
+            rv = super().main(standalone_mode=False, **kw)
+        except _CLICK_ERRORS.UsageError as e:
+            if type(e).__name__ == "NoArgsIsHelpError":  # the help is printed already
+                sys.exit(e.exit_code)
+            sys.stderr.write(usage_error_line(e) + "\n")
+            sys.exit(EXIT_INVALID)
+        except _CLICK_ERRORS.ClickException as e:
+            e.show()
+            sys.exit(e.exit_code)
+        except (typer.Abort, _CLICK_ERRORS.Abort):
+            sys.stderr.write("Aborted!\n")
+            sys.exit(1)
+        sys.exit(rv if isinstance(rv, int) else 0)
+
+
 app = typer.Typer(
+    cls=_Commands,
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
@@ -109,8 +169,6 @@ def _plain(text: str) -> str:
 
     return Text.from_markup(str(text)).plain
 
-EXIT_PASS, EXIT_FAIL, EXIT_INVALID, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 2, 130, 143
-
 
 def _exit_now(code: int) -> None:
     """Exit at once after a stopped suite: everything is written and flushed, and the worker pool's
@@ -133,9 +191,6 @@ def _fail_input(messages: list[str]) -> None:
 def _check_out_dir(out_dir: Path, force: bool) -> None:
     """Refuse an output folder that cannot be written, before anything is built or flown (exit 2).
     Nothing is created here."""
-    import os
-    import tempfile
-
     if out_dir.exists() and not out_dir.is_dir():
         _fail_input([f"--out {out_dir}: exists and is not a folder"])
     for parent in out_dir.parents:
@@ -143,13 +198,35 @@ def _check_out_dir(out_dir: Path, force: bool) -> None:
             _fail_input([f"--out {out_dir}: {parent} is a file, not a folder"])
     if out_dir.is_dir() and any(out_dir.iterdir()) and not force:
         _fail_input([f"--out {out_dir}: the folder is not empty; pass --force to overwrite it or choose another"])
-    existing = next(p for p in (out_dir, *out_dir.parents) if p.exists())
-    try:  # a real write, since permission bits say nothing for root or a read-only mount
+    _probe_write(out_dir, f"--out {out_dir}")
+
+
+def _probe_write(folder: Path, what: str) -> None:
+    """A real write in the nearest existing folder of `folder` (permission bits say nothing for
+    root or a read-only mount); exit 2 naming `what` when it fails. Nothing is left behind."""
+    import os
+    import tempfile
+
+    existing = next(p for p in (folder, *folder.parents, Path(".")) if p.exists())
+    try:
         fd, probe = tempfile.mkstemp(prefix=".sampi-probe-", dir=existing)
         os.close(fd)
         os.unlink(probe)
     except OSError as e:
-        _fail_input([f"--out {out_dir}: cannot write in {existing}: {e.strerror or e}"])
+        _fail_input([f"{what}: cannot write in {existing}: {e.strerror or e}"])
+
+
+def _check_out_file(path: Path | None, flag: str) -> None:
+    """Refuse a file to be written at the end (--json, --junit, ...) that cannot be, before anything
+    runs (exit 2): a folder, a path under a file, an unwritable place. Nothing is created."""
+    if path is None:
+        return
+    if path.is_dir():
+        _fail_input([f"{flag} {path}: is a folder; give the file's name"])
+    for parent in path.parents:
+        if parent.exists() and not parent.is_dir():
+            _fail_input([f"{flag} {path}: {parent} is a file, not a folder"])
+    _probe_write(path.parent, f"{flag} {path}")
 
 
 with warnings.catch_warnings():  # click's optional-value option; typer marks the pass-through deprecated
@@ -364,6 +441,34 @@ def _launch_choices(items: list[str] | None) -> dict[str, bool] | None:
     return out
 
 
+def _check_bench_device(device: str) -> None:
+    """--device: cpu or cuda[:N], and there on this machine (exit 2 before anything is timed)."""
+    from harness import bench
+
+    if not (device == "cpu" or device.startswith("cuda")):
+        _fail_input([f"--device: must be cpu or cuda[:N] (got {device!r})"])
+    problem = bench.device_problem(device)
+    if problem:
+        _fail_input([f"--device {device}: {problem}"])
+
+
+def _read_trace(path: Path | None) -> dict[str, Any] | None:
+    """The trace of `--check` (from `sampi bench trace`), read before anything is timed."""
+    if path is None:
+        return None
+    import numpy as np
+
+    try:
+        with np.load(path) as data:
+            trace = {k: data[k] for k in data.files}
+    except (OSError, ValueError, EOFError) as e:
+        _fail_input([f"--check {path}: cannot read a trace: {getattr(e, 'strerror', None) or e}"])
+    missing = [k for k in ("samples", "costs", "weights", "out") if k not in trace]
+    if missing:
+        _fail_input([f"--check {path}: not a `sampi bench trace` file (no {', '.join(missing)})"])
+    return trace
+
+
 @bench_app.command("controllers")
 def bench_controllers(
     device: Annotated[str, typer.Option(help="cpu or cuda:0")] = "cpu",
@@ -388,8 +493,9 @@ def bench_controllers(
     from controller.registry import CONTROLLERS
     from harness import bench
 
-    if not (device == "cpu" or device.startswith("cuda")):
-        _fail_input([f"--device: must be cpu or cuda[:N] (got {device!r})"])
+    _check_bench_device(device)
+    _check_out_file(json_out, "--json")
+    trace = _read_trace(check)
     names = tuple(controller) if controller else bench.DEFAULT_CONTROLLERS
     if controller is None:
         import importlib.util
@@ -449,11 +555,8 @@ def bench_controllers(
                 text = f"pytorch_mppi {p['label']} on {device}: {p['median_ms']:.3f} ms median{rel}"
                 out.print(text, highlight=False)
             result["pytorch_mppi"] = peers
-    if check is not None:
-        import numpy as np
-
-        ref = dict(np.load(check))
-        diff = bench.compare_traces(ref, bench.engine_trace(device, steps=len(ref["out"])))
+    if check is not None and trace is not None:
+        diff = bench.compare_traces(trace, bench.engine_trace(device, steps=len(trace["out"])))
         out.print(f"sa_mppi engine on {device} vs the trace {check}: {diff}", highlight=False)
         result["trace_comparison"] = {"trace": str(check), **diff}
     if json_out is not None:
@@ -473,6 +576,7 @@ def bench_profile(
 
     if controller not in ("mppi", "l1_mppi", "sa_mppi"):
         _fail_input([f"--controller: {controller!r} has no Warp engine (mppi, l1_mppi, sa_mppi)"])
+    _check_bench_device(device)
     launches = _launch_choices(launch)
     res = bench.profile_step(controller, device, repeats, launches)
     steps = res.pop("rollout_steps")
@@ -498,8 +602,10 @@ def bench_trace(
 
     from harness import bench
 
-    out_file.parent.mkdir(parents=True, exist_ok=True)
+    _check_bench_device(device)
+    _check_out_file(out_file, "--out")
     trace = bench.engine_trace(device, steps=steps)
+    out_file.parent.mkdir(parents=True, exist_ok=True)
     np.savez(out_file, samples=trace["samples"], costs=trace["costs"], weights=trace["weights"], out=trace["out"])
     out.print(f"wrote {out_file}", highlight=False)
 
@@ -522,6 +628,7 @@ def bench_guidance(
     bad = [n for n in names if n not in SOLVERS]
     if bad:
         _fail_input([f"--solver: unknown {', '.join(bad)} (known: {', '.join(SOLVERS)})"])
+    _check_out_file(json_out, "--json")
     rows = bench.bench_guidance(names, solves, compiled=compiled)
     print_table(
         f"NMPC solve, {_machine_line()}",
@@ -553,6 +660,7 @@ def bench_flight(
 
     if not (device == "cpu" or device.startswith("cuda")):
         _fail_input([f"--device: must be cpu or cuda[:N] (got {device!r})"])
+    _check_out_file(json_out, "--json")
     try:
         r = bench.bench_flight(scenario, duration, device)
     except ScenarioError as e:
@@ -590,6 +698,7 @@ def bench_jitter(
 
     if work_ms >= period_ms:
         _fail_input([f"--work-ms {work_ms}: must be shorter than --period-ms {period_ms}"])
+    _check_out_file(json_out, "--json")
     j = bench.bench_jitter(seconds, period_ms / 1e3, work_ms)
     print_table(
         f"paced loop, {_machine_line()}",
@@ -620,6 +729,7 @@ def bench_plants(
     bad = [n for n in names if n not in PLANTS]
     if bad:
         _fail_input([f"--plant: unknown {', '.join(bad)} (known: {', '.join(PLANTS.names())})"])
+    _check_out_file(json_out, "--json")
     rows = bench_plants.bench_plants(names, steps)
     print_table(
         f"plant step (1 kHz), {_machine_line()}",
@@ -719,6 +829,7 @@ def gate(
         path, base, specs, out_path = g.prepare_gate(baseline, out_dir, jobs)
     except SuiteInputError as e:
         _fail_input(e.messages)
+    _check_out_file(junit, "--junit")
     console.print(f"gate: {len(specs)} runs from {path}", highlight=False)
     oc = g.run_gate(path, base, specs, out_path, jobs, update_baseline, provenance(sys.argv))
     rows = [[f"[red]{c}[/]" if c == "REGRESSION" else c for c in row] for row in g.table_rows(oc.rows)]
@@ -777,6 +888,12 @@ def compare(
     raise typer.Exit(EXIT_FAIL if result.worse else EXIT_PASS)
 
 
+def _positive(value: float) -> float:
+    if not value > 0:
+        raise typer.BadParameter(f"must be > 0 (got {value:g})")
+    return value
+
+
 @app.command("sim-vehicle")
 def sim_vehicle(
     connect: Annotated[str, typer.Option(help="where the client listens (PX4 SITL's addressing)")] = (
@@ -791,13 +908,14 @@ def sim_vehicle(
     duration: Annotated[float | None, typer.Option(help="stop after this many wall seconds")] = None,
     stats: Annotated[Path | None, typer.Option(help="write the counters and events as JSON at the end")] = None,
     mocap_out: Annotated[str | None, typer.Option(help="send a simulated mocap stream to udpout://HOST:PORT")] = None,
-    mocap_rate: Annotated[float, typer.Option(help="mocap rate, Hz")] = 200.0,
-    mocap_latency: Annotated[float, typer.Option(help="mocap latency, s")] = 0.0,
-    mocap_dropout: Annotated[float, typer.Option(help="mocap dropout probability")] = 0.0,
+    mocap_rate: Annotated[float, typer.Option(help="mocap rate, Hz (> 0)", callback=_positive)] = 200.0,
+    mocap_latency: Annotated[float, typer.Option(min=0.0, help="mocap latency, s")] = 0.0,
+    mocap_dropout: Annotated[float, typer.Option(min=0.0, max=1.0, help="mocap dropout probability, 0-1")] = 0.0,
 ) -> None:
     """Serve our plant as a PX4 over MAVLink 2 (a stand-in for PX4 SITL + SIH)."""
     from harness.mavlink.sim_vehicle import serve_command
 
+    _check_out_file(stats, "--stats")
     code, lines = serve_command(connect, lockstep, scenario, vehicle, fault, duration, stats, mocap_out,
                                 mocap_rate, mocap_latency, mocap_dropout)  # fmt: skip
     for line in lines:
@@ -823,6 +941,8 @@ def preflight(
     machine. Exit 0 all passed (warnings allowed), 1 a check failed, 2 invalid input."""
     from harness.preflight import preflight_command
 
+    _check_out_file(json_file, "--json")
+    _check_out_file(md_file, "--md")
     code, title, columns, rows, lines = preflight_command(connect, scenario, vehicle, json_file, md_file, limits,
                                                           device, mocap, window)  # fmt: skip
     if code == EXIT_INVALID:

@@ -78,6 +78,22 @@ def _engine_times(ctrl: Any, x: Array, ref: Any, steps: int) -> Array | None:
     return np.asarray(out)
 
 
+def device_problem(device: str) -> str | None:
+    """Why the Warp engine cannot run on `device` here (None: it can, or `device` is the CPU)."""
+    if not device.startswith("cuda"):
+        return None
+    try:
+        import warp as wp
+    except ImportError as e:
+        return f"Warp does not import here ({e}); install the project with its Warp dependency"
+    try:
+        wp.get_device(device)
+    except (ValueError, RuntimeError) as e:
+        count = wp.get_cuda_device_count()
+        return f"{e} (CUDA devices on this machine: {count or 'none'})"
+    return None
+
+
 def _gpu_high_mib(device: str) -> float | None:
     if not device.startswith("cuda"):
         return None

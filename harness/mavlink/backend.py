@@ -47,7 +47,7 @@ import numpy as np
 from harness.core import CTBR, NX, POS, QUAT, Array, Command, Controller, Effect, ExitStatus, VehicleParams
 from harness.flightlog import FlightLog
 from harness.mavlink import frames
-from harness.mavlink.link import Link, LinkError, mav, param_name, parse_url, px4_mode_name
+from harness.mavlink.link import Link, LinkError, Url, mav, param_name, parse_url, px4_mode_name
 from harness.trajectories import ref_window
 
 S = mav
@@ -284,6 +284,18 @@ class VehicleLink:
         self.link.close()
 
 
+def mocap_url(url: str) -> Url:
+    """--mocap's udpin://HOST:PORT, checked before anything connects (BackendError, exit 2)."""
+    scheme = url.split("://", 1)[0] if "://" in url else None
+    if scheme is not None and scheme not in ("udpin", "udp"):
+        raise BackendError(f"--mocap {url}: expected udpin://HOST:PORT, the UDP port this machine listens on for "
+                           f"the mocap stream (got the scheme {scheme!r})")  # fmt: skip
+    try:
+        return parse_url(url)
+    except LinkError as e:
+        raise BackendError(f"--mocap {url}: {str(e).removeprefix(f'{url!r}: ')}") from None
+
+
 class MocapInput:
     """A motion-capture stream (JSON datagrams {"t_us", "pos_m", "q_wb"} in the mocap's ENU-like
     world frame) on udpin://HOST:PORT: its pose replaces the vehicle's in the controller's state
@@ -291,9 +303,7 @@ class MocapInput:
     MAV_FRAME_LOCAL_FRD, decimated to `forward_hz` (30-50 Hz)."""
 
     def __init__(self, url: str, link: Link, target: tuple[int, int], forward_hz: float) -> None:
-        u = parse_url(url)
-        if u.scheme != "udpin":
-            raise BackendError(f"--mocap {url}: expected udpin://HOST:PORT")
+        u = mocap_url(url)
         if not 30.0 <= forward_hz <= 50.0:
             raise BackendError(f"mocap forward rate {forward_hz} Hz: must be within 30-50 Hz")
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -727,6 +737,8 @@ def run_command(
     quiet_mavsdk(mavsdk_log)
     opt = BackendOptions(connect=connect, mocap=mocap)
     try:
+        if mocap is not None:
+            mocap_url(mocap)  # before the link is opened
         run = fly_mavlink(loaded, opt, device=device, preflight_gate=preflight_gate)
     except BackendError as e:
         if preflight_gate is not None and e.exit_code != 2:

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from harness.core import VehicleParams
-from harness.mavlink.backend import BackendError, BackendOptions, MocapInput, VehicleLink, quiet_mavsdk
+from harness.mavlink.backend import BackendError, BackendOptions, MocapInput, VehicleLink, mocap_url, quiet_mavsdk
 from harness.preflight import checks as ck
 from harness.preflight.limits import PreflightLimits, load_limits
 from harness.preflight.measure import measure_link, measure_local, wait_heartbeat
@@ -140,8 +140,12 @@ def preflight_command(
         return 2, "", COLUMNS, [], [f"error: --device: must be cpu or cuda[:N] (got {device!r})"]
     try:
         loaded, vp, lim = _inputs(scenario, vehicle, limits_file, window_s)
+        if mocap is not None:
+            mocap_url(mocap)  # before the link is opened
     except PreflightInputError as e:
         return 2, "", COLUMNS, [], [f"error: {m}" for m in str(e).splitlines()]
+    except BackendError as e:
+        return 2, "", COLUMNS, [], [f"error: {e}"]
     mavsdk_log: list[str] = []
     quiet_mavsdk(mavsdk_log)
     try:

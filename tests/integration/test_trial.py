@@ -1,0 +1,150 @@
+"""A new user's trial (issue 23): bad input is one `error:` line and exit 2, found before anything
+flies or is written; flights that cannot succeed are refused; a resumed suite is the suite it
+resumes. One test per finding."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from cli import app
+
+runner = CliRunner()
+
+
+def _run(*args: str) -> tuple[int, str]:
+    result = runner.invoke(app, list(args))
+    return result.exit_code, result.output
+
+
+def _hover(root: Path) -> str:
+    return str(root / "scenarios" / "hover.yaml")
+
+
+def _one_error_line(text: str) -> str:
+    """The output is exactly one line, the project's `error: ...` (no usage box, no traceback)."""
+    lines = [line for line in text.splitlines() if line.strip()]
+    assert len(lines) == 1, text
+    assert lines[0].startswith("error: "), text
+    assert "Traceback" not in text and "\u256d" not in text and "Usage:" not in text, text
+    return lines[0]
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+# --- 2. one line, exit 2, before anything flies --------------------------------------------------------
+
+SIM = ["--connect", "udpin://127.0.0.1:{port}", "--duration", "1"]  # a value let through serves for 1 s only
+
+
+@pytest.mark.parametrize(
+    ("args", "named"),
+    [
+        (["run", "{hover}", "--seed", "abc"], "--seed"),
+        (["run", "{hover}", "--duration", "x"], "--duration"),
+        (["run", "{hover}", "--no-such-option"], "--no-such-option"),
+        (["run"], "scenario"),
+        (["run", "{missing}"], "cannot read"),
+        (["run", "{folder}"], "cannot read"),
+        (["validate", "{missing}"], "cannot read"),
+        (["suite", "{hover}", "--seeds", "abc"], "--seeds"),
+        (["bench", "controllers", "--steps", "3"], "--steps"),
+        (["sim-vehicle", *SIM, "--mocap-rate", "fast"], "--mocap-rate"),
+        (["sim-vehicle", *SIM, "--mocap-dropout", "1.5"], "--mocap-dropout"),
+        (["sim-vehicle", *SIM, "--mocap-dropout", "-0.1"], "--mocap-dropout"),
+        (["sim-vehicle", *SIM, "--mocap-rate", "0"], "--mocap-rate"),
+        (["sim-vehicle", *SIM, "--mocap-latency", "-1"], "--mocap-latency"),
+        (["preflight", "--window", "soon"], "--window"),
+        (["bench", "controllers", "--controller", "px4_pid", "--no-peer", "--check", "{missing}"], "--check"),
+    ],
+)
+def test_bad_arguments_are_one_line_and_exit_2(root: Path, tmp_path: Path, args: list[str], named: str) -> None:
+    fmt = {"hover": _hover(root), "missing": str(tmp_path / "nothing.yaml"), "folder": str(tmp_path),
+           "port": str(_free_udp_port())}  # fmt: skip
+    code, text = _run(*(a.format(**fmt) for a in args))
+    assert code == 2, text
+    assert named in _one_error_line(text)
+
+
+def test_a_bench_on_a_device_that_is_not_here_is_refused_before_timing(tmp_path: Path) -> None:
+    from harness.bench import device_problem
+
+    if device_problem("cuda:0") is None:
+        pytest.skip("this machine has a CUDA device 0")
+    out = tmp_path / "b.json"
+    for args in (["controllers", "--steps", "10", "--no-peer"], ["profile"], ["trace", "--out", str(tmp_path / "t")]):
+        code, text = _run("bench", *args, "--device", "cuda:0", *(["--json", str(out)] if args[0] == "controllers"
+                                                                 else []))  # fmt: skip
+        assert code == 2, text
+        assert "--device cuda:0" in _one_error_line(text)
+    assert not out.exists() and not (tmp_path / "t").exists()
+
+
+@pytest.mark.parametrize("what", ["junit", "json"])
+def test_an_output_file_that_is_a_folder_is_refused_before_anything_runs(root: Path, tmp_path: Path, what: str) -> None:
+    """`gate --junit DIR` flew the whole gate and then raised; `bench ... --json DIR` timed first."""
+    folder = tmp_path / "a_folder"
+    folder.mkdir()
+    if what == "junit":
+        base = tmp_path / "ci.json"
+        scn = os.path.relpath(_hover(root), tmp_path)
+        base.write_text(json.dumps({"runs": [{"id": "h", "scenario": scn, "controller": "px4_pid", "seed": 1,
+                                              "duration_s": 0.5}]}))  # fmt: skip
+        args = ["gate", "--baseline", str(base), "--junit", str(folder), "--out", str(tmp_path / "g")]
+    else:
+        args = ["bench", "jitter", "--seconds", "0.1", "--json", str(folder)]
+    code, text = _run(*args)
+    assert code == 2, text
+    assert str(folder) in _one_error_line(text) and "folder" in text
+    assert not (tmp_path / "g").exists() and list(folder.iterdir()) == []
+
+
+# --- 2. --mocap's URL, checked before the link is used --------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def vehicle() -> Iterator[str]:
+    pytest.importorskip("mavsdk")
+    pytest.importorskip("pymavlink")
+    from harness.mavlink.sim_vehicle import SimOptions, SimVehicle
+    from harness.scenario_io import load_scenario
+
+    url = f"udpin://127.0.0.1:{_free_udp_port()}"
+    root = Path(__file__).resolve().parents[2]
+    sim = SimVehicle(load_scenario(root / "scenarios" / "hover.yaml"), SimOptions(connect=url)).start()
+    yield url
+    sim.stop()
+
+
+@pytest.mark.parametrize("mocap", ["tcp://x", "udpin://127.0.0.1", "udpout://127.0.0.1:5005"])
+def test_a_bad_mocap_url_is_one_line_with_a_vehicle_answering(
+    root: Path, tmp_path: Path, vehicle: str, mocap: str
+) -> None:
+    out = tmp_path / "pf"
+    code, text = _run("preflight", "--connect", vehicle, "--scenario", _hover(root), "--mocap", mocap,
+                      "--json", str(out / "p.json"), "--md", str(out / "p.md"), "--window", "0.5")  # fmt: skip
+    assert code == 2, text
+    assert _one_error_line(text).startswith(f"error: --mocap {mocap}") and not out.exists()
+    run_out = tmp_path / "run"
+    code, text = _run("run", _hover(root), "--backend", "mavlink", "--connect", vehicle, "--mocap", mocap,
+                      "--out", str(run_out), "-q")  # fmt: skip
+    assert code == 2, text
+    assert _one_error_line(text).startswith(f"error: --mocap {mocap}") and not run_out.exists()
+
+
+def test_a_bad_mocap_url_is_found_before_waiting_for_a_heartbeat(root: Path, tmp_path: Path) -> None:
+    """Nothing answers here: the --mocap error comes first, not the heartbeat's timeout."""
+    pytest.importorskip("mavsdk")
+    nowhere = f"udpin://127.0.0.1:{_free_udp_port()}"
+    code, text = _run("preflight", "--connect", nowhere, "--mocap", "tcp://x", "--json", str(tmp_path / "p.json"))
+    assert code == 2 and "--mocap" in _one_error_line(text) and "heartbeat" not in text, text
