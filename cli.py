@@ -188,6 +188,11 @@ def _fail_input(messages: list[str]) -> None:
     raise typer.Exit(EXIT_INVALID)
 
 
+def _warn(lines: tuple[str, ...] | list[str]) -> None:
+    for line in lines:
+        console.print(f"[yellow]warning:[/] {line}", highlight=False, soft_wrap=True)
+
+
 def _check_out_dir(out_dir: Path, force: bool) -> None:
     """Refuse an output folder that cannot be written, before anything is built or flown (exit 2).
     Nothing is created here."""
@@ -272,6 +277,7 @@ def run(
     except ScenarioError as e:
         _fail_input(e.messages)
     scn = loaded.scenario
+    _warn(loaded.warnings)
     for o in overrides:
         if o.get("dropped"):
             console.print(
@@ -399,6 +405,7 @@ def validate(scenarios: Annotated[list[Path], typer.Argument(help="scenario YAML
             for m in e.messages:
                 console.print(f"[red]error:[/] {m}", highlight=False, soft_wrap=True)
             continue
+        _warn(loaded.warnings)
         s = loaded.scenario
         out.print(f"ok  {path}: {s.name}, {s.trajectory.type}, {s.controller.type}, {s.duration_s} s", highlight=False)
     raise typer.Exit(EXIT_INVALID if bad else EXIT_PASS)
@@ -784,6 +791,7 @@ def suite(
                        ray_address, out_dir, resume, device)  # fmt: skip
     except SuiteInputError as e:
         _fail_input(e.messages)
+    _warn(list(dict.fromkeys(w for s in prep.specs for w in s.loaded.warnings)))
     bar = Progress(
         TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} runs"),
         TimeRemainingColumn(), console=console, disable=quiet or not console.is_terminal,

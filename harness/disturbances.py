@@ -41,10 +41,24 @@ Vec3 = tuple[float, float, float]
 class _Config(StrictModel):
     start_s: float = Field(0.0, ge=0, description="the disturbance acts from this time on")
 
+    def steady_air_w_mps(self) -> Vec3:
+        """The steady air velocity it adds everywhere (world ENU; zero: none, or only a local one)."""
+        return (0.0, 0.0, 0.0)
+
+    def air_speeds_mps(self) -> dict[tuple[str, ...], float]:
+        """The air speeds it states, by field path (for the scenario's bound on them)."""
+        return {}
+
 
 class WindConfig(_Config):
     type: Literal["wind"]
     vel_w_mps: Vec3 = Field(description="wind velocity, world ENU")
+
+    def steady_air_w_mps(self) -> Vec3:
+        return self.vel_w_mps
+
+    def air_speeds_mps(self) -> dict[tuple[str, ...], float]:
+        return {("vel_w_mps",): float(np.linalg.norm(self.vel_w_mps))}
 
 
 class FanGustConfig(_Config):
@@ -57,6 +71,9 @@ class FanGustConfig(_Config):
     on_s: list[tuple[float, float]] | None = Field(
         None, description="[start_s, end_s] intervals when the fan blows (left out: always, from start_s)"
     )
+
+    def air_speeds_mps(self) -> dict[tuple[str, ...], float]:
+        return {("outlet_speed_mps",): self.outlet_speed_mps}
 
     @field_validator("dir_w")
     @classmethod
@@ -106,6 +123,15 @@ class DrydenConfig(_Config):
         if self.severity is None and self.wind_speed_20ft_mps is None:
             raise ValueError("give severity (light, moderate, severe) or wind_speed_20ft_mps")
         return self
+
+    def steady_air_w_mps(self) -> Vec3:
+        return self.mean_wind_w_mps
+
+    def air_speeds_mps(self) -> dict[tuple[str, ...], float]:
+        out: dict[tuple[str, ...], float] = {("mean_wind_w_mps",): float(np.linalg.norm(self.mean_wind_w_mps))}
+        if self.wind_speed_20ft_mps is not None:
+            out[("wind_speed_20ft_mps",)] = self.wind_speed_20ft_mps
+        return out
 
 
 class Wind:

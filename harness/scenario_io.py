@@ -24,6 +24,7 @@ from typing import Any
 import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError
 
+from harness import feasibility
 from harness.core import VehicleParams
 from harness.scenario import Scenario
 
@@ -45,6 +46,7 @@ class LoadedScenario(BaseModel):
     scenario: Scenario
     vehicle: VehicleParams
     plant_vehicle: VehicleParams | None = None  # None: the plant flies `vehicle`
+    warnings: tuple[str, ...] = ()  # file:line: field: message lines (harness.feasibility): flown anyway
 
 
 def fixtures_dir() -> Path:
@@ -167,7 +169,11 @@ def resolve(path: Path, root: yaml.Node | None, scenario: Scenario) -> LoadedSce
     if pv:
         plant_vehicle = _load_vehicle_file(vehicle_path(pv, path), path, root, ("plant", "vehicle"))
     scenario = _resolve_plant_files(path, root, scenario)
-    return LoadedScenario(path=path, scenario=scenario, vehicle=vehicle, plant_vehicle=plant_vehicle)
+    found = feasibility.check(scenario, vehicle, plant_vehicle)
+    if found.errors:
+        raise ScenarioError([f"{where(path, root, loc)}: {msg}" for loc, msg in found.errors])
+    warned = tuple(f"{where(path, root, loc)}: {msg}" for loc, msg in found.warnings)
+    return LoadedScenario(path=path, scenario=scenario, vehicle=vehicle, plant_vehicle=plant_vehicle, warnings=warned)
 
 
 def _resolve_plant_files(path: Path, root: yaml.Node | None, scenario: Scenario) -> Scenario:
@@ -299,4 +305,11 @@ def apply_overrides(
     problems = new.problems()
     if problems:
         raise ScenarioError([f"command line: {FLAGS.get(loc[0], loc[0])}: {msg}" for loc, msg in problems])
-    return loaded.model_copy(update={"scenario": new}), applied
+    warned = loaded.warnings
+    if new.duration_s != scn.duration_s:  # another stretch of the reference: judged again
+        flags = ", ".join(f"{o['flag']} {o['now']}" for o in applied if o["flag"] == "--duration")
+        found = feasibility.check(new, loaded.vehicle, loaded.plant_vehicle)
+        if found.errors:
+            raise ScenarioError([f"command line: {flags}: {'.'.join(map(str, loc))}: {m}" for loc, m in found.errors])
+        warned = tuple(f"command line: {flags}: {'.'.join(map(str, loc))}: {m}" for loc, m in found.warnings)
+    return loaded.model_copy(update={"scenario": new, "warnings": warned}), applied

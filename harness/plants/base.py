@@ -43,6 +43,10 @@ class PlantConfigBase(StrictModel):
     # loader (harness.scenario_io.resolve) resolves and checks them before anything is built.
     model_files: ClassVar[dict[str, tuple[str, str]]] = {}
 
+    def air_speeds_mps(self) -> dict[tuple[str, ...], float]:
+        """The air speeds the plant's own config states (its turbulence), by field path."""
+        return {}
+
 
 def model_file(name_or_path: str, folder: str, suffix: str) -> Path:
     """The file a model-file field names: a path (kept as it is) or a name in the shipped fixtures'

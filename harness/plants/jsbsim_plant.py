@@ -132,6 +132,10 @@ class JSBSimConfig(PlantConfigBase):
 
     model_files: ClassVar[dict[str, tuple[str, str]]] = {"aircraft": ("jsbsim", ".xml")}
 
+    def air_speeds_mps(self) -> dict[tuple[str, ...], float]:
+        t = self.turbulence
+        return {("turbulence", "wind_speed_20ft_mps"): t.wind_speed_20ft_mps} if t and t.wind_speed_20ft_mps else {}
+
 
 def prepare_aircraft(path: Path, params: VehicleParams) -> tuple[Any, dict[str, Any]]:
     """Parse and check an aircraft file, and write the flown vehicle's mass, inertia and gravity

@@ -81,7 +81,7 @@ class LocalData:
     hover_predicted: float | None = None  # MPC_THR_HOVER from the vehicle file
     thr_mdl_fac_predicted: float | None = None
     thrust_map_error: str | None = None
-    thrust_needed_n: float | None = None  # peak m |a_ref + g| over the scenario
+    thrust_needed_n: float | None = None  # peak |m (a_ref + g) + D (v_ref - wind)| (harness.feasibility)
     thrust_available_n: float | None = None  # 4 motors at full command
     extent_m: tuple[float, float] | None = None  # the trajectory's (max horizontal, max up) from home
     controller: str | None = None

@@ -8,6 +8,7 @@ from pathlib import Path
 from pydantic import Field, ValidationError, model_validator
 
 from harness.core import StrictModel
+from harness.feasibility import THRUST_MARGIN
 from harness.scenario_io import ScenarioError, message, read_yaml, where
 
 
@@ -46,7 +47,9 @@ class PreflightLimits(StrictModel):
     guidance_min_fraction: float = Field(0.8, gt=0, le=1, description="realtime guidance: solves/s of rate_hz")
     disk_warn_mib: float = Field(1024.0, ge=0)
     disk_min_mib: float = Field(200.0, ge=0)
-    thrust_max_fraction: float = Field(0.8, gt=0, le=1, description="peak thrust the trajectory needs / motors' total")
+    thrust_max_fraction: float = Field(
+        THRUST_MARGIN, gt=0, le=1, description="peak thrust the trajectory needs / motors' total"
+    )
 
     @model_validator(mode="after")
     def _ordered(self) -> PreflightLimits:

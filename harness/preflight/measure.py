@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from harness import feasibility
 from harness.core import VEL, Array, VehicleParams, hover_state, percentiles
 from harness.mavlink import frames
 from harness.mavlink.backend import VehicleLink
@@ -28,7 +29,7 @@ from harness.mavlink.link import mav, param_from_wire, param_name
 from harness.preflight.checks import RATIOS, LinkData, LocalData
 from harness.preflight.limits import PreflightLimits
 from harness.scenario_io import LoadedScenario
-from harness.trajectories import make_trajectory, ref_window
+from harness.trajectories import ref_window
 
 S = mav
 PARAMS = (
@@ -237,12 +238,10 @@ def measure_local(
     if loaded is None:
         return loc
     scn = loaded.scenario
-    traj = make_trajectory(scn.trajectory)
-    n = max(1, round(scn.duration_s * 100))
-    ref = ref_window(traj, 0.0, n, scn.duration_s / n)
-    g = np.array([0.0, 0.0, vehicle.gravity_mps2])
-    loc.thrust_needed_n = float(vehicle.mass_kg * np.linalg.norm(ref.acc_w_mps2 + g, axis=1).max())
-    loc.thrust_available_n = float(4 * vehicle.thrust_from_command(1.0))
+    ref = feasibility.reference_samples(scn.trajectory, scn.duration_s)
+    need = feasibility.thrust_need(vehicle, ref, feasibility.steady_wind_w_mps(list(scn.disturbances)))
+    loc.thrust_needed_n = need.needed_n
+    loc.thrust_available_n = need.available_n
     loc.extent_m = (float(np.linalg.norm(ref.pos_w_m[:, :2], axis=1).max()), float(ref.pos_w_m[:, 2].max()))
     loc.control_period_ms = 1e3 / scn.rates.control_hz
     time_controller(loaded, device, lim, loc)

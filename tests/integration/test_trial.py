@@ -148,3 +148,45 @@ def test_a_bad_mocap_url_is_found_before_waiting_for_a_heartbeat(root: Path, tmp
     nowhere = f"udpin://127.0.0.1:{_free_udp_port()}"
     code, text = _run("preflight", "--connect", nowhere, "--mocap", "tcp://x", "--json", str(tmp_path / "p.json"))
     assert code == 2 and "--mocap" in _one_error_line(text) and "heartbeat" not in text, text
+
+
+# --- 3. flights that cannot succeed are refused ---------------------------------------------------------
+
+CANNOT = {
+    "thrust": ("trajectory: {type: circle, radius_m: 1.0, period_s: 0.9}\n", ":3: trajectory: "),
+    "tilt": ("trajectory: {type: circle, period_s: 3.0}\nlimits: {max_tilt_rad: 0.3}\n", ":3: trajectory: "),
+    "floor": ("trajectory: {type: hover}\nlimits: {floor_m: 1.5}\n", ":4: limits.floor_m: "),
+    "wind": ("trajectory: {type: hover}\ndisturbances: [{type: wind, vel_w_mps: [35.0, 0, 0]}]\n",
+             ":4: disturbances[0].vel_w_mps: "),
+    "vehicle": ("trajectory: {type: hover}\nplant: {type: px4_like, mismatch: {mass: 5.0}}\n", ":4: plant.mismatch: "),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", sorted(CANNOT))
+def test_validate_and_run_refuse_a_flight_that_cannot_succeed(tmp_path: Path, case: str) -> None:
+    body, where = CANNOT[case]
+    f = tmp_path / "s.yaml"
+    f.write_text("name: s\nduration_s: 1\n" + body)
+    code, text = _run("validate", str(f))
+    assert code == 2 and _one_error_line(text).startswith(f"error: {f}{where}"), text
+    out = tmp_path / "o"
+    code, text = _run("run", str(f), "--out", str(out), "-q")
+    assert code == 2 and _one_error_line(text).startswith(f"error: {f}{where}"), text
+    assert not out.exists()
+
+
+def test_a_thrust_above_the_margin_warns_and_flies(tmp_path: Path) -> None:
+    f = tmp_path / "w.yaml"
+    f.write_text("name: w\nduration_s: 1.5\ntrajectory: {type: circle, radius_m: 1.0, period_s: 1.05}\n")
+    code, text = _run("validate", str(f))
+    assert code == 0 and f"warning: {f}:3: trajectory: " in text and "90%" in text, text
+    code, text = _run("run", str(f), "--out", str(tmp_path / "o"), "-q")
+    assert f"warning: {f}:3: trajectory: " in text and (tmp_path / "o" / "summary.json").is_file(), text
+
+
+def test_a_suite_sweep_into_a_flight_that_cannot_succeed_is_refused(root: Path, tmp_path: Path) -> None:
+    out = tmp_path / "s"
+    code, text = _run("suite", str(root / "scenarios" / "circle_nominal.yaml"), "--sweep",
+                      "trajectory.period_s=6.0,0.8", "--out", str(out))  # fmt: skip
+    assert code == 2 and "--sweep trajectory.period_s=0.8" in _one_error_line(text) and "trajectory" in text, text
+    assert not out.exists()
