@@ -297,6 +297,13 @@ def run(
         stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
         out_dir = Path("reports/runs") / f"{scn.name}-{stamp}"
     _check_out_dir(out_dir, force)
+    if view is not None:
+        from harness.record.live import LiveViewError, check_target
+
+        try:
+            check_target(view)
+        except LiveViewError as e:
+            _fail_input([str(e)])
     if backend != "sim":  # the vehicle over MAVLink: harness.mavlink.backend does the run
         if backend != "mavlink":
             _fail_input([f"--backend: must be sim or mavlink (got {backend!r})"])
@@ -316,6 +323,17 @@ def run(
         flight = build(loaded, device=device)
     except FlightBuildError as e:
         _fail_input([f"{scenario}: {e}"])
+    live = None
+    if view is not None:  # spawned or connected before --out is made: a viewer that fails leaves nothing
+        from harness.record.live import LiveView, LiveViewError
+        from harness.trajectories import ref_window
+
+        ref_path = ref_window(flight.trajectory, 0.0, max(1, round(scn.duration_s * 20)), 0.05).pos_w_m
+        try:
+            live = LiveView(view, f"{scn.name}-{scn.controller.type}-{scn.seed}", ref_path)
+        except LiveViewError as e:
+            flight.controller.close()
+            _fail_input([str(e)])
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -330,17 +348,6 @@ def run(
         console=console,
         disable=quiet or not console.is_terminal,
     )
-    live = None
-    if view is not None:
-        from harness.record.live import LiveView, LiveViewError
-        from harness.trajectories import ref_window
-
-        ref_path = ref_window(flight.trajectory, 0.0, max(1, round(scn.duration_s * 20)), 0.05).pos_w_m
-        try:
-            live = LiveView(view, f"{scn.name}-{scn.controller.type}-{scn.seed}", ref_path)
-        except LiveViewError as e:
-            flight.controller.close()
-            _fail_input([str(e)])
 
     def tick(t: float, x: Any, ref: Any) -> None:
         if live is not None:
@@ -808,10 +815,12 @@ def suite(
     with bar:
         task = bar.add_task("failed 0", total=len(prep.specs))
         oc = run_suite(prep.specs, prep.out_dir, prep.executor, resume=resume, device=device,
-                       provenance=provenance(sys.argv), on_progress=on_progress)  # fmt: skip
+                       provenance=provenance(sys.argv), on_progress=on_progress, arguments=prep.arguments)  # fmt: skip
     if oc.skipped:
         out.print(f"resumed: {oc.skipped} of {oc.total} runs were already finished", highlight=False)
     out.print(f"{oc.ran} runs flown, {oc.failed} did not pass ({oc.errors} raised), {oc.wall_s:.1f} s", highlight=False)
+    for line in oc.verdict_lines():
+        out.print(line, highlight=False, markup=False, soft_wrap=True)
     out.print(f"wrote {prep.out_dir}/ (results.jsonl, table.md, table.csv, report.md, report.html)", highlight=False)
     if oc.stopped:
         console.print(f"{oc.stopped}: {oc.skipped + oc.ran} of {oc.total} runs finished; --resume flies the rest",

@@ -18,12 +18,43 @@ class LiveViewError(Exception):
     """The viewer could not be spawned or connected."""
 
 
+SCHEMES = ("rerun", "rerun+http", "rerun+https")
+
+
+def check_target(target: str, timeout_s: float = 2.0) -> None:
+    """A `--view URL` checked before anything is written or flown: one of rerun's schemes, a host,
+    and something listening at the host's port (rerun connects lazily, so a viewer that is not
+    there would only show as a flight streamed to nowhere). Raises LiveViewError."""
+    import socket
+    from urllib.parse import urlsplit
+
+    if target == "spawn":
+        return
+    u = urlsplit(target)
+    if u.scheme not in SCHEMES or not u.hostname:
+        forms = ", ".join(f"{s}://HOST:PORT" for s in SCHEMES)
+        raise LiveViewError(f"--view {target}: not a viewer URL (expected {forms}, e.g. rerun+http://127.0.0.1:9876/proxy)")
+    try:
+        port = u.port
+    except ValueError:
+        raise LiveViewError(f"--view {target}: the port is not a number in 1..65535") from None
+    if port is None:
+        raise LiveViewError(f"--view {target}: give the viewer's port (e.g. {u.scheme}://{u.hostname}:9876/proxy)")
+    try:
+        with socket.create_connection((u.hostname, port), timeout=timeout_s):
+            pass
+    except OSError as e:
+        raise LiveViewError(f"--view {target}: no viewer answers at {u.hostname}:{port} ({e.strerror or e}); start "
+                            "one (`rerun`, or `rerun --serve-grpc`) or leave --view out") from None  # fmt: skip
+
+
 class LiveView:
     """Logs each control tick to a rerun recording stream connected to a viewer."""
 
     def __init__(self, target: str, recording_id: str, reference_w_m: Array) -> None:
         import rerun as rr
 
+        check_target(target)
         self.rr = rr
         self.rec = rr.RecordingStream("sampi", recording_id=recording_id)
         try:

@@ -5,8 +5,10 @@ connected to here). The CLI parses and prints; this decides."""
 from __future__ import annotations
 
 import datetime as dt
+import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from harness.suite.executors import Executor, LocalExecutor, RayExecutor
 from harness.suite.matrix import RunSpec, SuiteInputError, expand, parse_names, parse_seed_list, parse_sweeps
@@ -18,6 +20,70 @@ class Prepared:
     specs: list[RunSpec]
     out_dir: Path
     executor: Executor
+    arguments: dict[str, Any]  # what makes the matrix (suite.json's `arguments`; --resume compares them)
+
+
+def matrix_arguments(
+    paths: list[Path],
+    controllers: list[str] | None,
+    plants: list[str] | None,
+    seeds: int | None,
+    seed_list: list[int] | None,
+    sweeps: list[tuple[str, list[Any]]],
+    duration_s: float | None,
+    device: str,
+) -> dict[str, Any]:
+    """The arguments that decide what a suite flies, parsed (JSON values, paths absolute). The
+    rest (--jobs, --executor, --ray-address, --quiet) only decide where and how it is flown."""
+    return {
+        "PATH": [str(p.resolve()) for p in paths], "--controllers": controllers, "--plants": plants,
+        "--seeds": seeds, "--seed-list": seed_list, "--sweep": [f"{k}={','.join(map(str, v))}" for k, v in sweeps],
+        "--duration": duration_s, "--device": device,
+    }  # fmt: skip
+
+
+def _shown(key: str, value: Any) -> str:
+    if value is None or value == []:
+        return "(not given)"
+    if isinstance(value, list):
+        return (" " if key in ("PATH", "--sweep") else ",").join(map(str, value))
+    return str(value)
+
+
+def check_resume(out_dir: Path, arguments: dict[str, Any], specs: list[RunSpec]) -> None:
+    """A resumed suite must be the suite in out_dir: the same matrix arguments (each one that
+    differs is named, was -> now) and the same runs (a scenario file edited since changes them).
+    Raises SuiteInputError; nothing is written."""
+    path = out_dir / "suite.json"
+    if not path.is_file():
+        return
+    try:
+        plan = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise SuiteInputError([f"--resume: cannot read {path}: {e}"]) from None
+    was = plan.get("arguments")
+    if isinstance(was, dict):
+        differ = [k for k in arguments if was.get(k) != arguments[k]]
+        if differ:
+            raise SuiteInputError(
+                [f"--resume: {k}: was {_shown(k, was.get(k))}, now {_shown(k, arguments[k])} (the suite in "
+                 f"{out_dir} was made with other arguments: give the same ones, or another --out)" for k in differ]
+            )  # fmt: skip
+    ignored = ("scenario_file",)  # as written on the command line; PATH compares the files
+    before = {r["run_id"]: {k: v for k, v in r.items() if k not in ignored} for r in plan.get("runs", [])}
+    now = {s.run_id: {k: v for k, v in json.loads(json.dumps(s.meta(), default=str)).items() if k not in ignored}
+           for s in specs}  # fmt: skip
+    if before != now:
+        gone, new = sorted(set(before) - set(now)), sorted(set(now) - set(before))
+        changed = sorted(k for k in set(before) & set(now) if before[k] != now[k])
+        parts = [f"{len(x)} {what} ({', '.join(x[:3])}{', ...' if len(x) > 3 else ''})"
+                 for x, what in ((gone, "of its runs are not in this matrix"), (new, "runs are new"),
+                                 (changed, "runs changed"))
+                 if x]  # fmt: skip
+        raise SuiteInputError(
+            [f"--resume: the runs differ from the suite's in {out_dir}: {'; '.join(parts)} (a scenario file edited "
+             "since? give the same arguments and files, or another --out)"]
+        )  # fmt: skip
 
 
 def default_out(root: str = "reports/suites") -> Path:
@@ -61,19 +127,19 @@ def prepare(
         raise SuiteInputError(["--ray-address: only with --executor ray"])
     if duration_s is not None and not duration_s > 0:
         raise SuiteInputError([f"--duration: must be > 0 (got {duration_s})"])
-    specs = expand(
-        paths,
-        controllers=parse_names("--controllers", controllers, CONTROLLERS.names()),
-        plants=parse_names("--plants", plants, PLANTS.names()),
-        seeds=seeds,
-        seed_list=parse_seed_list(seed_list) if seed_list is not None else None,
-        sweeps=parse_sweeps(sweeps),
-        duration_s=duration_s,
-    )
+    ctrl_names = parse_names("--controllers", controllers, CONTROLLERS.names())
+    plant_names = parse_names("--plants", plants, PLANTS.names())
+    seed_values = parse_seed_list(seed_list) if seed_list is not None else None
+    sweep_values = parse_sweeps(sweeps)
+    specs = expand(paths, controllers=ctrl_names, plants=plant_names, seeds=seeds, seed_list=seed_values,
+                   sweeps=sweep_values, duration_s=duration_s)  # fmt: skip
+    arguments = matrix_arguments(paths, ctrl_names, plant_names, seeds, seed_values, sweep_values, duration_s, device)
     out = out_dir or default_out()
     check_out_dir(out, resume)
+    if resume:
+        check_resume(out, arguments, specs)
     warm = controller_types(specs)
     ex: Executor = (
         RayExecutor(ray_address, jobs, warm, device) if executor == "ray" else LocalExecutor(jobs, warm, device)
     )
-    return Prepared(specs, out, ex)
+    return Prepared(specs, out, ex, arguments)

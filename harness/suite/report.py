@@ -24,6 +24,7 @@ import numpy as np
 
 from harness.record import CSV_COLUMNS
 from harness.suite import table
+from harness.suite.results import failed_gates
 
 COL = {name: i for i, name in enumerate(CSV_COLUMNS)}
 
@@ -251,8 +252,14 @@ def write_report(out_dir: Path, records: list[dict[str, Any]], stopped: str = ""
     if stopped:
         lines += [f"**The suite was {stopped}**: these are the runs that finished; `--resume` flies the rest.", ""]
     if bad:
-        lines += ["## Runs that did not pass", "", "| run | verdict | exit |", "|---|---|---|"]
-        lines += [f"| {r['run_id']} | {r.get('verdict')} | {r.get('exit_message') or r.get('error')} |" for r in bad]
+        lines += ["## Runs that did not pass", "", "| run | verdict | failed gate | value | limit | exit |",
+                  "|---|---|---|---|---|---|"]  # fmt: skip
+        for r in bad:
+            end = _cell(r.get("exit_message") or r.get("error"))
+            for g in failed_gates(r) or [{"name": "-", "value": "-", "limit": "-", "note": ""}]:
+                gate = g["name"] + (f" ({g['note']})" if g["note"] else "")
+                lines.append(f"| {r['run_id']} | {r.get('verdict')} | {_cell(gate)} | {_cell(g['value'])} | "
+                             f"{_cell(g['limit'])} | {end} |")  # fmt: skip
         lines.append("")
     lines += ["## Figures", ""]
     for path, caption in figs.made:
@@ -262,6 +269,11 @@ def write_report(out_dir: Path, records: list[dict[str, Any]], stopped: str = ""
     md = "\n".join(lines)
     (out_dir / "report.md").write_text(md)
     (out_dir / "report.html").write_text(_html(md))
+
+
+def _cell(text: object) -> str:
+    """Text for one Markdown table cell (a | would end the cell)."""
+    return str(text).replace("|", "\\|").replace("\n", " ")
 
 
 def _html(md: str) -> str:

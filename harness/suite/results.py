@@ -2,7 +2,8 @@
 suite interrupted or killed keeps every finished run; `--resume` skips them.
 
 A record is the run's meta (run_id, scenario, controller, plant, seed, sweep, condition, ...),
-its status ("ok" or "error"), verdict and metrics (mae_m, rmse_m, ... as in summary.json),
+its status ("ok" or "error"), verdict, the gates it failed (failed_gates: name, value, limit,
+note), metrics (mae_m, rmse_m, ... as in summary.json),
 timing (build_s, fly_s, record_s, wall_s) and worker (pid, init_s, rss_mib, peak_rss_mib).
 """
 
@@ -60,3 +61,27 @@ def read(path: Path) -> list[dict[str, Any]]:
 
 def finished(records: list[dict[str, Any]]) -> set[str]:
     return {r["run_id"] for r in records if r.get("exit_status") not in UNFINISHED}
+
+
+def _value(v: Any) -> str:
+    if v is None:
+        return "-"
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+def failed_gates(record: dict[str, Any]) -> list[dict[str, str]]:
+    """The gates a run failed, each {name, value, limit, note} as text (none: none failed, or a
+    record from before they were recorded)."""
+    return [{"name": str(g.get("name")), "value": _value(g.get("value")), "limit": _value(g.get("limit")),
+             "note": str(g.get("note") or "")} for g in record.get("failed_gates") or []]  # fmt: skip
+
+
+def why_not_passed(record: dict[str, Any]) -> str:
+    """One line: what kept a run from passing (its failed gates with value and limit, or how it ended)."""
+    if record.get("status") == "error":
+        return f"raised: {record.get('error')}"
+    parts = [f"{g['name']} {g['value']} (limit {g['limit']})" + (f": {g['note']}" if g["note"] else "")
+             for g in failed_gates(record)]  # fmt: skip
+    if not parts or not record.get("completed", True):
+        parts.append(str(record.get("exit_message") or record.get("verdict") or "did not pass"))
+    return "; ".join(parts)

@@ -64,6 +64,23 @@ class Outcome:
     def passed(self) -> bool:
         return not self.stopped and all(r.get("passed") for r in self.records)
 
+    def verdict_lines(self, shown: int = 10) -> list[str]:
+        """Why the suite exits as it does: every run passed, or which did not and why (the first
+        `shown` of them; report.md lists all). Nothing when the suite was stopped."""
+        if self.stopped:
+            return []
+        bad = [r for r in self.records if not r.get("passed")]
+        if not bad:
+            return [f"verdict: PASS (all {len(self.records)} runs passed)"]
+        earlier = len(bad) - self.failed
+        head = f"verdict: FAIL: {len(bad)} of {len(self.records)} runs did not pass"
+        if earlier and self.skipped:
+            head += f" ({earlier} of them finished before this --resume)"
+        lines = [head + ":"] + [f"  {r['run_id']}: {results.why_not_passed(r)}" for r in bad[:shown]]
+        if len(bad) > shown:
+            lines.append(f"  ... and {len(bad) - shown} more (report.md: Runs that did not pass)")
+        return lines
+
 
 def check_out_dir(out_dir: Path, resume: bool) -> None:
     """Refuse an output folder before anything runs (SuiteInputError); nothing is created."""
@@ -105,7 +122,10 @@ def run_suite(
     provenance: dict[str, Any] | None = None,
     on_progress: Callable[[Progress], None] | None = None,
     report: bool = True,
+    arguments: dict[str, Any] | None = None,
 ) -> Outcome:
+    """`arguments`: what makes the matrix (harness.suite.commands.matrix_arguments), kept in
+    suite.json for --resume to compare."""
     t0 = time.perf_counter()
     out_dir.mkdir(parents=True, exist_ok=True)
     res_path = out_dir / "results.jsonl"
@@ -114,7 +134,7 @@ def run_suite(
     todo = [s for s in specs if s.run_id not in done_ids]
     outcome = Outcome(total=len(specs), skipped=len(specs) - len(todo), out_dir=out_dir)
     prov = provenance or {}
-    _write_plan(out_dir, specs, executor.name, prov, resume)
+    _write_plan(out_dir, specs, executor.name, prov, resume, arguments)
     jobs = [Job(s.run_id, s.loaded, s.meta(), device, prov, s.overrides) for s in todo]
     done = outcome.skipped
     try:
@@ -159,10 +179,15 @@ def run_suite(
     return outcome
 
 
-def _write_plan(out_dir: Path, specs: list[RunSpec], executor: str, prov: dict[str, Any], resume: bool) -> None:
+def _write_plan(
+    out_dir: Path, specs: list[RunSpec], executor: str, prov: dict[str, Any], resume: bool,
+    arguments: dict[str, Any] | None = None,
+) -> None:  # fmt: skip
     path = out_dir / "suite.json"
     plan: dict[str, Any] = json.loads(path.read_text()) if resume and path.is_file() else {}
     plan.update({"executor": executor, "provenance": prov, "runs": [s.meta() for s in specs]})
+    if arguments is not None:
+        plan["arguments"] = arguments
     if resume:
         plan["resumed"] = [*plan.get("resumed", []), prov.get("utc", "")]
     path.write_text(json.dumps(plan, indent=2, default=str) + "\n")

@@ -87,6 +87,8 @@ def _record(job: Job, summary: dict[str, Any], timing: dict[str, float]) -> dict
         "error_std_m", "max_error_m", "flown_s", "step_ms", "thrust_smoothness_n", "motor_smoothness_n",
     )  # fmt: skip
     rec = {**job.meta, "status": "ok", **{k: summary.get(k) for k in keys}}
+    rec["failed_gates"] = [{k: g.get(k) for k in ("name", "value", "limit", "note")}
+                           for g in summary.get("gates") or [] if not g.get("passed")]  # fmt: skip
     if summary.get("guidance"):
         g = summary["guidance"]
         rec["guidance_stats"] = {k: g.get(k) for k in ("solves", "failures", "solve_ms")}

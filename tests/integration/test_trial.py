@@ -190,3 +190,79 @@ def test_a_suite_sweep_into_a_flight_that_cannot_succeed_is_refused(root: Path, 
                       "trajectory.period_s=6.0,0.8", "--out", str(out))  # fmt: skip
     assert code == 2 and "--sweep trajectory.period_s=0.8" in _one_error_line(text) and "trajectory" in text, text
     assert not out.exists()
+
+
+# --- 4. a resumed suite is the suite it resumes; why a suite failed; --view checked first -----------------
+
+
+@pytest.fixture(scope="module")
+def failed_suite(root: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A finished suite of a hover that passes and a gate no flight can meet."""
+    out = tmp_path_factory.mktemp("suite") / "s"
+    code, text = _run("suite", _hover(root), str(root / "fixtures" / "scenarios" / "impossible_gate.yaml"),
+                      "--controllers", "px4_pid", "--duration", "0.5", "--out", str(out), "-q")  # fmt: skip
+    assert code == 1, text
+    return out
+
+
+def _snapshot(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize(
+    ("args", "named"),
+    [
+        (["{hover}", "--controllers", "px4_pid", "--duration", "0.5"], "PATH"),
+        (["{hover}", "{gate}", "--controllers", "px4_pid", "--duration", "1.0"], "--duration: was 0.5, now 1.0"),
+        (["{hover}", "{gate}", "--duration", "0.5"], "--controllers: was px4_pid, now (not given)"),
+        (["{hover}", "{gate}", "--controllers", "px4_pid", "--duration", "0.5", "--seeds", "2"], "--seeds"),
+        (["{hover}", "{gate}", "--controllers", "px4_pid", "--duration", "0.5", "--sweep", "seed=1,2"], "--sweep"),
+    ],
+)
+def test_resume_with_other_arguments_is_refused_naming_them(
+    root: Path, failed_suite: Path, args: list[str], named: str
+) -> None:
+    before = _snapshot(failed_suite)
+    fmt = {"hover": _hover(root), "gate": str(root / "fixtures" / "scenarios" / "impossible_gate.yaml")}
+    code, text = _run("suite", *(a.format(**fmt) for a in args), "--out", str(failed_suite), "--resume", "-q")
+    assert code == 2, text
+    assert named in text and "--resume" in text and "Traceback" not in text, text
+    assert _snapshot(failed_suite) == before  # the tables are not rewritten from a subset
+
+
+def test_a_resumed_suite_with_nothing_to_fly_says_why_it_fails(root: Path, failed_suite: Path) -> None:
+    gate = str(root / "fixtures" / "scenarios" / "impossible_gate.yaml")
+    code, text = _run("suite", _hover(root), gate, "--controllers", "px4_pid", "--duration", "0.5",
+                      "--out", str(failed_suite), "--resume", "-q")  # fmt: skip
+    assert code == 1, text
+    assert "0 runs flown" in text
+    assert "1 of 2 runs did not pass" in text and "impossible_gate__px4_pid__px4_like__seed0" in text, text
+    assert "mae_m" in text and "limit 1e-09" in text, text
+
+
+def test_the_report_names_the_failed_gate_its_value_and_limit(failed_suite: Path) -> None:
+    rec = next(r for r in map(json.loads, (failed_suite / "results.jsonl").read_text().splitlines())
+               if r["scenario"] == "impossible_gate")  # fmt: skip
+    mae = rec["mae_m"]
+    lines = (failed_suite / "report.md").read_text().splitlines()
+    head = lines.index("## Runs that did not pass")
+    table = [line for line in lines[head:] if line.startswith("| impossible_gate")]
+    assert len(table) == 1 and "| mae_m |" in table[0] and "| 1e-09 |" in table[0] and f"{mae:.4g}" in table[0]
+
+
+def test_view_to_a_bad_url_leaves_no_empty_out(root: Path, tmp_path: Path) -> None:
+    out = tmp_path / "o"
+    code, text = _run("run", _hover(root), "--duration", "0.2", "--out", str(out), "--view", "notaurl", "-q")
+    assert code == 2 and "--view notaurl" in _one_error_line(text), text
+    assert not out.exists()
+
+
+def test_an_unreachable_viewer_is_found_before_the_flight(root: Path, tmp_path: Path) -> None:
+    with socket.socket() as s:  # a port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "o"
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    code, text = _run("run", _hover(root), "--duration", "0.2", "--out", str(out), "--view", url, "-q")
+    assert code == 2 and f"--view {url}" in _one_error_line(text), text
+    assert not out.exists()
