@@ -472,11 +472,17 @@ def _read_trace(path: Path | None) -> dict[str, Any] | None:
         return None
     import numpy as np
 
+    not_a_trace = f"--check {path}: not a `sampi bench trace` file (an .npz of samples, costs, weights, out)"
     try:
-        with np.load(path) as data:
-            trace = {k: data[k] for k in data.files}
-    except (OSError, ValueError, EOFError) as e:
-        _fail_input([f"--check {path}: cannot read a trace: {getattr(e, 'strerror', None) or e}"])
+        data = np.load(path, allow_pickle=False)
+    except OSError as e:
+        _fail_input([f"--check {path}: cannot read it: {e.strerror or e}"])
+    except (ValueError, EOFError):
+        _fail_input([not_a_trace])
+    if not hasattr(data, "files"):
+        _fail_input([not_a_trace])
+    with data:
+        trace = {k: data[k] for k in data.files}
     missing = [k for k in ("samples", "costs", "weights", "out") if k not in trace]
     if missing:
         _fail_input([f"--check {path}: not a `sampi bench trace` file (no {', '.join(missing)})"])

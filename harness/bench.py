@@ -84,6 +84,8 @@ def device_problem(device: str) -> str | None:
         return None
     try:
         import warp as wp
+
+        import controller.mppi_kernels  # noqa: F401  (Warp's init as the engine does it: no banner, no driver line)
     except ImportError as e:
         return f"Warp does not import here ({e}); install the project with its Warp dependency"
     try:
