@@ -19,7 +19,7 @@ from typing import Any
 import harness.preflight.checks as ck
 from harness.core import VehicleParams
 from harness.junit import check_junit_path, preflight_cases, write_junit
-from harness.mavlink.backend import BackendError, BackendOptions, MocapInput, VehicleLink, quiet_mavsdk
+from harness.mavlink.backend import BackendError, BackendOptions, MocapInput, VehicleLink, mocap_url, quiet_mavsdk
 from harness.preflight.limits import PreflightLimits, load_limits
 from harness.preflight.measure import measure_link, measure_local, wait_heartbeat
 from harness.preflight.report import COLUMNS, rows, write_json, write_markdown
@@ -144,8 +144,12 @@ def preflight_command(
         return 2, "", COLUMNS, [], [f"error: {check_junit_path(junit_path)}"]
     try:
         loaded, vp, lim = _inputs(scenario, vehicle, limits_file, window_s)
+        if mocap is not None:
+            mocap_url(mocap)  # before the link is opened
     except PreflightInputError as e:
         return 2, "", COLUMNS, [], [f"error: {m}" for m in str(e).splitlines()]
+    except BackendError as e:
+        return 2, "", COLUMNS, [], [f"error: {e}"]
     mavsdk_log: list[str] = []
     quiet_mavsdk(mavsdk_log)
     try:
