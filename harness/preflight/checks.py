@@ -65,6 +65,8 @@ class LinkData:
     params_bytewise: bool = True
     version: str | None = None
     mocap: dict[str, Any] | None = None  # --mocap: received_hz, forwarded_hz, forward_delay_s, received
+    estimate_offset_m: float | None = None  # at rest: |the vehicle's estimate - the mocap, or its ground truth|
+    estimate_against: str | None = None  # "mocap" or "truth" (HIL_STATE_QUATERNION); None: nothing to compare
 
     @property
     def is_px4(self) -> bool:
@@ -145,7 +147,7 @@ def packet_loss(d: LinkData, lim: PreflightLimits) -> Check:
     data = {"received": d.seq_received, "lost": d.seq_lost, "loss_pct": pct}
     if not total:
         return Check("packet_loss", "fail", "no messages", limit, action, data)
-    value = f"{_f(pct, '%', 2)} ({d.seq_lost} lost of {total})"
+    value = f"{_f(pct, '%', 2)} ({d.seq_lost} sequence gaps of {total}: lost on the link, or never sent)"
     return Check("packet_loss", _grade(pct, lim.loss_warn_pct, lim.loss_max_pct), value, limit, action, data)
 
 
@@ -223,18 +225,23 @@ def health(d: LinkData, lim: PreflightLimits) -> Check:
         missing = [n for n, b in EST_REQUIRED.items() if not flags & b]
         errors = [n for n, b in EST_BAD.items() if flags & b]
         high = {r: d.estimator[r] for r in RATIOS if d.estimator.get(r, 0.0) >= 1.0}
+        unknown = [r for r in RATIOS if not math.isfinite(d.estimator.get(r, 0.0))]
         if missing:
             problems.append(f"estimate not valid: {', '.join(missing)}")
         if errors:
             problems.append(f"estimator flags {', '.join(errors)}")
         if high:
             problems.append("innovations rejected: " + ", ".join(f"{k} {v:.2f}" for k, v in high.items()))
-        worst = max((d.estimator.get(r, 0.0) for r in RATIOS), default=0.0)
-        tail = f"; innovation ratio max {worst:.2f}"
+        finite = [v for r in RATIOS if math.isfinite(v := d.estimator.get(r, 0.0))]
+        tail = f"; innovation ratio max {max(finite, default=0.0):.2f}"
+        if unknown:  # NaN compares false with 1: it would pass unseen
+            tail += f"; not reported (NaN): {', '.join(unknown)}"
     else:
+        unknown = []
         tail = "; no ESTIMATOR_STATUS (innovations not checked)"
     value = ("; ".join(problems) if problems else f"{len(_sensor_names(judged))} sensors healthy") + tail
-    return Check("health", "fail" if problems else "pass", value, limit, action, data)
+    status: Status = "fail" if problems else "warn" if unknown else "pass"
+    return Check("health", status, value, limit, action, data)
 
 
 def cell_voltage_v(d: LinkData) -> tuple[float | None, int | None]:
@@ -337,6 +344,24 @@ def mocap(d: LinkData, lim: PreflightLimits, used: bool) -> Check:
     return Check("mocap", "pass" if ok else "fail", value, limit, action, data)
 
 
+def estimate(d: LinkData, lim: PreflightLimits) -> Check:
+    """The vehicle's estimate at rest against the mocap (FAIL beyond estimate_max_m: the controller
+    flies the estimate), or, without mocap, against its ground truth where it sends one (SITL's
+    HIL_STATE_QUATERNION; a WARN: SIH's GPS estimate reads 0.3-0.8 m off at rest, a FAIL would refuse
+    every SITL flight). Heights from the take-off point."""
+    limit = f"<= {lim.estimate_max_m:g} m (against the mocap: fail; against the ground truth: warn)"
+    action = ("with mocap: check EKF2_EV_CTRL / EKF2_HGT_REF and the mocap's frame and origin; without: the flight "
+              "is judged on the truth, off the estimate by this much")  # fmt: skip
+    if d.estimate_offset_m is None or d.estimate_against is None:
+        return Check("estimate", "skip", "no mocap and no ground truth from the vehicle", limit, action, {})
+    off = d.estimate_offset_m
+    data = {"offset_m": off, "against": d.estimate_against}
+    value = f"{_f(off, 'm')} from the {'mocap' if d.estimate_against == 'mocap' else 'ground truth'} at rest"
+    bad = not (off <= lim.estimate_max_m)
+    status: Status = ("fail" if d.estimate_against == "mocap" else "warn") if bad else "pass"
+    return Check("estimate", status, value, limit, action, data)
+
+
 # --- parameters --------------------------------------------------------------------------------------
 
 
@@ -383,9 +408,12 @@ def com_rcl_except(d: LinkData, lim: PreflightLimits) -> Check:
     if not lim.rcl_except_offboard:
         return Check("COM_RCL_EXCEPT", "skip", f"{int(v)}", "not required (rcl_except_offboard: false)", "-",
                      {"value": int(v)})  # fmt: skip
-    action = "set bit 2 (offboard) of COM_RCL_EXCEPT (value 4): without an RC link PX4 leaves offboard at once"
-    return Check("COM_RCL_EXCEPT", "pass" if has else "fail", f"{int(v)} (offboard bit {'set' if has else 'clear'})",
-                 "offboard bit (4) set", action, {"value": int(v)})  # fmt: skip
+    action = ("set bit 2 (offboard) of COM_RCL_EXCEPT (value 4): PX4 v1.16 ignores an RC loss when no RC was there "
+              "at arming (it held OFFBOARD 27 s without one), but an RC link there at arming and lost in flight "
+              "ends OFFBOARD without it")  # fmt: skip
+    value = f"{int(v)} (offboard bit {'set' if has else 'clear'})"
+    return Check("COM_RCL_EXCEPT", "pass" if has else "warn", value, "offboard bit (4) set", action,
+                 {"value": int(v)})  # fmt: skip
 
 
 def ekf2_ev_ctrl(d: LinkData, lim: PreflightLimits, mocap_used: bool) -> Check:
@@ -582,7 +610,7 @@ def judge(d: LinkData, loc: LocalData, lim: PreflightLimits) -> list[Check]:
         heartbeat(d, lim), latency(d, lim), packet_loss(d, lim),
         autopilot(d, lim), disarmed(d, lim), landed(d, lim), mode(d, lim),
         health(d, lim), battery(d, lim),
-        state_rate(d, lim), state_fresh(d, lim), mocap(d, lim, loc.mocap),
+        state_rate(d, lim), state_fresh(d, lim), mocap(d, lim, loc.mocap), estimate(d, lim),
         com_of_loss_t(d, lim), com_obl_rc_act(d, lim), com_rcl_except(d, lim), ekf2_ev_ctrl(d, lim, loc.mocap),
         hover_thrust(d, loc, lim), geofence(d, loc, lim),
         scenario(loc, lim), thrust_margin(loc, lim), controller_deadline(loc, lim), guidance(loc, lim), disk(loc, lim),
@@ -591,6 +619,6 @@ def judge(d: LinkData, loc: LocalData, lim: PreflightLimits) -> list[Check]:
 
 CHECK_NAMES = (
     "heartbeat", "latency", "packet_loss", "autopilot", "disarmed", "landed", "mode", "health", "battery",
-    "state_rate", "state_fresh", "mocap", "COM_OF_LOSS_T", "COM_OBL_RC_ACT", "COM_RCL_EXCEPT", "EKF2_EV_CTRL",
-    "hover_thrust", "geofence", "scenario", "thrust_margin", "controller_deadline", "guidance", "disk",
+    "state_rate", "state_fresh", "mocap", "estimate", "COM_OF_LOSS_T", "COM_OBL_RC_ACT", "COM_RCL_EXCEPT",
+    "EKF2_EV_CTRL", "hover_thrust", "geofence", "scenario", "thrust_margin", "controller_deadline", "guidance", "disk",
 )  # fmt: skip

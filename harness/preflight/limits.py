@@ -23,7 +23,11 @@ class PreflightLimits(StrictModel):
     heartbeat_min_hz: float = Field(0.8, ge=0, description="PX4 sends 1 Hz")
     latency_warn_ms: float = Field(20.0, gt=0, description="round trip (TIMESYNC, else PING), median")
     latency_max_ms: float = Field(50.0, gt=0)
-    loss_warn_pct: float = Field(1.0, ge=0, le=100, description="from the MAVLink sequence numbers")
+    loss_warn_pct: float = Field(
+        2.0, ge=0, le=100,
+        description="from the MAVLink sequence numbers; PX4 v1.16 SITL skips 0.3-1.7 % of its own on localhost "
+        "(messages it never sent), so a gap is not always a loss",
+    )
     loss_max_pct: float = Field(5.0, ge=0, le=100)
     # battery
     battery_warn_pct: float = Field(40.0, ge=0, le=100, description="QGroundControl's default low-battery warning")
@@ -36,9 +40,14 @@ class PreflightLimits(StrictModel):
     state_max_gap_s: float = Field(0.2, gt=0, description="longest wait for a new (newer time_usec) state")
     mocap_min_rate_hz: float = Field(150.0, ge=0, description="--mocap: the stream received (of 200 Hz offered)")
     mocap_forward_max_ms: float = Field(5.0, gt=0, description="--mocap: receipt to ODOMETRY sent, p99")
+    estimate_max_m: float = Field(
+        0.1, gt=0, description="the vehicle's estimate at rest against the mocap (fail) or its ground truth (warn)"
+    )
     # parameters
     of_loss_max_s: float = Field(1.0, gt=0, description="COM_OF_LOSS_T upper bound")
-    rcl_except_offboard: bool = Field(True, description="COM_RCL_EXCEPT must have its offboard bit (no RC)")
+    rcl_except_offboard: bool = Field(
+        True, description="COM_RCL_EXCEPT's offboard bit is checked (a warning without it: see the check)"
+    )
     hover_tolerance: float = Field(0.05, gt=0, description="|MPC_THR_HOVER - predicted|, normalized thrust")
     thr_mdl_fac_tolerance: float = Field(0.1, gt=0, description="|THR_MDL_FAC - the vehicle file's|")
     geofence_margin_m: float = Field(1.0, ge=0, description="the trajectory stays this far inside GF_MAX_*")

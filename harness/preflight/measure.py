@@ -109,6 +109,23 @@ class _Tap:
                 self.capabilities = int(msg.capabilities)
 
 
+def estimate_at_rest(vl: VehicleLink) -> tuple[float | None, str | None]:
+    """|the vehicle's estimate - the mocap| (its own, before the mocap is merged in), else |estimate -
+    ground truth| (HIL_STATE_QUATERNION; heights from here, the take-off point), else (None, None)."""
+    est = vl.raw_estimate_pos
+    if est is None:
+        return None, None
+    latest = vl.mocap.latest if vl.mocap is not None else None
+    if latest is not None:
+        return float(np.linalg.norm(est - latest[1])), "mocap"
+    if vl.truth:
+        truth = vl.truth[-1].x[:3].copy()
+        if vl.takeoff_alt_m is None and vl.origin_lla is not None:  # the truth's z is from the origin's height
+            truth[2] += vl.origin_lla[2] - vl.truth_lla[2]
+        return float(np.linalg.norm(est - truth)), "truth"
+    return None, None
+
+
 def wait_heartbeat(vl: VehicleLink, timeout_s: float) -> bool:
     """Whether an autopilot's HEARTBEAT came within timeout_s."""
     deadline = time.monotonic() + timeout_s
@@ -142,6 +159,8 @@ def measure_link(vl: VehicleLink, lim: PreflightLimits, state_rate_hz: float, co
                        S.MAVLINK_MSG_ID_BATTERY_STATUS, S.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
                        S.MAVLINK_MSG_ID_ESTIMATOR_STATUS):  # fmt: skip
             _command(vl, S.MAV_CMD_REQUEST_MESSAGE, msg_id)
+        _command(vl, S.MAV_CMD_REQUEST_MESSAGE, S.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
+        _command(vl, S.MAV_CMD_SET_MESSAGE_INTERVAL, S.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 2e4)  # SITL's truth
         result = vl.command(S.MAV_CMD_SET_MESSAGE_INTERVAL, S.MAVLINK_MSG_ID_ODOMETRY, 1e6 / state_rate_hz)
         _command(vl, S.MAV_CMD_SET_MESSAGE_INTERVAL, S.MAVLINK_MSG_ID_ESTIMATOR_STATUS, 2e5)  # 5 Hz
         t_rate0 = time.monotonic() + SETTLE_S
@@ -189,6 +208,7 @@ def measure_link(vl: VehicleLink, lim: PreflightLimits, state_rate_hz: float, co
             seq_received=tap.received, seq_lost=tap.lost, params=params, params_bytewise=bytewise,
             version=tap.version,
         )  # fmt: skip
+    data.estimate_offset_m, data.estimate_against = estimate_at_rest(vl)
     if mocap0 is not None and mocap1 is not None and vl.mocap is not None:
         span = max(mocap1[3] - mocap0[3], 1e-9)
         data.mocap = {

@@ -94,7 +94,9 @@ def test_packet_loss_counts_sequence_gaps_across_the_wrap_per_component() -> Non
     d = link(seq_received=tap.received, seq_lost=tap.lost)
     assert ck.packet_loss(d, LIM).status == "fail"  # 2 of 14 = 14 %
     assert ck.packet_loss(link(seq_received=995, seq_lost=5), LIM).status == "pass"
-    assert ck.packet_loss(link(seq_received=980, seq_lost=20), LIM).status == "warn"
+    # PX4 v1.16 SITL skips 0.3-1.7 % of its own sequence numbers on localhost: not a warning
+    assert ck.packet_loss(link(seq_received=983, seq_lost=17), LIM).status == "pass"
+    assert ck.packet_loss(link(seq_received=970, seq_lost=30), LIM).status == "warn"
 
 
 def test_the_state_stream_is_at_rate_and_fresh_as_two_checks() -> None:
@@ -125,6 +127,8 @@ def test_health_leaves_the_battery_bit_to_the_battery_check() -> None:
     no_pos = {**est, "flags": float(good_flags & ~mav.ESTIMATOR_POS_HORIZ_REL)}
     assert ck.health(replace(no_battery, estimator=no_pos), LIM).status == "fail"
     assert ck.health(link(), LIM).status == "fail"  # no SYS_STATUS
+    nan = ck.health(replace(no_battery, estimator={**est, "mag_ratio": float("nan")}), LIM)
+    assert nan.status == "warn" and "not reported (NaN): mag_ratio" in nan.value  # NaN >= 1 is False: unseen
 
 
 def test_parameters_are_judged_one_check_each() -> None:
@@ -132,12 +136,23 @@ def test_parameters_are_judged_one_check_each() -> None:
     assert ck.com_of_loss_t(link(params={**GOOD_PARAMS, "COM_OF_LOSS_T": 10.0}), LIM).status == "fail"
     for action, want in ((4, "pass"), (5, "pass"), (3, "warn"), (2, "fail"), (7, "fail")):
         assert ck.com_obl_rc_act(link(params={**GOOD_PARAMS, "COM_OBL_RC_ACT": action}), LIM).status == want
-    assert ck.com_rcl_except(link(params={**GOOD_PARAMS, "COM_RCL_EXCEPT": 3}), LIM).status == "fail"
+    # PX4 v1.16 ignores an RC loss when no RC was there at arming: a warning that says so, not a refusal
+    no_bit = ck.com_rcl_except(link(params={**GOOD_PARAMS, "COM_RCL_EXCEPT": 3}), LIM)
+    assert no_bit.status == "warn" and "no RC was there at arming" in no_bit.action
     no_ev = link(params={**GOOD_PARAMS, "EKF2_EV_CTRL": 4})
     assert ck.ekf2_ev_ctrl(no_ev, LIM, mocap_used=True).status == "fail"
     assert ck.ekf2_ev_ctrl(no_ev, LIM, mocap_used=False).status == "skip"
     missing = ck.com_of_loss_t(link(params={}), LIM)
     assert missing.status == "fail" and "not read" in missing.value
+
+
+def test_the_estimate_at_rest_fails_against_the_mocap_and_warns_against_the_truth() -> None:
+    assert ck.estimate(link(), LIM).status == "skip"
+    assert ck.estimate(link(estimate_offset_m=0.02, estimate_against="mocap"), LIM).status == "pass"
+    assert ck.estimate(link(estimate_offset_m=0.3, estimate_against="mocap"), LIM).status == "fail"
+    gps = ck.estimate(link(estimate_offset_m=0.6, estimate_against="truth"), LIM)  # SIH's GPS at rest: 0.3-0.8 m
+    assert gps.status == "warn" and "0.6 m from the ground truth" in gps.value
+    assert ck.estimate(link(estimate_offset_m=float("nan"), estimate_against="truth"), LIM).status == "warn"
 
 
 def test_hover_thrust_is_predicted_from_the_vehicle_file() -> None:
