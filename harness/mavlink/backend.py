@@ -1094,6 +1094,7 @@ def run_command(
     write_all(out_dir, log, summary)
     lines: list[str | TextTable] = [verdict.table(scn.name)]
     lines.append(f"{summary['exit_message']}; MAE {metrics.mae_m:.4f} m over {metrics.flown_s:.2f} s (vehicle time)")
+    lines.append(f"judged on {run.backend.get('judged_on')}")
     lines.append(f"landing: {run.backend.get('landing')}")
     lines.append(f"verdict: {verdict.word}")
     lines.append(f"wrote {out_dir}/")

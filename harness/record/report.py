@@ -121,6 +121,8 @@ def mavlink_blocks(summary: dict[str, Any]) -> list[Block]:
          "and settled there"],
         ["start error", (f"{start:.3f}" if isinstance(start, int | float) else "-")
          + " m from the start point when the scenario started"],
+        ["judged on", text(m.get("judged_on"))],
+        ["motors", text(m.get("motors"))],
         ["setpoints sent", text(m.get("setpoints_sent"))],
         ["abort", text(m.get("abort")) if m.get("abort") else "none"],
         ["landing", text(m.get("landing"))],
