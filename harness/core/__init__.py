@@ -10,7 +10,15 @@ from harness.core.config import ControllerConfigBase, RateLoop, StrictModel, Tra
 from harness.core.dynamics import drag_force_b, dynamics, lag_alpha, lowpass_alpha, rate_loop_torque, rk4_step
 from harness.core.protocols import Controller, Disturbance, Plant, Trajectory
 from harness.core.registry import Entry, Registry
-from harness.core.rotations import Array, attitude_from_acc, quat_from_rot, quat_from_yaw, quat_mul, quat_to_rot
+from harness.core.rotations import (
+    Array,
+    attitude_from_acc,
+    quat_from_rot,
+    quat_from_yaw,
+    quat_mul,
+    quat_mul_rows,
+    quat_to_rot,
+)
 from harness.core.state import NU, NX, POS, QUAT, RATE, STATE_NAMES, VEL, hover_state
 from harness.core.stats import percentiles
 from harness.core.status import ExitStatus
@@ -30,5 +38,5 @@ __all__ = [
     "Plant", "RateLoop", "RefWindow", "Registry", "StrictModel", "TrackingCost", "Trajectory", "Vec3", "Vec4",
     "VehicleParams", "Wrench", "allocation_matrix", "attitude_from_acc", "drag_force_b", "dynamics", "hover_state",
     "lag_alpha", "lowpass_alpha", "parse_vehicle_file", "percentiles", "quat_from_rot", "quat_from_yaw", "quat_mul",
-    "quat_to_rot", "rate_loop_torque", "rk4_step", "rotor_positions_b_m",
+    "quat_mul_rows", "quat_to_rot", "rate_loop_torque", "rk4_step", "rotor_positions_b_m",
 ]  # fmt: skip

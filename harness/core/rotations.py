@@ -21,6 +21,19 @@ def quat_mul(a: Array, b: Array) -> Array:
     )
 
 
+def quat_mul_rows(a: Array, b: Array) -> Array:
+    """Hamilton products row by row: a and b (M, 4) or (4,) (broadcast) -> (M, 4)."""
+    a, b = np.atleast_2d(np.asarray(a, dtype=float)), np.atleast_2d(np.asarray(b, dtype=float))
+    aw, ax, ay, az = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
+    bw, bx, by, bz = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
+    return np.column_stack([
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ])  # fmt: skip
+
+
 def quat_to_rot(q: Array) -> Array:
     """R(q_WB) (3, 3): maps body vectors to world vectors."""
     w, x, y, z = q

@@ -25,7 +25,7 @@ import math
 
 import numpy as np
 
-from harness.core import NX, POS, QUAT, RATE, VEL, Array, VehicleParams, quat_mul, quat_to_rot
+from harness.core import NX, POS, QUAT, RATE, VEL, Array, VehicleParams, quat_mul, quat_mul_rows, quat_to_rot
 
 N_MOTORS = 4
 _S = 1.0 / math.sqrt(2.0)
@@ -172,3 +172,49 @@ def mocap_to_local_frd(pos_w_m: Array, q_wb: Array) -> tuple[Array, Array]:
 def mocap_from_local_frd(pos_frd_m: Array, q_frd: Array) -> tuple[Array, Array]:
     """MAV_FRAME_LOCAL_FRD (position, quaternion) -> the mocap's ENU-like pose."""
     return local_frd_to_flu(pos_frd_m), quat_local_frd_to_flu(q_frd)
+
+
+# --- ULog samples (harness.logs): arrays of PX4 topic fields, (M, k) -------------------------------
+# PX4's uORB topics use the same frames as MAVLink: vehicle_local_position and trajectory_setpoint
+# in NED, vehicle_attitude's q NED <- FRD, body rates and thrust_body (and vehicle_thrust_setpoint's
+# xyz) in FRD, the collective thrust along -z of FRD, yaw from north clockwise.
+
+
+def _canonical_rows(q: Array) -> Array:
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    return np.where(q[:, :1] < 0, -q, q)
+
+
+def quats_ned_frd_to_enu_flu(q_ned_frd: Array) -> Array:
+    """PX4 quaternions (M, 4) (w, x, y, z; NED <- FRD) -> our q_WB (M, 4) (ENU <- FLU), w >= 0."""
+    return _canonical_rows(quat_mul_rows(quat_mul_rows(Q_NED_ENU, np.asarray(q_ned_frd, dtype=float)), Q_FLU_FRD))
+
+
+def quats_enu_flu_to_ned_frd(q_wb: Array) -> Array:
+    """Our q_WB (M, 4) -> PX4's quaternions (M, 4) (NED <- FRD), w >= 0."""
+    return _canonical_rows(quat_mul_rows(quat_mul_rows(Q_NED_ENU, np.asarray(q_wb, dtype=float)), Q_FLU_FRD))
+
+
+def collective_from_thrust_body_frd(thrust_body_z: Array) -> Array:
+    """vehicle_thrust_setpoint.xyz[2] / vehicle_rates_setpoint.thrust_body[2] (FRD z, normalized,
+    negative up) -> the normalized collective thrust (M,), positive up."""
+    return -np.asarray(thrust_body_z, dtype=float)
+
+
+thrust_body_frd_from_collective = collective_from_thrust_body_frd  # the sign flip is its own inverse
+
+
+def yaws_enu_from_ned(yaw_ned_rad: Array) -> Array:
+    """Headings (M,): NED yaw (from north, clockwise) <-> ENU yaw (from east, counter-clockwise),
+    wrapped to [-pi, pi); its own inverse (up to the wrap)."""
+    y = math.pi / 2 - np.asarray(yaw_ned_rad, dtype=float)
+    return (y + math.pi) % (2 * math.pi) - math.pi
+
+
+yaws_ned_from_enu = yaws_enu_from_ned
+
+
+def normalized_to_thrust_n(thrust_norm: Array, params: VehicleParams) -> Array:
+    """normalized_to_thrust for arrays (M,): PX4's normalized thrust -> collective N (NaN stays NaN)."""
+    u = np.asarray(thrust_norm, dtype=float)
+    return np.where(np.isfinite(u), N_MOTORS * params.thrust_from_command(np.nan_to_num(u)), np.nan)
