@@ -1,7 +1,7 @@
 # sampi: the two commands of the README are `make demo` and `make test`.
 VENV ?= .venv
 PY := $(VENV)/bin/python
-EXTRAS ?= warp,nmpc,dev,sim,rotorpy,vehicle,cluster
+EXTRAS ?= warp,nmpc,dev,sim,rotorpy,vehicle,cluster,logs
 
 .PHONY: demo test test-fast lint clean
 $(VENV)/.installed: pyproject.toml

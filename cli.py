@@ -745,8 +745,8 @@ def gate(
 
 @app.command()
 def compare(
-    run_a: Annotated[Path, typer.Argument(help="run folder (summary.json) or suite folder (results.jsonl)")],
-    run_b: Annotated[Path, typer.Argument(help="the same kind of folder, judged against RUN_A")],
+    run_a: Annotated[Path, typer.Argument(help="run folder (summary.json), suite folder (results.jsonl) or ULog")],
+    run_b: Annotated[Path, typer.Argument(help="the same kind of folder (or a ULog), judged against RUN_A")],
     tolerance: Annotated[float, typer.Option(help="relative tolerance on MAE and RMSE")] = 0.05,
     tolerance_abs: Annotated[float, typer.Option(help="absolute tolerance on MAE and RMSE, m")] = 0.002,
     out_dir: Annotated[Path | None, typer.Option("--out", help="plots folder (default reports/compare/<time>)")] = None,
@@ -760,10 +760,10 @@ def compare(
     try:
         if tolerance < 0 or tolerance_abs < 0:
             raise SuiteInputError(["--tolerance, --tolerance-abs: must be >= 0"])
-        a, b = c.load_side(run_a, "RUN_A"), c.load_side(run_b, "RUN_B")
-        result = c.compare(a, b, tolerance_abs, tolerance)
         target = out_dir or default_out("reports/compare")
         check_out_dir(target, resume=False)
+        a, b = c.load_sides(run_a, run_b, target)  # a ULog on either side is judged into target/log_a, log_b
+        result = c.compare(a, b, tolerance_abs, tolerance)
     except SuiteInputError as e:
         _fail_input(e.messages)
     plots = c.write(target, a, b, result)
@@ -775,6 +775,157 @@ def compare(
     out.print(f"wrote {target}/ (compare.md, compare.json, {len(plots)} overlay plots)", highlight=False)
     out.print(f"verdict: {'B is WORSE than A' if result.worse else 'B is not worse than A'}", highlight=False)
     raise typer.Exit(EXIT_FAIL if result.worse else EXIT_PASS)
+
+
+def _log_fail(e: Exception) -> None:
+    _fail_input(str(e).splitlines())
+
+
+@app.command("log")
+def log_cmd(
+    log: Annotated[Path, typer.Argument(help="PX4 log (.ulg or .ulg.xz) or a sampi run folder")],
+    scenario: Annotated[Path | None, typer.Option(help="judge against this scenario's trajectory")] = None,
+    out_dir: Annotated[Path | None, typer.Option("--out", help="output folder (default reports/logs/<log>-<time>)")] = (
+        None
+    ),
+    vehicle: Annotated[str | None, typer.Option(help="the thrust map for newtons (default: the scenario's)")] = None,
+    segment: Annotated[str, typer.Option(help="auto, offboard, offboard:N, armed, all or T0:T1 (log seconds)")] = (
+        "auto"
+    ),
+    align: Annotated[str, typer.Option(help="with --scenario: its t = 0 at the OFFBOARD start, or a log time (s)")] = (
+        "offboard"
+    ),
+    ref_offset: Annotated[float, typer.Option(help="with --scenario: seconds after --align where its t = 0 is")] = 0.0,
+    ref_speed: Annotated[float, typer.Option(help="with --scenario: its time runs at this times the log's")] = 1.0,
+    rate: Annotated[float | None, typer.Option(help="the grid's rate, Hz (default: the command rate)")] = None,
+    state: Annotated[str, typer.Option(help="auto (the ground truth where there is one), truth or estimate")] = "auto",
+    force: Annotated[bool, typer.Option("--force", help="overwrite a non-empty --out folder")] = False,
+) -> None:
+    """Judge a real flight (a PX4 ULog) as `sampi run` judges a simulated one: the same metrics,
+    gates and records. Exit 0 passed, 1 failed or did not complete, 2 invalid input."""
+    from harness.logs import LogError
+    from harness.logs.commands import log_command
+
+    if out_dir is None:
+        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+        out_dir = Path("reports/logs") / f"{log.name.split('.')[0]}-{stamp}"
+    _check_out_dir(out_dir, force)
+    try:
+        o = log_command(log, out_dir, scenario, vehicle, segment, align, ref_offset, ref_speed, rate, state)
+    except LogError as e:
+        _log_fail(e)
+    for p in o.problems:
+        console.print(f"[yellow]warning:[/] could not write {p}", highlight=False, soft_wrap=True)
+    s = o.summary
+    rows = [[g.name, f"{g.value:.4f}" if isinstance(g.value, float) else str(g.value), str(g.limit),
+             ("[green]pass[/]" if g.passed else "[red]FAIL[/]") + (f" ({g.note})" if g.note else "")]
+            for g in o.verdict.gates]  # fmt: skip
+    print_table(f"{s['scenario']} (log): {o.verdict.word}", ("gate", "value", "limit", "result"), rows)
+    for note in s.get("notes", []):
+        out.print(f"- {note}", highlight=False, soft_wrap=True)
+    out.print(f"{s['exit_message']}; MAE {o.metrics.mae_m:.4f} m, RMSE {o.metrics.rmse_m:.4f} m over "
+              f"{s['log']['rows_judged']} rows", highlight=False)  # fmt: skip
+    out.print(f"verdict: {o.verdict.word}", highlight=False)
+    out.print(f"wrote {out_dir}/", highlight=False)
+    raise typer.Exit(o.verdict.exit_code)
+
+
+@app.command()
+def replay(
+    log: Annotated[Path, typer.Argument(help="PX4 log (.ulg or .ulg.xz) or a sampi run folder")],
+    plant: Annotated[list[str] | None, typer.Option(help="plant to replay through (repeatable; default px4_like)")] = (
+        None
+    ),
+    vehicle: Annotated[list[str] | None, typer.Option(help="vehicle file or name (repeatable)")] = None,
+    segment: Annotated[str, typer.Option(help="auto, offboard, offboard:N, armed, all or T0:T1 (log seconds)")] = (
+        "auto"
+    ),
+    state: Annotated[str, typer.Option(help="auto (the ground truth where there is one), truth or estimate")] = "auto",
+    out_dir: Annotated[Path | None, typer.Option("--out", help="output folder (default reports/replay/<log>-<t>)")] = (
+        None
+    ),
+) -> None:
+    """The logged rate and thrust setpoints through each plant's rate loop, open loop, in 0.5 s and
+    1 s windows: each plant's prediction error beside a constant-velocity extrapolation."""
+    from harness.logs import LogError
+    from harness.logs.commands import replay_command
+    from harness.logs.replay import COLUMNS
+
+    if out_dir is None:
+        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+        out_dir = Path("reports/replay") / f"{log.name.split('.')[0]}-{stamp}"
+    _check_out_dir(out_dir, True)
+    try:
+        o = replay_command(log, list(plant or ["px4_like"]), list(vehicle or []), out_dir, segment, state)
+    except LogError as e:
+        _log_fail(e)
+    print_table(f"replay of {log}: {o.segment}", COLUMNS, [[f"[red]{x}[/]" if x == "NO" else x for x in r]
+                                                          for r in o.rows])  # fmt: skip
+    for note in o.notes:
+        out.print(f"- {note}", highlight=False, soft_wrap=True)
+    out.print(f"wrote {out_dir}/ ({', '.join(o.files)})", highlight=False)
+
+
+@app.command("fit-vehicle")
+def fit_vehicle(
+    src: Annotated[Path, typer.Argument(help="PX4 log (.ulg or .ulg.xz) or a sampi run folder")],
+    out_file: Annotated[
+        Path | None, typer.Option("--out", help="vehicle file (default reports/fits/<log>_fit.yaml)")
+    ] = None,
+    vehicle: Annotated[str | None, typer.Option(help="what is known: a vehicle file or name (its thrust map)")] = None,
+    assume: Annotated[str, typer.Option(help="with --vehicle: thrust_map (fit the mass) or mass (fit the map)")] = (
+        "thrust_map"
+    ),
+    segment: Annotated[str, typer.Option(help="auto, offboard, offboard:N, armed, all or T0:T1 (log seconds)")] = (
+        "auto"
+    ),
+    state: Annotated[str, typer.Option(help="auto (the ground truth where there is one), truth or estimate")] = "auto",
+    name: Annotated[str | None, typer.Option(help="the fitted vehicle's name (default <base>_fit)")] = None,
+) -> None:
+    """Identify the vehicle by least squares (hover thrust, mass or thrust map scale, drag, motor
+    and rate-loop time constants), write a vehicle file, check it on a held-out segment."""
+    from harness.logs import LogError
+    from harness.logs.commands import fit_command
+
+    target = out_file or Path("reports/fits") / f"{src.name.split('.')[0] or 'run'}_fit.yaml"
+    try:
+        o = fit_command(src, target, vehicle, assume, segment, state, name)
+    except LogError as e:
+        _log_fail(e)
+    r = o.result
+    print_table(f"fit of {src}: {r.segment.label}, fit {r.fit_span_s[0]:.2f}-{r.fit_span_s[1]:.2f} s",
+                ("quantity", "value"), o.rows)  # fmt: skip
+    c = r.check
+    if c.get("windows"):
+        word = "better" if c["better"] else "[red]NOT better[/]"
+        out.print(f"held-out check ({c['plant']}, {c['windows']} windows of {c['window_s']:g} s, log time "
+                  f"{r.held_out_s[0]:.2f}-{r.held_out_s[1]:.2f} s): median position error "
+                  f"{c['before_pos_err_m_median']:.4g} m with {r.base.name}, {c['after_pos_err_m_median']:.4g} m "
+                  f"fitted: {word}" + ("" if c["better"] else f" ({c['why_not']})"), soft_wrap=True)  # fmt: skip
+    else:
+        out.print(f"held-out check: not run ({c.get('error')})", highlight=False, soft_wrap=True)
+    for note in r.notes:
+        out.print(f"- {note}", highlight=False, soft_wrap=True)
+    out.print(f"wrote {o.out}", highlight=False)
+
+
+@app.command("export")
+def export_cmd(
+    run_dir: Annotated[Path, typer.Argument(help="a sampi run folder (trajectory.csv, summary.json)")],
+    out_file: Annotated[Path | None, typer.Option("--out", help="the ULog (default RUN_DIR/run.ulg)")] = None,
+    vehicle: Annotated[str | None, typer.Option(help="thrust map to normalize with (default: the run's)")] = None,
+) -> None:
+    """A sampi run as a PX4 ULog (PX4's topic names), for ulog_info, Flight Review, PlotJuggler."""
+    from harness.logs import LogError
+    from harness.logs.commands import export_command
+
+    try:
+        e = export_command(run_dir, out_file or run_dir / "run.ulg", vehicle)
+    except LogError as err:
+        _log_fail(err)
+    out.print(f"wrote {e.path}: {e.rows} rows of {', '.join(e.topics)}", highlight=False, soft_wrap=True)
+    for topic, why in e.left_out.items():
+        out.print(f"- no {topic}: {why}", highlight=False, soft_wrap=True)
 
 
 @app.command("sim-vehicle")

@@ -26,6 +26,10 @@ def _config_lines(summary: dict[str, Any]) -> list[tuple[str, str]]:
     info = {k: v for k, v in summary.get("controller_info", {}).items() if k != "guidance"}
     rows.append(("controller", f"{summary['controller']}: " + ", ".join(f"{k} = {v}" for k, v in info.items())))
     plant = dict(summary.get("plant_info") or {})
+    if plant.get("type") in ("ulog", "run") and plant.get("source"):  # a flight read from a log (harness.logs)
+        text = f"{summary['plant']}, from {plant['source']}; thrust map of vehicle {plant.get('vehicle')}"
+        rows.append(("plant", text))
+        return rows
     diffs = plant.pop("model_differences", {}) or {}
     text = f"{summary['plant']}, vehicle {plant.get('vehicle', '?')}"
     text += f" (controllers' model: {plant.get('model_vehicle', '?')})"
@@ -77,6 +81,9 @@ def write_report(out_dir: Path, summary: dict[str, Any], plots: list[str]) -> No
     pre = _preflight_line(summary)
     if pre:
         lines += [f"{pre} ([preflight.md](preflight.md))", ""]
+    notes = [str(n) for n in summary.get("notes") or []]  # e.g. how a log was read and judged
+    if notes:
+        lines += [f"- {n}" for n in notes] + [""]
     lines += ["| gate | value | limit | result |", "|---|---|---|---|"]
     for g in summary["gates"]:
         note = f" ({g['note']})" if g.get("note") else ""
@@ -128,6 +135,7 @@ def write_report(out_dir: Path, summary: dict[str, Any], plots: list[str]) -> No
         f"<style>{style}</style></head><body>"
         f"<h1>{e(summary['scenario'])}</h1><p class='v' style='color:{color}'>{e(verdict)}</p><p>{e(head)}</p>"
         + (f"<p>{e(pre)} (<a href='preflight.md'>preflight.md</a>)</p>" if pre else "")
+        + ("<ul>" + "".join(f"<li>{e(n)}</li>" for n in notes) + "</ul>" if notes else "")
         + f"<h2>Gates</h2><table><tr><th>gate</th><th>value</th><th>limit</th><th>result</th></tr>{gate_rows}</table>"
         f"<h2>Metrics</h2><table>{metric_rows}</table>"
         f"<h2>Configuration</h2><table>{conf_rows}</table>"

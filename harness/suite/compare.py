@@ -1,4 +1,5 @@
-"""Compare two runs (folders with summary.json) or two suites (folders with results.jsonl).
+"""Compare two runs (folders with summary.json) or two suites (folders with results.jsonl); a run
+may also be a PX4 ULog (load_sides: judged as `sampi log` judges it).
 
 Two run folders are compared as one pair, whatever they flew. Two suites are matched by cell
 (scenario, controller, plant, sweep values), over the seeds both flew: each metric is the mean
@@ -49,6 +50,30 @@ def load_side(path: Path, flag: str) -> Side:
         }  # fmt: skip
         return Side(path, "run", [rec])
     raise SuiteInputError([f"{flag} {path}: neither a run folder (summary.json) nor a suite folder (results.jsonl)"])
+
+
+def load_sides(path_a: Path, path_b: Path, work_dir: Path) -> tuple[Side, Side]:
+    """RUN_A and RUN_B, either of them a PX4 ULog: a ULog is judged as `sampi log` judges it
+    (harness.logs) into work_dir/log_a or log_b, against the other side's scenario aligned at the
+    log's OFFBOARD start when the other side is a run folder that names one (its t = 0 is the
+    run's), else against the log's own setpoints; then compared as a run folder."""
+    from harness.logs import LogError
+    from harness.logs.commands import is_ulog_path, judge_log_for
+
+    paths = {"RUN_A": path_a, "RUN_B": path_b}
+    folders = {}
+    for flag, path in paths.items():
+        if is_ulog_path(path):
+            other = paths["RUN_B" if flag == "RUN_A" else "RUN_A"]
+            if (other / "results.jsonl").is_file():
+                raise SuiteInputError([f"{flag} {path}: a log compares with a run folder or a log, not a suite folder"])
+            try:
+                folders[flag] = judge_log_for(path, other, work_dir / f"log_{flag[-1].lower()}")
+            except LogError as e:
+                raise SuiteInputError([f"{flag} {e}"]) from None
+        else:
+            folders[flag] = path
+    return load_side(folders["RUN_A"], "RUN_A"), load_side(folders["RUN_B"], "RUN_B")
 
 
 def cell_key(r: dict[str, Any]) -> str:
