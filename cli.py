@@ -778,7 +778,9 @@ def compare(
 
 
 def _log_fail(e: Exception) -> None:
-    _fail_input(str(e).splitlines())
+    from rich.markup import escape  # the messages hold brackets: '.[logs]', q[0], control[3]
+
+    _fail_input([escape(line) for line in str(e).splitlines()])
 
 
 @app.command("log")
@@ -822,7 +824,7 @@ def log_cmd(
             for g in o.verdict.gates]  # fmt: skip
     print_table(f"{s['scenario']} (log): {o.verdict.word}", ("gate", "value", "limit", "result"), rows)
     for note in s.get("notes", []):
-        out.print(f"- {note}", highlight=False, soft_wrap=True)
+        out.print(f"- {note}", highlight=False, markup=False, soft_wrap=True)
     out.print(f"{s['exit_message']}; MAE {o.metrics.mae_m:.4f} m, RMSE {o.metrics.rmse_m:.4f} m over "
               f"{s['log']['rows_judged']} rows", highlight=False)  # fmt: skip
     out.print(f"verdict: {o.verdict.word}", highlight=False)
@@ -862,7 +864,7 @@ def replay(
     print_table(f"replay of {log}: {o.segment}", COLUMNS, [[f"[red]{x}[/]" if x == "NO" else x for x in r]
                                                           for r in o.rows])  # fmt: skip
     for note in o.notes:
-        out.print(f"- {note}", highlight=False, soft_wrap=True)
+        out.print(f"- {note}", highlight=False, markup=False, soft_wrap=True)
     out.print(f"wrote {out_dir}/ ({', '.join(o.files)})", highlight=False)
 
 
@@ -903,9 +905,9 @@ def fit_vehicle(
                   f"{c['before_pos_err_m_median']:.4g} m with {r.base.name}, {c['after_pos_err_m_median']:.4g} m "
                   f"fitted: {word}" + ("" if c["better"] else f" ({c['why_not']})"), soft_wrap=True)  # fmt: skip
     else:
-        out.print(f"held-out check: not run ({c.get('error')})", highlight=False, soft_wrap=True)
+        out.print(f"held-out check: not run ({c.get('error')})", highlight=False, markup=False, soft_wrap=True)
     for note in r.notes:
-        out.print(f"- {note}", highlight=False, soft_wrap=True)
+        out.print(f"- {note}", highlight=False, markup=False, soft_wrap=True)
     out.print(f"wrote {o.out}", highlight=False)
 
 
@@ -925,7 +927,7 @@ def export_cmd(
         _log_fail(err)
     out.print(f"wrote {e.path}: {e.rows} rows of {', '.join(e.topics)}", highlight=False, soft_wrap=True)
     for topic, why in e.left_out.items():
-        out.print(f"- no {topic}: {why}", highlight=False, soft_wrap=True)
+        out.print(f"- no {topic}: {why}", highlight=False, markup=False, soft_wrap=True)
 
 
 @app.command("sim-vehicle")

@@ -57,10 +57,11 @@ class Estimate:
     unit: str
     residual: str = ""
     note: str = ""
+    given: bool = False  # not fitted: taken as known (note says from what)
 
-    def text(self, digits: int = 4) -> str:
+    def text(self, digits: int = 5) -> str:
         if self.value is None:
-            return f"not identifiable: {self.note}"
+            return f"{'not fitted' if self.given else 'not identifiable'}: {self.note}"
         s = f"{self.value:.{digits}g}" + (f" +- {self.sigma:.2g}" if self.sigma is not None else "") + f" {self.unit}"
         return s + (f" ({self.residual})" if self.residual else "") + (f"; {self.note}" if self.note else "")
 
@@ -307,14 +308,15 @@ def fit_vehicle(series: LogSeries, base: VehicleParams, base_from: str, vehicle_
             est["thrust_scale"] = Estimate("thrust_scale", None, None, "", note="a run's motor thrusts are in newtons "
                                            "already (the plant's own map): the map's scale is not in them")  # fmt: skip
         else:
-            est["thrust_scale"] = Estimate("thrust_scale", None, None, "", note="taken as known (--assume thrust_map)")
+            est["thrust_scale"] = Estimate("thrust_scale", None, None, "", note=f"{base.name}'s thrust map taken as "
+                                           "known (--assume thrust_map)", given=True)  # fmt: skip
     elif units == "N":
         mass, sigma_mass = base.mass_kg, None
         thrust_scale = k * base.mass_kg
         est["thrust_scale"] = Estimate("thrust_scale", thrust_scale, sk * base.mass_kg, f"x {base.name}'s thrust map",
                                        residual=res)  # fmt: skip
-        note = f"taken as known (--assume mass: {base.mass_kg} kg)"
-        est["mass_kg"] = Estimate("mass_kg", None, None, "kg", note=note)
+        note = f"{base.name}'s {base.mass_kg} kg taken as known (--assume mass)"
+        est["mass_kg"] = Estimate("mass_kg", None, None, "kg", note=note, given=True)
     else:
         mass = sigma_mass = None
         est["thrust_per_command"] = Estimate("thrust_per_command", k, sk, "m/s^2 per unit command (thrust / mass)",
@@ -439,11 +441,33 @@ def held_out_check(series: LogSeries, base: VehicleParams, fitted: VehicleParams
     })  # fmt: skip
     out["better"] = bool(sa["pos_err_m_median"] < sb["pos_err_m_median"])
     if not out["better"]:
+        change = 100 * (sa["pos_err_m_median"] / sb["pos_err_m_median"] - 1)
+        diffs = _differences(base, fitted)
         out["why_not"] = (
-            "the base vehicle already predicts the held-out segment as well: what the fit changed is below what "
-            "the replay resolves (the rate loop, the initial motor state and the setpoints' timing dominate)"
+            f"{change:+.1f} %: the base vehicle predicts this segment as well as the fitted one"
+            + (f" (the fit changed {diffs})" if diffs else " (the fit changed nothing by more than 1 %)")
+            + "; what is left is what neither file holds: the rate loop, the motors' start at hover, the setpoints' "
+            "timing, effects the model lacks"
         )
     return out
+
+
+def _differences(base: VehicleParams, fitted: VehicleParams) -> str:
+    """The fields where the fitted vehicle differs from the base by more than 1 %."""
+    out = []
+    a, b = base.model_dump(), fitted.model_dump()
+    for key, va in a.items():
+        vb = b[key]
+        if key == "name" or va == vb:
+            continue
+        pairs = zip(va, vb, strict=True) if isinstance(va, tuple | list) else [(va, vb)]
+        if any(abs(y - x) > 0.01 * max(abs(x), 1e-9) for x, y in pairs):
+            out.append(f"{key} {va} -> {_round(vb)}")
+    return ", ".join(out)
+
+
+def _round(v: Any) -> Any:
+    return tuple(round(x, 4) for x in v) if isinstance(v, tuple | list) else round(v, 4)
 
 
 def hover_from_log(series: LogSeries, res: FitResult) -> dict[str, Any]:

@@ -1,7 +1,8 @@
-"""The logs commands on real PX4 logs (../shared/data/ulog, or SAMPI_ULOG_DIR; skipped, with the
-reason, where the folder is absent): the parsed trajectory and its frames against the log's own
-values, a replay of a SITL log, fits that recover known parameters (the SIH vehicle's from its
-SITL logs, a mismatched plant's from a run folder), the export read back, compare with a log."""
+"""The logs commands on real PX4 logs (../shared/data/ulog, or SAMPI_ULOG_DIR; those tests skip,
+with the reason, where the folder is absent): the parsed trajectory and its frames against the
+log's own values, a replay of a SITL log, fits that recover known parameters (the SIH vehicle's
+from its SITL logs); and on a run folder flown here: a mismatched plant's parameters fitted, the
+export read back, compare with a log."""
 
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ from cli import app
 ROOT = Path(__file__).resolve().parents[2]
 ULOG_DIR = Path(os.environ.get("SAMPI_ULOG_DIR") or ROOT.parent / "shared" / "data" / "ulog")
 pyulog = pytest.importorskip("pyulog", reason="the logs extra (pyulog) is not installed")
-pytestmark = pytest.mark.skipif(not ULOG_DIR.is_dir(), reason=f"no PX4 logs at {ULOG_DIR} (set SAMPI_ULOG_DIR)")
+needs_logs = pytest.mark.skipif(not ULOG_DIR.is_dir(), reason=f"no PX4 logs at {ULOG_DIR} (set SAMPI_ULOG_DIR)")
 
 from harness.logs.fit import fit_vehicle  # noqa: E402
 from harness.logs.judge import JudgeOptions, choose_segment, judge_series  # noqa: E402
@@ -46,6 +47,7 @@ def pid() -> LogSeries:
     return series_from_ulog(ULOG_DIR / PID)
 
 
+@needs_logs
 def test_positions_and_frames_against_the_log(pid: LogSeries) -> None:
     """At chosen samples, our ENU position is the log's NED one swapped and negated; the attitude
     turns body z up in hover and gives the log's own heading; the velocity integrates to the
@@ -76,6 +78,7 @@ def test_positions_and_frames_against_the_log(pid: LogSeries) -> None:
     assert np.allclose(integral, pid.pos_w_m.interp(t1[-1:])[0] - pid.pos_w_m.interp(t1[:1])[0], atol=5e-3)
 
 
+@needs_logs
 def test_an_old_log_reads_with_its_old_topic_names() -> None:
     """sample.ulg (2017: actuator_controls_0, vehicle_attitude.rollspeed, actuator_outputs in PWM):
     the position against the log's, the rates from vehicle_attitude, the thrust from
@@ -93,6 +96,7 @@ def test_an_old_log_reads_with_its_old_topic_names() -> None:
     assert code == 2 and "no position setpoint" in text and "Traceback" not in text
 
 
+@needs_logs
 def test_hover_thrust_against_the_logs_estimate_and_mpc_thr_hover(pid: LogSeries) -> None:
     """MPC_THR_HOVER is 0.5 at boot and 0.4903 from the preflight on (a mid-log change, read at
     flight time); the fitted hover thrust agrees with it and with hover_thrust_estimate to 0.01."""
@@ -106,6 +110,7 @@ def test_hover_thrust_against_the_logs_estimate_and_mpc_thr_hover(pid: LogSeries
     assert hover is not None and abs(hover - at_flight) < 0.01 and abs(hover - log_estimate) < 0.01
 
 
+@needs_logs
 def test_the_sih_mass_from_its_sitl_log(pid: LogSeries) -> None:
     """With the SIH's thrust map (px4_sih: 5 N a rotor), the mass is SIH_MASS within 10 % (and the
     drag SIH_KDV); without a thrust map the mass is not identifiable, and the command says so."""
@@ -121,6 +126,7 @@ def test_the_sih_mass_from_its_sitl_log(pid: LogSeries) -> None:
     assert blind.estimates["mass_kg"].value is None and "thrust map" in blind.estimates["mass_kg"].note
 
 
+@needs_logs
 def test_a_replay_of_a_sitl_log(pid: LogSeries) -> None:
     """The logged setpoints through px4_like: with the SIH's vehicle it beats constant velocity in
     0.5 s and 1 s windows; with table1's thrust map (a third weaker per command) it does not."""
@@ -138,6 +144,22 @@ def test_a_replay_of_a_sitl_log(pid: LogSeries) -> None:
         "beats_constant_velocity"]  # fmt: skip
 
 
+@needs_logs
+def test_a_replay_through_rotorpy(pid: LogSeries) -> None:
+    """RotorPy's aerodynamics (where its extra is installed) predict the SIH vehicle too: two 0.5 s
+    windows beat constant velocity."""
+    pytest.importorskip("rotorpy", reason="the rotorpy extra is not installed")
+    from harness.logs.judge import Segment
+    from harness.logs.replay import replay
+
+    seg = choose_segment(pid, "auto")
+    r = replay(pid, "rotorpy", load_vehicle("px4_sih"), Segment("window", seg.t0_s + 10, seg.t0_s + 11.5),
+               lengths_s=(0.5,), step_s=0.5)  # fmt: skip
+    s = r.stats(0.5)
+    assert s["windows"] >= 2 and s["beats_constant_velocity"], s
+
+
+@needs_logs
 def test_the_ground_contact_is_seen_on_the_truth_not_on_the_estimate(tmp_path: Path) -> None:
     """The MPPI flight touched the ground in truth while EKF2's estimate stayed up: judged on the
     truth `sampi log` says GROUND and exits 1; judged on the estimate the crash is not seen."""
@@ -157,8 +179,9 @@ def test_the_ground_contact_is_seen_on_the_truth_not_on_the_estimate(tmp_path: P
     assert not log.exit_status.crashed
 
 
+@needs_logs
 def test_a_truncated_or_corrupt_log_is_one_line_and_exit_2(tmp_path: Path) -> None:
-    raw = lzma.open(ULOG_DIR / PID).read()
+    raw = lzma.decompress((ULOG_DIR / PID).read_bytes())
     (tmp_path / "cut.ulg").write_bytes(raw[: len(raw) // 3])
     (tmp_path / "cut.ulg.xz").write_bytes((ULOG_DIR / PID).read_bytes()[:100000])
     for name, why in (("cut.ulg", "truncated"), ("cut.ulg.xz", "corrupt or truncated xz")):
