@@ -331,7 +331,7 @@ def judge_series(series: LogSeries, opt: JudgeOptions) -> Judged:
         scenario=name,
         controller=_modes_flown(series, t),
         plant=_plant_name(series),
-        seed=0 if scn is None else scn.scenario.seed,
+        seed=0,  # a flight's noise is its own: no seed
         control_dt_s=dt,
         t_s=t - t0_log,
         state=x,
@@ -343,7 +343,7 @@ def judge_series(series: LogSeries, opt: JudgeOptions) -> Judged:
         motor_thrusts_n=motors_n(series, t, vehicle),
         step_ms=np.full(len(t), np.nan),
         telemetry=telemetry,
-        controller_info={},
+        controller_info={"segment": seg.label},
         plant_info={"type": series.kind, "vehicle": vehicle.name if vehicle else "-", "model_vehicle": "-",
                     "source": series.source},
         exit_status=status,
