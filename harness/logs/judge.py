@@ -284,6 +284,10 @@ def judge_series(series: LogSeries, opt: JudgeOptions) -> Judged:
     idx = np.flatnonzero(keep)
     t = t_grid[idx]
     x = state_on_grid(series, t)
+    finite = np.isfinite(x).all(axis=1)  # a row past one topic's last sample is missing, not diverged
+    if not finite.all():
+        notes.append(f"{int((~finite).sum())} rows left out: a state topic has no samples around them")
+        idx, t, x = idx[finite], t[finite], x[finite]
     ref_pos, ref_vel = ref_pos[idx], ref_vel[idx]
     status = ExitStatus.COMPLETED
     end: int = len(t)

@@ -36,8 +36,8 @@ def circle_enu(t: np.ndarray, radius: float = 1.0, period: float = 4.0) -> tuple
 
 def write_log(path: Path, *, t_end: float = 6.0, state_hz: float = 125.0, cmd_hz: float = 50.0,
               offboard: tuple[float, float] = (1.5, 5.5), pos_fn=None, setpoint_offset_enu=(0.0, 0.0, 0.1),
-              lacks: tuple[str, ...] = (), truth: bool = False, nav_after: int = 4,
-              setpoints_until: float = math.inf) -> dict[str, np.ndarray]:  # fmt: skip
+              lacks: tuple[str, ...] = (), truth: bool = False, nav_after: int = 4, setpoints_until: float = math.inf,
+              attitude_until: float = math.inf) -> dict[str, np.ndarray]:  # fmt: skip
     """A flight: states at state_hz (NED/FRD, as PX4 logs them), setpoints at cmd_hz, OFFBOARD over
     `offboard`. Returns the ENU/FLU truth it was made from."""
     pos_fn = pos_fn or circle_enu
@@ -61,7 +61,8 @@ def write_log(path: Path, *, t_end: float = 6.0, state_hz: float = 125.0, cmd_hz
                             "vy": vn[:, 1], "vz": vn[:, 2]})  # fmt: skip
     if "attitude" not in lacks:
         att = w.topic(topics[1], [("uint64_t", "timestamp_sample"), ("float[4]", "q")])
-        w.add_rows(att, us, {"timestamp_sample": us, "q": frames.quats_enu_flu_to_ned_frd(q)})
+        m = t < attitude_until
+        w.add_rows(att, us[m], {"timestamp_sample": us[m], "q": frames.quats_enu_flu_to_ned_frd(q[m])})
     av = w.topic("vehicle_angular_velocity", [("uint64_t", "timestamp_sample"), ("float[3]", "xyz")])
     w.add_rows(av, us, {"timestamp_sample": us, "xyz": frames.flu_to_frd(rates)})
     tc = np.arange(T0, t_end, 1.0 / cmd_hz)
@@ -245,6 +246,15 @@ def test_the_floor_on_a_ground_truth_once_airborne(tmp_path: Path) -> None:
               nav_after=18)  # fmt: skip
     log = judge_series(series_from_ulog(tmp_path / "b.ulg"), JudgeOptions(segment="armed")).log
     assert log.exit_status.completed
+
+
+def test_rows_without_a_state_sample_are_left_out_not_diverged(tmp_path: Path) -> None:
+    """The attitude topic stops at 4 s (a dropout, a cut topic): the rows after it are missing data,
+    not a non-finite state."""
+    write_log(tmp_path / "a.ulg", offboard=(1.5, 5.5), attitude_until=4.0)
+    j = judge_series(series_from_ulog(tmp_path / "a.ulg"), JudgeOptions())
+    assert j.log.exit_status.completed and np.isfinite(j.log.state).all()
+    assert j.grid_t_s is not None and j.grid_t_s[-1] < 4.0 and any("rows left out" in n for n in j.extra["notes"])
 
 
 def test_segments_by_name(tmp_path: Path) -> None:
