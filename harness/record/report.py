@@ -54,6 +54,10 @@ def _config_lines(summary: dict[str, Any]) -> list[tuple[str, str]]:
     rows.append(("controller", f"{summary['controller']}: " + ", ".join(f"{k} = {text(v)}" for k, v in flat.items())))
     rows += [(f"controller {k}", text(v)) for k, v in info.items() if isinstance(v, dict)]
     plant = dict(summary.get("plant_info") or {})
+    if plant.get("type") in ("ulog", "run") and plant.get("source"):  # a flight read from a log (harness.logs)
+        vehicle = plant.get("vehicle")
+        rows.append(("plant", f"{summary['plant']}, from {plant['source']}; thrust map of vehicle {vehicle}"))
+        return rows
     diffs = plant.pop("model_differences", {}) or {}
     t = f"{summary['plant']}, vehicle {plant.get('vehicle', '?')}"
     t += f" (controllers' model: {plant.get('model_vehicle', '?')})"
@@ -157,6 +161,9 @@ def blocks(summary: dict[str, Any], plots: list[str]) -> tuple[str, list[Block]]
     pre = _preflight_line(summary)
     if pre:
         out.append(Block(paragraphs=[f"{pre} (preflight.md)"]))
+    notes = [str(n) for n in summary.get("notes") or []]  # e.g. how a log was read and judged
+    if notes:
+        out.append(Block(items=notes))
     gates = [[g["name"], _fmt(g["value"]), str(g["limit"]), ("pass" if g["passed"] else "FAIL")
               + (f" ({g['note']})" if g.get("note") else "")] for g in summary["gates"]]  # fmt: skip
     out.append(Block("Gates", header=("gate", "value", "limit", "result"), rows=gates))
