@@ -328,6 +328,9 @@ def run(
     controller: Annotated[str | None, typer.Option(help="override the scenario's controller type")] = None,
     seed: Annotated[int | None, typer.Option(help="override the scenario's seed")] = None,
     duration: Annotated[float | None, typer.Option(help="override duration_s")] = None,
+    rig: Annotated[
+        str | None, typer.Option(help="override the scenario's rig: a name in fixtures/rigs/ or a rig file")
+    ] = None,
     device: Annotated[str, typer.Option(help="cpu or cuda:0 (for the Warp controllers)")] = "cpu",
     force: Annotated[bool, typer.Option("--force", help="overwrite a non-empty --out folder")] = False,
     view: Annotated[str | None, VIEW_OPTION] = None,
@@ -352,7 +355,7 @@ def run(
         _fail_input([f"--device: must be cpu or cuda[:N] (got {device!r})"])
     try:
         loaded, overrides = apply_overrides(
-            load_scenario(scenario), controller=controller, seed=seed, duration_s=duration
+            load_scenario(scenario), controller=controller, seed=seed, duration_s=duration, rig=rig
         )
     except ScenarioError as e:
         _fail_input(e.messages)

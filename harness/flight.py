@@ -9,12 +9,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from controller.registry import BuildContext, ControllerBuildError, build_controller
-from harness.core import Controller, Plant, Trajectory
+from harness.core import Controller, Plant, RateGains, Trajectory
 from harness.disturbances import Combined, make_disturbances
 from harness.plants import PlantBuildError, make_plant, model_differences, plant_params
-from harness.rig import IdealRig, Rig
+from harness.rig import IdealRig, Rig, RigConfig, build_rig
 from harness.scenario import Scenario
-from harness.scenario_io import LoadedScenario
+from harness.scenario_io import LoadedScenario, ScenarioError, load_rig
 from harness.trajectories import make_trajectory
 
 
@@ -56,6 +56,13 @@ def build(
         )
     except (ControllerBuildError, PlantBuildError) as e:
         raise FlightBuildError(str(e)) from None
+    if rig is None:
+        try:
+            cfg = scn.rig if isinstance(scn.rig, RigConfig) else load_rig(scn.rig)
+        except ScenarioError as e:
+            raise FlightBuildError(str(e)) from None
+        gains = getattr(pcfg, "rate_gains", None) or RateGains()
+        rig = build_rig(cfg, p_params, gains, 1.0 / scn.rates.plant_hz, 1.0 / scn.rates.control_hz, scn.seed)
     info: dict[str, object] = {**plant.info(), "vehicle": p_params.name}
     info["model_vehicle"] = model.name
     info["model_differences"] = model_differences(model, p_params)
@@ -66,5 +73,5 @@ def build(
         disturbances=make_disturbances(list(scn.disturbances), p_params, scn.seed),
         trajectory=make_trajectory(scn.trajectory),
         plant_info=info,
-        rig=rig or IdealRig(),
+        rig=rig,
     )

@@ -77,6 +77,38 @@ def motor_smoothness_n(log: FlightLog) -> float:
     return float(np.mean(np.abs(np.diff(m, axis=0)))) if len(m) > 1 else 0.0
 
 
+def seen_vs_truth(log: FlightLog, max_lag_s: float = 0.2, lag_step_s: float = 0.001) -> dict[str, object] | None:
+    """What the controller read against the truth (None where it read the truth: the ideal rig):
+    the error at the same tick (rms per part: position m, velocity m/s, attitude rad, body rates
+    rad/s) and the delay measured from the log: the lag L (0..max_lag_s, in lag_step_s) that
+    minimizes the mean squared distance between the position read at t and the true position at
+    t - L (the truth linear between ticks)."""
+    seen = log.seen_state
+    if seen is None or len(log.t_s) < 3:
+        return None
+    x = log.state
+    ok = np.all(np.isfinite(seen), axis=1) & np.all(np.isfinite(x), axis=1)
+    if ok.sum() < 3:
+        return None
+    d = seen[ok] - x[ok]
+    q_err = np.minimum(np.linalg.norm(seen[ok, 6:10] - x[ok, 6:10], axis=1),
+                       np.linalg.norm(seen[ok, 6:10] + x[ok, 6:10], axis=1))  # fmt: skip
+    t = log.t_s[ok]
+    lags = np.arange(0.0, max_lag_s + 1e-12, lag_step_s)
+    t_hi = t - max_lag_s >= t[0]  # ticks whose every lagged truth lies inside the log
+    sse = []
+    for lag in lags:
+        shifted = np.stack([np.interp(t[t_hi] - lag, t, x[ok, c]) for c in range(3)], axis=1)
+        sse.append(float(np.mean(np.sum((seen[ok][t_hi, :3] - shifted) ** 2, axis=1))))
+    best = int(np.argmin(sse)) if t_hi.any() else 0
+    parts = (("pos_m", slice(0, 3)), ("vel_mps", slice(3, 6)), ("rate_radps", slice(10, 13)))
+    rms = {name: float(np.sqrt(np.mean(np.sum(d[:, sl] ** 2, axis=1)))) for name, sl in parts}
+    rms["att_rad"] = float(np.sqrt(np.mean((2 * q_err) ** 2)))  # |dq| ~ angle / 2 for small angles
+    return {"error_rms": rms, "delay_s": float(lags[best]) if t_hi.any() else None,
+            "per_axis_std": {"pos_m": d[:, 0:3].std(axis=0).tolist(), "vel_mps": d[:, 3:6].std(axis=0).tolist(),
+                             "rate_radps": d[:, 10:13].std(axis=0).tolist()}}  # fmt: skip
+
+
 @dataclass(frozen=True)
 class Metrics:
     mae_m: float

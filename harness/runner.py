@@ -123,6 +123,7 @@ def fly(
             gc.collect()
             gc.freeze()
             plant.reset(x0)
+            rig.reset(x0)
             ctrl.reset(0.0, x0)
             wall0 = time.monotonic()
             for k in range(n_ticks):
@@ -139,7 +140,7 @@ def fly(
                 if crash is not None:
                     status = crash
                     break
-                x_seen = x if seen_log is None else rig.seen(plant, x)
+                x_seen = x if seen_log is None else rig.seen(t, plant, x)
                 t0 = time.perf_counter()
                 cmd = ctrl.update(t, x_seen, ref)
                 step_ms[k] = (time.perf_counter() - t0) * 1e3
@@ -164,9 +165,18 @@ def fly(
                     column[k] = value
                 if on_tick is not None:
                     on_tick(t, x, ref_pos[k])
-                for j in range(substeps):
-                    tj = t + j * plant_dt
-                    plant.step(plant_dt, cmd, dist.effect(tj, plant.state))
+                if seen_log is None:  # the ideal rig: the command acts at once (bit for bit the loop before it)
+                    for j in range(substeps):
+                        tj = t + j * plant_dt
+                        plant.step(plant_dt, cmd, dist.effect(tj, plant.state))
+                else:
+                    rig.issue(t, cmd)
+                    for j in range(substeps):
+                        tj = t + j * plant_dt
+                        effect, extra = dist.effect(tj, plant.state), rig.effect(tj, plant)
+                        effect = effect if extra is None else effect + extra
+                        plant.step(plant_dt, rig.command_at(tj, cmd, plant), effect)
+                        rig.after_step(tj + plant_dt, plant)
                 if on_progress is not None:
                     on_progress(t + control_dt)
             else:

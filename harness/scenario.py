@@ -16,6 +16,7 @@ from controller.registry import CONTROLLERS
 from harness.core import ControllerConfigBase, StrictModel
 from harness.disturbances import DISTURBANCES
 from harness.plants import PLANTS, PX4LikeConfig
+from harness.rig import RigConfig
 from harness.trajectories import TRAJECTORIES
 
 if TYPE_CHECKING:
@@ -114,6 +115,10 @@ class Scenario(StrictModel):
     rates: Rates = Field(default_factory=Rates)
     gates: GateTable = Field(default_factory=lambda: {DEFAULT_GATES: Gates()})
     limits: Limits = Field(default_factory=Limits)
+    rig: str | RigConfig = Field(
+        "ideal", description="what stands between the plant and the controller: a name in fixtures/rigs/, a file, "
+        "or its parts (harness.rig); resolved to its parts when the scenario is loaded",
+    )
 
     @field_validator("gates")
     @classmethod

@@ -26,6 +26,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 
 from harness import feasibility
 from harness.core import VehicleParams
+from harness.rig import RigConfig
 from harness.scenario import DEFAULT_GATES, Scenario
 
 
@@ -78,6 +79,34 @@ def vehicle_path(name: str, relative_to: Path | None = None) -> Path:
             p = relative_to.parent / p
         return p
     return fixtures_dir() / "vehicles" / f"{name}.yaml"
+
+
+def known_rigs() -> list[str]:
+    return sorted(p.stem for p in (fixtures_dir() / "rigs").glob("*.yaml"))
+
+
+def rig_path(name: str, relative_to: Path | None = None) -> Path:
+    """The file of a rig: a YAML path (relative to `relative_to`'s folder, if given) or a name in
+    fixtures/rigs/."""
+    p = Path(name)
+    if p.suffix in (".yaml", ".yml") or len(p.parts) > 1:
+        return p if p.is_absolute() or relative_to is None else relative_to.parent / p
+    return fixtures_dir() / "rigs" / f"{name}.yaml"
+
+
+def load_rig(name_or_path: str, relative_to: Path | None = None, loc: str = "rig") -> RigConfig:
+    """A rig by name or path, validated; every error names the file, the line and the field
+    (raises ScenarioError)."""
+    rpath = rig_path(name_or_path, relative_to)
+    if not rpath.is_file():
+        raise ScenarioError([f"{loc}: no rig file {rpath} (known names: {', '.join(known_rigs())})"])
+    data, rroot = read_yaml(rpath)
+    if not isinstance(data, dict):
+        raise ScenarioError([f"{rpath}:1: a rig file must hold a mapping of rig parts"])
+    try:
+        return RigConfig.model_validate(data)
+    except ValidationError as e:
+        raise ScenarioError([f"{where(rpath, rroot, err['loc'])}: {message(err)}" for err in e.errors()]) from None
 
 
 def load_vehicle(name_or_path: str) -> VehicleParams:
@@ -169,6 +198,8 @@ def resolve(path: Path, root: yaml.Node | None, scenario: Scenario) -> LoadedSce
     if pv:
         plant_vehicle = _load_vehicle_file(vehicle_path(pv, path), path, root, ("plant", "vehicle"))
     scenario = _resolve_plant_files(path, root, scenario)
+    if isinstance(scenario.rig, str):  # its parts, so that a sweep reaches rig.state.latency_s
+        scenario = scenario.model_copy(update={"rig": load_rig(scenario.rig, path, where(path, root, ("rig",)))})
     found = feasibility.check(scenario, vehicle, plant_vehicle)
     if found.errors:
         raise ScenarioError([f"{where(path, root, loc)}: {msg}" for loc, msg in found.errors])
@@ -264,7 +295,7 @@ def where(path: Path | None, root: yaml.Node | None, loc: tuple[Any, ...]) -> st
 
 # --- command-line overrides ----------------------------------------------------------------------
 
-FLAGS = {"controller": "--controller", "seed": "--seed", "duration_s": "--duration"}
+FLAGS = {"controller": "--controller", "seed": "--seed", "duration_s": "--duration", "rig": "--rig"}
 
 
 def apply_overrides(
@@ -272,6 +303,7 @@ def apply_overrides(
     controller: str | None = None,
     seed: int | None = None,
     duration_s: float | None = None,
+    rig: str | None = None,
 ) -> tuple[LoadedScenario, list[dict[str, Any]]]:
     """The scenario with the command line's overrides, validated like the file, and the record
     of each override: {flag, field, was, now} (and `dropped`: the scenario's controller fields a
@@ -290,6 +322,11 @@ def apply_overrides(
     if seed is not None and seed != scn.seed:
         applied.append({"flag": "--seed", "field": "seed", "was": scn.seed, "now": seed})
         data["seed"] = seed
+    if rig is not None:
+        was_rig = scn.rig.name if isinstance(scn.rig, RigConfig) else scn.rig
+        new_rig = load_rig(rig, None, "command line: --rig")
+        applied.append({"flag": "--rig", "field": "rig", "was": was_rig, "now": new_rig.name})
+        data["rig"] = new_rig.model_dump()
     if duration_s is not None and duration_s != scn.duration_s:
         applied.append({"flag": "--duration", "field": "duration_s", "was": scn.duration_s, "now": duration_s})
         data["duration_s"] = duration_s

@@ -9,6 +9,7 @@ the repository (tests/unit/test_layers.py holds that).
 from harness.core.config import ControllerConfigBase, RateLoop, StrictModel, TrackingCost, Vec3, Vec4
 from harness.core.dynamics import drag_force_b, dynamics, lag_alpha, lowpass_alpha, rate_loop_torque, rk4_step
 from harness.core.protocols import Controller, Disturbance, Plant, Trajectory
+from harness.core.rate_pid import RateController, RateGains
 from harness.core.registry import Entry, Registry
 from harness.core.rotations import (
     Array,
@@ -35,7 +36,8 @@ from harness.core.vehicle import (
 __all__ = [
     "CTBR", "NU", "NX", "POS", "QUAT", "RATE", "ROTOR_DIRS_XY", "ROTOR_SPIN", "STATE_NAMES", "VEL",
     "Array", "Command", "Controller", "ControllerConfigBase", "Disturbance", "Effect", "Entry", "ExitStatus",
-    "Plant", "RateLoop", "RefWindow", "Registry", "StrictModel", "TrackingCost", "Trajectory", "Vec3", "Vec4",
+    "Plant", "RateController", "RateGains", "RateLoop", "RefWindow", "Registry", "StrictModel", "TrackingCost",
+    "Trajectory", "Vec3", "Vec4",
     "VehicleParams", "Wrench", "allocation_matrix", "attitude_from_acc", "drag_force_b", "dynamics", "hover_state",
     "lag_alpha", "lowpass_alpha", "parse_vehicle_file", "percentiles", "quat_from_rot", "quat_from_yaw", "quat_mul",
     "quat_mul_rows", "quat_to_rot", "rate_loop_torque", "rk4_step", "rotor_positions_b_m",

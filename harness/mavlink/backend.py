@@ -668,18 +668,34 @@ class VehiclePlant:
 
 
 class VehicleRig:
-    """A vehicle's own rig: the controller reads the vehicle's estimate, in the vehicle's time."""
+    """A vehicle's own rig: the controller reads the vehicle's estimate, in the vehicle's time; the
+    command goes as it is (the plant sends it: what stands between is the real rig's)."""
 
     ideal = False
 
     def __init__(self, plant: VehiclePlant) -> None:
         self.plant = plant
 
+    def reset(self, x0: Array) -> None:
+        pass
+
     def tick_time_s(self, k: int, nominal_s: float) -> float:
         return (self.plant._tick.t_us - self.plant.t0_us) * 1e-6
 
-    def seen(self, plant: Any, x_true: Array) -> Array:
+    def seen(self, t_s: float, plant: Any, x_true: Array) -> Array:
         return self.plant.estimate
+
+    def issue(self, t_s: float, cmd: Command) -> None:
+        pass
+
+    def command_at(self, t_s: float, cmd: Command, plant: Any) -> Command:
+        return cmd
+
+    def effect(self, t_s: float, plant: Any) -> Effect | None:
+        return None
+
+    def after_step(self, t_s: float, plant: Any) -> None:
+        pass
 
     def info(self) -> dict[str, object]:
         return {"name": "vehicle", "state": "the vehicle's estimate (ODOMETRY)", "time": "the vehicle's"}

@@ -9,7 +9,7 @@ from typing import Any
 
 from harness.flightlog import FlightLog
 from harness.gates import Verdict
-from harness.metrics import Metrics
+from harness.metrics import Metrics, seen_vs_truth
 
 
 def _finite_or_none(x: Any) -> Any:
@@ -51,6 +51,11 @@ def summary_dict(
         "verdict": verdict.word,
         "plant_info": log.plant_info,
     }
+    if log.rig_info:
+        out["rig"] = log.rig_info
+    seen = seen_vs_truth(log)
+    if seen is not None:  # what the controller read against the truth: the estimate's error, the delay
+        out["seen_vs_truth"] = seen
     guidance = log.controller_info.get("guidance")
     if isinstance(guidance, dict) and guidance.get("active"):
         out["guidance"] = guidance  # rate_hz, solve_ms, age_ms, failures, restarts, events

@@ -158,9 +158,13 @@ class StateSource:
         self.dropped = 0
 
     def push(self, t_us: int, x_true: Array) -> None:
-        self.estimator.push(t_us, x_true)
+        on_grid = self.estimator.grid_us > 0
+        if on_grid:  # the estimator runs on its own grid whether or not a message goes
+            self.estimator.push(t_us, x_true)
         if t_us < self._next_send_us:
             return
+        if not on_grid:  # no grid: a sample of the truth for each message (none drawn between)
+            self.estimator.push(t_us, x_true)
         self._next_send_us = t_us + self.period_us if self.period_us else t_us
         latest = self.estimator.latest
         if latest is None or latest[0] <= self._sent_stamp:
