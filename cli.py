@@ -516,16 +516,18 @@ def validate(scenarios: Annotated[list[Path], typer.Argument(help="scenario YAML
 @app.command("list")
 def list_types(
     role: Annotated[
-        str | None, typer.Argument(help="controllers, plants, trajectories or disturbances (left out: all)")
+        str | None,
+        typer.Argument(help="controllers, plants, trajectories, disturbances, rig_parts or rigs (left out: all)"),
     ] = None,
 ) -> None:
     """The types a scenario can name, with what each is, the extra it needs and where it comes from
     (sampi, or another package's entry point)."""
-    from harness.catalog import COLUMNS, ROLES, listing
+    from harness.catalog import COLUMNS, FILE_ROLES, ROLES, listing
 
-    if role is not None and role not in ROLES:
-        _fail_input([f"ROLE: must be one of {', '.join(ROLES)} (got {role!r})"])
-    for name in [role] if role else list(ROLES):
+    roles = [*ROLES, *FILE_ROLES]
+    if role is not None and role not in roles:
+        _fail_input([f"ROLE: must be one of {', '.join(roles)} (got {role!r})"])
+    for name in [role] if role else roles:
         print_table(name, COLUMNS, listing(name))
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("harness", "controller")
-PARTS = ("controller", "harness.plants", "harness.disturbances", "harness.trajectories")
+PARTS = ("controller", "harness.plants", "harness.disturbances", "harness.trajectories", "harness.rig")
 
 
 def _modules() -> dict[str, Path]:
