@@ -8,11 +8,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from controller.delay import DelayCompensated
 from controller.registry import BuildContext, ControllerBuildError, build_controller
-from harness.core import Controller, Plant, RateGains, Trajectory
+from harness.core import Controller, Plant, RateGains, RateLoop, Trajectory
 from harness.disturbances import Combined, make_disturbances
 from harness.plants import PlantBuildError, make_plant, model_differences, plant_params
-from harness.rig import IdealRig, Rig, RigConfig, build_rig
+from harness.rig import IdealRig, Rig, RigConfig, SimRig, build_rig
 from harness.scenario import Scenario
 from harness.scenario_io import LoadedScenario, ScenarioError, load_rig
 from harness.trajectories import make_trajectory
@@ -63,6 +64,10 @@ def build(
             raise FlightBuildError(str(e)) from None
         gains = getattr(pcfg, "rate_gains", None) or RateGains()
         rig = build_rig(cfg, p_params, gains, 1.0 / scn.rates.plant_hz, 1.0 / scn.rates.control_hz, scn.seed)
+        if isinstance(rig, SimRig) and cfg.compensates():  # the controller decides on the state it will meet
+            state_s, command_s = cfg.nominal_delay_s
+            rate_gain = getattr(scn.controller, "rate_gain", RateLoop().rate_gain)
+            ctrl = DelayCompensated(ctrl, model, state_s, command_s, rate_gain)
     info: dict[str, object] = {**plant.info(), "vehicle": p_params.name}
     info["model_vehicle"] = model.name
     info["model_differences"] = model_differences(model, p_params)

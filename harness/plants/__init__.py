@@ -9,6 +9,7 @@ from __future__ import annotations
 from harness.core import Plant, Registry
 from harness.plants.base import Mismatch, PlantBuildError, PlantConfigBase, model_differences, plant_params
 from harness.plants.jsbsim_plant import JSBSimConfig, JSBSimPlant
+from harness.plants.model import ModelPlant, ModelPlantConfig
 from harness.plants.px4_like import PX4LikeConfig, PX4LikePlant
 from harness.plants.rotorpy_plant import RotorPyConfig, RotorPyPlant
 
@@ -16,6 +17,7 @@ PLANTS: Registry[Plant] = Registry("plant", group="sampi.plants")
 PLANTS.register("px4_like", PX4LikeConfig, PX4LikePlant, summary="core rigid body, lagged motors, PX4 rate PID, mixer")
 PLANTS.register("rotorpy", RotorPyConfig, RotorPyPlant, extra="rotorpy", summary="RotorPy aerodynamics, air-relative")
 PLANTS.register("jsbsim", JSBSimConfig, JSBSimPlant, extra="sim", summary="JSBSim 6-DOF, atmosphere, turbulence")
+PLANTS.register("model", ModelPlantConfig, ModelPlant, summary="the controllers' model: rate-loop model, no motors")
 
 
 def make_plant(config: PlantConfigBase, params: object) -> Plant:

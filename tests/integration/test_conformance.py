@@ -26,7 +26,7 @@ EXAMPLES: dict[str, dict[str, dict[str, object]]] = {
     },
     "trajectory": {"hover": {}, "circle": {}, "lemniscate": {}, "star": {}, "sharp_star": {}},
     "controller": {name: {} for name in ("px4_pid", "mppi", "l1_mppi", "sa_mppi", "l1_mpc")},
-    "plant": {"px4_like": {}, "rotorpy": {}, "jsbsim": {"turbulence": {"severity": "light"}}},
+    "plant": {"px4_like": {}, "rotorpy": {}, "jsbsim": {"turbulence": {"severity": "light"}}, "model": {}},
 }
 OVERRIDES = {"mppi": {"samples": 512}, "l1_mppi": {"samples": 512}}  # smaller K: the Protocol, not speed
 
@@ -93,6 +93,9 @@ def test_every_plant_starts_with_the_motors_it_is_given(name: str, params: Vehic
     x0 = hover_state(np.array([0.0, 0.0, 1.0]))
     given = np.array([0.5, 1.0, 1.5, 2.0])
     plant.reset(x0, given)
+    if name == "model":  # the controllers' model has no motors: its collective is what it is given, at once
+        assert plant.motor_thrusts_n.sum() == pytest.approx(given.sum())
+        return
     assert plant.motor_thrusts_n == pytest.approx(given, rel=1e-6)
     assert plant.state == pytest.approx(x0, abs=1e-12)  # (JSBSim's own frames round)
     plant.reset(x0, np.zeros(4))

@@ -29,3 +29,41 @@ def test_the_paper_rig_costs_a_delay_sensitive_controller_what_the_issue_measure
     off = {**load_rig("paper").model_dump(), "compensation": False}
     late = compute_metrics(run_scenario(with_rig("circle_nominal", off, 3.0, controller="sa_mppi"))).mae_m
     assert late > 5 * ideal, (ideal, late)
+
+
+def _model_plant(loaded: Any) -> Any:
+    from harness.plants.model import ModelPlantConfig
+
+    return loaded.model_copy(update={"scenario": loaded.scenario.model_copy(update={"plant": ModelPlantConfig()})})
+
+
+def test_a_30_ms_delay_compensated_through_the_model_flies_as_the_undelayed() -> None:
+    """On the plant that equals the model (the `model` plant), sa_mppi behind a 30 ms state delay,
+    its state predicted forward with the commands in flight: MAE within 1.5x of no delay's
+    (measured 1.03x: 0.0072 against 0.0070 m, circle_nominal 7 s); without the compensation 4.9x."""
+    late = {"name": "late", "state": {"latency_s": 0.03}}
+    ideal = compute_metrics(run_scenario(_model_plant(with_rig("circle_nominal", "ideal", 4.0, controller="sa_mppi"))))
+    comp = run_scenario(_model_plant(with_rig("circle_nominal", late, 4.0, controller="sa_mppi")))
+    off = run_scenario(_model_plant(with_rig("circle_nominal", {**late, "compensation": False}, 4.0,
+                                             controller="sa_mppi")))  # fmt: skip
+    assert "delay_compensation" in comp.controller_info and "delay_compensation" not in off.controller_info
+    assert comp.controller_info["delay_compensation"] == {"state_delay_s": 0.03, "command_delay_s": 0.0}
+    m_comp, m_off = compute_metrics(comp).mae_m, compute_metrics(off).mae_m
+    assert m_comp <= 1.5 * ideal.mae_m, (ideal.mae_m, m_comp)
+    assert m_off > 2.0 * ideal.mae_m, (ideal.mae_m, m_off)  # the test would see a compensation that does nothing
+
+
+@pytest.mark.parametrize("rig", ["paper", "20+10 ms and noise"])
+def test_sa_mppi_flies_the_nominal_circle_within_3_cm_behind_a_real_rig(rig: str) -> None:
+    """Issue 24's target, one seed (101, 7 s): the paper rig (measured 0.0100 m, 0.195 m without
+    compensation) and the issue's 20 + 10 ms with estimator-like noise (0.0132 m)."""
+    cfg: Any = rig if rig == "paper" else {
+        "name": "late_noisy", "command": {"latency_s": 0.01},
+        "state": {"latency_s": 0.02, "noise": {"pos_m": 0.001, "vel_mps": 0.02, "att_rad": 0.0026, "rate_radps": 0.02}},
+    }  # fmt: skip
+    loaded, _ = apply_overrides(load_scenario(ROOT / "scenarios" / "paper" / "circle_nominal.yaml"), duration_s=7.0,
+                                seed=101, controller="sa_mppi")  # fmt: skip
+    loaded = loaded.model_copy(update={"scenario": loaded.scenario.model_copy(
+        update={"rig": load_rig(cfg) if isinstance(cfg, str) else RigConfig.model_validate(cfg)})})  # fmt: skip
+    log = run_scenario(loaded)
+    assert log.exit_status.completed and compute_metrics(log).mae_m <= 0.03
