@@ -119,7 +119,7 @@ class _Commands(_Group):
         except _CLICK_ERRORS.ClickException as e:
             e.show()
             sys.exit(e.exit_code)
-        except (typer.Abort, _CLICK_ERRORS.Abort):
+        except (typer.Abort, getattr(_CLICK_ERRORS, "Abort", typer.Abort)):
             sys.stderr.write("Aborted!\n")
             sys.exit(1)
         sys.exit(rv if isinstance(rv, int) else 0)

@@ -102,7 +102,8 @@ def steady_wind_w_mps(disturbances: list[Any]) -> Array:
     """The sum of the disturbances' steady air velocities (world ENU)."""
     out = np.zeros(3)
     for d in disturbances:
-        out += np.asarray(d.steady_air_w_mps(), dtype=float)
+        steady = getattr(d, "steady_air_w_mps", None)
+        out += np.asarray(steady() if steady else (0.0, 0.0, 0.0), dtype=float)
     return out
 
 
@@ -205,7 +206,8 @@ def _air_speeds(scenario: Scenario) -> list[tuple[Loc, str]]:
     """Every air speed the scenario states above WIND_MAX_MPS, at its field."""
     found: list[tuple[Loc, float]] = []
     for i, d in enumerate(scenario.disturbances):
-        found += [(("disturbances", i, *f), v) for f, v in d.air_speeds_mps().items()]
+        speeds = getattr(d, "air_speeds_mps", None)  # (a disturbance of another package may state none)
+        found += [(("disturbances", i, *f), v) for f, v in (speeds() if speeds else {}).items()]
     found += [(("plant", *f), v) for f, v in scenario.plant.air_speeds_mps().items()]
     return [
         (loc, f"an air speed of {v:.1f} m/s is above the {WIND_MAX_MPS:g} m/s a scenario may state: {WIND_WHY}, "
