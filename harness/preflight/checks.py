@@ -95,6 +95,7 @@ class LocalData:
     disk_path: str = "."
     disk_free_mib: float | None = None
     mocap: bool = False
+    twin: dict[str, Any] | None = None  # the twin flight (measure.twin_flight): rig, verdict, mae_m, failed
 
 
 def _f(v: float | None, unit: str = "", digits: int = 3) -> str:
@@ -594,6 +595,29 @@ def guidance(loc: LocalData, lim: PreflightLimits) -> Check:
     return Check("guidance", "pass" if ok else "fail", value, f"solve p99 <= {period_ms:g} ms, no failures", action, g)
 
 
+def twin_flight(loc: LocalData, lim: PreflightLimits) -> Check:
+    """The scenario flown in simulation behind this vehicle's measured loop (its state rate, grid
+    and latency, the link's latency, the controller's step): a controller that does not survive
+    this vehicle's loop fails here, before it flies it."""
+    limit = "the scenario's gates, flown behind the measured delays"
+    action = ("a controller that does not survive this loop: a faster link (a higher state rate, less latency), delay "
+              "compensation (rig.compensation), the GPU for the step, or another controller")  # fmt: skip
+    t = loc.twin
+    if t is None:
+        return Check("twin_flight", "skip", "no --scenario", limit, action, {})
+    rig = t.get("rig", {})
+    st, cm = rig.get("state", {}), rig.get("command", {})
+    flew = (f"state {st.get('latency_s', 0) * 1e3:.1f} ms late at {st.get('rate_hz', 0):g} Hz (grid "
+            f"{st.get('grid_s', 0) * 1e3:g} ms), command {(cm.get('compute_s', 0) + cm.get('latency_s', 0)) * 1e3:.1f}"
+            " ms late")  # fmt: skip
+    if "error" in t:
+        return Check("twin_flight", "fail", f"not flown: {t['error']}", limit, action, t)
+    value = f"{t['verdict']}: MAE {t['mae_m']:.4f} m over {t['duration_s']:g} s, {flew}"
+    if t["failed"]:
+        value += "; failed: " + ", ".join(t["failed"])
+    return Check("twin_flight", "pass" if t["passed"] else "fail", value, limit, action, t)
+
+
 def disk(loc: LocalData, lim: PreflightLimits) -> Check:
     action = f"free space on the disk of {loc.disk_path} (old reports/runs), or write the logs elsewhere (--out)"
     limit = f">= {lim.disk_warn_mib:g} MiB (fail < {lim.disk_min_mib:g} MiB)"
@@ -613,12 +637,14 @@ def judge(d: LinkData, loc: LocalData, lim: PreflightLimits) -> list[Check]:
         state_rate(d, lim), state_fresh(d, lim), mocap(d, lim, loc.mocap), estimate(d, lim),
         com_of_loss_t(d, lim), com_obl_rc_act(d, lim), com_rcl_except(d, lim), ekf2_ev_ctrl(d, lim, loc.mocap),
         hover_thrust(d, loc, lim), geofence(d, loc, lim),
-        scenario(loc, lim), thrust_margin(loc, lim), controller_deadline(loc, lim), guidance(loc, lim), disk(loc, lim),
+        scenario(loc, lim), thrust_margin(loc, lim), controller_deadline(loc, lim), guidance(loc, lim),
+        twin_flight(loc, lim), disk(loc, lim),
     ]  # fmt: skip
 
 
 CHECK_NAMES = (
     "heartbeat", "latency", "packet_loss", "autopilot", "disarmed", "landed", "mode", "health", "battery",
     "state_rate", "state_fresh", "mocap", "estimate", "COM_OF_LOSS_T", "COM_OBL_RC_ACT", "COM_RCL_EXCEPT",
-    "EKF2_EV_CTRL", "hover_thrust", "geofence", "scenario", "thrust_margin", "controller_deadline", "guidance", "disk",
+    "EKF2_EV_CTRL", "hover_thrust", "geofence", "scenario", "thrust_margin", "controller_deadline", "guidance",
+    "twin_flight", "disk",
 )  # fmt: skip

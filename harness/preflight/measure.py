@@ -347,3 +347,65 @@ def time_controller(loaded: LoadedScenario, device: str, lim: PreflightLimits, l
     finally:
         with contextlib.suppress(Exception):
             ctrl.close()
+
+
+TWIN_MAX_S = 10.0  # the twin flight flies the scenario, cut to this (a scenario under 5 s: all of it)
+
+
+def twin_rig(link: Any, loc: LocalData) -> dict[str, Any]:
+    """A rig of this vehicle's measured loop (a RigConfig's data): the state at the ODOMETRY rate
+    measured, on its stamps' grid, half the median round trip late; the command half the round
+    trip late after the controller's measured step median. Each number says it was measured."""
+    rtt = link.rtt_timesync_ms or link.rtt_ping_ms
+    one_way_s = float(np.median(rtt)) / 2e3 if rtt else 0.0
+    walls = np.asarray(link.state_walls, dtype=float)
+    w0, w1 = link.rate_window
+    rate = (len(walls) - 1) / (w1 - w0) if len(walls) > 1 and w1 > w0 else 0.0
+    stamps = np.diff(np.unique(np.asarray(link.state_times_us, dtype=np.int64)))
+    grid_s = float(np.gcd.reduce(stamps)) * 1e-6 if stamps.size else 0.0
+    grid_s = grid_s if 0.001 <= grid_s <= 0.05 else 0.0  # a grid is a few ms (PX4's EKF2: 8 ms)
+    compute_s = float(loc.step_ms["median"]) * 1e-3 if loc.step_ms else 0.0
+    where = "measured by sampi preflight"
+    return {
+        "name": "twin",
+        "description": "this vehicle's loop, as sampi preflight measured it",
+        "state": {"rate_hz": round(rate, 1), "latency_s": round(one_way_s, 5), "grid_s": round(grid_s, 4)},
+        "command": {"compute_s": round(compute_s, 5), "latency_s": round(one_way_s, 5)},
+        "sources": {"state.rate_hz": f"{where}: the ODOMETRY rate", "state.latency_s": f"{where}: half the round trip",
+                    "state.grid_s": f"{where}: the grid of ODOMETRY's stamps",
+                    "command.compute_s": f"{where}: the controller's step median",
+                    "command.latency_s": f"{where}: half the round trip"},
+    }  # fmt: skip
+
+
+def twin_flight(loaded: LoadedScenario, link: Any, loc: LocalData) -> None:
+    """The scenario flown in simulation behind this vehicle's measured loop (twin_rig), for
+    TWIN_MAX_S at most (the whole scenario when shorter), judged by its gates: loc.twin."""
+    from harness.flight import FlightBuildError, build
+    from harness.gates import judge
+    from harness.metrics import compute_metrics
+    from harness.rig import RigConfig
+    from harness.runner import fly
+    from harness.scenario_io import ScenarioError, apply_overrides
+
+    rig = twin_rig(link, loc)
+    scn = loaded.scenario
+    try:
+        cut, _ = apply_overrides(loaded, duration_s=min(scn.duration_s, TWIN_MAX_S))
+    except ScenarioError as e:
+        loc.twin = {"error": "; ".join(e.messages), "rig": rig}
+        return
+    cut = cut.model_copy(update={"scenario": cut.scenario.model_copy(update={"rig": RigConfig.model_validate(rig)})})
+    try:
+        log = fly(build(cut, device=loc.device))
+    except FlightBuildError as e:
+        loc.twin = {"error": str(e), "rig": rig}
+        return
+    metrics = compute_metrics(log)
+    verdict = judge(metrics, cut.scenario.gates_for())
+    failed = [f"{g.name} {g.value if isinstance(g.value, str) else f'{g.value:.4f}'} (limit {g.limit})"
+              for g in verdict.gates if not g.passed]  # fmt: skip
+    loc.twin = {"rig": rig, "duration_s": cut.scenario.duration_s, "passed": verdict.passed, "verdict": verdict.word,
+                "mae_m": metrics.mae_m, "exit": log.exit_status.name.lower(), "failed": failed,
+                "gate_set": verdict.gate_set}  # fmt: skip
+

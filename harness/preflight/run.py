@@ -21,7 +21,7 @@ from harness.core import VehicleParams
 from harness.junit import check_junit_path, preflight_cases, write_junit
 from harness.mavlink.backend import BackendError, BackendOptions, MocapInput, VehicleLink, mocap_url, quiet_mavsdk
 from harness.preflight.limits import PreflightLimits, load_limits
-from harness.preflight.measure import measure_link, measure_local, wait_heartbeat
+from harness.preflight.measure import measure_link, measure_local, twin_flight, wait_heartbeat
 from harness.preflight.report import COLUMNS, rows, write_json, write_markdown
 from harness.scenario_io import LoadedScenario, ScenarioError, load_scenario, load_vehicle
 
@@ -101,6 +101,8 @@ def run_preflight(
     rate = lim.state_rate_hz or (float(loaded.scenario.rates.control_hz) if loaded is not None else 100.0)
     link = measure_link(vl, lim, rate, str(vl.url))
     local = measure_local(loaded, scenario_file, vehicle, device, lim, disk_path, vl.mocap is not None)
+    if loaded is not None and local.scenario_error is None:
+        twin_flight(loaded, link, local)
     return PreflightResult(ck.judge(link, local, lim), link, local, lim, started, time.monotonic() - t0)
 
 

@@ -97,6 +97,8 @@ def test_a_healthy_sim_vehicle_passes_every_check(healthy: tuple[SimVehicle, str
     assert suite.get("failures") == str(len(rec["failed"])) and suite.get("skipped") == "3"
     skipped = {c["name"] for c in rec["checks"] if c["status"] == "skip"}
     assert skipped == {"mocap", "EKF2_EV_CTRL", "guidance"}  # no --mocap; px4_pid has no guidance
+    twin = next(c for c in rec["checks"] if c["name"] == "twin_flight")  # hover behind the loop just measured
+    assert twin["status"] == "pass" and twin["data"]["rig"]["state"]["grid_s"] == 0.008, twin
     assert status(rec, "controller_deadline") in ("pass", "fail")  # measured
     # the snapshot: the parameters as PX4 encodes them, the vehicle file, the autopilot
     assert rec["params"]["COM_OF_LOSS_T"] == pytest.approx(0.5) and rec["params"]["COM_RCL_EXCEPT"] == 4
@@ -130,7 +132,7 @@ def test_mocap_input_is_checked_and_vision_fusion_then_required(tmp_path: Path) 
     assert 25.0 <= checks["mocap"]["data"]["forwarded_hz"] <= 55.0
     assert checks["EKF2_EV_CTRL"]["status"] == "pass"  # judged with --mocap (15: hpos + vpos)
     assert {n for n, c in checks.items() if c["status"] == "skip"} == {
-        "scenario", "thrust_margin", "controller_deadline", "guidance"}  # fmt: skip
+        "scenario", "thrust_margin", "controller_deadline", "guidance", "twin_flight"}  # fmt: skip
 
 
 def test_sa_mppi_is_timed_on_the_cpu_with_its_guidance_process(healthy: tuple[SimVehicle, str], tmp_path: Path) -> None:

@@ -67,3 +67,30 @@ def test_sa_mppi_flies_the_nominal_circle_within_3_cm_behind_a_real_rig(rig: str
         update={"rig": load_rig(cfg) if isinstance(cfg, str) else RigConfig.model_validate(cfg)})})  # fmt: skip
     log = run_scenario(loaded)
     assert log.exit_status.completed and compute_metrics(log).mae_m <= 0.03
+
+
+def test_the_twin_flight_fails_a_controller_that_would_not_survive_the_vehicles_loop() -> None:
+    """Pre-flight's twin flight: the scenario behind the measured loop. A link of 10 Hz states on
+    an 8 ms grid, 200 ms each way, fails circle_nominal's gates; a fast one passes; the rig it flew
+    says what was measured."""
+    import harness.preflight.checks as ck
+    from harness.preflight.limits import PreflightLimits
+    from harness.preflight.measure import twin_flight
+
+    loaded, _ = apply_overrides(load_scenario(ROOT / "scenarios" / "circle_nominal.yaml"), duration_s=3.0)
+
+    def link(rtt_ms: float, rate_hz: float) -> ck.LinkData:
+        n = int(rate_hz) + 1
+        return ck.LinkData(connect="x", autopilot=12, vehicle_type=2, system_id=1, armed=False, mode="HOLD",
+                           heartbeat_walls=[0.0, 1.0], end_wall=1.0, rtt_timesync_ms=[rtt_ms] * 5,
+                           state_walls=[k / rate_hz for k in range(n)],
+                           state_times_us=[8000 * round(k * 1e6 / rate_hz / 8000) for k in range(n)],
+                           rate_window=(0.0, 1.0))  # fmt: skip
+
+    for rtt, rate, want in ((400.0, 10.0, "fail"), (2.0, 125.0, "pass")):
+        loc = ck.LocalData(scenario="circle_nominal", step_ms={"median": 0.5, "p99": 1.0, "max": 1.0, "steps": 300})
+        twin_flight(loaded, link(rtt, rate), loc)
+        c = ck.twin_flight(loc, PreflightLimits())
+        assert c.status == want, c.value
+        assert loc.twin is not None and loc.twin["rig"]["state"]["latency_s"] == pytest.approx(rtt / 2e3)
+        assert loc.twin["rig"]["state"]["grid_s"] == 0.008 and loc.twin["rig"]["command"]["compute_s"] == 0.0005
