@@ -336,7 +336,9 @@ def run(
     view: Annotated[str | None, VIEW_OPTION] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress bar")] = False,
     backend: Annotated[str, typer.Option(help="sim (in-process) or mavlink (a PX4 at --connect)")] = "sim",
-    connect: Annotated[str, typer.Option(help="--backend mavlink: MAVSDK URL")] = "udpin://127.0.0.1:14540",
+    connect: Annotated[
+        str | None, typer.Option(help="--backend mavlink: MAVSDK URL (default: the rig's, else udpin://127.0.0.1:14540)")
+    ] = None,
     mocap: Annotated[str | None, typer.Option(help="--backend mavlink: mocap stream, udpin://HOST:PORT")] = None,
     force_preflight: Annotated[
         bool, typer.Option("--force-preflight", help="--backend mavlink: fly even when a preflight check fails")
@@ -394,6 +396,12 @@ def run(
     if backend != "sim":  # the vehicle over MAVLink: harness.mavlink.backend does the run
         if backend != "mavlink":
             _fail_input([f"--backend: must be sim or mavlink (got {backend!r})"])
+        # a rig file may name its real rig's connection: what the command line leaves out comes from it
+        conn = getattr(scn.rig, "connection", None)
+        connect = connect or (conn.connect if conn is not None else None) or "udpin://127.0.0.1:14540"
+        mocap = mocap or (conn.mocap if conn is not None else None)
+        if conn is not None and conn.preflight_limits and preflight_limits is None:
+            preflight_limits = Path(conn.preflight_limits)
         from harness.mavlink.backend import run_command
         from harness.preflight import PreflightInputError, RunGate
 

@@ -73,7 +73,7 @@ from harness.mavlink.link import (
     px4_custom_mode,
 )
 from harness.plants import plant_params
-from harness.rig.state import Estimator, StateBias, StateConfig, StateNoise
+from harness.rig.state import Estimator, StateBias, StateConfig, StateNoise, StateSource
 from harness.scenario import Scenario
 from harness.scenario_io import LoadedScenario, load_vehicle
 from harness.texttable import TextTable
@@ -307,8 +307,14 @@ class SimVehicle:
         self._offboard_failsafe = False  # in HOLD for lost offboard signal: back to OFFBOARD when it returns
         self._mocap_sock: socket.socket | None = None
         self._mocap_addr: tuple[str, int] | None = None
-        self._mocap_next_us = 0
-        self._mocap_queue: deque[tuple[int, dict[str, Any]]] = deque()
+        # the mocap stream is the rig's state part (harness.rig.state): the true pose sampled at its
+        # rate, late by its latency, dropped with its probability: the same code as a flight's rig
+        self._mocap = StateSource(
+            StateConfig(rate_hz=self.opt.mocap_rate_hz, latency_s=self.opt.mocap_latency_s,
+                        dropout=min(self.opt.mocap_dropout, 0.999)),
+            np.random.default_rng([self.opt.seed, 2]), self.plant_us,
+        )  # fmt: skip
+        self._mocap_sent_stamp = -1
         if self.opt.mocap_out:
             mu = parse_url(self.opt.mocap_out)
             self._mocap_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -574,16 +580,14 @@ class SimVehicle:
     def _mocap_tick(self) -> None:
         if self._mocap_sock is None or self._mocap_addr is None:
             return
-        if self.t_us >= self._mocap_next_us:
-            self._mocap_next_us += round(1e6 / self.opt.mocap_rate_hz)
-            if self._rng.random() >= self.opt.mocap_dropout:
-                x = self.state()
-                sample = {"t_us": self.t_us, "pos_m": x[POS].tolist(), "q_wb": x[QUAT].tolist()}
-                self._mocap_queue.append((self.t_us + round(self.opt.mocap_latency_s * 1e6), sample))
-        while self._mocap_queue and self._mocap_queue[0][0] <= self.t_us:
-            _, sample = self._mocap_queue.popleft()
-            with contextlib.suppress(OSError):
-                self._mocap_sock.sendto(json.dumps(sample).encode(), self._mocap_addr)
+        self._mocap.push(self.t_us, self.state())
+        seen = self._mocap.read(self.t_us)
+        if seen is None or seen.stamp_us <= self._mocap_sent_stamp:
+            return
+        self._mocap_sent_stamp = seen.stamp_us
+        sample = {"t_us": seen.stamp_us, "pos_m": seen.x[POS].tolist(), "q_wb": seen.x[QUAT].tolist()}
+        with contextlib.suppress(OSError):
+            self._mocap_sock.sendto(json.dumps(sample).encode(), self._mocap_addr)
 
     # --- receiving ------------------------------------------------------------------------------
 

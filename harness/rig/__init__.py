@@ -103,7 +103,6 @@ class ConnectionConfig(StrictModel):
 
     connect: str | None = None
     mocap: str | None = None
-    device: str | None = None
     preflight_limits: str | None = Field(None, description="a preflight limits YAML (relative to the rig file)")
 
 
