@@ -28,7 +28,8 @@ threads where the process may use two cores); each range's sampling and rollouts
 (controller/mppi_lanes.py: eight samples, then eight rollouts, a thread in the vector registers)
 is its own captured graph, replayed by whichever thread is free (Warp releases the GIL in CPU
 replays). Every sample and rollout is computed as in one launch, bit for bit; the lanes samples
-are sample_kernel's bit for bit, the lanes costs rollout_kernel's to float32 rounding.
+and costs are sample_kernel's and rollout_kernel's bit for bit (one rollout step, one stage cost:
+mppi_kernels.rollout_step).
 
 Shapes: samples (K, N) vec4, costs (K*L,), mean/var/total/weights (K,), nominal/ustar (N,) vec4,
 ref (N+1, nx), states (N+1, nx) of the optimal sequence's rollout.

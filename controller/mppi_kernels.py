@@ -23,6 +23,7 @@ from __future__ import annotations
 import os
 import sys
 import tempfile
+from typing import Any
 
 import warp as wp
 
@@ -115,6 +116,17 @@ class HostIo:
     done: wp.array(dtype=wp.float64)  # (1,)
 
 
+# The rollout is written once (step_model, stage_cost, rollout_step) over a state component's
+# type: a float (a rollout a thread: the CUDA kernels, the optimal rollout) or a VL, LANES
+# rollouts at once (the CPU's rollouts, controller/mppi_lanes.py: a state component a vector
+# register). Where the two types need other code (the product of two components, a constant of
+# the type, the square root in a normalization) an overload below gives it; the rest is one text,
+# so both compute the same operations in the same order.
+LANES = 8  # one AVX2 register of float32; 16 (AVX-512) was slower here (a throwaway timing)
+VL = wp.types.vector(length=LANES, dtype=float)
+NL = wp.constant(LANES)
+
+
 @wp.func_native(
     """
 #if defined(__CUDA_ARCH__)
@@ -126,65 +138,189 @@ def system_fence(): ...  # CUDA: this thread's stores before it are seen by the 
 
 
 @wp.func
+def vmul(a: float, b: float):
+    return a * b
+
+
+@wp.func
+def vmul(a: VL, b: VL):  # noqa: F811  (Warp overloads a function by its argument types)
+    return wp.cw_mul(a, b)
+
+
+@wp.func
+def one(a: float):
+    """1 of a's type (a float or a VL)."""
+    return 1.0
+
+
+@wp.func
+def one(a: VL):  # noqa: F811
+    return VL(1.0)
+
+
+@wp.func
+def normalize4(w: float, x: float, y: float, z: float):
+    """The quaternion (w, x, y, z) normalized: Warp's wp.normalize (the identity where the length
+    is not above Warp's kEps, 0: a zero or NaN quaternion)."""
+    q = wp.normalize(wp.quat(x, y, z, w))
+    return q[3], q[0], q[1], q[2]
+
+
+@wp.func
+def normalize4(w: VL, x: VL, y: VL, z: VL):  # noqa: F811
+    """wp.normalize of LANES quaternions: q / |q| (|q|^2 summed as Warp does, x first), the
+    identity where |q| is not above 0 (a NaN quaternion stays NaN here)."""
+    n2 = wp.cw_mul(x, x) + wp.cw_mul(y, y) + wp.cw_mul(z, z) + wp.cw_mul(w, w)
+    inv = VL()
+    ident = VL()
+    for j in range(NL):
+        length = wp.sqrt(n2[j])
+        ok = length > 0.0
+        inv[j] = wp.where(ok, 1.0 / length, 0.0)
+        ident[j] = wp.where(ok, 0.0, 1.0)
+    return wp.cw_mul(w, inv) + ident, wp.cw_mul(x, inv), wp.cw_mul(y, inv), wp.cw_mul(z, inv)
+
+
+@wp.func
+def rotate(qw: Any, qx: Any, qy: Any, qz: Any, x: Any, y: Any, z: Any, s: float):
+    """(x, y, z) rotated by the unit quaternion q (s = 1: wp.quat_rotate) or by its inverse (s =
+    -1: wp.quat_rotate_inv): their formula, term for term (the factor 2 s is exact)."""
+    c = 2.0 * vmul(qw, qw) - one(qw)
+    d = 2.0 * (vmul(qx, x) + vmul(qy, y) + vmul(qz, z))
+    t = 2.0 * s
+    rx = vmul(x, c) + vmul(qx, d) + t * vmul(vmul(qy, z) - vmul(qz, y), qw)
+    ry = vmul(y, c) + vmul(qy, d) + t * vmul(vmul(qz, x) - vmul(qx, z), qw)
+    rz = vmul(z, c) + vmul(qz, d) + t * vmul(vmul(qx, y) - vmul(qy, x), qw)
+    return rx, ry, rz
+
+
+@wp.func
 def step_model(
-    p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3, u: wp.vec4, df: wp.vec3, dtau: wp.vec3, h: float, m: Model
-):
-    """One step of Eq. (8) with drag, the input u = [f_T, omega_cmd] passing through the rate loop
-    tau_B = J K_w (omega_cmd - omega_B). omega is integrated exactly for the step (a linear ODE
+    px: Any, py: Any, pz: Any, vx: Any, vy: Any, vz: Any, qw: Any, qx: Any, qy: Any, qz: Any, wx: Any, wy: Any,
+    wz: Any, uf: Any, u1: Any, u2: Any, u3: Any, dfx: Any, dfy: Any, dfz: Any, dtx: Any, dty: Any, dtz: Any,
+    h: float, m: Model,
+):  # fmt: skip
+    """One step h of Eq. (8) with drag, the input u = [f_T, omega_cmd] passing through the rate
+    loop tau_B = J K_w (omega_cmd - omega_B), the body force df and torque dtau added: the state
+    (p, v, q as w x y z, omega) after it. omega is integrated exactly for the step (a linear ODE
     once the gyroscopic and disturbance terms are frozen), q by a step with the mean omega,
     renormalized, then v with the thrust rotated by the mid-step attitude, and p by the
-    trapezoid rule. q is Warp's (x, y, z, w) quaternion."""
-    jw = wp.cw_mul(m.inertia, w)
-    w_cmd = wp.vec3(u[1], u[2], u[3])
+    trapezoid rule."""
     # omega' = K (omega_cmd - omega) + J^-1 (dtau - omega x J omega) = K (omega_ss - omega)
-    w_ss = w_cmd + wp.cw_mul(m.inv_inertia_gain, dtau - wp.cross(w, jw))
-    w_new = w_ss + wp.cw_mul(w - w_ss, m.rate_decay)
-    hw = (0.25 * h) * (w + w_new)
-    q_new = wp.normalize(q + q * wp.quat(hw[0], hw[1], hw[2], 0.0))
-    q_mid = wp.normalize(q + q_new)  # the attitude at mid-step carries the thrust
-    f_b = wp.vec3(0.0, 0.0, u[0]) + df
-    drag_w = wp.vec3(0.0)
-    if m.drag_isotropic != 0:  # R D R^T v = d v: no second rotation (24% of the CPU step)
-        drag_w = m.drag[0] * v
-    else:
-        f_b = f_b - wp.cw_mul(m.drag, wp.quat_rotate_inv(q_mid, v))
-    a = (wp.quat_rotate(q_mid, f_b) - drag_w) * m.inv_mass - wp.vec3(0.0, 0.0, m.gravity)
-    v_new = v + h * a
-    p_new = p + (0.5 * h) * (v + v_new)
-    return p_new, v_new, q_new, w_new
-
-
-@wp.func
-def state_cost(p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3, ref: wp.array2d(dtype=float), row: int, c: Cost):
-    """The state cost against row `row` of ref (N+1, 13) (state_cost_of)."""
-    p_r = wp.vec3(ref[row, 0], ref[row, 1], ref[row, 2])
-    v_r = wp.vec3(ref[row, 3], ref[row, 4], ref[row, 5])
-    q_r = wp.quat(ref[row, 7], ref[row, 8], ref[row, 9], ref[row, 6])
-    w_r = wp.vec3(ref[row, 10], ref[row, 11], ref[row, 12])
-    return state_cost_of(p, v, q, w, p_r, v_r, q_r, w_r, c)
-
-
-@wp.func
-def state_cost_of(
-    p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3, p_r: wp.vec3, v_r: wp.vec3, q_r: wp.quat, w_r: wp.vec3, c: Cost
-):
-    """Eq. (11)'s state cost against the reference p_r, v_r, q_r, w_r."""
-    ep = p - p_r
-    ev = v - v_r
-    d = wp.dot(q, q_r)
-    ew = w - w_r
-    return (
-        wp.dot(wp.cw_mul(c.q_pos, ep), ep)
-        + wp.dot(wp.cw_mul(c.q_vel, ev), ev)
-        + c.q_att * (1.0 - d * d)
-        + wp.dot(wp.cw_mul(c.q_rate, ew), ew)
+    jx = m.inertia[0] * wx
+    jy = m.inertia[1] * wy
+    jz = m.inertia[2] * wz
+    sx = u1 + m.inv_inertia_gain[0] * (dtx - (vmul(wy, jz) - vmul(wz, jy)))
+    sy = u2 + m.inv_inertia_gain[1] * (dty - (vmul(wz, jx) - vmul(wx, jz)))
+    sz = u3 + m.inv_inertia_gain[2] * (dtz - (vmul(wx, jy) - vmul(wy, jx)))
+    nwx = sx + m.rate_decay[0] * (wx - sx)
+    nwy = sy + m.rate_decay[1] * (wy - sy)
+    nwz = sz + m.rate_decay[2] * (wz - sz)
+    # q_new = normalize(q + q (h_w, 0)), h_w = h/4 (omega + omega_new)
+    hx = (0.25 * h) * (wx + nwx)
+    hy = (0.25 * h) * (wy + nwy)
+    hz = (0.25 * h) * (wz + nwz)
+    nqw, nqx, nqy, nqz = normalize4(
+        qw - (vmul(qx, hx) + vmul(qy, hy) + vmul(qz, hz)),
+        qx + (vmul(qw, hx) + vmul(qy, hz) - vmul(hy, qz)),
+        qy + (vmul(qw, hy) + vmul(qz, hx) - vmul(hz, qx)),
+        qz + (vmul(qw, hz) + vmul(qx, hy) - vmul(hx, qy)),
     )
+    mw, mx, my, mz = normalize4(qw + nqw, qx + nqx, qy + nqy, qz + nqz)  # the mid-step attitude carries the thrust
+    fx = dfx
+    fy = dfy
+    fz = uf + dfz
+    drx = 0.0 * one(vx)
+    dry = drx
+    drz = drx
+    if m.drag_isotropic != 0:  # R D R^T v = d v: no second rotation (24% of the CPU step)
+        drx = m.drag[0] * vx
+        dry = m.drag[0] * vy
+        drz = m.drag[0] * vz
+    else:
+        bx, by, bz = rotate(mw, mx, my, mz, vx, vy, vz, -1.0)
+        fx = fx - m.drag[0] * bx
+        fy = fy - m.drag[1] * by
+        fz = fz - m.drag[2] * bz
+    rx, ry, rz = rotate(mw, mx, my, mz, fx, fy, fz, 1.0)
+    nvx = vx + h * ((rx - drx) * m.inv_mass)
+    nvy = vy + h * ((ry - dry) * m.inv_mass)
+    nvz = vz + h * ((rz - drz) * m.inv_mass - m.gravity * one(vz))
+    npx = px + (0.5 * h) * (vx + nvx)
+    npy = py + (0.5 * h) * (vy + nvy)
+    npz = pz + (0.5 * h) * (vz + nvz)
+    return npx, npy, npz, nvx, nvy, nvz, nqw, nqx, nqy, nqz, nwx, nwy, nwz
 
 
 @wp.func
-def input_cost(u: wp.vec4, c: Cost):
-    du = u - c.u_ref
-    return wp.dot(wp.cw_mul(c.r, du), du)
+def stage_cost(
+    px: Any, py: Any, pz: Any, vx: Any, vy: Any, vz: Any, qw: Any, qx: Any, qy: Any, qz: Any, wx: Any, wy: Any,
+    wz: Any, uf: Any, u1: Any, u2: Any, u3: Any, p_r: wp.vec3, v_r: wp.vec3, q_r: wp.quat, w_r: wp.vec3,
+    last: bool, c: Cost,
+):  # fmt: skip
+    """Eq. (11)'s cost of one horizon step: the state cost of the state after it against the
+    reference p_r, v_r, q_r (Warp's x, y, z, w), w_r (the last step's times 1 + terminal), plus
+    the input cost on u - u_ref. These terms, in this order, are the whole cost of a step in
+    every kernel: a further one (a constraint's barrier) is one more term in the returned sum."""
+    o = one(px)
+    ex = px - p_r[0] * o
+    ey = py - p_r[1] * o
+    ez = pz - p_r[2] * o
+    evx = vx - v_r[0] * o
+    evy = vy - v_r[1] * o
+    evz = vz - v_r[2] * o
+    ewx = wx - w_r[0] * o
+    ewy = wy - w_r[1] * o
+    ewz = wz - w_r[2] * o
+    d = vmul(qx, q_r[0] * o) + vmul(qy, q_r[1] * o) + vmul(qz, q_r[2] * o) + vmul(qw, q_r[3] * o)
+    sc = (
+        c.q_pos[0] * vmul(ex, ex) + c.q_pos[1] * vmul(ey, ey) + c.q_pos[2] * vmul(ez, ez)
+        + c.q_vel[0] * vmul(evx, evx) + c.q_vel[1] * vmul(evy, evy) + c.q_vel[2] * vmul(evz, evz)
+        + c.q_att * (o - vmul(d, d))
+        + c.q_rate[0] * vmul(ewx, ewx) + c.q_rate[1] * vmul(ewy, ewy) + c.q_rate[2] * vmul(ewz, ewz)
+    )  # fmt: skip
+    if last:
+        sc = sc * (1.0 + c.terminal)
+    e0 = uf - c.u_ref[0] * o
+    e1 = u1 - c.u_ref[1] * o
+    e2 = u2 - c.u_ref[2] * o
+    e3 = u3 - c.u_ref[3] * o
+    ic = c.r[0] * vmul(e0, e0) + c.r[1] * vmul(e1, e1) + c.r[2] * vmul(e2, e2) + c.r[3] * vmul(e3, e3)
+    return sc + ic
+
+
+@wp.func
+def rollout_step(
+    px: Any, py: Any, pz: Any, vx: Any, vy: Any, vz: Any, qw: Any, qx: Any, qy: Any, qz: Any, wx: Any, wy: Any,
+    wz: Any, uf: Any, u1: Any, u2: Any, u3: Any, dfx: Any, dfy: Any, dfz: Any, dtx: Any, dty: Any, dtz: Any,
+    ref: Any, row: int, last: bool, m: Model, c: Cost,
+):  # fmt: skip
+    """One horizon step of a rollout (Eq. 10): m.substeps model steps (step_model) under the
+    input u and the disturbance df, dtau, then the step's cost (stage_cost) against the reference
+    row `row` of ref (reference_at: the reference rows, or the float64 inputs themselves): the
+    state after it and the cost. The reference is read after the model steps (read before, its
+    values would be live across them). The CPU's lanes (mppi_lanes.rollout_lanes_kernel) compose
+    the same two functions in the same order themselves."""
+    h = m.dt / float(m.substeps)
+    for _s in range(m.substeps):
+        px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = step_model(
+            px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, uf, u1, u2, u3, dfx, dfy, dfz, dtx, dty, dtz, h, m
+        )
+    p_r, v_r, q_r, w_r = reference_at(ref, row, m)
+    cost = stage_cost(px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, uf, u1, u2, u3, p_r, v_r, q_r, w_r, last, c)
+    return px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, cost
+
+
+@wp.func
+def step_state(
+    p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3, u: wp.vec4, df: wp.vec3, dtau: wp.vec3, h: float, m: Model
+):
+    """step_model on one rollout's state as vectors (q: Warp's x, y, z, w quaternion)."""
+    px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = step_model(
+        p[0], p[1], p[2], v[0], v[1], v[2], q[3], q[0], q[1], q[2], w[0], w[1], w[2], u[0], u[1], u[2], u[3],
+        df[0], df[1], df[2], dtau[0], dtau[1], dtau[2], h, m,
+    )  # fmt: skip
+    return wp.vec3(px, py, pz), wp.vec3(vx, vy, vz), wp.quat(qx, qy, qz, qw), wp.vec3(wx, wy, wz)
 
 
 @wp.func
@@ -340,7 +476,26 @@ def sample_kernel(
 
 
 @wp.func
-def rollout_step(
+def reference_at(ref: wp.array2d(dtype=float), row: int, m: Model):
+    """Row `row` of ref (N+1, 13): the reference position, velocity, attitude (Warp's x, y, z, w
+    quaternion) and rates."""
+    p_r = wp.vec3(ref[row, 0], ref[row, 1], ref[row, 2])
+    v_r = wp.vec3(ref[row, 3], ref[row, 4], ref[row, 5])
+    q_r = wp.quat(ref[row, 7], ref[row, 8], ref[row, 9], ref[row, 6])
+    w_r = wp.vec3(ref[row, 10], ref[row, 11], ref[row, 12])
+    return p_r, v_r, q_r, w_r
+
+
+@wp.func
+def reference_at(io: HostIo, row: int, m: Model):  # noqa: F811
+    """Reference row `row` straight from the float64 inputs (reference_of; the values
+    reference_row stores): position, velocity, attitude, zero rates."""
+    p_r, v_r, q_r = reference_of(io, row, m.gravity)
+    return p_r, v_r, q_r, wp.vec3(0.0)
+
+
+@wp.func
+def rollout_step_at(
     p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3, u: wp.vec4, df_hat: wp.vec3, dt_hat: wp.vec3, l: int, i: int,
     n_steps: int, w_f: wp.array2d(dtype=wp.vec3), w_t: wp.array2d(dtype=wp.vec3), ref: wp.array2d(dtype=float),
     m: Model, c: Cost, smp: Sampling,
@@ -352,28 +507,21 @@ def rollout_step(
     if smp.noise_on != 0:
         df = df + w_f[l, i]
         dtau = dtau + w_t[l, i]
-    p_r = wp.vec3(ref[i + 1, 0], ref[i + 1, 1], ref[i + 1, 2])
-    v_r = wp.vec3(ref[i + 1, 3], ref[i + 1, 4], ref[i + 1, 5])
-    q_r = wp.quat(ref[i + 1, 7], ref[i + 1, 8], ref[i + 1, 9], ref[i + 1, 6])
-    w_r = wp.vec3(ref[i + 1, 10], ref[i + 1, 11], ref[i + 1, 12])
-    return rollout_step_of(p, v, q, w, u, df, dtau, i == n_steps - 1, p_r, v_r, q_r, w_r, m, c)
+    return rollout_step_of(p, v, q, w, u, df, dtau, ref, i + 1, i == n_steps - 1, m, c)
 
 
 @wp.func
 def rollout_step_of(
-    p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3, u: wp.vec4, df: wp.vec3, dtau: wp.vec3, last: bool,
-    p_r: wp.vec3, v_r: wp.vec3, q_r: wp.quat, w_r: wp.vec3, m: Model, c: Cost,
+    p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3, u: wp.vec4, df: wp.vec3, dtau: wp.vec3, ref: Any, row: int,
+    last: bool, m: Model, c: Cost,
 ):  # fmt: skip
-    """One horizon step under input u and the disturbance df, dtau: the state after it and the
-    step's cost against the reference p_r, v_r, q_r, w_r (Eq. 11; the last step's state cost
-    times 1 + terminal)."""
-    h = m.dt / float(m.substeps)
-    for _s in range(m.substeps):
-        p, v, q, w = step_model(p, v, q, w, u, df, dtau, h, m)
-    sc = state_cost_of(p, v, q, w, p_r, v_r, q_r, w_r, c)
-    if last:
-        sc = sc * (1.0 + c.terminal)
-    return p, v, q, w, sc + input_cost(u, c)
+    """rollout_step on one rollout's state as vectors (q: Warp's x, y, z, w quaternion): the state
+    after the horizon step and its cost against reference row `row` of ref."""
+    px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, cost = rollout_step(
+        p[0], p[1], p[2], v[0], v[1], v[2], q[3], q[0], q[1], q[2], w[0], w[1], w[2], u[0], u[1], u[2], u[3],
+        df[0], df[1], df[2], dtau[0], dtau[1], dtau[2], ref, row, last, m, c,
+    )  # fmt: skip
+    return wp.vec3(px, py, pz), wp.vec3(vx, vy, vz), wp.quat(qx, qy, qz, qw), wp.vec3(wx, wy, wz), cost
 
 
 @wp.kernel
@@ -403,7 +551,7 @@ def rollout_kernel(
     total = float(0.0)
     for i in range(n_steps):
         u = samples[k, i]
-        p, v, q, w, sc = rollout_step(p, v, q, w, u, df_hat, dt_hat, l, i, n_steps, w_f, w_t, ref, m, c, smp)
+        p, v, q, w, sc = rollout_step_at(p, v, q, w, u, df_hat, dt_hat, l, i, n_steps, w_f, w_t, ref, m, c, smp)
         total += sc
     costs[tid] = total
 
@@ -448,7 +596,7 @@ def sample_rollout_kernel(
         u = wp.max(wp.min(u, smp.hi), smp.lo)
         if l == 0:
             samples[k, i] = u
-        p, v, q, w, sc = rollout_step(p, v, q, w, u, df_hat, dt_hat, l, i, n_steps, w_f, w_t, ref, m, c, smp)
+        p, v, q, w, sc = rollout_step_at(p, v, q, w, u, df_hat, dt_hat, l, i, n_steps, w_f, w_t, ref, m, c, smp)
         total += sc
     costs[tid] = total
 
@@ -601,7 +749,7 @@ def optimal_rollout(
         states[0, j] = x0[j]
     for i in range(ustar.shape[0]):
         for _s in range(m.substeps):
-            p, v, q, w = step_model(p, v, q, w, ustar[i], df, dtau, h, m)
+            p, v, q, w = step_state(p, v, q, w, ustar[i], df, dtau, h, m)
         store_state(states, i + 1, p, v, q, w)
 
 
@@ -617,7 +765,7 @@ def first_step_out(
     dtau = wp.vec3(sigma_hat[3], sigma_hat[4], sigma_hat[5])
     h = m.dt / float(m.substeps)
     for _s in range(m.substeps):
-        p, v, q, w = step_model(p, v, q, w, u0, df, dtau, h, m)
+        p, v, q, w = step_state(p, v, q, w, u0, df, dtau, h, m)
     for j in range(4):
         out[j] = u0[j]
     out[4] = w[0]
@@ -1001,9 +1149,9 @@ def prepare_rollout_kernel(
     thread here reads a state another has stored), draws its disturbances w^l_i (disturbance_of)
     and its sample k as sample_rollout_kernel, and rolls it out. The arrays prepare_kernel fills
     for the step's end and the diagnostics (x0, aux, use_aux, ref, w) are stored by the first
-    threads and those of sample 0. Samples and costs are the two launches' to float32 rounding
-    (with the reference and w in registers the compilers contract multiply-adds differently:
-    1-2 ulp in the costs, tests/unit/test_mppi_device.py)."""
+    threads and those of sample 0. Samples and costs are the two launches': on the CPU bit for
+    bit, on CUDA to float32 rounding (with the reference and w in registers nvcc may contract
+    multiply-adds differently; tests/unit/test_mppi_device.py)."""
     tid = wp.tid()
     nt = samples.shape[0] * L
     unpack(tid, nt, io, aux, x0, use_aux)
@@ -1041,8 +1189,7 @@ def prepare_rollout_kernel(
             if k == 0:
                 w_f[l, i] = f
                 w_t[l, i] = t
-        p_r, v_r, q_r = reference_of(io, i + 1, gravity)
-        p, v, q, w, sc = rollout_step_of(p, v, q, w, u, df, dtau, i == n_steps - 1, p_r, v_r, q_r, wp.vec3(0.0), m, c)
+        p, v, q, w, sc = rollout_step_of(p, v, q, w, u, df, dtau, io, i + 1, i == n_steps - 1, m, c)
         total += sc
     costs[tid] = total
 

@@ -1,19 +1,19 @@
-"""The CPU's rollouts and samples, LANES at a time: rollout_kernel's model and cost
-(mppi_kernels.step_model, state_cost, input_cost) written over LANES rollouts at once, every state
-component a LANES-vector (structure of arrays), so that the compiler puts the lanes in one vector
-register; and sample_kernel's sampling over LANES samples (sample_lanes_kernel), bit for bit.
+"""The CPU's rollouts and samples, LANES at a time. rollout_lanes_kernel composes the rollout of
+mppi_kernels (its model step, step_model, and its stage cost, stage_cost: what rollout_step
+composes for a thread a rollout) over LANES rollouts at once, every state component a
+mppi_kernels.VL (a LANES-vector, structure of arrays), so that the compiler puts the lanes in one
+vector register; sample_lanes_kernel does sample_kernel's sampling over LANES samples. Both give,
+bit for bit, what the kernels of a thread a rollout or a sample (rollout_kernel, sample_kernel)
+give on the CPU (tests/unit/test_mppi_lanes.py): the model step and the stage cost are one text
+for a float and for a VL, and each lane runs its sample's own random chain through the same math
+calls. The CUDA step keeps rollout_kernel and sample_kernel (a thread a rollout, a thread a
+sample).
 
 A module of its own because it is compiled without the cap that Warp's default CPU flags put on
 LLVM's SLP vectorizer (-mllvm=-slp-recursion-max-depth=4, which keeps the 8-wide expressions
-scalar); the scalar kernels of mppi_kernels keep the default (without the cap their vec3
-arithmetic vectorizes badly and runs slower). Both were timed once with throwaway scripts (the
-kernel alone, one core), not with a bench command: `sampi bench controllers` gives the step.
-
-The arithmetic is rollout_kernel's, operation for operation, but the compiler fuses multiplies and
-adds differently in the two forms, so the costs agree to float32 rounding (a few 1e-7 relative:
-tests/unit/test_mppi_lanes.py), not bit for bit. The samples are: each lane runs its sample's own
-random chain through the same math calls. The CUDA step keeps rollout_kernel and sample_kernel (a
-thread a rollout, a thread a sample).
+scalar); the scalar kernels of mppi_kernels keep the default. Both were timed once with throwaway
+scripts (the kernel alone, one core), not with a bench command: `sampi bench controllers` gives
+the step.
 
 Shapes: samples (K, N) vec4, ref (N+1, nx), w_f/w_t (L, N) vec3, costs (K*L,).
 """
@@ -22,56 +22,16 @@ from __future__ import annotations
 
 import warp as wp
 
-from controller.mppi_kernels import Cost, Model, Sampling
+from controller.mppi_kernels import LANES, NL, VL, Cost, Model, Sampling, reference_at, stage_cost, step_model
 
-LANES = 8  # one AVX2 register of float32; 16 (AVX-512) was slower here (the same throwaway timing)
-VL = wp.types.vector(length=LANES, dtype=float)
 VI = wp.types.vector(length=LANES, dtype=int)
 VU = wp.types.vector(length=LANES, dtype=wp.uint32)
-NL = wp.constant(LANES)
 
 # Warp's default CPU flags without the SLP vectorizer's depth cap (Warp 1.19's default:
 # "-march=native -mllvm=-inline-threshold=9000 -mllvm=-inline-cold-callsite-threshold=3000
 # -mllvm=-slp-recursion-max-depth=4")
 CPU_FLAGS = " ".join(f for f in (wp.config.cpu_compiler_flags or "-march=native").split() if "slp-recursion" not in f)
 wp.set_module_options({"enable_backward": False, "cpu_compiler_flags": CPU_FLAGS})
-
-
-@wp.func
-def v_normalize(x: VL, y: VL, z: VL, w: VL):
-    """wp.normalize of LANES quaternions: q / |q|, the identity where |q| is not above Warp's
-    kEps (0 in Warp 1.19: a zero or NaN quaternion)."""
-    n2 = wp.cw_mul(x, x) + wp.cw_mul(y, y) + wp.cw_mul(z, z) + wp.cw_mul(w, w)
-    inv = VL()
-    ident = VL()
-    for j in range(NL):
-        length = wp.sqrt(n2[j])
-        ok = length > 0.0
-        inv[j] = wp.where(ok, 1.0 / length, 0.0)
-        ident[j] = wp.where(ok, 0.0, 1.0)
-    return wp.cw_mul(x, inv), wp.cw_mul(y, inv), wp.cw_mul(z, inv), wp.cw_mul(w, inv) + ident
-
-
-@wp.func
-def v_rotate(qx: VL, qy: VL, qz: VL, qw: VL, x: VL, y: VL, z: VL):
-    """wp.quat_rotate of LANES vectors (its formula, term for term)."""
-    c = 2.0 * wp.cw_mul(qw, qw) - VL(1.0)
-    d = 2.0 * (wp.cw_mul(qx, x) + wp.cw_mul(qy, y) + wp.cw_mul(qz, z))
-    rx = wp.cw_mul(x, c) + wp.cw_mul(qx, d) + 2.0 * wp.cw_mul(wp.cw_mul(qy, z) - wp.cw_mul(qz, y), qw)
-    ry = wp.cw_mul(y, c) + wp.cw_mul(qy, d) + 2.0 * wp.cw_mul(wp.cw_mul(qz, x) - wp.cw_mul(qx, z), qw)
-    rz = wp.cw_mul(z, c) + wp.cw_mul(qz, d) + 2.0 * wp.cw_mul(wp.cw_mul(qx, y) - wp.cw_mul(qy, x), qw)
-    return rx, ry, rz
-
-
-@wp.func
-def v_rotate_inv(qx: VL, qy: VL, qz: VL, qw: VL, x: VL, y: VL, z: VL):
-    """wp.quat_rotate_inv of LANES vectors (its formula, term for term)."""
-    c = 2.0 * wp.cw_mul(qw, qw) - VL(1.0)
-    d = 2.0 * (wp.cw_mul(qx, x) + wp.cw_mul(qy, y) + wp.cw_mul(qz, z))
-    rx = wp.cw_mul(x, c) + wp.cw_mul(qx, d) - 2.0 * wp.cw_mul(wp.cw_mul(qy, z) - wp.cw_mul(qz, y), qw)
-    ry = wp.cw_mul(y, c) + wp.cw_mul(qy, d) - 2.0 * wp.cw_mul(wp.cw_mul(qz, x) - wp.cw_mul(qx, z), qw)
-    rz = wp.cw_mul(z, c) + wp.cw_mul(qz, d) - 2.0 * wp.cw_mul(wp.cw_mul(qx, y) - wp.cw_mul(qy, x), qw)
-    return rx, ry, rz
 
 
 @wp.kernel
@@ -146,96 +106,17 @@ def rollout_lanes_kernel(
             dtx[j] = sigma_hat[3] + wt[0]
             dty[j] = sigma_hat[4] + wt[1]
             dtz[j] = sigma_hat[5] + wt[2]
+        # mppi_kernels.rollout_step's parts, composed here: called as one function it made this
+        # kernel 8-11% slower, its substep loop alone in a function 2-6% (timed once, in-process
+        # against the kernel before, with a throwaway script)
         for _s in range(m.substeps):
-            # step_model: the rate loop's exact step for omega
-            jx = m.inertia[0] * wx
-            jy = m.inertia[1] * wy
-            jz = m.inertia[2] * wz
-            sx = u1 + m.inv_inertia_gain[0] * (dtx - (wp.cw_mul(wy, jz) - wp.cw_mul(wz, jy)))
-            sy = u2 + m.inv_inertia_gain[1] * (dty - (wp.cw_mul(wz, jx) - wp.cw_mul(wx, jz)))
-            sz = u3 + m.inv_inertia_gain[2] * (dtz - (wp.cw_mul(wx, jy) - wp.cw_mul(wy, jx)))
-            nwx = sx + m.rate_decay[0] * (wx - sx)
-            nwy = sy + m.rate_decay[1] * (wy - sy)
-            nwz = sz + m.rate_decay[2] * (wz - sz)
-            # q_new = normalize(q + q * (h_w, 0)), h_w = h/4 (omega + omega_new)
-            hx = (0.25 * h) * (wx + nwx)
-            hy = (0.25 * h) * (wy + nwy)
-            hz = (0.25 * h) * (wz + nwz)
-            nqx, nqy, nqz, nqw = v_normalize(
-                qx + (wp.cw_mul(qw, hx) + wp.cw_mul(qy, hz) - wp.cw_mul(hy, qz)),
-                qy + (wp.cw_mul(qw, hy) + wp.cw_mul(qz, hx) - wp.cw_mul(hz, qx)),
-                qz + (wp.cw_mul(qw, hz) + wp.cw_mul(qx, hy) - wp.cw_mul(hx, qy)),
-                qw - (wp.cw_mul(qx, hx) + wp.cw_mul(qy, hy) + wp.cw_mul(qz, hz)),
+            px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = step_model(
+                px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, uf, u1, u2, u3, dfx, dfy, dfz, dtx, dty, dtz, h, m
             )
-            mx, my, mz, mw = v_normalize(qx + nqx, qy + nqy, qz + nqz, qw + nqw)
-            fx = dfx
-            fy = dfy
-            fz = uf + dfz
-            drx = VL()
-            dry = VL()
-            drz = VL()
-            if m.drag_isotropic != 0:
-                drx = m.drag[0] * vx
-                dry = m.drag[0] * vy
-                drz = m.drag[0] * vz
-            else:
-                bx, by, bz = v_rotate_inv(mx, my, mz, mw, vx, vy, vz)
-                fx = fx - m.drag[0] * bx
-                fy = fy - m.drag[1] * by
-                fz = fz - m.drag[2] * bz
-            rx, ry, rz = v_rotate(mx, my, mz, mw, fx, fy, fz)
-            nvx = vx + h * ((rx - drx) * m.inv_mass)
-            nvy = vy + h * ((ry - dry) * m.inv_mass)
-            nvz = vz + h * ((rz - drz) * m.inv_mass - m.gravity * one)
-            px = px + (0.5 * h) * (vx + nvx)
-            py = py + (0.5 * h) * (vy + nvy)
-            pz = pz + (0.5 * h) * (vz + nvz)
-            vx = nvx
-            vy = nvy
-            vz = nvz
-            qx = nqx
-            qy = nqy
-            qz = nqz
-            qw = nqw
-            wx = nwx
-            wy = nwy
-            wz = nwz
-        # state_cost against ref row i + 1, input_cost on u - u_ref (their terms in their order)
-        row = i + 1
-        ex = px - ref[row, 0] * one
-        ey = py - ref[row, 1] * one
-        ez = pz - ref[row, 2] * one
-        evx = vx - ref[row, 3] * one
-        evy = vy - ref[row, 4] * one
-        evz = vz - ref[row, 5] * one
-        ewx = wx - ref[row, 10] * one
-        ewy = wy - ref[row, 11] * one
-        ewz = wz - ref[row, 12] * one
-        d = (
-            wp.cw_mul(qx, ref[row, 7] * one)
-            + wp.cw_mul(qy, ref[row, 8] * one)
-            + wp.cw_mul(qz, ref[row, 9] * one)
-            + wp.cw_mul(qw, ref[row, 6] * one)
+        p_r, v_r, q_r, w_r = reference_at(ref, i + 1, m)
+        total = total + stage_cost(
+            px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, uf, u1, u2, u3, p_r, v_r, q_r, w_r, i == n_steps - 1, c
         )
-        sc = (
-            c.q_pos[0] * wp.cw_mul(ex, ex) + c.q_pos[1] * wp.cw_mul(ey, ey) + c.q_pos[2] * wp.cw_mul(ez, ez)
-            + c.q_vel[0] * wp.cw_mul(evx, evx) + c.q_vel[1] * wp.cw_mul(evy, evy) + c.q_vel[2] * wp.cw_mul(evz, evz)
-            + c.q_att * (one - wp.cw_mul(d, d))
-            + c.q_rate[0] * wp.cw_mul(ewx, ewx) + c.q_rate[1] * wp.cw_mul(ewy, ewy) + c.q_rate[2] * wp.cw_mul(ewz, ewz)
-        )  # fmt: skip
-        if i == n_steps - 1:
-            sc = sc * (1.0 + c.terminal)
-        e0 = uf - c.u_ref[0] * one
-        e1 = u1 - c.u_ref[1] * one
-        e2 = u2 - c.u_ref[2] * one
-        e3 = u3 - c.u_ref[3] * one
-        ic = (
-            c.r[0] * wp.cw_mul(e0, e0)
-            + c.r[1] * wp.cw_mul(e1, e1)
-            + c.r[2] * wp.cw_mul(e2, e2)
-            + c.r[3] * wp.cw_mul(e3, e3)
-        )
-        total = total + (sc + ic)
     for j in range(NL):
         if r0 + j < end:
             costs[r0 + j] = total[j]

@@ -1,8 +1,8 @@
 """The CPU's rollouts eight at a time (controller/mppi_lanes.py) compute rollout_kernel's costs (a
-thread a rollout, mppi_kernels' scalar model) to float32 rounding: with and without the nested
-disturbances, with isotropic and per-axis drag (the second rotation), with substeps, for counts
-that are not a multiple of the lanes and for a range that starts and ends inside a group, with
-per-axis cost weights (an axis mixed up in the cost shows). The CPU's samples eight at a time
+thread a rollout) bit for bit, both composing mppi_kernels.rollout_step: with and without the
+nested disturbances, with isotropic and per-axis drag (the second rotation), with substeps, for
+counts that are not a multiple of the lanes and for a range that starts and ends inside a group,
+with per-axis cost weights (an axis mixed up in the cost shows). The CPU's samples eight at a time
 (sample_lanes_kernel) are sample_kernel's bit for bit."""
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ def test_lanes_equal_the_scalar_rollouts(case: str) -> None:
     scalar = e.costs_scalar()
     lanes = e.costs_one_launch()
     assert np.isfinite(scalar).all() and np.ptp(scalar) > 0
-    np.testing.assert_allclose(lanes, scalar, rtol=2e-6, atol=0)
+    np.testing.assert_array_equal(lanes, scalar)
 
 
 def test_a_range_inside_the_groups_writes_only_its_rollouts() -> None:
@@ -64,7 +64,7 @@ def test_a_range_inside_the_groups_writes_only_its_rollouts() -> None:
         device="cpu",
     )
     got = e.costs.numpy()
-    np.testing.assert_allclose(got[begin:end], want[begin:end], rtol=2e-6, atol=0)
+    np.testing.assert_array_equal(got[begin:end], want[begin:end])
     assert (got[:begin] == -1.0).all() and (got[end:] == -1.0).all()
 
 
