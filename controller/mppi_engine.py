@@ -304,6 +304,22 @@ class MPPIEngine:
                 self.done = wp.array(ptr=self.h_done.ptr, dtype=wp.float64, shape=1, device=d)
         else:
             self.h_inputs, self.h_out, self.h_obs = self.inputs, self.out64, self.obs
+        # the kernels' two structs, over the buffers above (the same arrays: a buffer is written in
+        # place, never replaced) and the model, cost and sampling (copied: fixed for the engine)
+        self.rollouts = mk.Rollouts()
+        ro = self.rollouts
+        ro.nominal, ro.aux, ro.use_aux, ro.seed = self.nominal, self.aux, self.use_aux, self.seed
+        ro.x0, ro.ref, ro.sigma_hat, ro.w_f, ro.w_t = self.x0, self.ref, self.sigma_hat, self.w_f, self.w_t
+        ro.samples, ro.costs = self.samples, self.costs
+        ro.m, ro.c, ro.smp, ro.L = self.model, self.cost, self.sampling, L
+        self.end = mk.StepEnd()
+        se = self.end
+        se.gamma, se.lam, se.shift = self.gamma, self.lam, self.shift
+        se.spread_tau = self.spread_tau if self.spread_tau is not None else 0.0
+        se.use_spread = int(self.spread_tau is not None)
+        se.mean, se.var, se.total, se.weights = self.mean, self.var, self.total, self.weights
+        se.min_cost, se.wsum, se.usum, se.ustar = self.min_cost, self.wsum, self.usum, self.ustar
+        se.out, se.states = self.out, self.states
         self.io = mk.HostIo()
         self.io.inputs = self.inputs
         self.io.x_at, self.io.ref_at, self.io.sigma_at = self._at["x0"], self._at["ref_pva"], self._at["sigma"]
@@ -446,24 +462,17 @@ class MPPIEngine:
     def _op_prepare(self, run_observer: bool) -> None:
         """The inputs, the observer (run_observer), the reference states and the disturbances w."""
         dim = max(13, self.N + 1, self.L * self.N if self.sampling.noise_on else 0)
-        wp.launch(
-            mk.prepare_kernel,
-            dim=dim,
-            inputs=[self.io, dim, int(run_observer), self.model.gravity, self.seed, self.sampling],
-            outputs=[self.sigma_hat, self.aux, self.x0, self.use_aux, self.ref, self.w_f, self.w_t],
-            device=self.device,
-        )
+        inputs = [self.io, dim, int(run_observer), self.rollouts]
+        wp.launch(mk.prepare_kernel, dim=dim, inputs=inputs, device=self.device)
 
     def _op_prepare_rollouts(self, run_observer: bool) -> None:
         """_op_prepare, the sampling and the rollouts in one launch (fused_prepare)."""
         wp.launch(
             mk.prepare_rollout_kernel,
             dim=self.K * self.L,
-            inputs=[self.io, int(run_observer), self.model.gravity, self.seed, self.nominal, self.sigma_hat,
-                    self.model, self.cost, self.sampling, self.L],
-            outputs=[self.aux, self.x0, self.use_aux, self.ref, self.w_f, self.w_t, self.samples, self.costs],
+            inputs=[self.io, int(run_observer), self.rollouts],
             device=self.device,
-        )  # fmt: skip
+        )
 
     def _op_observer(self) -> None:
         wp.launch(mk.observer_kernel, dim=1, inputs=[self.io], outputs=[self.sigma_hat], device=self.device)
@@ -475,25 +484,14 @@ class MPPIEngine:
             wp.launch(
                 mppi_lanes.sample_lanes_kernel,
                 dim=(k1 - k0 + mppi_lanes.LANES - 1) // mppi_lanes.LANES,
-                inputs=[self.nominal, self.aux, self.use_aux, self.seed, self.sampling, self.L, k0, k1],
-                outputs=[self.samples],
+                inputs=[self.rollouts, k0, k1],
                 device=self.device,
             )
             return
         self._op_samples_scalar(k0, k1)
 
     def _op_samples_scalar(self, k0: int, k1: int) -> None:
-        wp.launch(
-            mk.sample_kernel,
-            dim=k1 - k0,
-            inputs=[self.nominal, self.aux, self.use_aux, self.seed, self.sampling, self.L, k0],
-            outputs=[self.samples],
-            device=self.device,
-        )
-
-    def _rollout_inputs(self) -> list[object]:
-        return [self.x0, self.ref, self.samples, self.sigma_hat, self.w_f, self.w_t, self.model, self.cost,
-                self.sampling, self.L]  # fmt: skip
+        wp.launch(mk.sample_kernel, dim=k1 - k0, inputs=[self.rollouts, k0], device=self.device)
 
     def _op_rollouts(self, k0: int, k1: int) -> None:
         """Rollouts of samples [k0, k1): one a thread on CUDA (rollout_kernel), LANES a thread on
@@ -505,58 +503,39 @@ class MPPIEngine:
         wp.launch(
             mppi_lanes.rollout_lanes_kernel,
             dim=(r1 - r0 + mppi_lanes.LANES - 1) // mppi_lanes.LANES,
-            inputs=[*self._rollout_inputs(), r0, r1],
-            outputs=[self.costs],
+            inputs=[self.rollouts, r0, r1],
             device=self.device,
         )
 
     def _op_part(self, k0: int, k1: int) -> None:
         """Samples [k0, k1) and their rollouts: two launches, or one (fused_sampling, all K)."""
         if self.fused_sampling and (k0, k1) == (0, self.K):
-            wp.launch(
-                mk.sample_rollout_kernel,
-                dim=self.K * self.L,
-                inputs=[self.nominal, self.aux, self.use_aux, self.seed, self.x0, self.ref, self.sigma_hat, self.w_f,
-                        self.w_t, self.model, self.cost, self.sampling, self.L],
-                outputs=[self.samples, self.costs],
-                device=self.device,
-            )  # fmt: skip
+            wp.launch(mk.sample_rollout_kernel, dim=self.K * self.L, inputs=[self.rollouts], device=self.device)
             return
         self._op_samples(k0, k1)
         self._op_rollouts(k0, k1)
 
     def _launch_rollouts(self, offset: int, count: int) -> None:
         """Rollouts [offset, offset + count) of the K*L, one a thread (rollout_kernel)."""
-        wp.launch(
-            mk.rollout_kernel,
-            dim=count,
-            inputs=[*self._rollout_inputs(), offset],
-            outputs=[self.costs],
-            device=self.device,
-        )
+        wp.launch(mk.rollout_kernel, dim=count, inputs=[self.rollouts, offset], device=self.device)
 
     def _op_post(self, run_observer: bool) -> None:
         """The statistics, the weights, U* and the nominal, the optimal rollout, the command: one
         block (post_kernel), or three launches over blocks of samples (post_partials). With
         fused_prepare and run_observer, the block's last lane stores the observer's update first."""
-        spread = self.spread_tau is not None
-        tau = self.spread_tau if self.spread_tau is not None else 0.0
         if self.post_partials:
-            self._op_post_partials(spread, tau, run_observer)
+            self._op_post_partials(run_observer)
             return
         lane = self.post_block - 1 if self.fused_prepare and run_observer else -1
         wp.launch_tiled(
             mk.post_kernel,
             dim=[1],
-            inputs=[self.costs, self.L, self.gamma, self.lam, tau, int(spread), self.post_chunk, self.samples,
-                    self.io, lane, self.cost, self.shift, self.x0, self.model],
-            outputs=[self.sigma_hat, self.mean, self.var, self.total, self.weights, self.min_cost, self.wsum,
-                     self.usum, self.ustar, self.nominal, self.out, self.states, self.seed, self.chunk_u],
+            inputs=[self.rollouts, self.end, self.io, lane, self.post_chunk, self.chunk_u],
             block_dim=self.post_block,
             device=self.device,
-        )  # fmt: skip
+        )
 
-    def _op_post_partials(self, spread: bool, tau: float, run_observer: bool) -> None:
+    def _op_post_partials(self, run_observer: bool) -> None:
         """_op_post's work over blocks of part_block samples: each block's statistics, min and sum
         J (partials_kernel), each block's weights and weighted sums from the global J_min and sum J
         (block_weights_kernel), then one block for the sums, U*, the optimal rollout and the
@@ -564,19 +543,13 @@ class MPPIEngine:
         d = self.device
         blocks = [self.part_min.shape[0]]
         assert blocks[0] * self.part_block >= self.K, "the partials were sized for another block"
-        wp.launch_tiled(
-            mk.partials_kernel,
-            dim=blocks,
-            inputs=[self.costs, self.L, self.gamma],
-            outputs=[self.mean, self.var, self.total, self.part_min, self.part_sum],
-            block_dim=self.part_block,
-            device=d,
-        )
+        ro, se = self.rollouts, self.end
+        inputs = [ro, se, self.part_min, self.part_sum]
+        wp.launch_tiled(mk.partials_kernel, dim=blocks, inputs=inputs, block_dim=self.part_block, device=d)
         wp.launch_tiled(
             mk.block_weights_kernel,
             dim=blocks,
-            inputs=[self.total, self.part_min, self.part_sum, self.lam, tau, int(spread), self.samples],
-            outputs=[self.weights, self.part_w, self.part_u],
+            inputs=[ro, se, self.part_min, self.part_sum, self.part_w, self.part_u],
             block_dim=self.part_block,
             device=d,
         )
@@ -584,13 +557,10 @@ class MPPIEngine:
         wp.launch_tiled(
             mk.combine_kernel,
             dim=[1],
-            inputs=[self.part_min, self.part_w, self.part_u, self.io, lane, self.cost, self.shift, self.x0,
-                    self.model],
-            outputs=[self.sigma_hat, self.min_cost, self.wsum, self.usum, self.ustar, self.nominal, self.out,
-                     self.states, self.seed],
+            inputs=[ro, se, self.io, lane, self.part_min, self.part_w, self.part_u],
             block_dim=self.combine_block,
             device=d,
-        )  # fmt: skip
+        )
 
     def _stages(self, observe: bool) -> list[list[list[Op]]]:
         """The step as stages; a stage is a list of jobs run side by side (one thread each), a job
@@ -811,8 +781,7 @@ class MPPIEngine:
         wp.launch_tiled(
             mk.normalized_weights_kernel,
             dim=[1],
-            inputs=[self.total, self.lam],
-            outputs=[self.weights],
+            inputs=[self.end],
             block_dim=POST_BLOCK_MAX if self.device.is_cuda else 1,
             device=self.device,
         )
@@ -821,13 +790,7 @@ class MPPIEngine:
     def stats_of(self, costs: Array) -> tuple[Array, Array, Array]:
         """Eq. (12)-(13) for given J^{k,l} (K*L,): mean, variance, total, each (K,)."""
         self.costs.assign(np.asarray(costs, dtype=np.float32))
-        wp.launch(
-            mk.stats_kernel,
-            dim=self.K,
-            inputs=[self.costs, self.L, self.gamma],
-            outputs=[self.mean, self.var, self.total],
-            device=self.device,
-        )
+        wp.launch(mk.stats_kernel, dim=self.K, inputs=[self.rollouts, self.end], device=self.device)
         return self.mean.numpy().astype(float), self.var.numpy().astype(float), self.total.numpy().astype(float)
 
     def optimal_states(self) -> Array:

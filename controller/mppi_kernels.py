@@ -116,6 +116,56 @@ class HostIo:
     done: wp.array(dtype=wp.float64)  # (1,)
 
 
+@wp.struct
+class Rollouts:
+    """The sampling's and the rollouts' buffers and parameters, one for an engine (built once):
+    the nominal and U_aux (N,) vec4, use_aux (1,) and the seed (1,); x0 (nx,), the reference
+    rows ref (N+1, nx), sigma_hat (6,) and the disturbances w^l, w_f and w_t (L, N) vec3 (what
+    prepare_kernel fills); the samples (K, N) vec4 and the costs J^{k,l} (K*L,); the model, the
+    cost, the sampling and L."""
+
+    nominal: wp.array(dtype=wp.vec4)
+    aux: wp.array(dtype=wp.vec4)
+    use_aux: wp.array(dtype=float)
+    seed: wp.array(dtype=int)
+    x0: wp.array(dtype=float)
+    ref: wp.array2d(dtype=float)
+    sigma_hat: wp.array(dtype=float)
+    w_f: wp.array2d(dtype=wp.vec3)
+    w_t: wp.array2d(dtype=wp.vec3)
+    samples: wp.array2d(dtype=wp.vec4)
+    costs: wp.array(dtype=float)
+    m: Model
+    c: Cost
+    smp: Sampling
+    L: int
+
+
+@wp.struct
+class StepEnd:
+    """The step's end's parameters and buffers, one for an engine (built once): Eq. (12)-(13)'s
+    gamma; Eq. (6)'s lambda, or (use_spread) the spread-normalized temperature spread_tau; the
+    nominal's shift (control period / step length); per sample the costs' mean, var and total
+    and the weights (K,); J_min and sum w (1,), sum_k w_k U^k (N,) vec4, U* (N,) vec4; the output
+    out (8,) and the optimal sequence's states (N+1, nx)."""
+
+    gamma: float
+    lam: float
+    spread_tau: float
+    use_spread: int
+    shift: float
+    mean: wp.array(dtype=float)
+    var: wp.array(dtype=float)
+    total: wp.array(dtype=float)
+    weights: wp.array(dtype=float)
+    min_cost: wp.array(dtype=float)
+    wsum: wp.array(dtype=float)
+    usum: wp.array(dtype=wp.vec4)
+    ustar: wp.array(dtype=wp.vec4)
+    out: wp.array(dtype=float)
+    states: wp.array2d(dtype=float)
+
+
 # The rollout is written once (step_model, stage_cost, rollout_step) over a state component's
 # type: a float (a rollout a thread: the CUDA kernels, the optimal rollout) or a VL, LANES
 # rollouts at once (the CPU's rollouts, controller/mppi_lanes.py: a state component a vector
@@ -333,6 +383,12 @@ def load_state(x0: wp.array(dtype=float)):
 
 
 @wp.func
+def load_sigma(sigma_hat: wp.array(dtype=float)):
+    """sigma_hat (6,) as the body force and the body torque."""
+    return wp.vec3(sigma_hat[0], sigma_hat[1], sigma_hat[2]), wp.vec3(sigma_hat[3], sigma_hat[4], sigma_hat[5])
+
+
+@wp.func
 def box_muller(u1: float, u2: float):
     """Two independent standard normals from two uniforms in [0, 1). (Random states are only
     advanced by Warp's built-ins called in the kernel itself: a wp.func gets a copy.)"""
@@ -444,35 +500,27 @@ def sample_mean(guided: bool, i: int, nominal: wp.array(dtype=wp.vec4), aux: wp.
 
 
 @wp.kernel
-def sample_kernel(
-    nominal: wp.array(dtype=wp.vec4),
-    aux: wp.array(dtype=wp.vec4),
-    use_aux: wp.array(dtype=float),
-    seed: wp.array(dtype=int),
-    smp: Sampling,
-    L: int,
-    offset: int,
-    samples: wp.array2d(dtype=wp.vec4),
-):
+def sample_kernel(ro: Rollouts, offset: int):
     """samples[k, i] (K, N): Eq. (5) and (9). Even k around U_aux when use_aux[0], odd k (or all,
     without guidance) around the nominal. k = 0 and k = 1 carry no noise (the nominal and U_aux).
     Thread ids start at `offset` (the CPU splits the launch).
     The noise is N(0, Sigma_u) at every step, correlated along the horizon by an AR(1) filter
     eps_i = rho eps_{i-1} + sqrt(1 - rho^2) n_i (rho = smp.corr; 0 gives white noise)."""
     k = wp.tid() + offset
+    samples = ro.samples
     n_steps = samples.shape[1]
-    guided = use_aux[0] != 0.0 and k % 2 == 0
-    rng = wp.rand_init(seed[0], L * n_steps + k)
+    guided = ro.use_aux[0] != 0.0 and k % 2 == 0
+    rng = wp.rand_init(ro.seed[0], ro.L * n_steps + k)
     eps = wp.vec4(0.0)
-    base_next = sample_mean(guided, 0, nominal, aux)
+    base_next = sample_mean(guided, 0, ro.nominal, ro.aux)
     for i in range(n_steps):
         base = base_next
         # the next step's mean, loaded before this step's store (which it would wait for)
-        base_next = sample_mean(guided, wp.min(i + 1, n_steps - 1), nominal, aux)
+        base_next = sample_mean(guided, wp.min(i + 1, n_steps - 1), ro.nominal, ro.aux)
         u = base
         if k >= 2:
-            u, eps, rng = noisy_input(rng, i, base, eps, smp)
-        samples[k, i] = wp.max(wp.min(u, smp.hi), smp.lo)
+            u, eps, rng = noisy_input(rng, i, base, eps, ro.smp)
+        samples[k, i] = wp.max(wp.min(u, ro.smp.hi), ro.smp.lo)
 
 
 @wp.func
@@ -525,93 +573,58 @@ def rollout_step_of(
 
 
 @wp.kernel
-def rollout_kernel(
-    x0: wp.array(dtype=float),
-    ref: wp.array2d(dtype=float),
-    samples: wp.array2d(dtype=wp.vec4),
-    sigma_hat: wp.array(dtype=float),
-    w_f: wp.array2d(dtype=wp.vec3),
-    w_t: wp.array2d(dtype=wp.vec3),
-    m: Model,
-    c: Cost,
-    smp: Sampling,
-    L: int,
-    offset: int,
-    costs: wp.array(dtype=float),
-):
+def rollout_kernel(ro: Rollouts, offset: int):
     """costs[k * L + l] (K*L,): J^{k,l} of Eq. (11) for the rollout of Eq. (10), x_t^{k,l} = x_t,
     disturbance sigma_hat + w^l_i. Thread ids start at `offset` (the CPU splits the launch)."""
     tid = wp.tid() + offset
-    k = tid // L
-    l = tid - k * L
-    p, v, q, w = load_state(x0)
-    df_hat = wp.vec3(sigma_hat[0], sigma_hat[1], sigma_hat[2])
-    dt_hat = wp.vec3(sigma_hat[3], sigma_hat[4], sigma_hat[5])
-    n_steps = samples.shape[1]
+    k = tid // ro.L
+    l = tid - k * ro.L
+    p, v, q, w = load_state(ro.x0)
+    df_hat, dt_hat = load_sigma(ro.sigma_hat)
+    n_steps = ro.samples.shape[1]
     total = float(0.0)
     for i in range(n_steps):
-        u = samples[k, i]
-        p, v, q, w, sc = rollout_step_at(p, v, q, w, u, df_hat, dt_hat, l, i, n_steps, w_f, w_t, ref, m, c, smp)
+        u = ro.samples[k, i]
+        p, v, q, w, sc = rollout_step_at(p, v, q, w, u, df_hat, dt_hat, l, i, n_steps, ro.w_f, ro.w_t, ro.ref, ro.m,
+                                         ro.c, ro.smp)  # fmt: skip
         total += sc
-    costs[tid] = total
+    ro.costs[tid] = total
 
 
 @wp.kernel
-def sample_rollout_kernel(
-    nominal: wp.array(dtype=wp.vec4),
-    aux: wp.array(dtype=wp.vec4),
-    use_aux: wp.array(dtype=float),
-    seed: wp.array(dtype=int),
-    x0: wp.array(dtype=float),
-    ref: wp.array2d(dtype=float),
-    sigma_hat: wp.array(dtype=float),
-    w_f: wp.array2d(dtype=wp.vec3),
-    w_t: wp.array2d(dtype=wp.vec3),
-    m: Model,
-    c: Cost,
-    smp: Sampling,
-    L: int,
-    samples: wp.array2d(dtype=wp.vec4),
-    costs: wp.array(dtype=float),
-):
+def sample_rollout_kernel(ro: Rollouts):
     """sample_kernel and rollout_kernel in one launch (CUDA: one graph node less): the thread of
     rollout (k, l) draws sample k itself, step by step, as sample_kernel does (the L threads of a
     sample draw the same numbers; l = 0 stores them for the weighted sum), and rolls it out.
     Samples and costs are the two kernels', bit for bit."""
     tid = wp.tid()
-    k = tid // L
-    l = tid - k * L
+    k = tid // ro.L
+    l = tid - k * ro.L
+    samples = ro.samples
     n_steps = samples.shape[1]
-    guided = use_aux[0] != 0.0 and k % 2 == 0
-    rng = wp.rand_init(seed[0], L * n_steps + k)
+    guided = ro.use_aux[0] != 0.0 and k % 2 == 0
+    rng = wp.rand_init(ro.seed[0], ro.L * n_steps + k)
     eps = wp.vec4(0.0)
-    p, v, q, w = load_state(x0)
-    df_hat = wp.vec3(sigma_hat[0], sigma_hat[1], sigma_hat[2])
-    dt_hat = wp.vec3(sigma_hat[3], sigma_hat[4], sigma_hat[5])
+    p, v, q, w = load_state(ro.x0)
+    df_hat, dt_hat = load_sigma(ro.sigma_hat)
     total = float(0.0)
     for i in range(n_steps):
-        u = sample_mean(guided, i, nominal, aux)
+        u = sample_mean(guided, i, ro.nominal, ro.aux)
         if k >= 2:
-            u, eps, rng = noisy_input(rng, i, u, eps, smp)
-        u = wp.max(wp.min(u, smp.hi), smp.lo)
+            u, eps, rng = noisy_input(rng, i, u, eps, ro.smp)
+        u = wp.max(wp.min(u, ro.smp.hi), ro.smp.lo)
         if l == 0:
             samples[k, i] = u
-        p, v, q, w, sc = rollout_step_at(p, v, q, w, u, df_hat, dt_hat, l, i, n_steps, w_f, w_t, ref, m, c, smp)
+        p, v, q, w, sc = rollout_step_at(p, v, q, w, u, df_hat, dt_hat, l, i, n_steps, ro.w_f, ro.w_t, ro.ref, ro.m,
+                                         ro.c, ro.smp)  # fmt: skip
         total += sc
-    costs[tid] = total
+    ro.costs[tid] = total
 
 
 @wp.kernel
-def stats_kernel(
-    costs: wp.array(dtype=float),
-    L: int,
-    gamma: float,
-    mean: wp.array(dtype=float),
-    var: wp.array(dtype=float),
-    total: wp.array(dtype=float),
-):
+def stats_kernel(ro: Rollouts, se: StepEnd):
     """Eq. (12) and (13): mean, unbiased variance (0 when L = 1) and J_total = mean + gamma var."""
-    sample_stats(wp.tid(), costs, L, gamma, mean, var, total)
+    sample_stats(wp.tid(), ro.costs, ro.L, se.gamma, se.mean, se.var, se.total)
 
 
 @wp.func
@@ -659,12 +672,14 @@ def spread_of(total_sum: float, min_cost: float, n: int):
 
 
 @wp.kernel
-def normalized_weights_kernel(total: wp.array(dtype=float), lam: float, weights: wp.array(dtype=float)):
+def normalized_weights_kernel(se: StepEnd):
     """Eq. (6)'s normalized weights on the raw cost with lambda for given J_total (K,), one block
     (launch_tiled): J_min and the sum as tile reductions, each lane its samples' eq6_weight
     (MPPIEngine.weights_of; the step computes the same weights inside post_kernel)."""
     _blk, lane = wp.tid()
     nb = wp.block_dim()
+    total = se.total
+    weights = se.weights
     K = total.shape[0]
     lmin = float(3.4e38)
     for k in range(lane, K, nb):
@@ -672,29 +687,12 @@ def normalized_weights_kernel(total: wp.array(dtype=float), lam: float, weights:
     mn = wp.tile_min(wp.tile(lmin))[0]
     lw = float(0.0)
     for k in range(lane, K, nb):
-        w = eq6_weight(total[k], mn, lam, 0.0, 1.0, 0)
+        w = eq6_weight(total[k], mn, se.lam, 0.0, 1.0, 0)
         weights[k] = w
         lw += w
     ws = wp.tile_sum(wp.tile(lw))[0]
     for k in range(lane, K, nb):  # the lane's own samples: no other lane's writes read
         weights[k] = weights[k] / ws
-
-
-@wp.func
-def finalize_row(
-    i: int,
-    wsum: wp.array(dtype=float),
-    usum: wp.array(dtype=wp.vec4),
-    c: Cost,
-    shift: float,
-    ustar: wp.array(dtype=wp.vec4),
-    nominal: wp.array(dtype=wp.vec4),
-):
-    n = ustar.shape[0]
-    b_sum = wp.vec4(0.0)
-    if i < n - 1:
-        b_sum = usum[i + 1]
-    finalize_values(i, usum[i], b_sum, wsum[0], c, shift, ustar, nominal)
 
 
 @wp.func
@@ -706,7 +704,7 @@ def finalize_values(
     shifted by `shift` horizon steps (control period / step length; 1 gives the paper's
     {u*_1, ..., u*_{N-1}, u_ref}), interpolating linearly, with u_ref past the end. From the sums
     themselves: a_sum = sum_k w_k U^k_i, b_sum the same of row i + 1 (unused for the last row),
-    w_sum = sum_k w_k (finalize_row reads them from usum and wsum)."""
+    w_sum = sum_k w_k (finish_rows reads them from usum)."""
     inv = 1.0 / w_sum
     ustar[i] = a_sum * inv
     a = a_sum * inv
@@ -717,19 +715,11 @@ def finalize_values(
 
 
 @wp.kernel
-def nominal_rollout_kernel(
-    x0: wp.array(dtype=float),
-    ustar: wp.array(dtype=wp.vec4),
-    sigma_hat: wp.array(dtype=float),
-    min_cost: wp.array(dtype=float),
-    m: Model,
-    out: wp.array(dtype=float),
-    states: wp.array2d(dtype=float),
-):
+def nominal_rollout_kernel(ro: Rollouts, se: StepEnd):
     """The optimal sequence's rollout (no w): states (N+1, 13) and out (8,) =
     [f_T, omega_cmd (3) of u*_0, the predicted omega at the end of step 0 (3), min J_total]."""
-    optimal_rollout(x0, ustar, sigma_hat, m, states)
-    first_step_out(x0, ustar[0], sigma_hat, min_cost[0], m, out)
+    optimal_rollout(ro.x0, se.ustar, ro.sigma_hat, ro.m, se.states)
+    first_step_out(ro.x0, se.ustar[0], ro.sigma_hat, se.min_cost[0], ro.m, se.out)
 
 
 @wp.func
@@ -742,8 +732,7 @@ def optimal_rollout(
 ):
     """The optimal sequence's rollout (no w): states (N+1, 13)."""
     p, v, q, w = load_state(x0)
-    df = wp.vec3(sigma_hat[0], sigma_hat[1], sigma_hat[2])
-    dtau = wp.vec3(sigma_hat[3], sigma_hat[4], sigma_hat[5])
+    df, dtau = load_sigma(sigma_hat)
     h = m.dt / float(m.substeps)
     for j in range(13):
         states[0, j] = x0[j]
@@ -761,8 +750,7 @@ def first_step_out(
     """out (8,) = [f_T, omega_cmd (3) of u*_0, the predicted omega at the end of step 0 (3), min
     J_total]: the first step of optimal_rollout again (the same operations, so states[1]'s rates)."""
     p, v, q, w = load_state(x0)
-    df = wp.vec3(sigma_hat[0], sigma_hat[1], sigma_hat[2])
-    dtau = wp.vec3(sigma_hat[3], sigma_hat[4], sigma_hat[5])
+    df, dtau = load_sigma(sigma_hat)
     h = m.dt / float(m.substeps)
     for _s in range(m.substeps):
         p, v, q, w = step_state(p, v, q, w, u0, df, dtau, h, m)
@@ -1089,59 +1077,26 @@ def observer_kernel(io: HostIo, sigma_hat: wp.array(dtype=float)):
 
 
 @wp.kernel
-def prepare_kernel(
-    io: HostIo,
-    nt: int,
-    run_observer: int,
-    gravity: float,
-    seed: wp.array(dtype=int),
-    smp: Sampling,
-    sigma_hat: wp.array(dtype=float),
-    aux: wp.array(dtype=wp.vec4),
-    x0: wp.array(dtype=float),
-    use_aux: wp.array(dtype=float),
-    ref: wp.array2d(dtype=float),
-    w_f: wp.array2d(dtype=wp.vec3),
-    w_t: wp.array2d(dtype=wp.vec3),
-):
+def prepare_kernel(io: HostIo, nt: int, run_observer: int, ro: Rollouts):
     """Everything before the sampling in one launch (one graph node on CUDA): every thread its
     share of the inputs (unpack), thread 0 the observer (run_observer), thread i <= N the
     reference row i (reference_row, from the float32 values of the inputs), thread j < L N the
     disturbance w^l_i (draw_disturbance) when they are drawn. The launch has nt threads: at least
     N + 1 and (with the disturbances) L N."""
     tid = wp.tid()
-    unpack(tid, nt, io, aux, x0, use_aux)
+    unpack(tid, nt, io, ro.aux, ro.x0, ro.use_aux)
     if tid == 0 and run_observer != 0:
-        observe(io, sigma_hat)
-    if tid < ref.shape[0]:
-        reference_row(io, tid, gravity, ref)
-    n_steps = w_f.shape[1]
-    if smp.noise_on != 0 and tid < w_f.shape[0] * n_steps:
+        observe(io, ro.sigma_hat)
+    if tid < ro.ref.shape[0]:
+        reference_row(io, tid, ro.m.gravity, ro.ref)
+    n_steps = ro.w_f.shape[1]
+    if ro.smp.noise_on != 0 and tid < ro.w_f.shape[0] * n_steps:
         l = tid // n_steps
-        draw_disturbance(seed, smp, l, tid - l * n_steps, w_f, w_t)
+        draw_disturbance(ro.seed, ro.smp, l, tid - l * n_steps, ro.w_f, ro.w_t)
 
 
 @wp.kernel
-def prepare_rollout_kernel(
-    io: HostIo,
-    run_observer: int,
-    gravity: float,
-    seed: wp.array(dtype=int),
-    nominal: wp.array(dtype=wp.vec4),
-    sigma_hat: wp.array(dtype=float),
-    m: Model,
-    c: Cost,
-    smp: Sampling,
-    L: int,
-    aux: wp.array(dtype=wp.vec4),
-    x0: wp.array(dtype=float),
-    use_aux: wp.array(dtype=float),
-    ref: wp.array2d(dtype=float),
-    w_f: wp.array2d(dtype=wp.vec3),
-    w_t: wp.array2d(dtype=wp.vec3),
-    samples: wp.array2d(dtype=wp.vec4),
-    costs: wp.array(dtype=float),
-):
+def prepare_rollout_kernel(io: HostIo, run_observer: int, ro: Rollouts):
     """prepare_kernel and sample_rollout_kernel in one launch (CUDA: one graph node less), K L
     threads: the thread of rollout (k, l) reads the float64 inputs itself (x0, U_aux, the
     reference rows: reference_of, step by step), computes the observer's sigma_hat without
@@ -1153,26 +1108,28 @@ def prepare_rollout_kernel(
     bit, on CUDA to float32 rounding (with the reference and w in registers nvcc may contract
     multiply-adds differently; tests/unit/test_mppi_device.py)."""
     tid = wp.tid()
+    L = ro.L
+    smp = ro.smp
+    samples = ro.samples
     nt = samples.shape[0] * L
-    unpack(tid, nt, io, aux, x0, use_aux)
-    for r in range(tid, ref.shape[0], nt):
-        reference_row(io, r, gravity, ref)
+    unpack(tid, nt, io, ro.aux, ro.x0, ro.use_aux)
+    for r in range(tid, ro.ref.shape[0], nt):
+        reference_row(io, r, ro.m.gravity, ro.ref)
     k = tid // L
     l = tid - k * L
     n_steps = samples.shape[1]
-    df_hat = wp.vec3(sigma_hat[0], sigma_hat[1], sigma_hat[2])
-    dt_hat = wp.vec3(sigma_hat[3], sigma_hat[4], sigma_hat[5])
+    df_hat, dt_hat = load_sigma(ro.sigma_hat)
     if run_observer != 0:
         sf, st = observed_sigma(io)
         df_hat = wp.vec3(float(sf[0]), float(sf[1]), float(sf[2]))
         dt_hat = wp.vec3(float(st[0]), float(st[1]), float(st[2]))
     p, v, q, w = input_state(io)
     guided = float(io.inputs[io.use_aux_at]) != 0.0 and k % 2 == 0
-    rng = wp.rand_init(seed[0], L * n_steps + k)
+    rng = wp.rand_init(ro.seed[0], L * n_steps + k)
     eps = wp.vec4(0.0)
     total = float(0.0)
     for i in range(n_steps):
-        u = nominal[i]
+        u = ro.nominal[i]
         if guided:
             u = input_aux_row(io, i)
         if k >= 2:
@@ -1183,47 +1140,20 @@ def prepare_rollout_kernel(
         df = df_hat
         dtau = dt_hat
         if smp.noise_on != 0:
-            f, t = disturbance_of(seed[0], smp, l, i, n_steps)
+            f, t = disturbance_of(ro.seed[0], smp, l, i, n_steps)
             df = df + f
             dtau = dtau + t
             if k == 0:
-                w_f[l, i] = f
-                w_t[l, i] = t
-        p, v, q, w, sc = rollout_step_of(p, v, q, w, u, df, dtau, io, i + 1, i == n_steps - 1, m, c)
+                ro.w_f[l, i] = f
+                ro.w_t[l, i] = t
+        p, v, q, w, sc = rollout_step_of(p, v, q, w, u, df, dtau, io, i + 1, i == n_steps - 1, ro.m, ro.c)
         total += sc
-    costs[tid] = total
+    ro.costs[tid] = total
 
 
 @wp.kernel
 def post_kernel(
-    costs: wp.array(dtype=float),
-    L: int,
-    gamma: float,
-    lam: float,
-    spread_tau: float,
-    use_spread: int,
-    chunk: int,
-    samples: wp.array2d(dtype=wp.vec4),
-    io: HostIo,
-    observe_lane: int,
-    c: Cost,
-    shift: float,
-    x0: wp.array(dtype=float),
-    m: Model,
-    sigma_hat: wp.array(dtype=float),
-    mean: wp.array(dtype=float),
-    var: wp.array(dtype=float),
-    total: wp.array(dtype=float),
-    weights: wp.array(dtype=float),
-    min_cost: wp.array(dtype=float),
-    wsum: wp.array(dtype=float),
-    usum: wp.array(dtype=wp.vec4),
-    ustar: wp.array(dtype=wp.vec4),
-    nominal: wp.array(dtype=wp.vec4),
-    out: wp.array(dtype=float),
-    states: wp.array2d(dtype=float),
-    seed: wp.array(dtype=int),
-    chunk_u: wp.array2d(dtype=wp.vec4),
+    ro: Rollouts, se: StepEnd, io: HostIo, observe_lane: int, chunk: int, chunk_u: wp.array2d(dtype=wp.vec4)
 ):
     """Everything after the rollouts in one block (launch_tiled, dim 1; one graph node on CUDA):
     Eq. (12)-(13) per sample (sample_stats), J_min and sum J (tile reductions), Eq. (6)'s weights
@@ -1239,13 +1169,16 @@ def post_kernel(
     without storing it), beside the others' statistics."""
     _blk, lane = wp.tid()
     nb = wp.block_dim()
+    total = se.total
+    weights = se.weights
+    samples = ro.samples
     K = total.shape[0]
     if lane == observe_lane:
-        observe(io, sigma_hat)
+        observe(io, ro.sigma_hat)
     lmin = float(3.4e38)
     lsum = float(0.0)
     for k in range(lane, K, nb):
-        t = sample_stats(k, costs, L, gamma, mean, var, total)
+        t = sample_stats(k, ro.costs, ro.L, se.gamma, se.mean, se.var, total)
         lmin = wp.min(lmin, t)
         lsum += t
     mn = wp.tile_min(wp.tile(lmin))[0]
@@ -1253,13 +1186,13 @@ def post_kernel(
     spread = spread_of(ts, mn, K)
     lw = float(0.0)
     for k in range(lane, K, nb):
-        w = eq6_weight(total[k], mn, lam, spread_tau, spread, use_spread)
+        w = eq6_weight(total[k], mn, se.lam, se.spread_tau, spread, se.use_spread)
         weights[k] = w
         lw += w
     ws = wp.tile_sum(wp.tile(lw))[0]
     # the weighted sum: a lane a (row, chunk) pair (the block sees the weights: tile_sum above
     # was a barrier), then a lane a row over its chunks, in order
-    n_steps = ustar.shape[0]
+    n_steps = se.ustar.shape[0]
     n_chunks = chunk_u.shape[0]
     for t in range(lane, n_chunks * n_steps, nb):
         i = t // n_chunks
@@ -1276,46 +1209,44 @@ def post_kernel(
         acc = wp.vec4(0.0)
         for ch in range(n_chunks):
             acc += chunk_u[ch, i]
-        usum[i] = acc
-    if lane == 0:
-        min_cost[0] = mn
-        wsum[0] = ws
-    wp.tile_sum(wp.tile(float(0.0)))  # a barrier (with two warps or more): the block sees usum and wsum
-    finish_rows(lane, nb, wsum, usum, c, shift, ustar, nominal)
+        se.usum[i] = acc
+    wp.tile_sum(wp.tile(float(0.0)))  # a barrier (with two warps or more): the block sees usum
+    finish_rows(lane, nb, ws, ro, se)
     wp.tile_sum(wp.tile(float(0.0)))  # a barrier (with two warps or more): the block sees U*
-    finish_lanes(lane, nb, io, x0, sigma_hat, mn, m, ustar, out, states, seed)
+    finish_lanes(lane, nb, io, mn, ws, ro, se)
 
 
 @wp.func
-def finish_rows(
-    lane: int, nb: int, wsum: wp.array(dtype=float), usum: wp.array(dtype=wp.vec4), c: Cost, shift: float,
-    ustar: wp.array(dtype=wp.vec4), nominal: wp.array(dtype=wp.vec4),
-):  # fmt: skip
-    """After the weighted sum (wsum, usum stored and the block synchronized): U* and the next
-    nominal, row i on lane i mod nb (finalize_row)."""
-    for i in range(lane, ustar.shape[0], nb):
-        finalize_row(i, wsum, usum, c, shift, ustar, nominal)
+def finish_rows(lane: int, nb: int, w_sum: float, ro: Rollouts, se: StepEnd):
+    """After the weighted sum (usum stored and the block synchronized): U* and the next nominal,
+    row i on lane i mod nb (finalize_values, from usum's rows i and i + 1 and w_sum = sum w)."""
+    usum = se.usum
+    n = usum.shape[0]
+    for i in range(lane, n, nb):
+        b_sum = wp.vec4(0.0)
+        if i < n - 1:
+            b_sum = usum[i + 1]
+        finalize_values(i, usum[i], b_sum, w_sum, ro.c, se.shift, se.ustar, ro.nominal)
 
 
 @wp.func
-def finish_lanes(
-    lane: int, nb: int, io: HostIo, x0: wp.array(dtype=float), sigma_hat: wp.array(dtype=float), min_cost: float,
-    m: Model, ustar: wp.array(dtype=wp.vec4), out: wp.array(dtype=float), states: wp.array2d(dtype=float),
-    seed: wp.array(dtype=int),
-):  # fmt: skip
-    """After finish_rows (U* stored and the block synchronized), side by side: the optimal
-    sequence's rollout (optimal_rollout) on lane min(32, nb - 1), a warp of its own when the
-    block has two; on lane 0 the output from u*_0 and its first step (first_step_out), the command
-    (command()) and the seed's advance. With one lane (the CPU) lane 0 does both, in that order."""
+def finish_lanes(lane: int, nb: int, io: HostIo, min_cost: float, w_sum: float, ro: Rollouts, se: StepEnd):
+    """After U* (stored and the block synchronized), side by side: the optimal sequence's
+    rollout (optimal_rollout) on lane min(32, nb - 1), a warp of its own when the block has two;
+    on lane 0 J_min and sum w stored, the output from u*_0 and its first step (first_step_out),
+    the command (command()) and the seed's advance. With one lane (the CPU) lane 0 does both, in
+    that order."""
     if lane == wp.min(32, nb - 1):
-        optimal_rollout(x0, ustar, sigma_hat, m, states)
+        optimal_rollout(ro.x0, se.ustar, ro.sigma_hat, ro.m, se.states)
     if lane == 0:
-        first_step_out(x0, ustar[0], sigma_hat, min_cost, m, out)
-        command(io, out)
+        se.min_cost[0] = min_cost
+        se.wsum[0] = w_sum
+        first_step_out(ro.x0, se.ustar[0], ro.sigma_hat, min_cost, ro.m, se.out)
+        command(io, se.out)
         if io.signal_done != 0:  # out64 is complete (MPPIEngine's early_output waits for it)
             system_fence()
             io.done[0] = io.inputs[io.ticket_at]
-        seed[0] = seed[0] + 1
+        ro.seed[0] = ro.seed[0] + 1
 
 
 # --- the step's end for a large K on CUDA: three launches of several blocks, then one ----------
@@ -1323,24 +1254,15 @@ def finish_lanes(
 
 
 @wp.kernel
-def partials_kernel(
-    costs: wp.array(dtype=float),
-    L: int,
-    gamma: float,
-    mean: wp.array(dtype=float),
-    var: wp.array(dtype=float),
-    total: wp.array(dtype=float),
-    part_min: wp.array(dtype=float),
-    part_sum: wp.array(dtype=float),
-):
+def partials_kernel(ro: Rollouts, se: StepEnd, part_min: wp.array(dtype=float), part_sum: wp.array(dtype=float)):
     """Stage 1 of 3 (launch_tiled, B blocks): Eq. (12)-(13) for sample k = block * lanes + lane
     (sample_stats), and each block's min and sum of J_total (tile reductions)."""
     blk, lane = wp.tid()
     k = blk * wp.block_dim() + lane
     t_min = float(3.4e38)
     t_sum = float(0.0)
-    if k < total.shape[0]:
-        t = sample_stats(k, costs, L, gamma, mean, var, total)
+    if k < se.total.shape[0]:
+        t = sample_stats(k, ro.costs, ro.L, se.gamma, se.mean, se.var, se.total)
         t_min = t
         t_sum = t
     mn = wp.tile_min(wp.tile(t_min))[0]
@@ -1352,23 +1274,16 @@ def partials_kernel(
 
 @wp.kernel
 def block_weights_kernel(
-    total: wp.array(dtype=float),
-    part_min: wp.array(dtype=float),
-    part_sum: wp.array(dtype=float),
-    lam: float,
-    spread_tau: float,
-    use_spread: int,
-    samples: wp.array2d(dtype=wp.vec4),
-    weights: wp.array(dtype=float),
-    part_w: wp.array(dtype=float),
-    part_u: wp.array2d(dtype=wp.vec4),
-):
+    ro: Rollouts, se: StepEnd, part_min: wp.array(dtype=float), part_sum: wp.array(dtype=float),
+    part_w: wp.array(dtype=float), part_u: wp.array2d(dtype=wp.vec4),
+):  # fmt: skip
     """Stage 2 of 3 (launch_tiled, B blocks): every block reduces the B partials to J_min and
     sum J (the same values in every block), then Eq. (6)'s weight of its samples (eq6_weight), the
     block's sum of the weights and of w_k U^k_i for each step i (tile reductions)."""
     blk, lane = wp.tid()
     nb = wp.block_dim()
-    K = total.shape[0]
+    samples = ro.samples
+    K = se.total.shape[0]
     lmin = float(3.4e38)
     lsum = float(0.0)
     for j in range(lane, part_min.shape[0], nb):
@@ -1380,8 +1295,8 @@ def block_weights_kernel(
     k = blk * nb + lane
     w = float(0.0)
     if k < K:
-        w = eq6_weight(total[k], mn, lam, spread_tau, spread, use_spread)
-        weights[k] = w
+        w = eq6_weight(se.total[k], mn, se.lam, se.spread_tau, spread, se.use_spread)
+        se.weights[k] = w
     ws = wp.tile_sum(wp.tile(w))[0]
     if lane == 0:
         part_w[blk] = ws
@@ -1396,25 +1311,9 @@ def block_weights_kernel(
 
 @wp.kernel
 def combine_kernel(
-    part_min: wp.array(dtype=float),
-    part_w: wp.array(dtype=float),
-    part_u: wp.array2d(dtype=wp.vec4),
-    io: HostIo,
-    observe_lane: int,
-    c: Cost,
-    shift: float,
-    x0: wp.array(dtype=float),
-    m: Model,
-    sigma_hat: wp.array(dtype=float),
-    min_cost: wp.array(dtype=float),
-    wsum: wp.array(dtype=float),
-    usum: wp.array(dtype=wp.vec4),
-    ustar: wp.array(dtype=wp.vec4),
-    nominal: wp.array(dtype=wp.vec4),
-    out: wp.array(dtype=float),
-    states: wp.array2d(dtype=float),
-    seed: wp.array(dtype=int),
-):
+    ro: Rollouts, se: StepEnd, io: HostIo, observe_lane: int, part_min: wp.array(dtype=float),
+    part_w: wp.array(dtype=float), part_u: wp.array2d(dtype=wp.vec4),
+):  # fmt: skip
     """Stage 3 of 3 (launch_tiled, one block): J_min, sum w and sum w U_i from the B blocks'
     partials, U* and the next nominal a row a lane (finalize_values), then post_kernel's end
     (finish_lanes); lane observe_lane (none when negative) first runs the observer, as in
@@ -1422,9 +1321,9 @@ def combine_kernel(
     _blk, lane = wp.tid()
     nb = wp.block_dim()
     if lane == observe_lane:
-        observe(io, sigma_hat)
+        observe(io, ro.sigma_hat)
     n_parts = part_min.shape[0]
-    n_steps = ustar.shape[0]
+    n_steps = se.ustar.shape[0]
     # every lane reduces the B = ceil(K / 256) partials itself, in order, without tile reductions
     # (B = 20 for K = 5000; a large K would want a tile reduction here again)
     mn = float(3.4e38)
@@ -1439,10 +1338,7 @@ def combine_kernel(
             a_sum += part_u[j, i]
             if i < n_steps - 1:
                 b_sum += part_u[j, i + 1]
-        usum[i] = a_sum
-        finalize_values(i, a_sum, b_sum, ws, c, shift, ustar, nominal)
-    if lane == 0:
-        min_cost[0] = mn
-        wsum[0] = ws
+        se.usum[i] = a_sum
+        finalize_values(i, a_sum, b_sum, ws, ro.c, se.shift, se.ustar, ro.nominal)
     wp.tile_sum(wp.tile(float(0.0)))  # a barrier (with two warps or more): the block sees U*
-    finish_lanes(lane, nb, io, x0, sigma_hat, mn, m, ustar, out, states, seed)
+    finish_lanes(lane, nb, io, mn, ws, ro, se)

@@ -15,14 +15,14 @@ scalar); the scalar kernels of mppi_kernels keep the default. Both were timed on
 scripts (the kernel alone, one core), not with a bench command: `sampi bench controllers` gives
 the step.
 
-Shapes: samples (K, N) vec4, ref (N+1, nx), w_f/w_t (L, N) vec3, costs (K*L,).
+Shapes: mppi_kernels.Rollouts.
 """
 
 from __future__ import annotations
 
 import warp as wp
 
-from controller.mppi_kernels import LANES, NL, VL, Cost, Model, Sampling, reference_at, stage_cost, step_model
+from controller.mppi_kernels import LANES, NL, VL, Rollouts, reference_at, stage_cost, step_model
 
 VI = wp.types.vector(length=LANES, dtype=int)
 VU = wp.types.vector(length=LANES, dtype=wp.uint32)
@@ -34,78 +34,74 @@ CPU_FLAGS = " ".join(f for f in (wp.config.cpu_compiler_flags or "-march=native"
 wp.set_module_options({"enable_backward": False, "cpu_compiler_flags": CPU_FLAGS})
 
 
-@wp.kernel
-def rollout_lanes_kernel(
-    x0: wp.array(dtype=float),
-    ref: wp.array2d(dtype=float),
-    samples: wp.array2d(dtype=wp.vec4),
-    sigma_hat: wp.array(dtype=float),
-    w_f: wp.array2d(dtype=wp.vec3),
-    w_t: wp.array2d(dtype=wp.vec3),
-    m: Model,
-    c: Cost,
-    smp: Sampling,
-    L: int,
-    offset: int,
-    end: int,
-    costs: wp.array(dtype=float),
+@wp.func
+def state_lanes(x0: wp.array(dtype=float)):
+    """x0 (nx,) in every lane: its 13 components as VLs, in the layout's order."""
+    o = VL(1.0)
+    return (
+        x0[0] * o, x0[1] * o, x0[2] * o, x0[3] * o, x0[4] * o, x0[5] * o, x0[6] * o, x0[7] * o, x0[8] * o, x0[9] * o,
+        x0[10] * o, x0[11] * o, x0[12] * o,
+    )  # fmt: skip
+
+
+@wp.func
+def input_lanes(samples: wp.array2d(dtype=wp.vec4), kk: VI, i: int):
+    """Step i of the lanes' samples kk (a gather): the input's four components as VLs."""
+    uf = VL()
+    u1 = VL()
+    u2 = VL()
+    u3 = VL()
+    for j in range(NL):
+        u = samples[kk[j], i]
+        uf[j] = u[0]
+        u1[j] = u[1]
+        u2[j] = u[2]
+        u3[j] = u[3]
+    return uf, u1, u2, u3
+
+
+@wp.func
+def disturbance_lanes(
+    sigma_hat: wp.array(dtype=float), at: int, w: wp.array2d(dtype=wp.vec3), ll: VI, i: int, noise_on: int
 ):
+    """The lanes' body force (at = 0, w = w_f) or torque (at = 3, w = w_t) at step i:
+    sigma_hat[at:at + 3] + w^l_i of each lane's disturbance row ll (a gather; no w without
+    noise_on), its three components as VLs."""
+    x = VL()
+    y = VL()
+    z = VL()
+    for j in range(NL):
+        d = wp.vec3(0.0)
+        if noise_on != 0:
+            d = w[ll[j], i]
+        x[j] = sigma_hat[at] + d[0]
+        y[j] = sigma_hat[at + 1] + d[1]
+        z[j] = sigma_hat[at + 2] + d[2]
+    return x, y, z
+
+
+@wp.kernel
+def rollout_lanes_kernel(ro: Rollouts, offset: int, end: int):
     """rollout_kernel's costs J^{k,l} of rollouts offset + LANES tid ... + LANES - 1 (those below
     `end`; the lanes past it repeat the last rollout and store nothing), integrated together:
     lane j is rollout r = offset + LANES tid + j, sample k = r // L, disturbance row l = r % L."""
     r0 = offset + NL * wp.tid()
+    L = ro.L
+    m = ro.m
     kk = VI()
     ll = VI()
     for j in range(NL):
         r = wp.min(r0 + j, end - 1)
         kk[j] = r // L
         ll[j] = r - kk[j] * L
-    one = VL(1.0)
-    px = x0[0] * one
-    py = x0[1] * one
-    pz = x0[2] * one
-    vx = x0[3] * one
-    vy = x0[4] * one
-    vz = x0[5] * one
-    qw = x0[6] * one
-    qx = x0[7] * one
-    qy = x0[8] * one
-    qz = x0[9] * one
-    wx = x0[10] * one
-    wy = x0[11] * one
-    wz = x0[12] * one
+    px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = state_lanes(ro.x0)
     h = m.dt / float(m.substeps)
-    n_steps = samples.shape[1]
+    n_steps = ro.samples.shape[1]
     total = VL()
     for i in range(n_steps):
-        # the lanes' inputs and disturbances (gathers)
-        uf = VL()
-        u1 = VL()
-        u2 = VL()
-        u3 = VL()
-        dfx = VL()
-        dfy = VL()
-        dfz = VL()
-        dtx = VL()
-        dty = VL()
-        dtz = VL()
-        for j in range(NL):
-            u = samples[kk[j], i]
-            uf[j] = u[0]
-            u1[j] = u[1]
-            u2[j] = u[2]
-            u3[j] = u[3]
-            wf = wp.vec3(0.0)
-            wt = wp.vec3(0.0)
-            if smp.noise_on != 0:
-                wf = w_f[ll[j], i]
-                wt = w_t[ll[j], i]
-            dfx[j] = sigma_hat[0] + wf[0]
-            dfy[j] = sigma_hat[1] + wf[1]
-            dfz[j] = sigma_hat[2] + wf[2]
-            dtx[j] = sigma_hat[3] + wt[0]
-            dty[j] = sigma_hat[4] + wt[1]
-            dtz[j] = sigma_hat[5] + wt[2]
+        uf, u1, u2, u3 = input_lanes(ro.samples, kk, i)
+        dfx, dfy, dfz = disturbance_lanes(ro.sigma_hat, 0, ro.w_f, ll, i, ro.smp.noise_on)
+        dtx, dty, dtz = disturbance_lanes(ro.sigma_hat, 3, ro.w_t, ll, i, ro.smp.noise_on)
         # mppi_kernels.rollout_step's parts, composed here: called as one function it made this
         # kernel 8-11% slower, its substep loop alone in a function 2-6% (timed once, in-process
         # against the kernel before, with a throwaway script)
@@ -113,27 +109,60 @@ def rollout_lanes_kernel(
             px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = step_model(
                 px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, uf, u1, u2, u3, dfx, dfy, dfz, dtx, dty, dtz, h, m
             )
-        p_r, v_r, q_r, w_r = reference_at(ref, i + 1, m)
+        p_r, v_r, q_r, w_r = reference_at(ro.ref, i + 1, m)
         total = total + stage_cost(
-            px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, uf, u1, u2, u3, p_r, v_r, q_r, w_r, i == n_steps - 1, c
-        )
+            px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, uf, u1, u2, u3, p_r, v_r, q_r, w_r, i == n_steps - 1,
+            ro.c,
+        )  # fmt: skip
     for j in range(NL):
         if r0 + j < end:
-            costs[r0 + j] = total[j]
+            ro.costs[r0 + j] = total[j]
+
+
+@wp.func
+def box_muller_lanes(ua: VL, va: VL, ub: VL, vb: VL):
+    """mppi_kernels.box_muller of LANES pairs of uniforms, twice (ua, va and ub, vb): four
+    LANES-vectors of standard normals, each lane through the same calls."""
+    ra = VL()
+    rb = VL()
+    for j in range(NL):
+        ra[j] = wp.sqrt(-2.0 * wp.log(wp.max(ua[j], 1.0e-12)))
+        rb[j] = wp.sqrt(-2.0 * wp.log(wp.max(ub[j], 1.0e-12)))
+    ta = 6.283185307179586 * va
+    tb = 6.283185307179586 * vb
+    n0 = VL()
+    n1 = VL()
+    n2 = VL()
+    n3 = VL()
+    for j in range(NL):
+        n0[j] = ra[j] * wp.cos(ta[j])
+        n1[j] = ra[j] * wp.sin(ta[j])
+        n2[j] = rb[j] * wp.cos(tb[j])
+        n3[j] = rb[j] * wp.sin(tb[j])
+    return n0, n1, n2, n3
+
+
+@wp.func
+def mean_lanes(guided: VI, i: int, nominal: wp.array(dtype=wp.vec4), aux: wp.array(dtype=wp.vec4)):
+    """mppi_kernels.sample_mean of the lanes at step i (U_aux's row where guided, else the
+    nominal's): its four components as VLs."""
+    b0 = VL()
+    b1 = VL()
+    b2 = VL()
+    b3 = VL()
+    for j in range(NL):
+        base = nominal[i]
+        if guided[j] != 0:
+            base = aux[i]
+        b0[j] = base[0]
+        b1[j] = base[1]
+        b2[j] = base[2]
+        b3[j] = base[3]
+    return b0, b1, b2, b3
 
 
 @wp.kernel
-def sample_lanes_kernel(
-    nominal: wp.array(dtype=wp.vec4),
-    aux: wp.array(dtype=wp.vec4),
-    use_aux: wp.array(dtype=float),
-    seed: wp.array(dtype=int),
-    smp: Sampling,
-    L: int,
-    offset: int,
-    end: int,
-    samples: wp.array2d(dtype=wp.vec4),
-):
+def sample_lanes_kernel(ro: Rollouts, offset: int, end: int):
     """mppi_kernels.sample_kernel's samples of k = offset + LANES tid ... + LANES - 1 (those below
     `end`), bit for bit: lane j draws sample k's random sequence (its own PCG state, the same
     uniforms in the same order, the same log, sqrt, cos and sin on each), so the LANES independent
@@ -141,14 +170,16 @@ def sample_lanes_kernel(
     are sample_kernel's operations on LANES-vectors. Lanes past `end` repeat the last sample and
     store nothing; k = 0 and 1 (no noise) draw and discard."""
     k0 = offset + NL * wp.tid()
+    samples = ro.samples
+    smp = ro.smp
     n_steps = samples.shape[1]
     st = VU()
     guided = VI()
     noisy = VL()
-    on = use_aux[0] != 0.0
+    on = ro.use_aux[0] != 0.0
     for j in range(NL):
         k = wp.min(k0 + j, end - 1)
-        st[j] = wp.rand_init(seed[0], L * n_steps + k)
+        st[j] = wp.rand_init(ro.seed[0], ro.L * n_steps + k)
         guided[j] = wp.where(on and k % 2 == 0, 1, 0)
         noisy[j] = wp.where(k >= 2, 1.0, 0.0)
     c1 = wp.sqrt(1.0 - smp.corr * smp.corr)
@@ -157,14 +188,6 @@ def sample_lanes_kernel(
     e2 = VL()
     e3 = VL()
     for i in range(n_steps):
-        n0 = VL()
-        n1 = VL()
-        n2 = VL()
-        n3 = VL()
-        b0 = VL()
-        b1 = VL()
-        b2 = VL()
-        b3 = VL()
         ua = VL()
         va = VL()
         ub = VL()
@@ -176,26 +199,8 @@ def sample_lanes_kernel(
             ub[j] = wp.randf(rng)
             vb[j] = wp.randf(rng)
             st[j] = rng
-        ra = VL()
-        rb = VL()
-        for j in range(NL):
-            ra[j] = wp.sqrt(-2.0 * wp.log(wp.max(ua[j], 1.0e-12)))
-            rb[j] = wp.sqrt(-2.0 * wp.log(wp.max(ub[j], 1.0e-12)))
-        ta = 6.283185307179586 * va
-        tb = 6.283185307179586 * vb
-        for j in range(NL):
-            n0[j] = ra[j] * wp.cos(ta[j])
-            n1[j] = ra[j] * wp.sin(ta[j])
-            n2[j] = rb[j] * wp.cos(tb[j])
-            n3[j] = rb[j] * wp.sin(tb[j])
-        for j in range(NL):
-            base = nominal[i]
-            if guided[j] != 0:
-                base = aux[i]
-            b0[j] = base[0]
-            b1[j] = base[1]
-            b2[j] = base[2]
-            b3[j] = base[3]
+        n0, n1, n2, n3 = box_muller_lanes(ua, va, ub, vb)
+        b0, b1, b2, b3 = mean_lanes(guided, i, ro.nominal, ro.aux)
         if i == 0:
             e0 = n0
             e1 = n1

@@ -136,8 +136,7 @@ def test_rollout_matches_the_reference_model(
     wp.launch(
         mk.nominal_rollout_kernel,
         dim=1,
-        inputs=[e.x0, e.ustar, e.sigma_hat, e.min_cost, e.model],
-        outputs=[e.out, e.states],
+        inputs=[e.rollouts, e.end],
     )
     warp_states = e.optimal_states()
     ref = _reference_rollout(params, x0, seq.astype(float), np.asarray(cfg.rate_gain), 0.1)

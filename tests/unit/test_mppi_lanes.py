@@ -59,8 +59,7 @@ def test_a_range_inside_the_groups_writes_only_its_rollouts() -> None:
     wp.launch(
         mppi_lanes.rollout_lanes_kernel,
         dim=(end - begin + mppi_lanes.LANES - 1) // mppi_lanes.LANES,
-        inputs=[*e._rollout_inputs(), begin, end],
-        outputs=[e.costs],
+        inputs=[e.rollouts, begin, end],
         device="cpu",
     )
     got = e.costs.numpy()
@@ -99,8 +98,7 @@ def test_lanes_draw_the_scalar_samples_bit_for_bit(corr: float, guided: bool) ->
     wp.launch(
         mppi_lanes.sample_lanes_kernel,
         dim=(end - begin + mppi_lanes.LANES - 1) // mppi_lanes.LANES,
-        inputs=[e.nominal, e.aux, e.use_aux, e.seed, e.sampling, e.L, begin, end],
-        outputs=[e.samples],
+        inputs=[e.rollouts, begin, end],
         device="cpu",
     )
     got = e.samples.numpy()
