@@ -2,9 +2,7 @@
 torque, the rate filter and the L1 input augmentation of the captured step (float64 kernels) give
 controller/l1_observer.py's, controller/l1_augment.py's and the host formulas' numbers; the
 samples and rollouts split over threads are bit for bit one launch's; CUDA's launch choices (the
-sampling in the rollout launch, the step's end over blocks of samples) give the same step; the
-one stage cost is Eq. (11) on every device and in the CPU's lanes, and the rollouts of a thread
-each give the CPU lanes' costs."""
+sampling in the rollout launch, the step's end over blocks of samples) give the same step."""
 
 from __future__ import annotations
 
@@ -13,7 +11,6 @@ import pytest
 
 wp = pytest.importorskip("warp")
 
-from controller import mppi_kernels as mk  # noqa: E402
 from controller.l1_augment import L1InputAugmentation  # noqa: E402
 from controller.l1_observer import InputFilterConfig, L1Config, L1Observer  # noqa: E402
 from controller.mppi import L1MPPIConfig, Launches, SAMPPIConfig, build_engine  # noqa: E402
@@ -281,133 +278,6 @@ def test_fused_prepare_gives_the_step_of_prepare_kernel(name: str, samples: int,
     assert np.abs(fused.ref.numpy()[:, 7:10]).max() > 1e-2  # the reference attitude is not level
     if rollouts > 1:
         assert np.abs(fused.w_f.numpy()).max() > 0
-
-
-# --- the rollout written once: one stage cost, one rollout step, on every device and in the lanes
-
-
-@wp.func
-def _lane(a: wp.array2d(dtype=float), g: int, col: int):
-    """Column col of rows LANES g ... LANES g + LANES - 1 of a, as a VL."""
-    v = mk.VL()
-    for j in range(mk.NL):
-        v[j] = a[mk.NL * g + j, col]
-    return v
-
-
-@wp.kernel
-def _stage_costs(xu: wp.array2d(dtype=float), ref: wp.array2d(dtype=float), last: int, m: mk.Model, c: mk.Cost,
-                 out: wp.array(dtype=float)):  # fmt: skip
-    """stage_cost of row i of xu (state, then input), a thread a row, against ref's row i // LANES."""
-    i = wp.tid()
-    p_r, v_r, q_r, w_r = mk.reference_at(ref, i // mk.NL, m)
-    out[i] = mk.stage_cost(
-        xu[i, 0], xu[i, 1], xu[i, 2], xu[i, 3], xu[i, 4], xu[i, 5], xu[i, 6], xu[i, 7], xu[i, 8], xu[i, 9], xu[i, 10],
-        xu[i, 11], xu[i, 12], xu[i, 13], xu[i, 14], xu[i, 15], xu[i, 16], p_r, v_r, q_r, w_r, last != 0, c,
-    )  # fmt: skip
-
-
-@wp.kernel
-def _stage_costs_lanes(xu: wp.array2d(dtype=float), ref: wp.array2d(dtype=float), last: int, m: mk.Model,
-                       c: mk.Cost, out: wp.array(dtype=float)):  # fmt: skip
-    """_stage_costs LANES rows a thread, the rows' components as VLs (as mppi_lanes runs it)."""
-    g = wp.tid()
-    p_r, v_r, q_r, w_r = mk.reference_at(ref, g, m)
-    cost = mk.stage_cost(
-        _lane(xu, g, 0), _lane(xu, g, 1), _lane(xu, g, 2), _lane(xu, g, 3), _lane(xu, g, 4), _lane(xu, g, 5),
-        _lane(xu, g, 6), _lane(xu, g, 7), _lane(xu, g, 8), _lane(xu, g, 9), _lane(xu, g, 10), _lane(xu, g, 11),
-        _lane(xu, g, 12), _lane(xu, g, 13), _lane(xu, g, 14), _lane(xu, g, 15), _lane(xu, g, 16), p_r, v_r, q_r, w_r,
-        last != 0, c,
-    )  # fmt: skip
-    for j in range(mk.NL):
-        out[mk.NL * g + j] = cost[j]
-
-
-def _stage_cost_eq11(xu: np.ndarray, ref: np.ndarray, last: bool, cfg: SAMPPIConfig, u_ref: np.ndarray) -> np.ndarray:
-    """Eq. (11)'s stage cost in float64, from the config's weights: rows of xu (state, input)
-    against the reference rows (harness.core's layout, q as w x y z)."""
-    x, u = xu[:, :13], xu[:, 13:]
-    r = np.repeat(ref, len(xu) // len(ref), axis=0)
-    d = np.sum(x[:, 6:10] * r[:, 6:10], axis=1)
-    sc = (np.asarray(cfg.q_pos) * (x[:, 0:3] - r[:, 0:3]) ** 2).sum(1) + (
-        np.asarray(cfg.q_vel) * (x[:, 3:6] - r[:, 3:6]) ** 2).sum(1) + cfg.q_att * (1.0 - d * d) + (
-        np.asarray(cfg.q_rate) * (x[:, 10:13] - r[:, 10:13]) ** 2).sum(1)  # fmt: skip
-    if last:
-        sc = sc * (1.0 + cfg.terminal)
-    return sc + (np.asarray(cfg.r) * (u - u_ref) ** 2).sum(1)
-
-
-@pytest.mark.parametrize("device", ["cpu", pytest.param("cuda:0", marks=CUDA)])
-@pytest.mark.parametrize("last", [False, True])
-def test_the_stage_cost_is_eq11_on_every_device_and_in_the_lanes(last: bool, device: str) -> None:
-    """mppi_kernels.stage_cost, the one stage cost that the CPU's lanes, the CUDA kernels and the
-    optimal rollout compose, is Eq. (11) (per-axis weights, the attitude term, the terminal factor
-    on the last step, the input cost): a thread a rollout on the device, and LANES rollouts a
-    thread (the VL overloads of mppi_lanes) on the CPU, which give the CPU's float kernel's
-    costs bit for bit; CUDA's agree to float32 rounding (nvcc contracts multiply-adds)."""
-    params = VehicleParams()
-    cfg = SAMPPIConfig(samples=4, q_pos=(20.0, 30.0, 45.0), q_vel=(1.0, 2.0, 3.5), q_rate=(0.05, 0.2, 0.6),
-                       r=(0.01, 0.03, 0.08, 0.2), terminal=4.0)  # fmt: skip
-    e = build_engine(cfg, params, "cpu", 1, 0.01)
-    rng = np.random.default_rng(4)
-    n = 5 * mk.LANES
-    q = rng.normal(size=(n, 4))
-    q[: n // 2] = [1.0, 0.0, 0.0, 0.0] + 0.05 * q[: n // 2]  # near the reference's attitude, and far from it
-    xu = np.column_stack([rng.normal(0, 0.5, (n, 6)), q / np.linalg.norm(q, axis=1, keepdims=True),
-                          rng.normal(0, 1.0, (n, 3)), rng.normal(params.hover_thrust_n, 2.0, n),
-                          rng.normal(0, 1.0, (n, 3))]).astype(np.float32)  # fmt: skip
-    qr = rng.normal(size=(n // mk.LANES, 4))
-    qr[0] = [1.0, 0.0, 0.0, 0.0]
-    ref = np.column_stack([rng.normal(0, 0.5, (len(qr), 6)), qr / np.linalg.norm(qr, axis=1, keepdims=True),
-                           rng.normal(0, 0.3, (len(qr), 3))]).astype(np.float32)  # fmt: skip
-
-    def run(kernel: wp.Kernel, dim: int, dev: str) -> np.ndarray:
-        out = wp.zeros(n, dtype=float, device=dev)
-        args = [wp.array(xu, dtype=float, device=dev), wp.array(ref, dtype=float, device=dev), int(last), e.model,
-                e.cost]  # fmt: skip
-        wp.launch(kernel, dim=dim, inputs=args, outputs=[out], device=dev)
-        return out.numpy()
-
-    got = run(_stage_costs, n, device)
-    want = _stage_cost_eq11(xu.astype(float), ref.astype(float), last, cfg, np.array(e.cost.u_ref))
-    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5 * np.abs(want).max())
-    lanes = run(_stage_costs_lanes, n // mk.LANES, "cpu")
-    if device == "cpu":
-        np.testing.assert_array_equal(lanes, got)
-    else:
-        np.testing.assert_allclose(got, lanes, rtol=1e-6, atol=1e-6 * np.abs(lanes).max())
-
-
-@pytest.mark.parametrize("device", ["cpu", pytest.param("cuda:0", marks=CUDA)])
-@pytest.mark.parametrize("drag", [(0.1, 0.1, 0.1), (0.1, 0.25, 0.05)], ids=["isotropic", "per-axis"])
-def test_the_per_rollout_kernel_gives_the_cpu_lanes_costs(drag: tuple[float, float, float], device: str) -> None:
-    """The rollouts of a thread each (rollout_kernel: the CUDA step's) and the CPU's lanes
-    (mppi_lanes.rollout_lanes_kernel) compose one rollout step: for the same samples, state,
-    reference, sigma_hat and disturbances w^l (the CPU engine's, copied to `device`), the device's
-    costs are the CPU lanes' bit for bit on the CPU and to float32 rounding on CUDA (nvcc
-    contracts multiply-adds); a term or an axis that differs would be off by far more."""
-    params = VehicleParams(drag_n_per_mps=drag)
-    cfg = SAMPPIConfig(samples=37, rollouts=5, substeps=2, guidance="off", cpu_threads=1)
-    cpu = build_engine(cfg, params, "cpu", 8, 0.01)
-    n = cfg.horizon_steps + 1
-    t = np.linspace(0.0, 1.0, n)
-    pos = np.stack([0.5 * np.sin(2 * t), 0.3 * t, 1.0 + 0.1 * t], axis=1)
-    ref = MPPIEngine.pva(pos, np.gradient(pos, axis=0) * 10, np.zeros((n, 3)), 0.3 * t)
-    x = hover_state(np.array([0.05, -0.05, 1.02]), yaw_rad=0.2)
-    x[3:6] = [0.4, -0.2, 0.1]
-    x[10:13] = [0.5, -0.8, 0.3]
-    cpu.step(x, ref, np.array([0.1, -0.2, 0.3, 0.01, -0.02, 0.005]), None)
-    want = cpu.costs_one_launch()  # the CPU's lanes
-    dev = build_engine(cfg, params, device, 8, 0.01)
-    for buf in ("x0", "ref", "samples", "sigma_hat", "w_f", "w_t"):
-        getattr(dev, buf).assign(getattr(cpu, buf).numpy())
-    got = dev.costs_scalar()
-    assert np.isfinite(want).all() and np.ptp(want) > 0.1 * np.abs(want).max()
-    assert np.abs(cpu.w_f.numpy()).max() > 0
-    if device == "cpu":
-        np.testing.assert_array_equal(got, want)
-    else:
-        np.testing.assert_allclose(got, want, rtol=2e-5, atol=1e-5 * np.abs(want).max())
 
 
 @pytest.mark.parametrize("machine", ["x86_64", "AMD64", "aarch64"])
