@@ -11,6 +11,12 @@ attitudes a double integral of white noise and the vehicle lost the reference (s
 BENCHMARKS.md / the issue note); sampling rates keeps every sample flyable.
 tests/test_mppi.py compares the rollout with the reference RK4 over the horizon.
 
+The rollout is written once: one model step (step_model) and one stage cost (stage_cost, where
+any further cost term goes), over a float or the CPU's lane vector VL; rollout_step composes them
+for the kernels of a thread a rollout, controller/mppi_lanes.py for LANES rollouts a thread. The
+kernels take two structs that the engine builds once over its buffers: Rollouts (the sampling's
+and the rollouts') and StepEnd (the step's end's).
+
 Random numbers: a per-thread PCG stream from wp.rand_init(seed[0], offset). seed[0] lives on the
 device and advances once per step (at the step's end, finish_lanes), so a captured CUDA graph
 draws new samples every replay. The disturbances w^l (L, N) are drawn once per step
@@ -166,6 +172,16 @@ class StepEnd:
     states: wp.array2d(dtype=float)
 
 
+@wp.func_native(
+    """
+#if defined(__CUDA_ARCH__)
+    __threadfence_system();
+#endif
+"""
+)
+def system_fence(): ...  # CUDA: this thread's stores before it are seen by the host before those after
+
+
 # The rollout is written once (step_model, stage_cost, rollout_step) over a state component's
 # type: a float (a rollout a thread: the CUDA kernels, the optimal rollout) or a VL, LANES
 # rollouts at once (the CPU's rollouts, controller/mppi_lanes.py: a state component a vector
@@ -175,16 +191,6 @@ class StepEnd:
 LANES = 8  # one AVX2 register of float32; 16 (AVX-512) was slower here (a throwaway timing)
 VL = wp.types.vector(length=LANES, dtype=float)
 NL = wp.constant(LANES)
-
-
-@wp.func_native(
-    """
-#if defined(__CUDA_ARCH__)
-    __threadfence_system();
-#endif
-"""
-)
-def system_fence(): ...  # CUDA: this thread's stores before it are seen by the host before those after
 
 
 @wp.func
