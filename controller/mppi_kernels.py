@@ -11,6 +11,12 @@ attitudes a double integral of white noise and the vehicle lost the reference (s
 BENCHMARKS.md / the issue note); sampling rates keeps every sample flyable.
 tests/test_mppi.py compares the rollout with the reference RK4 over the horizon.
 
+The rollout is written once: one model step (step_model) and one stage cost (stage_cost, where
+any further cost term goes), over a float or the CPU's lane vector VL; rollout_step composes them
+for the kernels of a thread a rollout, controller/mppi_lanes.py for LANES rollouts a thread. The
+kernels take two structs that the engine builds once over its buffers: Rollouts (the sampling's
+and the rollouts') and StepEnd (the step's end's).
+
 Random numbers: a per-thread PCG stream from wp.rand_init(seed[0], offset). seed[0] lives on the
 device and advances once per step (at the step's end, finish_lanes), so a captured CUDA graph
 draws new samples every replay. The disturbances w^l (L, N) are drawn once per step
@@ -23,6 +29,7 @@ from __future__ import annotations
 import os
 import sys
 import tempfile
+from typing import Any
 
 import warp as wp
 
@@ -115,6 +122,56 @@ class HostIo:
     done: wp.array(dtype=wp.float64)  # (1,)
 
 
+@wp.struct
+class Rollouts:
+    """The sampling's and the rollouts' buffers and parameters, one for an engine (built once):
+    the nominal and U_aux (N,) vec4, use_aux (1,) and the seed (1,); x0 (nx,), the reference
+    rows ref (N+1, nx), sigma_hat (6,) and the disturbances w^l, w_f and w_t (L, N) vec3 (what
+    prepare_kernel fills); the samples (K, N) vec4 and the costs J^{k,l} (K*L,); the model, the
+    cost, the sampling and L."""
+
+    nominal: wp.array(dtype=wp.vec4)
+    aux: wp.array(dtype=wp.vec4)
+    use_aux: wp.array(dtype=float)
+    seed: wp.array(dtype=int)
+    x0: wp.array(dtype=float)
+    ref: wp.array2d(dtype=float)
+    sigma_hat: wp.array(dtype=float)
+    w_f: wp.array2d(dtype=wp.vec3)
+    w_t: wp.array2d(dtype=wp.vec3)
+    samples: wp.array2d(dtype=wp.vec4)
+    costs: wp.array(dtype=float)
+    m: Model
+    c: Cost
+    smp: Sampling
+    L: int
+
+
+@wp.struct
+class StepEnd:
+    """The step's end's parameters and buffers, one for an engine (built once): Eq. (12)-(13)'s
+    gamma; Eq. (6)'s lambda, or (use_spread) the spread-normalized temperature spread_tau; the
+    nominal's shift (control period / step length); per sample the costs' mean, var and total
+    and the weights (K,); J_min and sum w (1,), sum_k w_k U^k (N,) vec4, U* (N,) vec4; the output
+    out (8,) and the optimal sequence's states (N+1, nx)."""
+
+    gamma: float
+    lam: float
+    spread_tau: float
+    use_spread: int
+    shift: float
+    mean: wp.array(dtype=float)
+    var: wp.array(dtype=float)
+    total: wp.array(dtype=float)
+    weights: wp.array(dtype=float)
+    min_cost: wp.array(dtype=float)
+    wsum: wp.array(dtype=float)
+    usum: wp.array(dtype=wp.vec4)
+    ustar: wp.array(dtype=wp.vec4)
+    out: wp.array(dtype=float)
+    states: wp.array2d(dtype=float)
+
+
 @wp.func_native(
     """
 #if defined(__CUDA_ARCH__)
@@ -125,66 +182,201 @@ class HostIo:
 def system_fence(): ...  # CUDA: this thread's stores before it are seen by the host before those after
 
 
+# The rollout is written once (step_model, stage_cost, rollout_step) over a state component's
+# type: a float (a rollout a thread: the CUDA kernels, the optimal rollout) or a VL, LANES
+# rollouts at once (the CPU's rollouts, controller/mppi_lanes.py: a state component a vector
+# register). Where the two types need other code (the product of two components, a constant of
+# the type, the square root in a normalization) an overload below gives it; the rest is one text,
+# so both compute the same operations in the same order.
+LANES = 8  # one AVX2 register of float32; 16 (AVX-512) was slower here (a throwaway timing)
+VL = wp.types.vector(length=LANES, dtype=float)
+NL = wp.constant(LANES)
+
+
+@wp.func
+def vmul(a: float, b: float):
+    return a * b
+
+
+@wp.func
+def vmul(a: VL, b: VL):  # noqa: F811  (Warp overloads a function by its argument types)
+    return wp.cw_mul(a, b)
+
+
+@wp.func
+def one(a: float):
+    """1 of a's type (a float or a VL)."""
+    return 1.0
+
+
+@wp.func
+def one(a: VL):  # noqa: F811
+    return VL(1.0)
+
+
+@wp.func
+def normalize4(w: float, x: float, y: float, z: float):
+    """The quaternion (w, x, y, z) normalized: Warp's wp.normalize (the identity where the length
+    is not above Warp's kEps, 0: a zero or NaN quaternion)."""
+    q = wp.normalize(wp.quat(x, y, z, w))
+    return q[3], q[0], q[1], q[2]
+
+
+@wp.func
+def normalize4(w: VL, x: VL, y: VL, z: VL):  # noqa: F811
+    """wp.normalize of LANES quaternions: q / |q| (|q|^2 summed as Warp does, x first), the
+    identity where |q| is not above 0 (a NaN quaternion stays NaN here)."""
+    n2 = wp.cw_mul(x, x) + wp.cw_mul(y, y) + wp.cw_mul(z, z) + wp.cw_mul(w, w)
+    inv = VL()
+    ident = VL()
+    for j in range(NL):
+        length = wp.sqrt(n2[j])
+        ok = length > 0.0
+        inv[j] = wp.where(ok, 1.0 / length, 0.0)
+        ident[j] = wp.where(ok, 0.0, 1.0)
+    return wp.cw_mul(w, inv) + ident, wp.cw_mul(x, inv), wp.cw_mul(y, inv), wp.cw_mul(z, inv)
+
+
+@wp.func
+def rotate(qw: Any, qx: Any, qy: Any, qz: Any, x: Any, y: Any, z: Any, s: float):
+    """(x, y, z) rotated by the unit quaternion q (s = 1: wp.quat_rotate) or by its inverse (s =
+    -1: wp.quat_rotate_inv): their formula, term for term (the factor 2 s is exact)."""
+    c = 2.0 * vmul(qw, qw) - one(qw)
+    d = 2.0 * (vmul(qx, x) + vmul(qy, y) + vmul(qz, z))
+    t = 2.0 * s
+    rx = vmul(x, c) + vmul(qx, d) + t * vmul(vmul(qy, z) - vmul(qz, y), qw)
+    ry = vmul(y, c) + vmul(qy, d) + t * vmul(vmul(qz, x) - vmul(qx, z), qw)
+    rz = vmul(z, c) + vmul(qz, d) + t * vmul(vmul(qx, y) - vmul(qy, x), qw)
+    return rx, ry, rz
+
+
 @wp.func
 def step_model(
-    p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3, u: wp.vec4, df: wp.vec3, dtau: wp.vec3, h: float, m: Model
-):
-    """One step of Eq. (8) with drag, the input u = [f_T, omega_cmd] passing through the rate loop
-    tau_B = J K_w (omega_cmd - omega_B). omega is integrated exactly for the step (a linear ODE
+    px: Any, py: Any, pz: Any, vx: Any, vy: Any, vz: Any, qw: Any, qx: Any, qy: Any, qz: Any, wx: Any, wy: Any,
+    wz: Any, uf: Any, u1: Any, u2: Any, u3: Any, dfx: Any, dfy: Any, dfz: Any, dtx: Any, dty: Any, dtz: Any,
+    h: float, m: Model,
+):  # fmt: skip
+    """One step h of Eq. (8) with drag, the input u = [f_T, omega_cmd] passing through the rate
+    loop tau_B = J K_w (omega_cmd - omega_B), the body force df and torque dtau added: the state
+    (p, v, q as w x y z, omega) after it. omega is integrated exactly for the step (a linear ODE
     once the gyroscopic and disturbance terms are frozen), q by a step with the mean omega,
     renormalized, then v with the thrust rotated by the mid-step attitude, and p by the
-    trapezoid rule. q is Warp's (x, y, z, w) quaternion."""
-    jw = wp.cw_mul(m.inertia, w)
-    w_cmd = wp.vec3(u[1], u[2], u[3])
+    trapezoid rule."""
     # omega' = K (omega_cmd - omega) + J^-1 (dtau - omega x J omega) = K (omega_ss - omega)
-    w_ss = w_cmd + wp.cw_mul(m.inv_inertia_gain, dtau - wp.cross(w, jw))
-    w_new = w_ss + wp.cw_mul(w - w_ss, m.rate_decay)
-    hw = (0.25 * h) * (w + w_new)
-    q_new = wp.normalize(q + q * wp.quat(hw[0], hw[1], hw[2], 0.0))
-    q_mid = wp.normalize(q + q_new)  # the attitude at mid-step carries the thrust
-    f_b = wp.vec3(0.0, 0.0, u[0]) + df
-    drag_w = wp.vec3(0.0)
-    if m.drag_isotropic != 0:  # R D R^T v = d v: no second rotation (24% of the CPU step)
-        drag_w = m.drag[0] * v
-    else:
-        f_b = f_b - wp.cw_mul(m.drag, wp.quat_rotate_inv(q_mid, v))
-    a = (wp.quat_rotate(q_mid, f_b) - drag_w) * m.inv_mass - wp.vec3(0.0, 0.0, m.gravity)
-    v_new = v + h * a
-    p_new = p + (0.5 * h) * (v + v_new)
-    return p_new, v_new, q_new, w_new
-
-
-@wp.func
-def state_cost(p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3, ref: wp.array2d(dtype=float), row: int, c: Cost):
-    """The state cost against row `row` of ref (N+1, 13) (state_cost_of)."""
-    p_r = wp.vec3(ref[row, 0], ref[row, 1], ref[row, 2])
-    v_r = wp.vec3(ref[row, 3], ref[row, 4], ref[row, 5])
-    q_r = wp.quat(ref[row, 7], ref[row, 8], ref[row, 9], ref[row, 6])
-    w_r = wp.vec3(ref[row, 10], ref[row, 11], ref[row, 12])
-    return state_cost_of(p, v, q, w, p_r, v_r, q_r, w_r, c)
-
-
-@wp.func
-def state_cost_of(
-    p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3, p_r: wp.vec3, v_r: wp.vec3, q_r: wp.quat, w_r: wp.vec3, c: Cost
-):
-    """Eq. (11)'s state cost against the reference p_r, v_r, q_r, w_r."""
-    ep = p - p_r
-    ev = v - v_r
-    d = wp.dot(q, q_r)
-    ew = w - w_r
-    return (
-        wp.dot(wp.cw_mul(c.q_pos, ep), ep)
-        + wp.dot(wp.cw_mul(c.q_vel, ev), ev)
-        + c.q_att * (1.0 - d * d)
-        + wp.dot(wp.cw_mul(c.q_rate, ew), ew)
+    jx = m.inertia[0] * wx
+    jy = m.inertia[1] * wy
+    jz = m.inertia[2] * wz
+    sx = u1 + m.inv_inertia_gain[0] * (dtx - (vmul(wy, jz) - vmul(wz, jy)))
+    sy = u2 + m.inv_inertia_gain[1] * (dty - (vmul(wz, jx) - vmul(wx, jz)))
+    sz = u3 + m.inv_inertia_gain[2] * (dtz - (vmul(wx, jy) - vmul(wy, jx)))
+    nwx = sx + m.rate_decay[0] * (wx - sx)
+    nwy = sy + m.rate_decay[1] * (wy - sy)
+    nwz = sz + m.rate_decay[2] * (wz - sz)
+    # q_new = normalize(q + q (h_w, 0)), h_w = h/4 (omega + omega_new)
+    hx = (0.25 * h) * (wx + nwx)
+    hy = (0.25 * h) * (wy + nwy)
+    hz = (0.25 * h) * (wz + nwz)
+    nqw, nqx, nqy, nqz = normalize4(
+        qw - (vmul(qx, hx) + vmul(qy, hy) + vmul(qz, hz)),
+        qx + (vmul(qw, hx) + vmul(qy, hz) - vmul(hy, qz)),
+        qy + (vmul(qw, hy) + vmul(qz, hx) - vmul(hz, qx)),
+        qz + (vmul(qw, hz) + vmul(qx, hy) - vmul(hx, qy)),
     )
+    mw, mx, my, mz = normalize4(qw + nqw, qx + nqx, qy + nqy, qz + nqz)  # the mid-step attitude carries the thrust
+    fx = dfx
+    fy = dfy
+    fz = uf + dfz
+    drx = 0.0 * one(vx)
+    dry = drx
+    drz = drx
+    if m.drag_isotropic != 0:  # R D R^T v = d v: no second rotation (24% of the CPU step)
+        drx = m.drag[0] * vx
+        dry = m.drag[0] * vy
+        drz = m.drag[0] * vz
+    else:
+        bx, by, bz = rotate(mw, mx, my, mz, vx, vy, vz, -1.0)
+        fx = fx - m.drag[0] * bx
+        fy = fy - m.drag[1] * by
+        fz = fz - m.drag[2] * bz
+    rx, ry, rz = rotate(mw, mx, my, mz, fx, fy, fz, 1.0)
+    nvx = vx + h * ((rx - drx) * m.inv_mass)
+    nvy = vy + h * ((ry - dry) * m.inv_mass)
+    nvz = vz + h * ((rz - drz) * m.inv_mass - m.gravity * one(vz))
+    npx = px + (0.5 * h) * (vx + nvx)
+    npy = py + (0.5 * h) * (vy + nvy)
+    npz = pz + (0.5 * h) * (vz + nvz)
+    return npx, npy, npz, nvx, nvy, nvz, nqw, nqx, nqy, nqz, nwx, nwy, nwz
 
 
 @wp.func
-def input_cost(u: wp.vec4, c: Cost):
-    du = u - c.u_ref
-    return wp.dot(wp.cw_mul(c.r, du), du)
+def stage_cost(
+    px: Any, py: Any, pz: Any, vx: Any, vy: Any, vz: Any, qw: Any, qx: Any, qy: Any, qz: Any, wx: Any, wy: Any,
+    wz: Any, uf: Any, u1: Any, u2: Any, u3: Any, p_r: wp.vec3, v_r: wp.vec3, q_r: wp.quat, w_r: wp.vec3,
+    last: bool, c: Cost,
+):  # fmt: skip
+    """Eq. (11)'s cost of one horizon step: the state cost of the state after it against the
+    reference p_r, v_r, q_r (Warp's x, y, z, w), w_r (the last step's times 1 + terminal), plus
+    the input cost on u - u_ref. These terms, in this order, are the whole cost of a step in
+    every kernel: a further one (a constraint's barrier) is one more term in the returned sum."""
+    o = one(px)
+    ex = px - p_r[0] * o
+    ey = py - p_r[1] * o
+    ez = pz - p_r[2] * o
+    evx = vx - v_r[0] * o
+    evy = vy - v_r[1] * o
+    evz = vz - v_r[2] * o
+    ewx = wx - w_r[0] * o
+    ewy = wy - w_r[1] * o
+    ewz = wz - w_r[2] * o
+    d = vmul(qx, q_r[0] * o) + vmul(qy, q_r[1] * o) + vmul(qz, q_r[2] * o) + vmul(qw, q_r[3] * o)
+    sc = (
+        c.q_pos[0] * vmul(ex, ex) + c.q_pos[1] * vmul(ey, ey) + c.q_pos[2] * vmul(ez, ez)
+        + c.q_vel[0] * vmul(evx, evx) + c.q_vel[1] * vmul(evy, evy) + c.q_vel[2] * vmul(evz, evz)
+        + c.q_att * (o - vmul(d, d))
+        + c.q_rate[0] * vmul(ewx, ewx) + c.q_rate[1] * vmul(ewy, ewy) + c.q_rate[2] * vmul(ewz, ewz)
+    )  # fmt: skip
+    if last:
+        sc = sc * (1.0 + c.terminal)
+    e0 = uf - c.u_ref[0] * o
+    e1 = u1 - c.u_ref[1] * o
+    e2 = u2 - c.u_ref[2] * o
+    e3 = u3 - c.u_ref[3] * o
+    ic = c.r[0] * vmul(e0, e0) + c.r[1] * vmul(e1, e1) + c.r[2] * vmul(e2, e2) + c.r[3] * vmul(e3, e3)
+    return sc + ic
+
+
+@wp.func
+def rollout_step(
+    px: Any, py: Any, pz: Any, vx: Any, vy: Any, vz: Any, qw: Any, qx: Any, qy: Any, qz: Any, wx: Any, wy: Any,
+    wz: Any, uf: Any, u1: Any, u2: Any, u3: Any, dfx: Any, dfy: Any, dfz: Any, dtx: Any, dty: Any, dtz: Any,
+    ref: Any, row: int, last: bool, m: Model, c: Cost,
+):  # fmt: skip
+    """One horizon step of a rollout (Eq. 10): m.substeps model steps (step_model) under the
+    input u and the disturbance df, dtau, then the step's cost (stage_cost) against the reference
+    row `row` of ref (reference_at: the reference rows, or the float64 inputs themselves): the
+    state after it and the cost. The reference is read after the model steps (read before, its
+    values would be live across them). The CPU's lanes (mppi_lanes.rollout_lanes_kernel) compose
+    the same two functions in the same order themselves."""
+    h = m.dt / float(m.substeps)
+    for _s in range(m.substeps):
+        px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = step_model(
+            px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, uf, u1, u2, u3, dfx, dfy, dfz, dtx, dty, dtz, h, m
+        )
+    p_r, v_r, q_r, w_r = reference_at(ref, row, m)
+    cost = stage_cost(px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, uf, u1, u2, u3, p_r, v_r, q_r, w_r, last, c)
+    return px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, cost
+
+
+@wp.func
+def step_state(
+    p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3, u: wp.vec4, df: wp.vec3, dtau: wp.vec3, h: float, m: Model
+):
+    """step_model on one rollout's state as vectors (q: Warp's x, y, z, w quaternion)."""
+    px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = step_model(
+        p[0], p[1], p[2], v[0], v[1], v[2], q[3], q[0], q[1], q[2], w[0], w[1], w[2], u[0], u[1], u[2], u[3],
+        df[0], df[1], df[2], dtau[0], dtau[1], dtau[2], h, m,
+    )  # fmt: skip
+    return wp.vec3(px, py, pz), wp.vec3(vx, vy, vz), wp.quat(qx, qy, qz, qw), wp.vec3(wx, wy, wz)
 
 
 @wp.func
@@ -194,6 +386,12 @@ def load_state(x0: wp.array(dtype=float)):
     q = wp.quat(x0[7], x0[8], x0[9], x0[6])
     w = wp.vec3(x0[10], x0[11], x0[12])
     return p, v, q, w
+
+
+@wp.func
+def load_sigma(sigma_hat: wp.array(dtype=float)):
+    """sigma_hat (6,) as the body force and the body torque."""
+    return wp.vec3(sigma_hat[0], sigma_hat[1], sigma_hat[2]), wp.vec3(sigma_hat[3], sigma_hat[4], sigma_hat[5])
 
 
 @wp.func
@@ -308,39 +506,50 @@ def sample_mean(guided: bool, i: int, nominal: wp.array(dtype=wp.vec4), aux: wp.
 
 
 @wp.kernel
-def sample_kernel(
-    nominal: wp.array(dtype=wp.vec4),
-    aux: wp.array(dtype=wp.vec4),
-    use_aux: wp.array(dtype=float),
-    seed: wp.array(dtype=int),
-    smp: Sampling,
-    L: int,
-    offset: int,
-    samples: wp.array2d(dtype=wp.vec4),
-):
+def sample_kernel(ro: Rollouts, offset: int):
     """samples[k, i] (K, N): Eq. (5) and (9). Even k around U_aux when use_aux[0], odd k (or all,
     without guidance) around the nominal. k = 0 and k = 1 carry no noise (the nominal and U_aux).
     Thread ids start at `offset` (the CPU splits the launch).
     The noise is N(0, Sigma_u) at every step, correlated along the horizon by an AR(1) filter
     eps_i = rho eps_{i-1} + sqrt(1 - rho^2) n_i (rho = smp.corr; 0 gives white noise)."""
     k = wp.tid() + offset
+    samples = ro.samples
     n_steps = samples.shape[1]
-    guided = use_aux[0] != 0.0 and k % 2 == 0
-    rng = wp.rand_init(seed[0], L * n_steps + k)
+    guided = ro.use_aux[0] != 0.0 and k % 2 == 0
+    rng = wp.rand_init(ro.seed[0], ro.L * n_steps + k)
     eps = wp.vec4(0.0)
-    base_next = sample_mean(guided, 0, nominal, aux)
+    base_next = sample_mean(guided, 0, ro.nominal, ro.aux)
     for i in range(n_steps):
         base = base_next
         # the next step's mean, loaded before this step's store (which it would wait for)
-        base_next = sample_mean(guided, wp.min(i + 1, n_steps - 1), nominal, aux)
+        base_next = sample_mean(guided, wp.min(i + 1, n_steps - 1), ro.nominal, ro.aux)
         u = base
         if k >= 2:
-            u, eps, rng = noisy_input(rng, i, base, eps, smp)
-        samples[k, i] = wp.max(wp.min(u, smp.hi), smp.lo)
+            u, eps, rng = noisy_input(rng, i, base, eps, ro.smp)
+        samples[k, i] = wp.max(wp.min(u, ro.smp.hi), ro.smp.lo)
 
 
 @wp.func
-def rollout_step(
+def reference_at(ref: wp.array2d(dtype=float), row: int, m: Model):
+    """Row `row` of ref (N+1, 13): the reference position, velocity, attitude (Warp's x, y, z, w
+    quaternion) and rates."""
+    p_r = wp.vec3(ref[row, 0], ref[row, 1], ref[row, 2])
+    v_r = wp.vec3(ref[row, 3], ref[row, 4], ref[row, 5])
+    q_r = wp.quat(ref[row, 7], ref[row, 8], ref[row, 9], ref[row, 6])
+    w_r = wp.vec3(ref[row, 10], ref[row, 11], ref[row, 12])
+    return p_r, v_r, q_r, w_r
+
+
+@wp.func
+def reference_at(io: HostIo, row: int, m: Model):  # noqa: F811
+    """Reference row `row` straight from the float64 inputs (reference_of; the values
+    reference_row stores): position, velocity, attitude, zero rates."""
+    p_r, v_r, q_r = reference_of(io, row, m.gravity)
+    return p_r, v_r, q_r, wp.vec3(0.0)
+
+
+@wp.func
+def rollout_step_at(
     p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3, u: wp.vec4, df_hat: wp.vec3, dt_hat: wp.vec3, l: int, i: int,
     n_steps: int, w_f: wp.array2d(dtype=wp.vec3), w_t: wp.array2d(dtype=wp.vec3), ref: wp.array2d(dtype=float),
     m: Model, c: Cost, smp: Sampling,
@@ -352,118 +561,76 @@ def rollout_step(
     if smp.noise_on != 0:
         df = df + w_f[l, i]
         dtau = dtau + w_t[l, i]
-    p_r = wp.vec3(ref[i + 1, 0], ref[i + 1, 1], ref[i + 1, 2])
-    v_r = wp.vec3(ref[i + 1, 3], ref[i + 1, 4], ref[i + 1, 5])
-    q_r = wp.quat(ref[i + 1, 7], ref[i + 1, 8], ref[i + 1, 9], ref[i + 1, 6])
-    w_r = wp.vec3(ref[i + 1, 10], ref[i + 1, 11], ref[i + 1, 12])
-    return rollout_step_of(p, v, q, w, u, df, dtau, i == n_steps - 1, p_r, v_r, q_r, w_r, m, c)
+    return rollout_step_of(p, v, q, w, u, df, dtau, ref, i + 1, i == n_steps - 1, m, c)
 
 
 @wp.func
 def rollout_step_of(
-    p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3, u: wp.vec4, df: wp.vec3, dtau: wp.vec3, last: bool,
-    p_r: wp.vec3, v_r: wp.vec3, q_r: wp.quat, w_r: wp.vec3, m: Model, c: Cost,
+    p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3, u: wp.vec4, df: wp.vec3, dtau: wp.vec3, ref: Any, row: int,
+    last: bool, m: Model, c: Cost,
 ):  # fmt: skip
-    """One horizon step under input u and the disturbance df, dtau: the state after it and the
-    step's cost against the reference p_r, v_r, q_r, w_r (Eq. 11; the last step's state cost
-    times 1 + terminal)."""
-    h = m.dt / float(m.substeps)
-    for _s in range(m.substeps):
-        p, v, q, w = step_model(p, v, q, w, u, df, dtau, h, m)
-    sc = state_cost_of(p, v, q, w, p_r, v_r, q_r, w_r, c)
-    if last:
-        sc = sc * (1.0 + c.terminal)
-    return p, v, q, w, sc + input_cost(u, c)
+    """rollout_step on one rollout's state as vectors (q: Warp's x, y, z, w quaternion): the state
+    after the horizon step and its cost against reference row `row` of ref."""
+    px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, cost = rollout_step(
+        p[0], p[1], p[2], v[0], v[1], v[2], q[3], q[0], q[1], q[2], w[0], w[1], w[2], u[0], u[1], u[2], u[3],
+        df[0], df[1], df[2], dtau[0], dtau[1], dtau[2], ref, row, last, m, c,
+    )  # fmt: skip
+    return wp.vec3(px, py, pz), wp.vec3(vx, vy, vz), wp.quat(qx, qy, qz, qw), wp.vec3(wx, wy, wz), cost
 
 
 @wp.kernel
-def rollout_kernel(
-    x0: wp.array(dtype=float),
-    ref: wp.array2d(dtype=float),
-    samples: wp.array2d(dtype=wp.vec4),
-    sigma_hat: wp.array(dtype=float),
-    w_f: wp.array2d(dtype=wp.vec3),
-    w_t: wp.array2d(dtype=wp.vec3),
-    m: Model,
-    c: Cost,
-    smp: Sampling,
-    L: int,
-    offset: int,
-    costs: wp.array(dtype=float),
-):
+def rollout_kernel(ro: Rollouts, offset: int):
     """costs[k * L + l] (K*L,): J^{k,l} of Eq. (11) for the rollout of Eq. (10), x_t^{k,l} = x_t,
     disturbance sigma_hat + w^l_i. Thread ids start at `offset` (the CPU splits the launch)."""
     tid = wp.tid() + offset
-    k = tid // L
-    l = tid - k * L
-    p, v, q, w = load_state(x0)
-    df_hat = wp.vec3(sigma_hat[0], sigma_hat[1], sigma_hat[2])
-    dt_hat = wp.vec3(sigma_hat[3], sigma_hat[4], sigma_hat[5])
-    n_steps = samples.shape[1]
+    k = tid // ro.L
+    l = tid - k * ro.L
+    p, v, q, w = load_state(ro.x0)
+    df_hat, dt_hat = load_sigma(ro.sigma_hat)
+    n_steps = ro.samples.shape[1]
     total = float(0.0)
     for i in range(n_steps):
-        u = samples[k, i]
-        p, v, q, w, sc = rollout_step(p, v, q, w, u, df_hat, dt_hat, l, i, n_steps, w_f, w_t, ref, m, c, smp)
+        u = ro.samples[k, i]
+        p, v, q, w, sc = rollout_step_at(p, v, q, w, u, df_hat, dt_hat, l, i, n_steps, ro.w_f, ro.w_t, ro.ref, ro.m,
+                                         ro.c, ro.smp)  # fmt: skip
         total += sc
-    costs[tid] = total
+    ro.costs[tid] = total
 
 
 @wp.kernel
-def sample_rollout_kernel(
-    nominal: wp.array(dtype=wp.vec4),
-    aux: wp.array(dtype=wp.vec4),
-    use_aux: wp.array(dtype=float),
-    seed: wp.array(dtype=int),
-    x0: wp.array(dtype=float),
-    ref: wp.array2d(dtype=float),
-    sigma_hat: wp.array(dtype=float),
-    w_f: wp.array2d(dtype=wp.vec3),
-    w_t: wp.array2d(dtype=wp.vec3),
-    m: Model,
-    c: Cost,
-    smp: Sampling,
-    L: int,
-    samples: wp.array2d(dtype=wp.vec4),
-    costs: wp.array(dtype=float),
-):
+def sample_rollout_kernel(ro: Rollouts):
     """sample_kernel and rollout_kernel in one launch (CUDA: one graph node less): the thread of
     rollout (k, l) draws sample k itself, step by step, as sample_kernel does (the L threads of a
     sample draw the same numbers; l = 0 stores them for the weighted sum), and rolls it out.
     Samples and costs are the two kernels', bit for bit."""
     tid = wp.tid()
-    k = tid // L
-    l = tid - k * L
+    k = tid // ro.L
+    l = tid - k * ro.L
+    samples = ro.samples
     n_steps = samples.shape[1]
-    guided = use_aux[0] != 0.0 and k % 2 == 0
-    rng = wp.rand_init(seed[0], L * n_steps + k)
+    guided = ro.use_aux[0] != 0.0 and k % 2 == 0
+    rng = wp.rand_init(ro.seed[0], ro.L * n_steps + k)
     eps = wp.vec4(0.0)
-    p, v, q, w = load_state(x0)
-    df_hat = wp.vec3(sigma_hat[0], sigma_hat[1], sigma_hat[2])
-    dt_hat = wp.vec3(sigma_hat[3], sigma_hat[4], sigma_hat[5])
+    p, v, q, w = load_state(ro.x0)
+    df_hat, dt_hat = load_sigma(ro.sigma_hat)
     total = float(0.0)
     for i in range(n_steps):
-        u = sample_mean(guided, i, nominal, aux)
+        u = sample_mean(guided, i, ro.nominal, ro.aux)
         if k >= 2:
-            u, eps, rng = noisy_input(rng, i, u, eps, smp)
-        u = wp.max(wp.min(u, smp.hi), smp.lo)
+            u, eps, rng = noisy_input(rng, i, u, eps, ro.smp)
+        u = wp.max(wp.min(u, ro.smp.hi), ro.smp.lo)
         if l == 0:
             samples[k, i] = u
-        p, v, q, w, sc = rollout_step(p, v, q, w, u, df_hat, dt_hat, l, i, n_steps, w_f, w_t, ref, m, c, smp)
+        p, v, q, w, sc = rollout_step_at(p, v, q, w, u, df_hat, dt_hat, l, i, n_steps, ro.w_f, ro.w_t, ro.ref, ro.m,
+                                         ro.c, ro.smp)  # fmt: skip
         total += sc
-    costs[tid] = total
+    ro.costs[tid] = total
 
 
 @wp.kernel
-def stats_kernel(
-    costs: wp.array(dtype=float),
-    L: int,
-    gamma: float,
-    mean: wp.array(dtype=float),
-    var: wp.array(dtype=float),
-    total: wp.array(dtype=float),
-):
+def stats_kernel(ro: Rollouts, se: StepEnd):
     """Eq. (12) and (13): mean, unbiased variance (0 when L = 1) and J_total = mean + gamma var."""
-    sample_stats(wp.tid(), costs, L, gamma, mean, var, total)
+    sample_stats(wp.tid(), ro.costs, ro.L, se.gamma, se.mean, se.var, se.total)
 
 
 @wp.func
@@ -511,12 +678,14 @@ def spread_of(total_sum: float, min_cost: float, n: int):
 
 
 @wp.kernel
-def normalized_weights_kernel(total: wp.array(dtype=float), lam: float, weights: wp.array(dtype=float)):
+def normalized_weights_kernel(se: StepEnd):
     """Eq. (6)'s normalized weights on the raw cost with lambda for given J_total (K,), one block
     (launch_tiled): J_min and the sum as tile reductions, each lane its samples' eq6_weight
     (MPPIEngine.weights_of; the step computes the same weights inside post_kernel)."""
     _blk, lane = wp.tid()
     nb = wp.block_dim()
+    total = se.total
+    weights = se.weights
     K = total.shape[0]
     lmin = float(3.4e38)
     for k in range(lane, K, nb):
@@ -524,29 +693,12 @@ def normalized_weights_kernel(total: wp.array(dtype=float), lam: float, weights:
     mn = wp.tile_min(wp.tile(lmin))[0]
     lw = float(0.0)
     for k in range(lane, K, nb):
-        w = eq6_weight(total[k], mn, lam, 0.0, 1.0, 0)
+        w = eq6_weight(total[k], mn, se.lam, 0.0, 1.0, 0)
         weights[k] = w
         lw += w
     ws = wp.tile_sum(wp.tile(lw))[0]
     for k in range(lane, K, nb):  # the lane's own samples: no other lane's writes read
         weights[k] = weights[k] / ws
-
-
-@wp.func
-def finalize_row(
-    i: int,
-    wsum: wp.array(dtype=float),
-    usum: wp.array(dtype=wp.vec4),
-    c: Cost,
-    shift: float,
-    ustar: wp.array(dtype=wp.vec4),
-    nominal: wp.array(dtype=wp.vec4),
-):
-    n = ustar.shape[0]
-    b_sum = wp.vec4(0.0)
-    if i < n - 1:
-        b_sum = usum[i + 1]
-    finalize_values(i, usum[i], b_sum, wsum[0], c, shift, ustar, nominal)
 
 
 @wp.func
@@ -558,7 +710,7 @@ def finalize_values(
     shifted by `shift` horizon steps (control period / step length; 1 gives the paper's
     {u*_1, ..., u*_{N-1}, u_ref}), interpolating linearly, with u_ref past the end. From the sums
     themselves: a_sum = sum_k w_k U^k_i, b_sum the same of row i + 1 (unused for the last row),
-    w_sum = sum_k w_k (finalize_row reads them from usum and wsum)."""
+    w_sum = sum_k w_k (finish_rows reads them from usum)."""
     inv = 1.0 / w_sum
     ustar[i] = a_sum * inv
     a = a_sum * inv
@@ -569,19 +721,11 @@ def finalize_values(
 
 
 @wp.kernel
-def nominal_rollout_kernel(
-    x0: wp.array(dtype=float),
-    ustar: wp.array(dtype=wp.vec4),
-    sigma_hat: wp.array(dtype=float),
-    min_cost: wp.array(dtype=float),
-    m: Model,
-    out: wp.array(dtype=float),
-    states: wp.array2d(dtype=float),
-):
+def nominal_rollout_kernel(ro: Rollouts, se: StepEnd):
     """The optimal sequence's rollout (no w): states (N+1, 13) and out (8,) =
     [f_T, omega_cmd (3) of u*_0, the predicted omega at the end of step 0 (3), min J_total]."""
-    optimal_rollout(x0, ustar, sigma_hat, m, states)
-    first_step_out(x0, ustar[0], sigma_hat, min_cost[0], m, out)
+    optimal_rollout(ro.x0, se.ustar, ro.sigma_hat, ro.m, se.states)
+    first_step_out(ro.x0, se.ustar[0], ro.sigma_hat, se.min_cost[0], ro.m, se.out)
 
 
 @wp.func
@@ -594,14 +738,13 @@ def optimal_rollout(
 ):
     """The optimal sequence's rollout (no w): states (N+1, 13)."""
     p, v, q, w = load_state(x0)
-    df = wp.vec3(sigma_hat[0], sigma_hat[1], sigma_hat[2])
-    dtau = wp.vec3(sigma_hat[3], sigma_hat[4], sigma_hat[5])
+    df, dtau = load_sigma(sigma_hat)
     h = m.dt / float(m.substeps)
     for j in range(13):
         states[0, j] = x0[j]
     for i in range(ustar.shape[0]):
         for _s in range(m.substeps):
-            p, v, q, w = step_model(p, v, q, w, ustar[i], df, dtau, h, m)
+            p, v, q, w = step_state(p, v, q, w, ustar[i], df, dtau, h, m)
         store_state(states, i + 1, p, v, q, w)
 
 
@@ -613,11 +756,10 @@ def first_step_out(
     """out (8,) = [f_T, omega_cmd (3) of u*_0, the predicted omega at the end of step 0 (3), min
     J_total]: the first step of optimal_rollout again (the same operations, so states[1]'s rates)."""
     p, v, q, w = load_state(x0)
-    df = wp.vec3(sigma_hat[0], sigma_hat[1], sigma_hat[2])
-    dtau = wp.vec3(sigma_hat[3], sigma_hat[4], sigma_hat[5])
+    df, dtau = load_sigma(sigma_hat)
     h = m.dt / float(m.substeps)
     for _s in range(m.substeps):
-        p, v, q, w = step_model(p, v, q, w, u0, df, dtau, h, m)
+        p, v, q, w = step_state(p, v, q, w, u0, df, dtau, h, m)
     for j in range(4):
         out[j] = u0[j]
     out[4] = w[0]
@@ -941,59 +1083,26 @@ def observer_kernel(io: HostIo, sigma_hat: wp.array(dtype=float)):
 
 
 @wp.kernel
-def prepare_kernel(
-    io: HostIo,
-    nt: int,
-    run_observer: int,
-    gravity: float,
-    seed: wp.array(dtype=int),
-    smp: Sampling,
-    sigma_hat: wp.array(dtype=float),
-    aux: wp.array(dtype=wp.vec4),
-    x0: wp.array(dtype=float),
-    use_aux: wp.array(dtype=float),
-    ref: wp.array2d(dtype=float),
-    w_f: wp.array2d(dtype=wp.vec3),
-    w_t: wp.array2d(dtype=wp.vec3),
-):
+def prepare_kernel(io: HostIo, nt: int, run_observer: int, ro: Rollouts):
     """Everything before the sampling in one launch (one graph node on CUDA): every thread its
     share of the inputs (unpack), thread 0 the observer (run_observer), thread i <= N the
     reference row i (reference_row, from the float32 values of the inputs), thread j < L N the
     disturbance w^l_i (draw_disturbance) when they are drawn. The launch has nt threads: at least
     N + 1 and (with the disturbances) L N."""
     tid = wp.tid()
-    unpack(tid, nt, io, aux, x0, use_aux)
+    unpack(tid, nt, io, ro.aux, ro.x0, ro.use_aux)
     if tid == 0 and run_observer != 0:
-        observe(io, sigma_hat)
-    if tid < ref.shape[0]:
-        reference_row(io, tid, gravity, ref)
-    n_steps = w_f.shape[1]
-    if smp.noise_on != 0 and tid < w_f.shape[0] * n_steps:
+        observe(io, ro.sigma_hat)
+    if tid < ro.ref.shape[0]:
+        reference_row(io, tid, ro.m.gravity, ro.ref)
+    n_steps = ro.w_f.shape[1]
+    if ro.smp.noise_on != 0 and tid < ro.w_f.shape[0] * n_steps:
         l = tid // n_steps
-        draw_disturbance(seed, smp, l, tid - l * n_steps, w_f, w_t)
+        draw_disturbance(ro.seed, ro.smp, l, tid - l * n_steps, ro.w_f, ro.w_t)
 
 
 @wp.kernel
-def prepare_rollout_kernel(
-    io: HostIo,
-    run_observer: int,
-    gravity: float,
-    seed: wp.array(dtype=int),
-    nominal: wp.array(dtype=wp.vec4),
-    sigma_hat: wp.array(dtype=float),
-    m: Model,
-    c: Cost,
-    smp: Sampling,
-    L: int,
-    aux: wp.array(dtype=wp.vec4),
-    x0: wp.array(dtype=float),
-    use_aux: wp.array(dtype=float),
-    ref: wp.array2d(dtype=float),
-    w_f: wp.array2d(dtype=wp.vec3),
-    w_t: wp.array2d(dtype=wp.vec3),
-    samples: wp.array2d(dtype=wp.vec4),
-    costs: wp.array(dtype=float),
-):
+def prepare_rollout_kernel(io: HostIo, run_observer: int, ro: Rollouts):
     """prepare_kernel and sample_rollout_kernel in one launch (CUDA: one graph node less), K L
     threads: the thread of rollout (k, l) reads the float64 inputs itself (x0, U_aux, the
     reference rows: reference_of, step by step), computes the observer's sigma_hat without
@@ -1001,30 +1110,32 @@ def prepare_rollout_kernel(
     thread here reads a state another has stored), draws its disturbances w^l_i (disturbance_of)
     and its sample k as sample_rollout_kernel, and rolls it out. The arrays prepare_kernel fills
     for the step's end and the diagnostics (x0, aux, use_aux, ref, w) are stored by the first
-    threads and those of sample 0. Samples and costs are the two launches' to float32 rounding
-    (with the reference and w in registers the compilers contract multiply-adds differently:
-    1-2 ulp in the costs, tests/unit/test_mppi_device.py)."""
+    threads and those of sample 0. Samples and costs are the two launches': on the CPU bit for
+    bit, on CUDA to float32 rounding (with the reference and w in registers nvcc may contract
+    multiply-adds differently; tests/unit/test_mppi_device.py)."""
     tid = wp.tid()
+    L = ro.L
+    smp = ro.smp
+    samples = ro.samples
     nt = samples.shape[0] * L
-    unpack(tid, nt, io, aux, x0, use_aux)
-    for r in range(tid, ref.shape[0], nt):
-        reference_row(io, r, gravity, ref)
+    unpack(tid, nt, io, ro.aux, ro.x0, ro.use_aux)
+    for r in range(tid, ro.ref.shape[0], nt):
+        reference_row(io, r, ro.m.gravity, ro.ref)
     k = tid // L
     l = tid - k * L
     n_steps = samples.shape[1]
-    df_hat = wp.vec3(sigma_hat[0], sigma_hat[1], sigma_hat[2])
-    dt_hat = wp.vec3(sigma_hat[3], sigma_hat[4], sigma_hat[5])
+    df_hat, dt_hat = load_sigma(ro.sigma_hat)
     if run_observer != 0:
         sf, st = observed_sigma(io)
         df_hat = wp.vec3(float(sf[0]), float(sf[1]), float(sf[2]))
         dt_hat = wp.vec3(float(st[0]), float(st[1]), float(st[2]))
     p, v, q, w = input_state(io)
     guided = float(io.inputs[io.use_aux_at]) != 0.0 and k % 2 == 0
-    rng = wp.rand_init(seed[0], L * n_steps + k)
+    rng = wp.rand_init(ro.seed[0], L * n_steps + k)
     eps = wp.vec4(0.0)
     total = float(0.0)
     for i in range(n_steps):
-        u = nominal[i]
+        u = ro.nominal[i]
         if guided:
             u = input_aux_row(io, i)
         if k >= 2:
@@ -1035,48 +1146,20 @@ def prepare_rollout_kernel(
         df = df_hat
         dtau = dt_hat
         if smp.noise_on != 0:
-            f, t = disturbance_of(seed[0], smp, l, i, n_steps)
+            f, t = disturbance_of(ro.seed[0], smp, l, i, n_steps)
             df = df + f
             dtau = dtau + t
             if k == 0:
-                w_f[l, i] = f
-                w_t[l, i] = t
-        p_r, v_r, q_r = reference_of(io, i + 1, gravity)
-        p, v, q, w, sc = rollout_step_of(p, v, q, w, u, df, dtau, i == n_steps - 1, p_r, v_r, q_r, wp.vec3(0.0), m, c)
+                ro.w_f[l, i] = f
+                ro.w_t[l, i] = t
+        p, v, q, w, sc = rollout_step_of(p, v, q, w, u, df, dtau, io, i + 1, i == n_steps - 1, ro.m, ro.c)
         total += sc
-    costs[tid] = total
+    ro.costs[tid] = total
 
 
 @wp.kernel
 def post_kernel(
-    costs: wp.array(dtype=float),
-    L: int,
-    gamma: float,
-    lam: float,
-    spread_tau: float,
-    use_spread: int,
-    chunk: int,
-    samples: wp.array2d(dtype=wp.vec4),
-    io: HostIo,
-    observe_lane: int,
-    c: Cost,
-    shift: float,
-    x0: wp.array(dtype=float),
-    m: Model,
-    sigma_hat: wp.array(dtype=float),
-    mean: wp.array(dtype=float),
-    var: wp.array(dtype=float),
-    total: wp.array(dtype=float),
-    weights: wp.array(dtype=float),
-    min_cost: wp.array(dtype=float),
-    wsum: wp.array(dtype=float),
-    usum: wp.array(dtype=wp.vec4),
-    ustar: wp.array(dtype=wp.vec4),
-    nominal: wp.array(dtype=wp.vec4),
-    out: wp.array(dtype=float),
-    states: wp.array2d(dtype=float),
-    seed: wp.array(dtype=int),
-    chunk_u: wp.array2d(dtype=wp.vec4),
+    ro: Rollouts, se: StepEnd, io: HostIo, observe_lane: int, chunk: int, chunk_u: wp.array2d(dtype=wp.vec4)
 ):
     """Everything after the rollouts in one block (launch_tiled, dim 1; one graph node on CUDA):
     Eq. (12)-(13) per sample (sample_stats), J_min and sum J (tile reductions), Eq. (6)'s weights
@@ -1092,13 +1175,16 @@ def post_kernel(
     without storing it), beside the others' statistics."""
     _blk, lane = wp.tid()
     nb = wp.block_dim()
+    total = se.total
+    weights = se.weights
+    samples = ro.samples
     K = total.shape[0]
     if lane == observe_lane:
-        observe(io, sigma_hat)
+        observe(io, ro.sigma_hat)
     lmin = float(3.4e38)
     lsum = float(0.0)
     for k in range(lane, K, nb):
-        t = sample_stats(k, costs, L, gamma, mean, var, total)
+        t = sample_stats(k, ro.costs, ro.L, se.gamma, se.mean, se.var, total)
         lmin = wp.min(lmin, t)
         lsum += t
     mn = wp.tile_min(wp.tile(lmin))[0]
@@ -1106,13 +1192,13 @@ def post_kernel(
     spread = spread_of(ts, mn, K)
     lw = float(0.0)
     for k in range(lane, K, nb):
-        w = eq6_weight(total[k], mn, lam, spread_tau, spread, use_spread)
+        w = eq6_weight(total[k], mn, se.lam, se.spread_tau, spread, se.use_spread)
         weights[k] = w
         lw += w
     ws = wp.tile_sum(wp.tile(lw))[0]
     # the weighted sum: a lane a (row, chunk) pair (the block sees the weights: tile_sum above
     # was a barrier), then a lane a row over its chunks, in order
-    n_steps = ustar.shape[0]
+    n_steps = se.ustar.shape[0]
     n_chunks = chunk_u.shape[0]
     for t in range(lane, n_chunks * n_steps, nb):
         i = t // n_chunks
@@ -1129,46 +1215,44 @@ def post_kernel(
         acc = wp.vec4(0.0)
         for ch in range(n_chunks):
             acc += chunk_u[ch, i]
-        usum[i] = acc
-    if lane == 0:
-        min_cost[0] = mn
-        wsum[0] = ws
-    wp.tile_sum(wp.tile(float(0.0)))  # a barrier (with two warps or more): the block sees usum and wsum
-    finish_rows(lane, nb, wsum, usum, c, shift, ustar, nominal)
+        se.usum[i] = acc
+    wp.tile_sum(wp.tile(float(0.0)))  # a barrier (with two warps or more): the block sees usum
+    finish_rows(lane, nb, ws, ro, se)
     wp.tile_sum(wp.tile(float(0.0)))  # a barrier (with two warps or more): the block sees U*
-    finish_lanes(lane, nb, io, x0, sigma_hat, mn, m, ustar, out, states, seed)
+    finish_lanes(lane, nb, io, mn, ws, ro, se)
 
 
 @wp.func
-def finish_rows(
-    lane: int, nb: int, wsum: wp.array(dtype=float), usum: wp.array(dtype=wp.vec4), c: Cost, shift: float,
-    ustar: wp.array(dtype=wp.vec4), nominal: wp.array(dtype=wp.vec4),
-):  # fmt: skip
-    """After the weighted sum (wsum, usum stored and the block synchronized): U* and the next
-    nominal, row i on lane i mod nb (finalize_row)."""
-    for i in range(lane, ustar.shape[0], nb):
-        finalize_row(i, wsum, usum, c, shift, ustar, nominal)
+def finish_rows(lane: int, nb: int, w_sum: float, ro: Rollouts, se: StepEnd):
+    """After the weighted sum (usum stored and the block synchronized): U* and the next nominal,
+    row i on lane i mod nb (finalize_values, from usum's rows i and i + 1 and w_sum = sum w)."""
+    usum = se.usum
+    n = usum.shape[0]
+    for i in range(lane, n, nb):
+        b_sum = wp.vec4(0.0)
+        if i < n - 1:
+            b_sum = usum[i + 1]
+        finalize_values(i, usum[i], b_sum, w_sum, ro.c, se.shift, se.ustar, ro.nominal)
 
 
 @wp.func
-def finish_lanes(
-    lane: int, nb: int, io: HostIo, x0: wp.array(dtype=float), sigma_hat: wp.array(dtype=float), min_cost: float,
-    m: Model, ustar: wp.array(dtype=wp.vec4), out: wp.array(dtype=float), states: wp.array2d(dtype=float),
-    seed: wp.array(dtype=int),
-):  # fmt: skip
-    """After finish_rows (U* stored and the block synchronized), side by side: the optimal
-    sequence's rollout (optimal_rollout) on lane min(32, nb - 1), a warp of its own when the
-    block has two; on lane 0 the output from u*_0 and its first step (first_step_out), the command
-    (command()) and the seed's advance. With one lane (the CPU) lane 0 does both, in that order."""
+def finish_lanes(lane: int, nb: int, io: HostIo, min_cost: float, w_sum: float, ro: Rollouts, se: StepEnd):
+    """After U* (stored and the block synchronized), side by side: the optimal sequence's
+    rollout (optimal_rollout) on lane min(32, nb - 1), a warp of its own when the block has two;
+    on lane 0 J_min and sum w stored, the output from u*_0 and its first step (first_step_out),
+    the command (command()) and the seed's advance. With one lane (the CPU) lane 0 does both, in
+    that order."""
     if lane == wp.min(32, nb - 1):
-        optimal_rollout(x0, ustar, sigma_hat, m, states)
+        optimal_rollout(ro.x0, se.ustar, ro.sigma_hat, ro.m, se.states)
     if lane == 0:
-        first_step_out(x0, ustar[0], sigma_hat, min_cost, m, out)
-        command(io, out)
+        se.min_cost[0] = min_cost
+        se.wsum[0] = w_sum
+        first_step_out(ro.x0, se.ustar[0], ro.sigma_hat, min_cost, ro.m, se.out)
+        command(io, se.out)
         if io.signal_done != 0:  # out64 is complete (MPPIEngine's early_output waits for it)
             system_fence()
             io.done[0] = io.inputs[io.ticket_at]
-        seed[0] = seed[0] + 1
+        ro.seed[0] = ro.seed[0] + 1
 
 
 # --- the step's end for a large K on CUDA: three launches of several blocks, then one ----------
@@ -1176,24 +1260,15 @@ def finish_lanes(
 
 
 @wp.kernel
-def partials_kernel(
-    costs: wp.array(dtype=float),
-    L: int,
-    gamma: float,
-    mean: wp.array(dtype=float),
-    var: wp.array(dtype=float),
-    total: wp.array(dtype=float),
-    part_min: wp.array(dtype=float),
-    part_sum: wp.array(dtype=float),
-):
+def partials_kernel(ro: Rollouts, se: StepEnd, part_min: wp.array(dtype=float), part_sum: wp.array(dtype=float)):
     """Stage 1 of 3 (launch_tiled, B blocks): Eq. (12)-(13) for sample k = block * lanes + lane
     (sample_stats), and each block's min and sum of J_total (tile reductions)."""
     blk, lane = wp.tid()
     k = blk * wp.block_dim() + lane
     t_min = float(3.4e38)
     t_sum = float(0.0)
-    if k < total.shape[0]:
-        t = sample_stats(k, costs, L, gamma, mean, var, total)
+    if k < se.total.shape[0]:
+        t = sample_stats(k, ro.costs, ro.L, se.gamma, se.mean, se.var, se.total)
         t_min = t
         t_sum = t
     mn = wp.tile_min(wp.tile(t_min))[0]
@@ -1205,23 +1280,16 @@ def partials_kernel(
 
 @wp.kernel
 def block_weights_kernel(
-    total: wp.array(dtype=float),
-    part_min: wp.array(dtype=float),
-    part_sum: wp.array(dtype=float),
-    lam: float,
-    spread_tau: float,
-    use_spread: int,
-    samples: wp.array2d(dtype=wp.vec4),
-    weights: wp.array(dtype=float),
-    part_w: wp.array(dtype=float),
-    part_u: wp.array2d(dtype=wp.vec4),
-):
+    ro: Rollouts, se: StepEnd, part_min: wp.array(dtype=float), part_sum: wp.array(dtype=float),
+    part_w: wp.array(dtype=float), part_u: wp.array2d(dtype=wp.vec4),
+):  # fmt: skip
     """Stage 2 of 3 (launch_tiled, B blocks): every block reduces the B partials to J_min and
     sum J (the same values in every block), then Eq. (6)'s weight of its samples (eq6_weight), the
     block's sum of the weights and of w_k U^k_i for each step i (tile reductions)."""
     blk, lane = wp.tid()
     nb = wp.block_dim()
-    K = total.shape[0]
+    samples = ro.samples
+    K = se.total.shape[0]
     lmin = float(3.4e38)
     lsum = float(0.0)
     for j in range(lane, part_min.shape[0], nb):
@@ -1233,8 +1301,8 @@ def block_weights_kernel(
     k = blk * nb + lane
     w = float(0.0)
     if k < K:
-        w = eq6_weight(total[k], mn, lam, spread_tau, spread, use_spread)
-        weights[k] = w
+        w = eq6_weight(se.total[k], mn, se.lam, se.spread_tau, spread, se.use_spread)
+        se.weights[k] = w
     ws = wp.tile_sum(wp.tile(w))[0]
     if lane == 0:
         part_w[blk] = ws
@@ -1249,25 +1317,9 @@ def block_weights_kernel(
 
 @wp.kernel
 def combine_kernel(
-    part_min: wp.array(dtype=float),
-    part_w: wp.array(dtype=float),
-    part_u: wp.array2d(dtype=wp.vec4),
-    io: HostIo,
-    observe_lane: int,
-    c: Cost,
-    shift: float,
-    x0: wp.array(dtype=float),
-    m: Model,
-    sigma_hat: wp.array(dtype=float),
-    min_cost: wp.array(dtype=float),
-    wsum: wp.array(dtype=float),
-    usum: wp.array(dtype=wp.vec4),
-    ustar: wp.array(dtype=wp.vec4),
-    nominal: wp.array(dtype=wp.vec4),
-    out: wp.array(dtype=float),
-    states: wp.array2d(dtype=float),
-    seed: wp.array(dtype=int),
-):
+    ro: Rollouts, se: StepEnd, io: HostIo, observe_lane: int, part_min: wp.array(dtype=float),
+    part_w: wp.array(dtype=float), part_u: wp.array2d(dtype=wp.vec4),
+):  # fmt: skip
     """Stage 3 of 3 (launch_tiled, one block): J_min, sum w and sum w U_i from the B blocks'
     partials, U* and the next nominal a row a lane (finalize_values), then post_kernel's end
     (finish_lanes); lane observe_lane (none when negative) first runs the observer, as in
@@ -1275,9 +1327,9 @@ def combine_kernel(
     _blk, lane = wp.tid()
     nb = wp.block_dim()
     if lane == observe_lane:
-        observe(io, sigma_hat)
+        observe(io, ro.sigma_hat)
     n_parts = part_min.shape[0]
-    n_steps = ustar.shape[0]
+    n_steps = se.ustar.shape[0]
     # every lane reduces the B = ceil(K / 256) partials itself, in order, without tile reductions
     # (B = 20 for K = 5000; a large K would want a tile reduction here again)
     mn = float(3.4e38)
@@ -1292,10 +1344,7 @@ def combine_kernel(
             a_sum += part_u[j, i]
             if i < n_steps - 1:
                 b_sum += part_u[j, i + 1]
-        usum[i] = a_sum
-        finalize_values(i, a_sum, b_sum, ws, c, shift, ustar, nominal)
-    if lane == 0:
-        min_cost[0] = mn
-        wsum[0] = ws
+        se.usum[i] = a_sum
+        finalize_values(i, a_sum, b_sum, ws, ro.c, se.shift, se.ustar, ro.nominal)
     wp.tile_sum(wp.tile(float(0.0)))  # a barrier (with two warps or more): the block sees U*
-    finish_lanes(lane, nb, io, x0, sigma_hat, mn, m, ustar, out, states, seed)
+    finish_lanes(lane, nb, io, mn, ws, ro, se)

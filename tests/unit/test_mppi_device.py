@@ -218,11 +218,11 @@ def test_fused_prepare_gives_the_step_of_prepare_kernel(name: str, samples: int,
     N + 1 reference rows (2 x 3). The output stored straight into host memory (mapped_output, CUDA)
     is the copied one, bit for bit, also when the step returns as soon as it is there
     (early_output). The step's end over blocks of samples (post_partials) stores the observer's
-    update on its lane too. The two kernels agree to float32 rounding, not bit for bit: with the
-    reference and w^l_i in registers instead of loaded, the compilers contract multiply-adds
-    differently (measured on the CPU: costs 1-2 ulp off, with L = 1 too); through Eq. (6) that
-    grows step by step, so every step starts the engines from the same nominal, observer state,
-    seed and sigma_hat (the unfused engine's) and compares that step alone."""
+    update on its lane too. On the CPU the two kernels give the same step bit for bit (both
+    compose mppi_kernels.rollout_step); on CUDA they agree to float32 rounding: with the reference
+    and w^l_i in registers instead of loaded, nvcc may contract multiply-adds differently; through
+    Eq. (6) that grows step by step, so every step starts the engines from the same nominal,
+    observer state, seed and sigma_hat (the unfused engine's) and compares that step alone."""
     params = VehicleParams(drag_n_per_mps=(0.1, 0.25, 0.05))
     cfg: L1MPPIConfig | SAMPPIConfig
     if name == "l1_mppi":
@@ -242,6 +242,8 @@ def test_fused_prepare_gives_the_step_of_prepare_kernel(name: str, samples: int,
     assert early.early_output == (device != "cpu") and not fused.early_output
 
     def same(a: np.ndarray, b: np.ndarray) -> None:
+        if device == "cpu":
+            np.testing.assert_array_equal(a, b)
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)  # a lost observer update is off by > 1e-3
 
     ref = MPPIEngine.pva(
