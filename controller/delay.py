@@ -26,7 +26,7 @@ import numpy as np
 from harness.core import CTBR, Array, Command, Controller, RefWindow, VehicleParams, rk4_step
 from harness.core.dynamics import rate_loop_torque
 
-PREDICT_STEP_S = 0.0025  # RK4 steps of the prediction (4 in a 10 ms span)
+PREDICT_STEP_S = 0.005  # RK4 steps of the prediction (3 in a 13.5 ms span)
 
 
 def shifted(ref: RefWindow, lead_s: float) -> RefWindow:
@@ -56,7 +56,7 @@ class DelayCompensated:
 
     def __init__(
         self, inner: Controller, params: VehicleParams, state_delay_s: float, command_delay_s: float,
-        rate_gain: tuple[float, float, float],
+        rate_gain: tuple[float, float, float], rate_lowpass_alpha: float = 1.0,
     ) -> None:
         self.inner = inner
         self.params = params
@@ -67,10 +67,13 @@ class DelayCompensated:
         self.ref_steps, self.ref_dt_s, self.realtime = inner.ref_steps, inner.ref_dt_s, inner.realtime
         self._issued: deque[tuple[float, Command]] = deque()  # (acts at, command)
         self._hover: Command = CTBR(params.hover_thrust_n, np.zeros(3))
-        self.predicted_m: list[float] = []  # how far each prediction moved the position
+        self.alpha = rate_lowpass_alpha  # the rig's low-pass on the rates sent: what the vehicle flies
+        self._filtered: Array | None = None
+        self.predicted_m = float("nan")  # how far the last prediction moved the position
 
     def reset(self, t_s: float, state: Array) -> None:
         self._issued.clear()
+        self._filtered = None
         self.inner.reset(t_s, state)
 
     def predict(self, t_s: float, state: Array) -> Array:
@@ -102,19 +105,22 @@ class DelayCompensated:
 
     def update(self, t_s: float, state: Array, ref: RefWindow) -> Command:
         x = self.predict(t_s, state)
-        self.predicted_m.append(float(np.linalg.norm(x[:3] - np.asarray(state[:3]))))
+        self.predicted_m = float(np.linalg.norm(x[:3] - np.asarray(state[:3])))
         lead = self.command_delay_s
         cmd = self.inner.update(t_s + lead, x, shifted(ref, lead))
-        self._issued.append((t_s + lead, cmd))
+        flown = cmd
+        if self.alpha < 1.0 and isinstance(cmd, CTBR):  # the rates as the rig's low-pass sends them
+            rates = np.asarray(cmd.rate_b_radps, dtype=float)
+            f = rates.copy() if self._filtered is None else self._filtered + self.alpha * (rates - self._filtered)
+            self._filtered = f
+            flown = CTBR(cmd.thrust_n, f)
+        self._issued.append((t_s + lead, flown))
         while len(self._issued) > 2 and self._issued[1][0] <= t_s - self.state_delay_s:
             self._issued.popleft()  # acting before the oldest state read from now on
         return cmd
 
     def telemetry(self) -> dict[str, float]:
-        out = dict(self.inner.telemetry())
-        if self.predicted_m:
-            out["predicted_m"] = self.predicted_m[-1]
-        return out
+        return {**self.inner.telemetry(), "predicted_m": self.predicted_m}
 
     def info(self) -> dict[str, object]:
         return {**self.inner.info(), "delay_compensation": {"state_delay_s": self.state_delay_s,

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 from controller.delay import DelayCompensated
 from controller.registry import BuildContext, ControllerBuildError, build_controller
-from harness.core import Controller, Plant, RateGains, RateLoop, Trajectory
+from harness.core import Controller, Plant, RateGains, RateLoop, Trajectory, lowpass_alpha
 from harness.disturbances import Combined, make_disturbances
 from harness.plants import PlantBuildError, make_plant, model_differences, plant_params
 from harness.rig import IdealRig, Rig, RigConfig, SimRig, build_rig
@@ -67,7 +67,8 @@ def build(
         if isinstance(rig, SimRig) and cfg.compensates():  # the controller decides on the state it will meet
             state_s, command_s = cfg.nominal_delay_s
             rate_gain = getattr(scn.controller, "rate_gain", RateLoop().rate_gain)
-            ctrl = DelayCompensated(ctrl, model, state_s, command_s, rate_gain)
+            alpha = lowpass_alpha(1.0 / scn.rates.control_hz, cfg.command.rate_lowpass_hz)
+            ctrl = DelayCompensated(ctrl, model, state_s, command_s, rate_gain, alpha)
     info: dict[str, object] = {**plant.info(), "vehicle": p_params.name}
     info["model_vehicle"] = model.name
     info["model_differences"] = model_differences(model, p_params)

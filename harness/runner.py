@@ -117,9 +117,9 @@ def fly(
 
             x0 = hover_state(pos0, traj.yaw_rad(0.0))
             # what exists now (modules, models, graphs) is never collected: the collector's full
-            # passes then scan only what the flight allocates (a realtime tick stays short). Done
-            # before the plant's reset, which for a vehicle over MAVLink arms it and starts the
-            # setpoint stream (a 50 ms collection there reads as a controller stall)
+            # passes then scan only what the flight allocates (a realtime tick stays short). A
+            # vehicle over MAVLink was collected and frozen before it armed (harness.mavlink.backend):
+            # this pass, in OFFBOARD with the keep-alive streaming, then only scans what came since
             gc.collect()
             gc.freeze()
             plant.reset(x0)

@@ -150,6 +150,15 @@ class Scenario(StrictModel):
     def problems(self) -> list[tuple[tuple[str, ...], str]]:
         """Checks across fields, as (field path, message): empty when the scenario can fly."""
         out: list[tuple[tuple[str, ...], str]] = []
+        if isinstance(self.rig, RigConfig):  # a rate the plant's steps cannot give would be a silent cap
+            plant_hz = self.rates.plant_hz
+            inner_hz = self.rig.inner_loop.rate_hz if self.rig.inner_loop else 0.0
+            for path, hz in ((("rig", "state", "rate_hz"), self.rig.state.rate_hz),
+                             (("rig", "state", "max_rate_hz"), self.rig.state.max_rate_hz),
+                             (("rig", "inner_loop", "rate_hz"), inner_hz)):
+                if hz > plant_hz:
+                    out.append((path, f"above the plant's {plant_hz} Hz (rates.plant_hz): the rig runs on its steps "
+                                      f"(got {hz:g})"))  # fmt: skip
         if round(self.duration_s * self.rates.control_hz) < 1:
             out.append(
                 (("duration_s",), f"shorter than one control period ({1.0 / self.rates.control_hz} s at "

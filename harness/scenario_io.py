@@ -104,9 +104,14 @@ def load_rig(name_or_path: str, relative_to: Path | None = None, loc: str = "rig
     if not isinstance(data, dict):
         raise ScenarioError([f"{rpath}:1: a rig file must hold a mapping of rig parts"])
     try:
-        return RigConfig.model_validate(data)
+        rig = RigConfig.model_validate(data)
     except ValidationError as e:
         raise ScenarioError([f"{where(rpath, rroot, err['loc'])}: {message(err)}" for err in e.errors()]) from None
+    conn = rig.connection
+    if conn is not None and conn.preflight_limits and not Path(conn.preflight_limits).is_absolute():
+        limits = str((rpath.parent / conn.preflight_limits).resolve())  # relative to the rig file
+        rig = rig.model_copy(update={"connection": conn.model_copy(update={"preflight_limits": limits})})
+    return rig
 
 
 def load_vehicle(name_or_path: str) -> VehicleParams:
@@ -200,6 +205,9 @@ def resolve(path: Path, root: yaml.Node | None, scenario: Scenario) -> LoadedSce
     scenario = _resolve_plant_files(path, root, scenario)
     if isinstance(scenario.rig, str):  # its parts, so that a sweep reaches rig.state.latency_s
         scenario = scenario.model_copy(update={"rig": load_rig(scenario.rig, path, where(path, root, ("rig",)))})
+        problems = scenario.problems()  # (the rig's against the scenario's rates)
+        if problems:
+            raise ScenarioError([f"{where(path, root, loc[:1])}: {'.'.join(loc)}: {msg}" for loc, msg in problems])
     found = feasibility.check(scenario, vehicle, plant_vehicle)
     if found.errors:
         raise ScenarioError([f"{where(path, root, loc)}: {msg}" for loc, msg in found.errors])

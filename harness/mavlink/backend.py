@@ -145,6 +145,7 @@ class VehicleLink:
         self.truth_lla = (math.nan, math.nan, math.nan)  # the newest truth's geodetic position
         self.raw_estimate_pos: Array | None = None  # ODOMETRY's position before the mocap is merged in
         self.origin_lla: tuple[float, float, float] | None = None  # GPS_GLOBAL_ORIGIN (deg, deg, m)
+        self._origin_from_truth = False
         self.takeoff_alt_m: float | None = None  # the truth's altitude at arming: z = 0 there
         self.local_frame = "ned"  # "mocap_frd" when PX4's frame is the mocap's (vision yaw fused)
         self.mode_changes: list[tuple[float, str, str]] = []  # (wall, mode, from which message)
@@ -238,7 +239,10 @@ class VehicleLink:
         elif name == "HIL_STATE_QUATERNION":
             self._on_truth(msg, now)
         elif name == "GPS_GLOBAL_ORIGIN":
-            self.origin_lla = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+            if self.origin_lla is None or self._origin_from_truth:  # the estimator's origin: once
+                self.origin_lla = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+                self._origin_from_truth = False
+                self.truth.clear()  # (samples placed from a stand-in origin: before arming, not judged)
         elif name == "EXTENDED_SYS_STATE":
             self.landed_state = int(msg.landed_state)
         elif name == "ACTUATOR_OUTPUT_STATUS":
@@ -268,8 +272,9 @@ class VehicleLink:
         (the truth's altitude at arming); stamped with the newest estimate's vehicle time."""
         lat, lon, alt = msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3
         self.truth_lla = (lat, lon, alt)
-        if self.origin_lla is None:
+        if self.origin_lla is None:  # no GPS_GLOBAL_ORIGIN (yet): the first sample stands in
             self.origin_lla = (lat, lon, alt)
+            self._origin_from_truth = True
         ground = self.takeoff_alt_m if self.takeoff_alt_m is not None else self.origin_lla[2]
         x = frames.state_from_hil_state(
             (lat, lon, alt), self.origin_lla, ground, np.array(msg.attitude_quaternion),
@@ -531,8 +536,11 @@ class VehiclePlant:
 
     @property
     def state(self) -> Array:
+        """The newest truth, where the vehicle sends one and it is fresh (TRUTH_MAX_GAP_S), else the estimate."""
         truth = self.vl.truth
-        return truth[-1].x.copy() if truth else self._tick.x.copy()
+        if truth and self._tick.t_us - truth[-1].t_us <= TRUTH_MAX_GAP_S * 1e6:
+            return truth[-1].x.copy()
+        return self._tick.x.copy()
 
     @property
     def estimate(self) -> Array:
@@ -550,10 +558,12 @@ class VehiclePlant:
         self.events.append({"vehicle_t_s": t, "wall": round(time.monotonic(), 3), "what": what})
 
     def abort(self, reason: str) -> None:
-        if self.abort_reason is None:
+        with self._send_lock:  # a send that checked for an abort goes out before it, never after
+            if self.abort_reason is not None:
+                return
             self.abort_reason = reason
             self.abort_t_s = self.vl.state.t_us * 1e-6
-            self.event(f"abort: {reason}")
+        self.event(f"abort: {reason}")
 
     def _send(self, cmd: Command, tick: _State, slot_us: int | None = None) -> bool:
         """Send cmd computed on tick's state, for the tick's slot slot_us on the vehicle's clock (the
@@ -807,20 +817,7 @@ def fly_mavlink(
         if not (0 < opt.stall_s <= 0.1 and opt.stall_s < loss_s):
             raise BackendError(f"the stall limit {opt.stall_s:g} s must be at most 0.1 s and below the vehicle's "
                                f"COM_OF_LOSS_T ({loss_s:g} s)")  # fmt: skip
-        streams = {"ODOMETRY": (S.MAVLINK_MSG_ID_ODOMETRY, opt.state_rate_hz),
-                   "ATTITUDE_QUATERNION": (S.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, scn.rates.control_hz),
-                   "LOCAL_POSITION_NED": (S.MAVLINK_MSG_ID_LOCAL_POSITION_NED, scn.rates.control_hz)}  # fmt: skip
-        for name, (mid, hz) in streams.items():
-            if not vl.set_interval(mid, hz):
-                raise BackendError(f"the vehicle refused SET_MESSAGE_INTERVAL for {name}")
-        vl.set_interval(S.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 10.0)
-        asked = {  # what only some vehicles send: whether each was accepted, and (later) whether it came
-            "CURRENT_MODE": vl.set_interval(S.MAVLINK_MSG_ID_CURRENT_MODE, opt.mode_rate_hz),
-            "HIL_STATE_QUATERNION": vl.set_interval(S.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, opt.truth_rate_hz),
-            "ACTUATOR_OUTPUT_STATUS": vl.set_interval(S.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS, 10.0),
-            "GPS_GLOBAL_ORIGIN": vl.command(S.MAV_CMD_REQUEST_MESSAGE, S.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
-                                            timeout_s=0.5) == S.MAV_RESULT_ACCEPTED,
-        }  # fmt: skip
+        asked = ask_streams(vl, opt, scn.rates.control_hz)
         if opt.mocap:
             vl.mocap = MocapInput(opt.mocap, vl.link, vl.target, opt.mocap_forward_hz, opt.mocap_pos_std_m,
                                   opt.mocap_att_std_rad)  # fmt: skip
@@ -828,6 +825,7 @@ def fly_mavlink(
                 vl.local_frame = "mocap_frd"
         if preflight_gate is not None:
             preflight_gate(vl)
+            ask_streams(vl, opt, scn.rates.control_hz)  # the pre-flight measured at its own rates: the flight's again
         vp = loaded.plant_vehicle or loaded.vehicle
         plant = VehiclePlant(vl, vp, scn.rates.control_hz, scn.rates.plant_hz, opt, scn.limits.max_start_error_m)
         h, v = params.get("GF_MAX_HOR_DIST", 0.0), params.get("GF_MAX_VER_DIST", 0.0)
@@ -848,6 +846,26 @@ def fly_mavlink(
 
 
 EV_CTRL_YAW = 8  # EKF2_EV_CTRL bit 3: fuse the vision yaw (PX4's local frame becomes the vision's)
+
+
+def ask_streams(vl: VehicleLink, opt: BackendOptions, control_hz: float) -> dict[str, bool]:
+    """The flight's streams at their rates (BackendError where a state stream is refused); of what
+    only some vehicles send, whether each was accepted. The estimator's origin first: the truth is
+    placed in its frame."""
+    origin = vl.command(S.MAV_CMD_REQUEST_MESSAGE, S.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, timeout_s=0.5)
+    streams = {"ODOMETRY": (S.MAVLINK_MSG_ID_ODOMETRY, opt.state_rate_hz),
+               "ATTITUDE_QUATERNION": (S.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, control_hz),
+               "LOCAL_POSITION_NED": (S.MAVLINK_MSG_ID_LOCAL_POSITION_NED, control_hz)}  # fmt: skip
+    for name, (mid, hz) in streams.items():
+        if not vl.set_interval(mid, hz):
+            raise BackendError(f"the vehicle refused SET_MESSAGE_INTERVAL for {name}")
+    vl.set_interval(S.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 10.0)
+    return {
+        "GPS_GLOBAL_ORIGIN": origin == S.MAV_RESULT_ACCEPTED,
+        "CURRENT_MODE": vl.set_interval(S.MAVLINK_MSG_ID_CURRENT_MODE, opt.mode_rate_hz),
+        "HIL_STATE_QUATERNION": vl.set_interval(S.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, opt.truth_rate_hz),
+        "ACTUATOR_OUTPUT_STATUS": vl.set_interval(S.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS, 10.0),
+    }
 
 
 def check_sim_vehicle(vl: VehicleLink, loaded: Any) -> dict[str, Any] | None:
@@ -982,10 +1000,17 @@ def _fly(vl: VehicleLink, plant: VehiclePlant, flight: Any, fly: Any, backend: d
     backend["landing"] = land_and_wait(vl, plant, opt.land_timeout_s)
     if log is None:
         raise BackendError("the flight was interrupted before the runner could record it")
+    last_tick_s = plant.tick_us[-1] * 1e-6 if plant.tick_us else -math.inf
+    after_the_flight = (
+        log.exit_status is ExitStatus.COMPLETED and plant.abort_t_s is not None
+        and plant.abort_t_s > last_tick_s + opt.stall_s
+    )  # the runner closing the controller after its last tick: no setpoint was due  # fmt: skip
+    if after_the_flight:
+        plant.event(f"(the watchdog's '{plant.abort_reason}' came after the last tick: not the flight's)")
     if plant.start_missed:
         log.exit_status = ExitStatus.NO_START
         log.error = log.error.removeprefix("VehicleAbort: ")
-    elif plant.abort_reason is not None and log.exit_status in (
+    elif plant.abort_reason is not None and not after_the_flight and log.exit_status in (
         ExitStatus.CONTROLLER_ERROR, ExitStatus.INTERRUPTED, ExitStatus.COMPLETED
     ):
         log.exit_status = ExitStatus.ABORTED
@@ -995,7 +1020,9 @@ def _fly(vl: VehicleLink, plant: VehiclePlant, flight: Any, fly: Any, backend: d
     if len(ticks) == n and n:
         log.telemetry["vehicle_t_s"] = ticks * 1e-6
         log.telemetry["tick_lag_ms"] = log.t_s * 1e3 - np.arange(n) * log.control_dt_s * 1e3
-    backend["judged_on"] = _judge_on_truth(log, vl, ticks)
+    backend["judged"] = _judge_on_truth(log, vl, ticks)
+    backend["judged_on"] = backend["judged"]["on"] + (
+        f" ({backend['judged']['why']})" if "why" in backend["judged"] else "")
     backend.update(
         {
             "setpoints_sent": plant.setpoints_sent,
@@ -1014,27 +1041,74 @@ def _fly(vl: VehicleLink, plant: VehiclePlant, flight: Any, fly: Any, backend: d
     return MavlinkRun(log, backend)
 
 
-def _judge_on_truth(log: FlightLog, vl: VehicleLink, ticks_us: Array) -> str:
-    """Where the vehicle sent a ground truth: log.state becomes the truth at each tick (linear in
-    the truth samples' vehicle times, each the newest estimate's stamp at its arrival: up to one
-    estimator step early), log.seen_state keeps what the controller read. Returns what was judged."""
+TRUTH_MAX_GAP_S = 0.1  # a truth older than this at a tick (about 5 missed HIL_STATE_QUATERNION) is not used
+
+
+def truth_resolution_m(lat_deg: float) -> tuple[float, float]:
+    """(north, east) of one step of HIL_STATE_QUATERNION's 1e-7 degree: 11.1 mm, and 7.5 mm at 47 deg N."""
+    step = math.radians(1e-7) * frames.EARTH_RADIUS_M
+    return step, step * math.cos(math.radians(lat_deg))
+
+
+def _judge_on_truth(log: FlightLog, vl: VehicleLink, ticks_us: Array) -> dict[str, Any]:
+    """Where the vehicle sent a ground truth for the whole flight: log.state becomes the truth at
+    each tick (linear in the truth samples' vehicle times, each the newest estimate's stamp at its
+    arrival: up to one estimator step early; quaternions sign-aligned before), log.seen_state keeps
+    what the controller read. A flight with a gap in its truth longer than TRUTH_MAX_GAP_S is judged on
+    the estimate, and says so. Returns what was judged: {on, resolution_m, ...}."""
     truth = list(vl.truth)  # (the reader thread appends to it)
+    if log.seen_state is None:
+        log.seen_state = log.state.copy()
+    estimate = {"on": "the vehicle's estimate (ODOMETRY)"}
     if len(truth) < 2 or not len(ticks_us):
-        return "the vehicle's estimate (ODOMETRY): the vehicle sent no ground truth"
+        log.state = log.seen_state.copy()  # (the runner's crash checks read the newest truth, if any)
+        return {**estimate, "why": "the vehicle sent no ground truth"}
     t = np.array([s.t_us for s in truth], dtype=float)
     keep = np.concatenate([[True], np.diff(t) > 0])  # one sample per vehicle time
     t, xs = t[keep], np.array([s.x for s in truth])[keep]
-    if log.seen_state is None:
-        log.seen_state = log.state.copy()
+    span = t[(t >= ticks_us[0] - TRUTH_MAX_GAP_S * 1e6) & (t <= ticks_us[-1] + TRUTH_MAX_GAP_S * 1e6)]
+    gaps = np.diff(np.concatenate([[ticks_us[0]], span, [ticks_us[-1]]])) if span.size else np.array([np.inf])
+    if gaps.max() > TRUTH_MAX_GAP_S * 1e6:
+        log.state = log.seen_state.copy()
+        return {**estimate, "why": f"the ground truth has a {gaps.max() * 1e-6:.2f} s gap in the flight "
+                                   f"(at most {TRUTH_MAX_GAP_S:g} s)"}  # fmt: skip
+    q = xs[:, 6:10]
+    for k in range(1, len(q)):  # q and -q are one attitude: interpolate along the short way
+        if float(q[k] @ q[k - 1]) < 0.0:
+            q[k] = -q[k]
     state = np.empty_like(log.state)
     for c in range(state.shape[1]):
         state[:, c] = np.interp(ticks_us, t, xs[:, c])
-    q = state[:, 6:10]
-    state[:, 6:10] = q / np.linalg.norm(q, axis=1, keepdims=True)
+    qi = state[:, 6:10]
+    state[:, 6:10] = qi / np.linalg.norm(qi, axis=1, keepdims=True)
     log.state = state
     err = np.linalg.norm(log.seen_state[:, :3] - state[:, :3], axis=1)
     log.telemetry["estimate_error_m"] = err
-    return f"the ground truth (HIL_STATE_QUATERNION, {len(t)} samples); estimate error median {np.median(err):.3f} m"
+    north, east = truth_resolution_m(vl.truth_lla[0] if math.isfinite(vl.truth_lla[0]) else 0.0)
+    return {"on": "the ground truth (HIL_STATE_QUATERNION)", "samples": len(t),
+            "estimate_error_median_m": float(np.median(err)), "resolution_m": [north, east]}  # fmt: skip
+
+
+def _fine_gates(metrics: Any, gates: Any, judged: dict[str, Any], log: FlightLog) -> tuple[Any, list[str]]:
+    """Gates finer than the truth's resolution cannot be judged on the truth alone (a vehicle 5 mm
+    off reads 0 mm): they judge the worse of the truth and the estimate. Returns (metrics, names)."""
+    from dataclasses import replace
+
+    from harness.metrics import compute_metrics
+
+    res = judged.get("resolution_m")
+    if not res or log.seen_state is None:
+        return metrics, []
+    limits = {"mae_m": gates.gates.mae_m_max, "rmse_m": gates.gates.rmse_m_max,
+              "max_error_m": gates.gates.max_error_m_max}  # fmt: skip
+    fine = [name for name, lim in limits.items() if lim is not None and lim < max(res)]
+    if not fine:
+        return metrics, []
+    from harness.flightlog import FlightLog as _Log
+
+    on_estimate = compute_metrics(_Log(**{**log.__dict__, "state": log.seen_state}))
+    worse = {name: max(getattr(metrics, name), getattr(on_estimate, name)) for name in fine}
+    return replace(metrics, **worse), fine
 
 
 class PreflightGate(Protocol):
@@ -1097,6 +1171,11 @@ def run_command(
     log = run.log
     scn = loaded.scenario
     metrics = compute_metrics(log)
+    metrics, fine = _fine_gates(metrics, scn.gates_for(), run.backend.get("judged", {}), log)
+    if fine:
+        run.backend["judged_on"] += (f"; {', '.join(fine)} finer than the truth's resolution "
+                                     f"({', '.join(f'{r * 1e3:.1f}' for r in run.backend['judged']['resolution_m'])} "
+                                     "mm): judged on the worse of the truth and the estimate")  # fmt: skip
     verdict = judge(metrics, scn.gates_for())
     run.backend["mavsdk_log"] = mavsdk_log[-50:]
     extra = {

@@ -73,9 +73,9 @@ from harness.mavlink.link import (
     px4_custom_mode,
 )
 from harness.plants import plant_params
-from harness.rig.state import Estimator, StateBias, StateConfig, StateNoise, StateSource
+from harness.rig.state import Estimator, StateConfig, StateSource
 from harness.scenario import Scenario
-from harness.scenario_io import LoadedScenario, load_vehicle
+from harness.scenario_io import LoadedScenario, load_rig, load_vehicle
 from harness.texttable import TextTable
 
 DEFAULT_CONNECT = "udpin://127.0.0.1:14540"
@@ -97,13 +97,15 @@ FAULTS: dict[str, str] = {
 }
 LATENCY_FAULT_S = 0.15
 
-# `sim-vehicle --estimate NAME`: the estimate's error. "gps": PX4 v1.16 SITL + SIH's EKF2 on its GPS
-# (the real-PX4 trial of 2026-12-21: 0.3-0.8 m off the truth at rest, 0.27-1.0 m in flight), as a
-# drifting position error of 0.5 m std with a 30 s time constant and 2 cm of white noise
-ESTIMATE_PRESETS: dict[str, StateConfig] = {
-    "truth": StateConfig(grid_s=0.008),
-    "gps": StateConfig(grid_s=0.008, noise=StateNoise(pos_m=0.02, vel_mps=0.02), bias=StateBias(pos_m=0.5, tau_s=30.0)),
-}
+# `sim-vehicle --estimate NAME`: the estimate's error. "gps": PX4 v1.16 SITL + SIH's EKF2 on its GPS,
+# the estimator of the px4_sitl rig (fixtures/rigs/px4_sitl.yaml: measured from the SITL logs, its
+# sources there), so that the sim-vehicle and a flight's rig draw the one measured error
+def _gps_estimate() -> StateConfig:
+    st = load_rig("px4_sitl").state
+    return StateConfig(grid_s=st.grid_s, noise=st.noise, bias=st.bias, velocity=st.velocity)
+
+
+ESTIMATE_PRESETS: dict[str, StateConfig] = {"truth": StateConfig(grid_s=0.008), "gps": _gps_estimate()}
 
 S = mav  # MAVLink constants
 
@@ -422,8 +424,8 @@ class SimVehicle:
         x = self.plant.state
         if not np.all(np.isfinite(x)):
             self._event("the simulation diverged: reset on the ground, disarmed")
+            self.armed = False  # (before the touchdown: the motors stop, not the diverged ones kept)
             self._touchdown(np.zeros(3), 0.0)
-            self.armed = False
         elif x[2] <= 0.0:
             if not self.on_ground:
                 r = quat_to_rot(x[QUAT])

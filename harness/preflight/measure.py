@@ -352,10 +352,12 @@ def time_controller(loaded: LoadedScenario, device: str, lim: PreflightLimits, l
 TWIN_MAX_S = 10.0  # the twin flight flies the scenario, cut to this (a scenario under 5 s: all of it)
 
 
-def twin_rig(link: Any, loc: LocalData) -> dict[str, Any]:
-    """A rig of this vehicle's measured loop (a RigConfig's data): the state at the ODOMETRY rate
-    measured, on its stamps' grid, half the median round trip late; the command half the round
-    trip late after the controller's measured step median. Each number says it was measured."""
+def twin_rig(link: Any, loc: LocalData, base: Any = None) -> dict[str, Any]:
+    """The scenario's rig (`base`, a RigConfig; None: ideal) with this vehicle's measured loop in
+    place of its numbers (a RigConfig's data): the state at the ODOMETRY rate measured, on its
+    stamps' grid, half the median round trip late; the command half the round trip late after the
+    controller's measured step median; no delay compensation, as the flight over MAVLink has none
+    (the twin flies the controller the vehicle will fly). Each measured number says so."""
     rtt = link.rtt_timesync_ms or link.rtt_ping_ms
     one_way_s = float(np.median(rtt)) / 2e3 if rtt else 0.0
     walls = np.asarray(link.state_walls, dtype=float)
@@ -366,16 +368,19 @@ def twin_rig(link: Any, loc: LocalData) -> dict[str, Any]:
     grid_s = grid_s if 0.001 <= grid_s <= 0.05 else 0.0  # a grid is a few ms (PX4's EKF2: 8 ms)
     compute_s = float(loc.step_ms["median"]) * 1e-3 if loc.step_ms else 0.0
     where = "measured by sampi preflight"
-    return {
-        "name": "twin",
-        "description": "this vehicle's loop, as sampi preflight measured it",
-        "state": {"rate_hz": round(rate, 1), "latency_s": round(one_way_s, 5), "grid_s": round(grid_s, 4)},
-        "command": {"compute_s": round(compute_s, 5), "latency_s": round(one_way_s, 5)},
-        "sources": {"state.rate_hz": f"{where}: the ODOMETRY rate", "state.latency_s": f"{where}: half the round trip",
-                    "state.grid_s": f"{where}: the grid of ODOMETRY's stamps",
-                    "command.compute_s": f"{where}: the controller's step median",
-                    "command.latency_s": f"{where}: half the round trip"},
-    }  # fmt: skip
+    rig: dict[str, Any] = base.model_dump() if base is not None else {}
+    rig.update({"name": "twin", "description": "this vehicle's loop, as sampi preflight measured it",
+                "compensation": False, "connection": None})  # fmt: skip
+    rig["state"] = {**rig.get("state", {}), "rate_hz": round(rate, 1), "latency_s": round(one_way_s, 5),
+                    "grid_s": round(grid_s, 4), "max_rate_hz": 0.0, "jitter_s": 0.0}  # fmt: skip
+    rig["command"] = {**rig.get("command", {}), "compute_s": round(compute_s, 5), "latency_s": round(one_way_s, 5),
+                      "jitter_s": 0.0}  # fmt: skip
+    rig["sources"] = {**rig.get("sources", {}), "state.rate_hz": f"{where}: the ODOMETRY rate",
+                      "state.latency_s": f"{where}: half the round trip",
+                      "state.grid_s": f"{where}: the grid of ODOMETRY's stamps",
+                      "command.compute_s": f"{where}: the controller's step median",
+                      "command.latency_s": f"{where}: half the round trip"}  # fmt: skip
+    return rig
 
 
 def twin_flight(loaded: LoadedScenario, link: Any, loc: LocalData) -> None:
@@ -385,11 +390,12 @@ def twin_flight(loaded: LoadedScenario, link: Any, loc: LocalData) -> None:
     from harness.gates import judge
     from harness.metrics import compute_metrics
     from harness.rig import RigConfig
+    from harness.rig import RigConfig as _Rig
     from harness.runner import fly
     from harness.scenario_io import ScenarioError, apply_overrides
 
-    rig = twin_rig(link, loc)
     scn = loaded.scenario
+    rig = twin_rig(link, loc, scn.rig if isinstance(scn.rig, _Rig) else None)
     try:
         cut, _ = apply_overrides(loaded, duration_s=min(scn.duration_s, TWIN_MAX_S))
     except ScenarioError as e:

@@ -18,16 +18,29 @@ estimate, in the vehicle's time). Random draws come from the run's seed (a strea
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
 from pydantic import Field
 
-from harness.core import CTBR, RATE, Array, Command, Effect, Plant, RateGains, Registry, StrictModel, VehicleParams
-from harness.rig.actuation import Actuation, BatteryConfig, MotorsConfig
+from harness.core import (
+    CTBR,
+    RATE,
+    Array,
+    Command,
+    Effect,
+    Plant,
+    RateGains,
+    Registry,
+    StrictModel,
+    VehicleParams,
+    allocation_matrix,
+)
+from harness.rig.actuation import Battery, BatteryConfig, Motors, MotorsConfig, actuation_effect
 from harness.rig.command import CommandConfig, CommandPath
 from harness.rig.inner import InnerLoop, InnerLoopConfig
-from harness.rig.state import StateConfig, StateSource
+from harness.rig.state import Seen, StateConfig, StateSource
 
 
 class Rig(Protocol):
@@ -148,17 +161,33 @@ class RigConfig(StrictModel):
         return self.has_delay if self.compensation is None else self.compensation
 
 
-# The parts, one registry as every role has: name -> (its config, the builder of its runtime part).
+@dataclass(frozen=True)
+class PartContext:
+    """What a rig part may need besides its own config: the vehicle, the plant's rate gains, the
+    steps, and its own random stream (spawned from the run's seed, apart from the plant's draws)."""
+
+    params: VehicleParams
+    gains: RateGains
+    plant_dt_s: float
+    control_dt_s: float
+    rng: np.random.Generator
+
+
+# The parts, one registry as every role has: name -> (its config, build(config, PartContext)).
 RIG_PARTS: Registry[Any] = Registry("rig part")
-RIG_PARTS.register("state", StateConfig, StateSource, summary="the state the controller reads: sampled, noisy, late")
-RIG_PARTS.register("command", CommandConfig, CommandPath, summary="when the command acts: compute, link, low-pass")
-RIG_PARTS.register("inner_loop", InnerLoopConfig, InnerLoop, summary="PX4's rate loop at its rate, its gyro filters")
-RIG_PARTS.register("battery", BatteryConfig, Actuation, summary="the thrust falling over the flight")
-RIG_PARTS.register("motors", MotorsConfig, Actuation, summary="per-motor thrust factors")
+RIG_PARTS.register("state", StateConfig, lambda c, x: StateSource(c, x.rng, round(x.plant_dt_s * 1e6)),
+                   summary="the state the controller reads: sampled, noisy, late")
+RIG_PARTS.register("command", CommandConfig,
+                   lambda c, x: CommandPath(c, x.rng, x.control_dt_s, CTBR(x.params.hover_thrust_n, np.zeros(3))),
+                   summary="when the command acts: compute, link, low-pass")
+RIG_PARTS.register("inner_loop", InnerLoopConfig, lambda c, x: InnerLoop(c, x.gains, x.params, x.plant_dt_s, x.rng),
+                   summary="PX4's rate loop at its rate, its gyro filters")
+RIG_PARTS.register("battery", BatteryConfig, lambda c, x: Battery(c), summary="the thrust falling over the flight")
+RIG_PARTS.register("motors", MotorsConfig, lambda c, x: Motors(c, x.rng), summary="per-motor thrust factors")
 
 
 class SimRig:
-    """A simulated rig of parts (RigConfig), in simulated time."""
+    """A simulated rig of parts (RigConfig), in simulated time, each part built by its RIG_PARTS entry."""
 
     ideal = False
 
@@ -167,26 +196,29 @@ class SimRig:
         seed: int,
     ) -> None:
         self.cfg = cfg
-        streams = np.random.default_rng([seed, 0x51A]).spawn(4)  # the rig's own, apart from the plant's draws
-        self.plant_dt_us = round(plant_dt_s * 1e6)
-        self.source = StateSource(cfg.state, streams[0], self.plant_dt_us)
-        hover = CTBR(params.hover_thrust_n, np.zeros(3))
-        self.path = CommandPath(cfg.command, streams[1], control_dt_s, hover)
-        self.inner = (InnerLoop(cfg.inner_loop, gains, params, plant_dt_s, streams[2])
-                      if cfg.inner_loop is not None else None)  # fmt: skip
-        self.actuation = Actuation(cfg.battery, cfg.motors, params, streams[3])
-        self.seen_stamps_us: list[int] = []
+        names = list(RIG_PARTS)
+        streams = dict(zip(names, np.random.default_rng([seed, 0x51A]).spawn(len(names)), strict=True))
+        parts: dict[str, Any] = {}
+        for name in names:
+            part_cfg = getattr(cfg, name)
+            if part_cfg is not None:
+                parts[name] = RIG_PARTS[name].build(part_cfg, PartContext(params, gains, plant_dt_s, control_dt_s,
+                                                                          streams[name]))  # fmt: skip
+        self.parts = parts
+        self.source: StateSource = parts["state"]
+        self.path: CommandPath = parts["command"]
+        self.inner: InnerLoop | None = parts.get("inner_loop")
+        self.factor_parts = [parts["battery"], parts["motors"]]
+        self.acting = cfg.battery != BatteryConfig() or cfg.motors != MotorsConfig()
+        self.alloc = allocation_matrix(params)
 
     def reset(self, x0: Array) -> None:
         x = np.asarray(x0, dtype=float)
         if self.inner is not None:
             self.inner.reset(x[RATE])
         self.source.push(0, x)
-        self.source.newest = None
         self.source.read(0)
         if self.source.newest is None:  # before the first message arrives, the start state is known
-            from harness.rig.state import Seen
-
             self.source.newest = Seen(0, 0, x.copy())
 
     def tick_time_s(self, k: int, nominal_s: float) -> float:
@@ -195,7 +227,6 @@ class SimRig:
     def seen(self, t_s: float, plant: Plant, x_true: Array) -> Array:
         s = self.source.read(round(t_s * 1e6))
         assert s is not None
-        self.seen_stamps_us.append(s.stamp_us)
         return s.x.copy()
 
     def issue(self, t_s: float, cmd: Command) -> None:
@@ -204,20 +235,18 @@ class SimRig:
     def command_at(self, t_s: float, cmd: Command, plant: Plant) -> Command:
         t_us = round(t_s * 1e6)
         acting = self.path.active(t_us)
-        if self.inner is None:
-            return acting
-        self.inner.filter(plant.state[RATE])
-        return self.inner.step(t_us, acting)
+        return acting if self.inner is None else self.inner.step(t_us, acting)
 
     def effect(self, t_s: float, plant: Plant) -> Effect | None:
-        if not self.actuation.active:
+        if not self.acting:
             return None
-        return self.actuation.effect(t_s, plant.motor_thrusts_n)
+        k = np.prod([p.factors(t_s) for p in self.factor_parts], axis=0)
+        return actuation_effect(self.alloc, k, plant.motor_thrusts_n)
 
     def after_step(self, t_s: float, plant: Plant) -> None:
         x = plant.state
-        if self.inner is not None and self.inner.gyro_f is not None:
-            x[RATE] = self.inner.gyro_f  # the controller reads PX4's filtered angular velocity
+        if self.inner is not None:  # the gyro path on the rates just reached; the controller reads it
+            x[RATE] = self.inner.filter(x[RATE])
         self.source.push(round(t_s * 1e6), x)
 
     def info(self) -> dict[str, object]:
@@ -229,7 +258,8 @@ class SimRig:
             "state": {**self.cfg.state.model_dump(), "sent": self.source.sent, "dropped": self.source.dropped},
             "command": self.path.info(),
             "inner_loop": None if self.inner is None else self.inner.info(),
-            **self.actuation.info(),
+            "battery": self.parts["battery"].info(),
+            "motors": self.parts["motors"].info(),
             "sources": dict(self.cfg.sources),
         }
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from pydantic import Field
 
-from harness.core import Array, Effect, StrictModel, VehicleParams, allocation_matrix
+from harness.core import Array, Effect, StrictModel
 
 
 class BatteryConfig(StrictModel):
@@ -31,29 +31,34 @@ class MotorsConfig(StrictModel):
     thrust_spread: float = Field(0.0, ge=0, le=0.5, description="std of the per-motor thrust factors")
 
 
-class Actuation:
-    """The motors' factors k (4,) at time t, and the wrench that makes the difference."""
+class Battery:
+    """The battery part: every motor's factor at time t."""
 
-    def __init__(
-        self, battery: BatteryConfig, motors: MotorsConfig, params: VehicleParams, rng: np.random.Generator
-    ) -> None:
-        self.battery = battery
-        self.motors = motors
-        self.alloc = allocation_matrix(params)  # (4, 4): [f_T, tau] = alloc @ T
-        self.spread = 1.0 + motors.thrust_spread * rng.normal(0.0, 1.0, 4) if motors.thrust_spread > 0 else np.ones(4)
-
-    @property
-    def active(self) -> bool:
-        return self.battery.sag_frac > 0 or self.motors.thrust_spread > 0
+    def __init__(self, cfg: BatteryConfig) -> None:
+        self.cfg = cfg
 
     def factors(self, t_s: float) -> Array:
-        sag = 1.0 - self.battery.sag_frac * min(t_s / self.battery.over_s, 1.0)
-        return self.spread * sag
-
-    def effect(self, t_s: float, motor_thrusts_n: Array) -> Effect:
-        w = self.alloc @ ((self.factors(t_s) - 1.0) * np.asarray(motor_thrusts_n, dtype=float))
-        return Effect(force_b_n=np.array([0.0, 0.0, w[0]]), torque_b_nm=w[1:4].copy())
+        return np.full(4, 1.0 - self.cfg.sag_frac * min(t_s / self.cfg.over_s, 1.0))
 
     def info(self) -> dict[str, object]:
-        return {"battery": self.battery.model_dump(), "motors": {**self.motors.model_dump(),
-                "factors": [round(float(k), 6) for k in self.spread]}}  # fmt: skip
+        return self.cfg.model_dump()
+
+
+class Motors:
+    """The motors part: each motor's factor, drawn once from the run's seed."""
+
+    def __init__(self, cfg: MotorsConfig, rng: np.random.Generator) -> None:
+        self.cfg = cfg
+        self.spread = 1.0 + cfg.thrust_spread * rng.normal(0.0, 1.0, 4) if cfg.thrust_spread > 0 else np.ones(4)
+
+    def factors(self, t_s: float) -> Array:
+        return self.spread
+
+    def info(self) -> dict[str, object]:
+        return {**self.cfg.model_dump(), "factors": [round(float(k), 6) for k in self.spread]}
+
+
+def actuation_effect(alloc: Array, factors: Array, motor_thrusts_n: Array) -> Effect:
+    """The wrench that makes motors of thrusts T give factors * T: alloc @ ((k - 1) * T)."""
+    w = alloc @ ((factors - 1.0) * np.asarray(motor_thrusts_n, dtype=float))
+    return Effect(force_b_n=np.array([0.0, 0.0, w[0]]), torque_b_nm=w[1:4].copy())

@@ -55,6 +55,7 @@ class InnerLoop:
         self._next_us = 0
         self._last_run_us: int | None = None
         self._torque = np.zeros(3)
+        self._held: Wrench | None = None
         self.runs = 0
 
     def reset(self, rate_b_radps: Array) -> None:
@@ -78,7 +79,7 @@ class InnerLoop:
         return self.gyro_f
 
     def step(self, t_us: int, cmd: Command) -> Command:
-        """The command for this plant step (after filter() of its rates): a CTBR becomes the
+        """The command for this plant step (the gyro filtered up to the state it starts from): a CTBR becomes the
         thrust and the PID's torque, updated at rate_hz and held between; a Wrench passes."""
         if not isinstance(cmd, CTBR):
             return cmd
@@ -91,7 +92,10 @@ class InnerLoop:
             self._last_run_us = t_us
             self._next_us = max(self._next_us + self.period_us, t_us + 1)
             self.runs += 1
-        return Wrench(cmd.thrust_n, self._torque.copy())
+            self._held = None
+        if self._held is None or self._held.thrust_n != cmd.thrust_n:  # (held between runs: no new object)
+            self._held = Wrench(cmd.thrust_n, self._torque)
+        return self._held
 
     def info(self) -> dict[str, object]:
         return {**self.cfg.model_dump(), "runs": self.runs}

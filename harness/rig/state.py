@@ -145,11 +145,13 @@ class StateSource:
         self.cfg, self.rng = cfg, rng
         self.estimator = Estimator(cfg, rng)
         rate = cfg.rate_hz if cfg.max_rate_hz <= 0 else min(cfg.rate_hz or math.inf, cfg.max_rate_hz)
-        self.period_us = 0 if not math.isfinite(rate) or rate <= 0 else round(1e6 / rate)
+        self.period_us = 0.0 if not math.isfinite(rate) or rate <= 0 else 1e6 / rate  # exact: no drift
         self.plant_dt_us = plant_dt_us
         self.latency_us = round(cfg.latency_s * 1e6)
         self.jitter_us = round(cfg.jitter_s * 1e6)
-        self._next_send_us = 0
+        # the messages' schedule: every period from a seeded phase (a mocap or a stream is not in
+        # step with the control ticks), so the age of the state read at a tick is uniform over a period
+        self._next_send = float(rng.uniform(0.0, self.period_us)) if self.period_us else 0.0
         self._sent_stamp = -1
         self._in_flight: deque[Seen] = deque()
         self._last_arrival = -1
@@ -161,11 +163,12 @@ class StateSource:
         on_grid = self.estimator.grid_us > 0
         if on_grid:  # the estimator runs on its own grid whether or not a message goes
             self.estimator.push(t_us, x_true)
-        if t_us < self._next_send_us:
+        if t_us < self._next_send:
             return
         if not on_grid:  # no grid: a sample of the truth for each message (none drawn between)
             self.estimator.push(t_us, x_true)
-        self._next_send_us = t_us + self.period_us if self.period_us else t_us
+        while self.period_us and self._next_send <= t_us:  # anchored: the mean rate is rate_hz
+            self._next_send += self.period_us
         latest = self.estimator.latest
         if latest is None or latest[0] <= self._sent_stamp:
             return

@@ -35,8 +35,10 @@ ROOT = Path(__file__).resolve().parents[2]
 HOVER = ROOT / "scenarios" / "hover.yaml"
 WINDOW_S = 1.0
 TIMINGS = {"controller_deadline"}  # measured, never asserted (see the module docstring)
-FAULT_CHECK = {
-    "low_battery": "battery", "stale_position": "state_fresh", "slow_rate": "state_rate", "high_latency": "latency",
+FAULT_CHECK: dict[str, str | set[str]] = {
+    # a 150 ms link fails the latency and the twin flight (the hover behind it misses its gates): both
+    "low_battery": "battery", "stale_position": "state_fresh", "slow_rate": "state_rate",
+    "high_latency": {"latency", "twin_flight"},
     "estimator_unhealthy": "health", "bad_param": "COM_OF_LOSS_T", "armed": "disarmed", "geofence_off": "geofence",
     "not_px4": "autopilot",
 }  # fmt: skip
@@ -91,7 +93,8 @@ def test_a_healthy_sim_vehicle_passes_every_check(healthy: tuple[SimVehicle, str
     t0 = time.monotonic()
     _, rec = preflight(url, tmp_path, junit_path=tmp_path / "pf.xml")
     assert time.monotonic() - t0 < 20.0  # bounded, not a timing: the window is 1 s
-    assert failed(rec) == set() and rec["warned"] == []
+    assert failed(rec) == set() and rec["warned"] == [], [(c["name"], c["value"]) for c in rec["checks"]
+                                                          if c["status"] in ("fail", "warn")]  # fmt: skip
     suite = ET.parse(tmp_path / "pf.xml").getroot().find("testsuite")  # one case a check
     assert suite is not None and [c.get("name") for c in suite.iter("testcase")] == list(CHECK_NAMES)
     assert suite.get("failures") == str(len(rec["failed"])) and suite.get("skipped") == "3"
@@ -115,7 +118,8 @@ def test_each_fault_fails_exactly_its_check(fault: str, tmp_path: Path) -> None:
     finally:
         sim.stop()
     not_passed = [(c["name"], c["value"]) for c in rec["checks"] if c["status"] != "pass"]
-    assert failed(rec) == {FAULT_CHECK[fault]}, not_passed
+    want = FAULT_CHECK[fault]
+    assert failed(rec) == (want if isinstance(want, set) else {want}), not_passed
     assert not sim.armed or fault == "armed"  # the preflight never arms
 
 

@@ -23,6 +23,7 @@ from harness.mavlink.backend import BackendError, BackendOptions, fly_mavlink
 from harness.mavlink.link import Link, mav, parse_url
 from harness.mavlink.sim_vehicle import ESTIMATE_PRESETS, SimOptions, SimVehicle
 from harness.metrics import compute_metrics
+from harness.rig.state import StateBias, StateConfig
 from harness.scenario_io import apply_overrides, load_scenario
 
 pytestmark = pytest.mark.integration
@@ -170,7 +171,10 @@ def test_a_gps_estimate_is_judged_on_the_truth_and_its_error_is_recorded() -> No
     vehicle sends its truth (HIL_STATE_QUATERNION), the flight is judged on it and says so."""
     loaded = scenario("hover", 3.0)
     port = free_port()
-    v = sim(loaded, port, lockstep=True, estimate=ESTIMATE_PRESETS["gps"])
+    # an estimate off the truth by a slowly drifting 0.3 m (the px4_sitl rig's bias, slower: the
+    # px4_pid approach flies the estimate to the start, and its 0.1 m/s noise can end it 0.5 m off)
+    drift = StateConfig(grid_s=0.008, bias=StateBias(pos_m=ESTIMATE_PRESETS["gps"].bias.pos_m, tau_s=30.0))
+    v = sim(loaded, port, lockstep=True, estimate=drift)
     try:
         run = fly_mavlink(loaded, BackendOptions(connect=f"udpin://127.0.0.1:{port}"))
     finally:
@@ -182,7 +186,8 @@ def test_a_gps_estimate_is_judged_on_the_truth_and_its_error_is_recorded() -> No
     est_err = log.telemetry["estimate_error_m"]
     assert np.median(est_err) > 0.1  # the controller flew the estimate to the start: the truth is off
     on_estimate = np.linalg.norm(log.seen_state[:, :3] - log.ref_pos_w_m, axis=1).mean()
-    assert compute_metrics(log).mae_m > on_estimate + 0.1
+    on_truth = np.linalg.norm(log.state[:, :3] - log.ref_pos_w_m, axis=1).mean()
+    assert compute_metrics(log).mae_m == pytest.approx(on_truth) and abs(on_truth - on_estimate) > 0.01
     assert run.backend["came"]["HIL_STATE_QUATERNION"] > 50
 
 
