@@ -835,17 +835,43 @@ def fly_mavlink(
             flight = build(loaded, device=device, plant=plant, controller=controller, rig=VehicleRig(plant))
         except FlightBuildError as e:
             raise BackendError(str(e)) from None
+        measured = preflight_gate.measured_rig() if preflight_gate is not None else None
+        flight.controller, backend_comp = vehicle_compensation(flight.controller, loaded, measured)
         plant.controller = flight.controller
         backend: dict[str, Any] = {"connect": str(vl.url), "params": params, "mocap": opt.mocap,
                                    "local_frame": vl.local_frame, "asked": asked}  # fmt: skip
         if sim_note is not None:
             backend["sim_vehicle"] = sim_note
+        backend["delay_compensation"] = backend_comp
         return _fly(vl, plant, flight, fly, backend)
     finally:
         vl.close()
 
 
 EV_CTRL_YAW = 8  # EKF2_EV_CTRL bit 3: fuse the vision yaw (PX4's local frame becomes the vision's)
+
+
+def vehicle_compensation(ctrl: Any, loaded: Any, measured: dict[str, Any] | None) -> tuple[Any, dict[str, Any]]:
+    """The controller of a flight over MAVLink, delay-compensated as a simulated rig's would be
+    (controller.delay): the loop's delays are the pre-flight's measured ones (the twin flight's rig,
+    which flies this same controller), else the scenario's rig's; `rig.compensation: false` turns
+    it off. The controller's t is the state's stamp, so the whole delay, from the stamp to the
+    command acting, is predicted over. Returns (controller, the record)."""
+    from controller.delay import DelayCompensated
+    from harness.core import RateLoop, lowpass_alpha
+    from harness.rig import RigConfig
+
+    scn = loaded.scenario
+    base = scn.rig if isinstance(scn.rig, RigConfig) else None
+    rig = RigConfig.model_validate(measured) if measured is not None else base
+    if rig is None or not rig.compensates():
+        return ctrl, {"on": False, "why": "no delay known" if rig is None or not rig.has_delay else "rig.compensation"}
+    state_s, command_s = rig.nominal_delay_s
+    alpha = lowpass_alpha(1.0 / scn.rates.control_hz, rig.command.rate_lowpass_hz)
+    rate_gain = getattr(scn.controller, "rate_gain", RateLoop().rate_gain)
+    wrapped = DelayCompensated(ctrl, loaded.vehicle, 0.0, state_s + command_s, rate_gain, alpha)
+    return wrapped, {"on": True, "from": "pre-flight's measurement" if measured is not None else f"rig {rig.name}",
+                     "delay_s": state_s + command_s}  # fmt: skip
 
 
 def ask_streams(vl: VehicleLink, opt: BackendOptions, control_hz: float) -> dict[str, bool]:
@@ -1117,6 +1143,10 @@ class PreflightGate(Protocol):
     folder (preflight.md, preflight.json) and return the block for summary.json."""
 
     def __call__(self, vl: VehicleLink) -> None: ...
+
+    def measured_rig(self) -> dict[str, Any] | None:
+        """The rig of the vehicle's loop as measured (the twin flight's), or None."""
+        ...
 
     def write(self, out_dir: Path) -> dict[str, Any]: ...
 

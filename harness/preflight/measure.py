@@ -356,8 +356,9 @@ def twin_rig(link: Any, loc: LocalData, base: Any = None) -> dict[str, Any]:
     """The scenario's rig (`base`, a RigConfig; None: ideal) with this vehicle's measured loop in
     place of its numbers (a RigConfig's data): the state at the ODOMETRY rate measured, on its
     stamps' grid, half the median round trip late; the command half the round trip late after the
-    controller's measured step median; no delay compensation, as the flight over MAVLink has none
-    (the twin flies the controller the vehicle will fly). Each measured number says so."""
+    controller's measured step median; the delay compensation as the scenario's rig says (on by
+    default), as the flight over MAVLink then compensates these same delays (the twin flies the
+    controller the vehicle will fly). Each measured number says so."""
     rtt = link.rtt_timesync_ms or link.rtt_ping_ms
     one_way_s = float(np.median(rtt)) / 2e3 if rtt else 0.0
     walls = np.asarray(link.state_walls, dtype=float)
@@ -369,8 +370,9 @@ def twin_rig(link: Any, loc: LocalData, base: Any = None) -> dict[str, Any]:
     compute_s = float(loc.step_ms["median"]) * 1e-3 if loc.step_ms else 0.0
     where = "measured by sampi preflight"
     rig: dict[str, Any] = base.model_dump() if base is not None else {}
+    compensation = base.compensation if base is not None else None  # as the flight's (backend.vehicle_compensation)
     rig.update({"name": "twin", "description": "this vehicle's loop, as sampi preflight measured it",
-                "compensation": False, "connection": None})  # fmt: skip
+                "compensation": compensation, "connection": None})  # fmt: skip
     rig["state"] = {**rig.get("state", {}), "rate_hz": round(rate, 1), "latency_s": round(one_way_s, 5),
                     "grid_s": round(grid_s, 4), "max_rate_hz": 0.0, "jitter_s": 0.0}  # fmt: skip
     rig["command"] = {**rig.get("command", {}), "compute_s": round(compute_s, 5), "latency_s": round(one_way_s, 5),

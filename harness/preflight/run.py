@@ -230,6 +230,11 @@ class RunGate:
             exit_code=1,
         )
 
+    def measured_rig(self) -> dict[str, Any] | None:
+        """The twin flight's rig: this vehicle's loop as measured (None: no twin flown)."""
+        twin = self.result.local.twin if self.result is not None else None
+        return None if twin is None else twin.get("rig")
+
     def write(self, out_dir: Path) -> dict[str, Any]:
         if self.result is None:
             return {"verdict": "NOT RUN"}

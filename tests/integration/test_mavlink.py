@@ -392,6 +392,10 @@ def test_the_cli_flies_a_subprocess_sim_vehicle_and_refuses_a_malformed_url(tmp_
         assert summary["backend"] == "mavlink" and summary["exit_status"] == "completed", summary["exit_message"]
         assert summary["mavlink"]["landing"].startswith("landed")
         assert (out / "trajectory.csv").is_file() and (out / "preflight.md").is_file()
+        # compensated over the loop the pre-flight measured, as its twin flight flew
+        comp = summary["mavlink"]["delay_compensation"]
+        assert comp["on"] and comp["from"] == "pre-flight's measurement" and comp["delay_s"] > 0.004, comp
+        assert "delay_compensation" in summary["controller_info"]
         report = (out / "report.md").read_text()  # the flight over the wire, in the report's words
         for part in ("## MAVLink flight", "| approach |", "| start error |", "| landing | landed",
                      "scenario starts", "## STATUSTEXTs from the vehicle"):  # fmt: skip

@@ -36,9 +36,8 @@ HOVER = ROOT / "scenarios" / "hover.yaml"
 WINDOW_S = 1.0
 TIMINGS = {"controller_deadline"}  # measured, never asserted (see the module docstring)
 FAULT_CHECK: dict[str, str | set[str]] = {
-    # a 150 ms link fails the latency and the twin flight (the hover behind it misses its gates): both
-    "low_battery": "battery", "stale_position": "state_fresh", "slow_rate": "state_rate",
-    "high_latency": {"latency", "twin_flight"},
+    # (a 150 ms link: the twin flight's hover, compensated as the flight's, holds its gates behind it)
+    "low_battery": "battery", "stale_position": "state_fresh", "slow_rate": "state_rate", "high_latency": "latency",
     "estimator_unhealthy": "health", "bad_param": "COM_OF_LOSS_T", "armed": "disarmed", "geofence_off": "geofence",
     "not_px4": "autopilot",
 }  # fmt: skip

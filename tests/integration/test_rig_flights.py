@@ -70,9 +70,9 @@ def test_sa_mppi_flies_the_nominal_circle_within_3_cm_behind_a_real_rig(rig: str
 
 
 def test_the_twin_flight_fails_a_controller_that_would_not_survive_the_vehicles_loop() -> None:
-    """Pre-flight's twin flight: the scenario behind the measured loop. A link of 10 Hz states on
-    an 8 ms grid, 200 ms each way, fails circle_nominal's gates; a fast one passes; the rig it flew
-    says what was measured."""
+    """Pre-flight's twin flight: the scenario behind the measured loop, compensated as the flight
+    over MAVLink then is. A link of 10 Hz states on an 8 ms grid, 200 ms each way, fails
+    circle_nominal's gates; a fast one passes; the rig it flew says what was measured."""
     import harness.preflight.checks as ck
     from harness.preflight.limits import PreflightLimits
     from harness.preflight.measure import twin_flight
@@ -94,4 +94,4 @@ def test_the_twin_flight_fails_a_controller_that_would_not_survive_the_vehicles_
         assert c.status == want, c.value
         assert loc.twin is not None and loc.twin["rig"]["state"]["latency_s"] == pytest.approx(rtt / 2e3)
         assert loc.twin["rig"]["state"]["grid_s"] == 0.008 and loc.twin["rig"]["command"]["compute_s"] == 0.0005
-        assert loc.twin["rig"]["compensation"] is False  # the flight over MAVLink does not compensate: nor the twin
+        assert loc.twin["rig"]["compensation"] is None  # as the scenario's rig says: on (the flight's too)
