@@ -23,10 +23,16 @@ Refused (exit 2, the field named):
     flight as a tilt crash;
   - limits.floor_m at or above the reference's lowest point (`limits.floor_m`): the runner would
     end the flight on the floor at once;
-  - an air speed above WIND_MAX_MPS (`disturbances[i].<field>`, `plant.turbulence.<field>`).
+  - an air speed above WIND_MAX_MPS (`disturbances[i].<field>`, `plant.turbulence.<field>`);
+  - a constraint that the reference itself breaks (harness.core.constraints): its lowest point at
+    or below constraints.floor_m (`constraints.floor_m`), a point of it on or outside
+    constraints.box_m (`constraints.box_m`); the tube's centre is the reference, which never
+    leaves it. Every flight would be judged on a violation the controller was asked to fly.
 Warned, flown: a peak thrust above THRUST_MARGIN of 4 T(1) (little is left to correct errors;
-`sampi preflight` fails the same number as `thrust_margin`). Under `gates.crash: expected` the
-refusals but the wind's are warnings: that flight is meant to end early.
+`sampi preflight` fails the same number as `thrust_margin`); a reference inside a constraint but
+within its margin_m (the barrier there pushes the vehicle off the reference). Under
+`gates.crash: expected` the refusals but the wind's and the constraints' are warnings: that
+flight is meant to end early.
 """
 
 from __future__ import annotations
@@ -173,6 +179,51 @@ def check(scenario: Scenario, vehicle: VehicleParams, plant_vehicle: VehiclePara
              f"at or above the reference's lowest point (z {z_min:g} m at t = {float(ref.t_s[k]):.2f} s): the flight "
              f"would end on the floor at once; put the floor below the trajectory{why_not} (got {floor!r})")
         )  # fmt: skip
+    found = _constraints(scenario, ref)
+    out.errors += found.errors
+    out.warnings += found.warnings
+    return out
+
+
+def _constraints(scenario: Scenario, ref: RefWindow) -> Findings:
+    """The constraints the reference itself breaks (errors) or comes within margin_m of (warnings)."""
+    out = Findings()
+    c = scenario.constraints
+    m = c.margin_m
+    if c.floor_m is not None:
+        k = int(ref.pos_w_m[:, 2].argmin())
+        z_min, t = float(ref.pos_w_m[k, 2]), float(ref.t_s[k])
+        if z_min <= c.floor_m:
+            out.errors.append(
+                (("constraints", "floor_m"),
+                 f"at or above the reference's lowest point (z {z_min:g} m at t = {t:.2f} s): every flight would break "
+                 f"the constraint it was asked to keep; put the floor below the trajectory (got {c.floor_m!r})")
+            )  # fmt: skip
+        elif z_min < c.floor_m + m:
+            out.warnings.append(
+                (("constraints", "floor_m"),
+                 f"within margin_m ({m:g} m) of the reference's lowest point (z {z_min:g} m at t = {t:.2f} s): the "
+                 f"barrier there pushes the vehicle above the reference (got {c.floor_m!r})")
+            )  # fmt: skip
+    if c.box_m is not None:
+        lo, hi = np.asarray(c.box_m[0]), np.asarray(c.box_m[1])
+        p = ref.pos_w_m
+        outside = np.maximum(lo - p, p - hi).max(axis=1)  # > 0 outside, 0 on a face, < -m well inside
+        k = int(outside.argmax())
+        point = ", ".join(f"{round(float(v), 4):g}" for v in p[k])
+        box = "[" + ", ".join("[" + ", ".join(f"{v:g}" for v in corner) + "]" for corner in c.box_m) + "]"
+        if outside[k] >= 0:
+            out.errors.append(
+                (("constraints", "box_m"),
+                 f"the reference leaves the box (at [{point}] m, t = {float(ref.t_s[k]):.2f} s): every flight would "
+                 f"break the constraint it was asked to keep; make the box hold the trajectory (got {box})")
+            )  # fmt: skip
+        elif outside[k] > -m:
+            out.warnings.append(
+                (("constraints", "box_m"),
+                 f"the reference comes within margin_m ({m:g} m) of a face (at [{point}] m, t = "
+                 f"{float(ref.t_s[k]):.2f} s): the barrier there pushes the vehicle off the reference (got {box})")
+            )  # fmt: skip
     return out
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from harness.core import POS, Array, ExitStatus
+from harness.core import POS, Array, Constraints, ExitStatus
 
 
 @dataclass
@@ -44,6 +44,7 @@ class FlightLog:
     tick_late_ms: Array | None = None  # realtime: (T,) how late each tick started after its wall-clock slot
     seen_state: Array | None = None  # (T, nx): what the controller read, where the rig made it other than `state`
     rig_info: dict[str, object] = field(default_factory=dict)  # the rig's record (harness.rig)
+    constraints: Constraints = field(default_factory=Constraints)  # the scenario's (harness.metrics.violations)
 
     @property
     def pos_w_m(self) -> Array:

@@ -94,6 +94,7 @@ def judge(metrics: Metrics, gates: Gates | GateSet) -> Verdict:
     out += _le("mae_m", metrics.mae_m, gates.mae_m_max, whole_needed)
     out += _le("rmse_m", metrics.rmse_m, gates.rmse_m_max, whole_needed)
     out += _le("max_error_m", metrics.max_error_m, gates.max_error_m_max, whole_needed)
+    out += _le("violation_s", metrics.violation_s, gates.violation_s_max, whole_needed)
     crash_value = f"crashed ({status.name.lower()})" if crashed else "no crash"
     if gates.crash == "must_not":
         out.append(GateResult("crash", crash_value, "must_not", not crashed))

@@ -6,7 +6,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from harness.core import Array, ExitStatus, percentiles
+from harness.core import Array, Constraints, ExitStatus, percentiles
 from harness.flightlog import FlightLog
 
 
@@ -109,6 +109,43 @@ def seen_vs_truth(log: FlightLog, max_lag_s: float = 0.2, lag_step_s: float = 0.
                              "rate_radps": d[:, 10:13].std(axis=0).tolist()}}  # fmt: skip
 
 
+def violation_depths_m(log: FlightLog, constraints: Constraints) -> dict[str, Array]:
+    """How far past each constraint given the true state was at each tick, (T,) >= 0, metres:
+    floor: floor_m - z; tube: |p - p_ref| - tube_m; box: the distance from the position to the box.
+    The constraints' own lines (the controllers' barriers start margin_m inside them); a
+    non-finite state (a diverged flight, judged by its exit status) is no violation."""
+    p = log.pos_w_m
+    out: dict[str, Array] = {}
+    if constraints.floor_m is not None:
+        out["floor"] = constraints.floor_m - p[:, 2]
+    if constraints.tube_m is not None:
+        out["tube"] = np.linalg.norm(p - log.ref_pos_w_m, axis=1) - constraints.tube_m
+    if constraints.box_m is not None:
+        lo, hi = np.asarray(constraints.box_m[0]), np.asarray(constraints.box_m[1])
+        out["box"] = np.linalg.norm(np.maximum(np.maximum(lo - p, p - hi), 0.0), axis=1)
+    return {k: np.where(np.isfinite(d), np.maximum(d, 0.0), 0.0) for k, d in out.items()}
+
+
+def violations(log: FlightLog, constraints: Constraints) -> dict[str, dict[str, float]]:
+    """Per constraint given (floor, tube, box): time_s, the ticks past it times the control period;
+    depth_max_m, how far past it at worst; depth_integral_m_s, the depth summed over those ticks
+    times the control period (violation_depths_m)."""
+    dt = log.control_dt_s
+    return {
+        name: {"time_s": float(np.count_nonzero(d > 0) * dt), "depth_max_m": float(d.max()) if d.size else 0.0,
+               "depth_integral_m_s": float(d.sum() * dt)}
+        for name, d in violation_depths_m(log, constraints).items()
+    }  # fmt: skip
+
+
+def violation_s(log: FlightLog, constraints: Constraints) -> float:
+    """The time past any constraint (a tick past two counts once), s: what `violation_s_max` judges."""
+    depths = list(violation_depths_m(log, constraints).values())
+    if not depths:
+        return 0.0
+    return float(np.count_nonzero(np.any(np.stack(depths) > 0, axis=0)) * log.control_dt_s)
+
+
 @dataclass(frozen=True)
 class Metrics:
     mae_m: float
@@ -123,6 +160,8 @@ class Metrics:
     thrust_smoothness_n: float
     motor_smoothness_n: float
     deadlines: dict[str, object]
+    violations: dict[str, dict[str, float]]  # per constraint given (empty without constraints)
+    violation_s: float  # the time past any constraint, s
 
     @property
     def whole_flight(self) -> bool:
@@ -136,6 +175,7 @@ class Metrics:
 
 
 def compute_metrics(log: FlightLog) -> Metrics:
+    """Every metric of the flight; the constraints judged are the log's (the scenario's)."""
     return Metrics(
         mae_m=mae_m(log),
         rmse_m=rmse_m(log),
@@ -149,4 +189,6 @@ def compute_metrics(log: FlightLog) -> Metrics:
         thrust_smoothness_n=thrust_smoothness_n(log),
         motor_smoothness_n=motor_smoothness_n(log),
         deadlines=deadlines(log),
+        violations=violations(log, log.constraints),
+        violation_s=violation_s(log, log.constraints),
     )

@@ -222,6 +222,7 @@ def fly(
         tick_late_ms=None if tick_late_ms is None else tick_late_ms[:n],
         seen_state=None if seen_log is None else seen_log[:n],
         rig_info=rig.info(),
+        constraints=scn.constraints,
     )
 
 

@@ -13,7 +13,7 @@ from pydantic import BeforeValidator, Field, field_validator, model_validator
 
 from controller.px4_pid import PX4PIDConfig
 from controller.registry import CONTROLLERS
-from harness.core import ControllerConfigBase, StrictModel
+from harness.core import Constraints, ControllerConfigBase, StrictModel
 from harness.disturbances import DISTURBANCES
 from harness.plants import PLANTS, PX4LikeConfig
 from harness.rig import RigConfig
@@ -50,6 +50,10 @@ class Gates(StrictModel):
     mae_m_max: float | None = Field(None, gt=0)
     rmse_m_max: float | None = Field(None, gt=0)
     max_error_m_max: float | None = Field(None, gt=0)
+    violation_s_max: float | None = Field(
+        None, ge=0, description="the time the flight spent past any of the scenario's constraints, s (the union "
+        "of their violations; 0: none at all)",
+    )
     crash: Literal["must_not", "allowed", "expected"] = "must_not"
 
 
@@ -115,6 +119,10 @@ class Scenario(StrictModel):
     rates: Rates = Field(default_factory=Rates)
     gates: GateTable = Field(default_factory=lambda: {DEFAULT_GATES: Gates()})
     limits: Limits = Field(default_factory=Limits)
+    constraints: Constraints = Field(
+        default_factory=Constraints, description="lines the flight is judged on and the model-predictive "
+        "controllers keep away from (harness.core.constraints); `limits` is the crash line",
+    )
     rig: str | RigConfig = Field(
         "ideal", description="what stands between the plant and the controller: a name in fixtures/rigs/, a file, "
         "or its parts (harness.rig); resolved to its parts when the scenario is loaded",
@@ -159,6 +167,14 @@ class Scenario(StrictModel):
                 if hz > plant_hz:
                     out.append((path, f"above the plant's {plant_hz} Hz (rates.plant_hz): the rig runs on its steps "
                                       f"(got {hz:g})"))  # fmt: skip
+        default_limit = self.gates[DEFAULT_GATES].violation_s_max
+        for name, g in self.gates.items():  # a gate on constraints the scenario does not have judges nothing
+            named_here = name == DEFAULT_GATES or default_limit is None  # (else the default's is reported)
+            if g.violation_s_max is not None and not self.constraints and named_here:
+                out.append(
+                    (("gates", name, "violation_s_max"), "judges nothing: the scenario has no `constraints` "
+                     f"(floor_m, tube_m, box_m) (got {g.violation_s_max!r})")
+                )  # fmt: skip
         if round(self.duration_s * self.rates.control_hz) < 1:
             out.append(
                 (("duration_s",), f"shorter than one control period ({1.0 / self.rates.control_hz} s at "

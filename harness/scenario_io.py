@@ -255,7 +255,7 @@ def _load_vehicle_file(
 
 def message(err: Any) -> str:
     """A pydantic error as a sentence a user can act on."""
-    msg = str(err["msg"])
+    msg = str(err["msg"]).removeprefix("Value error, ")  # (pydantic's prefix to a validator's own sentence)
     inp = err.get("input")
     if err["type"] == "extra_forbidden":
         return "unknown field"

@@ -34,6 +34,11 @@ class TrackingCost(StrictModel):
     q_rate: Vec3 = (0.05, 0.05, 0.05)
     r: Vec4 = (0.01, 0.05, 0.05, 0.05)
     terminal: float = Field(2.0, ge=0, description="P = (1 + terminal) Q on the last state")
+    barrier_weight: float = Field(
+        10.0, ge=0, description="the scenario's constraints' soft barrier (harness.core.constraints): a step's cost "
+        "on a constraint's line, weight relu(v)^2 / margin_m^2 (10: the z tracking cost of a 0.5 m error); 0: the "
+        "controller does not see the constraints (they are still judged)",
+    )
 
 
 class RateLoop(StrictModel):

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from harness.core import NX, POS, QUAT, RATE, VEL, Array, ExitStatus, VehicleParams
+from harness.core import NX, POS, QUAT, RATE, VEL, Array, Constraints, ExitStatus, VehicleParams
 from harness.flightlog import FlightLog
 from harness.logs import LogError
 from harness.logs.series import ARMING_ARMED, NAV_OFFBOARD, NAV_STATES, LogSeries, Signal
@@ -249,6 +249,7 @@ def judge_series(series: LogSeries, opt: JudgeOptions) -> Judged:
         t0_log = t_align
         planned = s.duration_s / opt.ref_speed
         limits = s.limits
+        constraints = s.constraints  # judged as a flight's (harness.metrics.violations)
         gates = s.gates_for()
         name = s.name
         block["scenario_time_s"] = [float(tau[keep][0]), float(tau[keep][-1])] if keep.any() else None
@@ -266,6 +267,7 @@ def judge_series(series: LogSeries, opt: JudgeOptions) -> Judged:
         t0_log = seg.t0_s
         planned = float(len(t_grid) * dt)
         limits = Limits()
+        constraints = Constraints()
         gates = GateSet(DEFAULT_GATES, Gates())
         name = _stem(series.source)
     if keep.sum() < 2:
@@ -353,6 +355,7 @@ def judge_series(series: LogSeries, opt: JudgeOptions) -> Judged:
         exit_status=status,
         exit_t_s=float(t_crash - t0_log) if status.crashed else (float(t[-1] - t0_log + dt) if len(t) else 0.0),
         planned_s=planned,
+        constraints=constraints,
     )
     if vehicle is None and series.kind == "ulog":
         notes.append("thrust and motors in newtons need a thrust map: pass --vehicle V (the normalized commands are "

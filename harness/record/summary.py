@@ -51,6 +51,10 @@ def summary_dict(
         "verdict": verdict.word,
         "plant_info": log.plant_info,
     }
+    if log.constraints:  # the scenario's constraints and how the flight kept them (harness.metrics.violations)
+        out["constraints"] = log.constraints.model_dump(exclude_none=True)
+        out["violations"] = metrics.violations
+        out["violation_s"] = metrics.violation_s
     if log.rig_info:
         out["rig"] = log.rig_info
     seen = seen_vs_truth(log)
