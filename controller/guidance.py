@@ -47,7 +47,18 @@ from controller.guidance_worker import (
 )
 from controller.nmpc import WINDOW_COLS, NMPCConfig, NMPCSpec, make_nmpc, pack_window, reference_grid_s, window_states
 from controller.shm import SharedSlot
-from harness.core import NU, NX, Array, RateLoop, RefWindow, StrictModel, TrackingCost, VehicleParams, percentiles
+from harness.core import (
+    NU,
+    NX,
+    Array,
+    Constraints,
+    RateLoop,
+    RefWindow,
+    StrictModel,
+    TrackingCost,
+    VehicleParams,
+    percentiles,
+)
 
 MAX_EVENTS = 50
 LOCKSTEP_TIMEOUT_S = 30.0  # simtime worker: an answer later than this is a lost worker
@@ -671,9 +682,10 @@ Guidance = SimtimeGuidance | RealtimeGuidance
 
 
 def make_guidance(cfg: GuidanceConfig, cost: TrackingCost, rate: RateLoop, params: VehicleParams,
-                  window_rows: int) -> Guidance:  # fmt: skip
-    """The guidance NMPC with the controller's own cost weights and rate-loop model; its posts take
-    the controller's reference window of window_rows points."""
-    spec = NMPCSpec.of(cfg.nmpc, cost, rate)
+                  window_rows: int, constraints: Constraints | None = None) -> Guidance:  # fmt: skip
+    """The guidance NMPC with the controller's own cost weights and rate-loop model, and the
+    scenario's constraints' barrier; its posts take the controller's reference window of
+    window_rows points."""
+    spec = NMPCSpec.of(cfg.nmpc, cost, rate, constraints)
     kind = SimtimeGuidance if cfg.mode == "simtime" else RealtimeGuidance
     return kind(cfg, spec, params, window_rows)

@@ -22,6 +22,7 @@ from harness.core import (
     RATE,
     Array,
     Command,
+    Constraints,
     ControllerConfigBase,
     RateLoop,
     RefWindow,
@@ -49,12 +50,15 @@ class L1MPCConfig(ControllerConfigBase, TrackingCost, RateLoop):
 class L1MPC:
     realtime = False
 
-    def __init__(self, cfg: L1MPCConfig, params: VehicleParams, control_dt_s: float) -> None:
+    def __init__(
+        self, cfg: L1MPCConfig, params: VehicleParams, control_dt_s: float, constraints: Constraints | None = None
+    ) -> None:
+        """constraints: the scenario's; the NMPC's cost adds their barrier (cfg.barrier_weight)."""
         self.cfg = cfg
         self.control_dt_s = control_dt_s
         self.name: str = cfg.type
         self.params = params
-        self.nmpc = make_nmpc(NMPCSpec.of(cfg.nmpc, cfg, cfg), params)
+        self.nmpc = make_nmpc(NMPCSpec.of(cfg.nmpc, cfg, cfg, constraints), params)
         self.ref_steps = cfg.nmpc.horizon_steps
         self.ref_dt_s = cfg.nmpc.horizon_s / cfg.nmpc.horizon_steps
         self.mode = cfg.l1.mode if cfg.observer else "off"

@@ -28,6 +28,7 @@ from harness.core import (
     CTBR,
     Array,
     Command,
+    Constraints,
     ControllerConfigBase,
     RateLoop,
     RefWindow,
@@ -129,10 +130,11 @@ AnyMPPIConfig = MPPIConfig | L1MPPIConfig | SAMPPIConfig
 
 def build_engine(
     cfg: AnyMPPIConfig, params: VehicleParams, device: str, seed: int, control_dt_s: float,
-    launches: Launches | None = None,
+    launches: Launches | None = None, constraints: Constraints | None = None,
 ) -> MPPIEngine:  # fmt: skip
     """The Warp engine for a config (imports Warp); launches: how the step is launched
-    (default: the config's `launches`)."""
+    (default: the config's `launches`); constraints: the scenario's, whose barrier the rollouts'
+    cost adds (cfg.barrier_weight)."""
     from controller.mppi_engine import MPPIEngine, Sampler
 
     sampler = Sampler(
@@ -143,7 +145,7 @@ def build_engine(
     return MPPIEngine.build(
         sampler, cfg, cfg, params, device, seed, control_dt_s, l1=cfg.l1, rate_lpf_hz=cfg.rate_lpf_hz,
         cpu_threads=cfg.cpu_threads, augment=cfg.observer and cfg.l1.mode == "input",
-        launches=launches if launches is not None else cfg.launches,
+        launches=launches if launches is not None else cfg.launches, constraints=constraints,
     )  # fmt: skip
 
 
@@ -152,7 +154,11 @@ class MPPIController:
     reference states of the horizon, the rate loop's torque and the rate filter run on the
     engine's device, in its captured step (controller/l1_observer.py is their reference)."""
 
-    def __init__(self, cfg: AnyMPPIConfig, params: VehicleParams, control_dt_s: float, device: str, seed: int) -> None:
+    def __init__(
+        self, cfg: AnyMPPIConfig, params: VehicleParams, control_dt_s: float, device: str, seed: int,
+        constraints: Constraints | None = None,
+    ) -> None:  # fmt: skip
+        """constraints: the scenario's; the rollouts' cost and the guidance NMPC's add their barrier."""
 
         self.cfg = cfg
         self.name: str = cfg.type
@@ -163,10 +169,13 @@ class MPPIController:
         guidance_steps = window_steps(nm.horizon_s, self.ref_dt_s) if guided else 0
         self.ref_steps = max(cfg.horizon_steps, guidance_steps)
         # the guidance gets the reference window as it is (its worker makes the NMPC's states)
-        self.guidance = make_guidance(cfg.nmpc_guidance, cfg, cfg, params, self.ref_steps + 1) if guided else None
+        self.constraints = constraints or Constraints()
+        self.guidance = (
+            make_guidance(cfg.nmpc_guidance, cfg, cfg, params, self.ref_steps + 1, self.constraints) if guided else None
+        )
         self.realtime = self.guidance is not None and cfg.nmpc_guidance.mode == "realtime"
         self.device = device
-        self.engine = build_engine(cfg, params, device, seed, control_dt_s)
+        self.engine = build_engine(cfg, params, device, seed, control_dt_s, constraints=self.constraints)
         if self.guidance is not None:
             self.guidance.ready()  # the simtime worker started beside the engine's build
         self.l1_mode = cfg.l1.mode if cfg.observer else "off"

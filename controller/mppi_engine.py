@@ -55,7 +55,7 @@ from controller import mppi_lanes
 from controller.l1_augment import L1InputAugmentation
 from controller.l1_observer import L1Config, L1Observer
 from controller.mppi_launches import Launches, early_output_host
-from harness.core import NX, Array, RateLoop, TrackingCost, VehicleParams, lowpass_alpha
+from harness.core import NX, Array, Constraints, RateLoop, TrackingCost, VehicleParams, barrier_lines, lowpass_alpha
 
 CHUNK = 64  # CPU: samples a partial sum in the weighted sum
 # CUDA: threads of post_kernel's one block and of the partials' blocks (512 asks for too many registers)
@@ -378,13 +378,16 @@ class MPPIEngine:
         cpu_threads: int | None = None,
         augment: bool = False,
         launches: Launches | None = None,
+        constraints: Constraints | None = None,
     ) -> MPPIEngine:
         """control_dt_s: the control period, which sets how far the nominal shifts each step
         (default: one horizon step, as in Eq. 7), the observer's sampling time and the rate
         filter's; l1: the observer's config (default L1Config()); rate_lpf_hz: the low-pass on
         the rate command (None: none); augment: the observer's estimate is cancelled at the input
         (the L1 input augmentation, its command in the output's OUT_AUG part) instead of fed to
-        the rollouts. launches: how the step is launched (Launches)."""
+        the rollouts. launches: how the step is launched (Launches). constraints: the scenario's,
+        whose barrier (cost_w.barrier_weight; harness.core.constraints) every rollout's stage cost
+        adds (none: the cost is Eq. 11's alone)."""
         dt = cfg.horizon_s / cfg.horizon_steps
         model = mk.Model()
         model.mass = params.mass_kg
@@ -406,6 +409,7 @@ class MPPIEngine:
         cost.r = wp.vec4(*cost_w.r)
         cost.terminal = cost_w.terminal
         cost.u_ref = wp.vec4(params.hover_thrust_n, 0.0, 0.0, 0.0)
+        barrier_cost(cost, constraints or Constraints(), cost_w.barrier_weight)
         smp = mk.Sampling()
         smp.sigma = wp.vec4(*cfg.sigma_u)
         rl = rate.rate_limit_radps
@@ -800,6 +804,21 @@ class MPPIEngine:
     def optimal_sequence(self) -> Array:
         """(N, nu) the last U*."""
         return self.ustar.numpy().astype(float)
+
+
+def barrier_cost(cost: mk.Cost, constraints: Constraints, weight: float) -> None:
+    """The barrier's fields of `cost` (mppi_kernels.Cost) for the constraints and the weight:
+    on when a constraint is given and the weight is above 0; each given constraint's line."""
+    lines = barrier_lines(constraints)
+    cost.barrier_on = int(weight > 0 and bool(constraints))
+    cost.barrier_gain = weight / constraints.margin_m**2
+    cost.floor_on = int(lines["floor_z"] is not None)
+    cost.floor_z = lines["floor_z"] or 0.0
+    cost.tube_on = int(lines["tube_r"] is not None)
+    cost.tube_r = lines["tube_r"] or 0.0
+    cost.box_on = int(lines["box_lo"] is not None)
+    cost.box_lo = wp.vec3(*(lines["box_lo"] or (0.0, 0.0, 0.0)))
+    cost.box_hi = wp.vec3(*(lines["box_hi"] or (0.0, 0.0, 0.0)))
 
 
 def host_parameters(

@@ -82,6 +82,10 @@ class Model:
 
 @wp.struct
 class Cost:
+    """Eq. (11)'s weights, and the constraints' barrier (harness.core.constraints: the lines
+    margin_m inside each constraint, the gain weight / margin_m^2; every flag 0, the default of a
+    new struct: no barrier)."""
+
     q_pos: wp.vec3
     q_vel: wp.vec3
     q_att: float
@@ -89,6 +93,15 @@ class Cost:
     r: wp.vec4  # on u - u_ref
     terminal: float  # P = terminal * Q on the last state
     u_ref: wp.vec4  # hover input
+    barrier_on: int  # 1: the barrier is a term of the stage cost (a constraint given, a weight > 0)
+    barrier_gain: float  # weight / margin_m^2, on each relu(v)^2
+    floor_on: int
+    floor_z: float  # floor_m + margin_m, m
+    tube_on: int
+    tube_r: float  # tube_m - margin_m, m
+    box_on: int
+    box_lo: wp.vec3  # the box's min + margin_m, m
+    box_hi: wp.vec3  # the box's max - margin_m, m
 
 
 @wp.struct
@@ -215,6 +228,26 @@ def one(a: VL):  # noqa: F811
 
 
 @wp.func
+def vsqrt(a: float):
+    return wp.sqrt(a)
+
+
+@wp.func
+def vsqrt(a: VL):  # noqa: F811
+    out = VL()
+    for j in range(NL):
+        out[j] = wp.sqrt(a[j])
+    return out
+
+
+@wp.func
+def relu_sq(v: Any):
+    """relu(v)^2 of a float or a VL (wp.max of two vectors is per component)."""
+    r = wp.max(v, 0.0 * one(v))
+    return vmul(r, r)
+
+
+@wp.func
 def normalize4(w: float, x: float, y: float, z: float):
     """The quaternion (w, x, y, z) normalized: Warp's wp.normalize (the identity where the length
     is not above Warp's kEps, 0: a zero or NaN quaternion)."""
@@ -316,8 +349,9 @@ def stage_cost(
 ):  # fmt: skip
     """Eq. (11)'s cost of one horizon step: the state cost of the state after it against the
     reference p_r, v_r, q_r (Warp's x, y, z, w), w_r (the last step's times 1 + terminal), plus
-    the input cost on u - u_ref. These terms, in this order, are the whole cost of a step in
-    every kernel: a further one (a constraint's barrier) is one more term in the returned sum."""
+    the input cost on u - u_ref, and (c.barrier_on) the constraints' barrier of the position
+    (barrier). These terms, in this order, are the whole cost of a step in every kernel: a further
+    one is one more term in the returned sum."""
     o = one(px)
     ex = px - p_r[0] * o
     ey = py - p_r[1] * o
@@ -342,7 +376,31 @@ def stage_cost(
     e2 = u2 - c.u_ref[2] * o
     e3 = u3 - c.u_ref[3] * o
     ic = c.r[0] * vmul(e0, e0) + c.r[1] * vmul(e1, e1) + c.r[2] * vmul(e2, e2) + c.r[3] * vmul(e3, e3)
-    return sc + ic
+    total = sc + ic
+    if c.barrier_on != 0:  # (off: the sum above, its operations and their order, is the whole cost)
+        total = total + barrier(px, py, pz, p_r, c)
+    return total
+
+
+@wp.func
+def barrier(px: Any, py: Any, pz: Any, p_r: wp.vec3, c: Cost):
+    """The constraints' soft barrier of a position against the reference position p_r
+    (harness.core.constraints.BARRIER): gain * the sum of relu(v)^2, v the distance past each line
+    margin_m inside a constraint: the floor's (z below floor_z), the tube's (|p - p_r| beyond
+    tube_r), each of the box's six faces (shrunk to box_lo, box_hi). Exactly 0 inside them all."""
+    o = one(px)
+    b = 0.0 * o
+    if c.floor_on != 0:
+        b = b + relu_sq(c.floor_z * o - pz)
+    if c.tube_on != 0:
+        ex = px - p_r[0] * o
+        ey = py - p_r[1] * o
+        ez = pz - p_r[2] * o
+        b = b + relu_sq(vsqrt(vmul(ex, ex) + vmul(ey, ey) + vmul(ez, ez)) - c.tube_r * o)
+    if c.box_on != 0:
+        b = b + relu_sq(c.box_lo[0] * o - px) + relu_sq(c.box_lo[1] * o - py) + relu_sq(c.box_lo[2] * o - pz)
+        b = b + relu_sq(px - c.box_hi[0] * o) + relu_sq(py - c.box_hi[1] * o) + relu_sq(pz - c.box_hi[2] * o)
+    return c.barrier_gain * b
 
 
 @wp.func

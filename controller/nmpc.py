@@ -25,7 +25,20 @@ import numpy as np
 from pydantic import Field
 
 from controller.casadi_c import compile_c
-from harness.core import NU, NX, Array, RateLoop, RefWindow, StrictModel, TrackingCost, VehicleParams, attitude_from_acc
+from harness.core import (
+    NU,
+    NX,
+    Array,
+    Constraints,
+    RateLoop,
+    RefWindow,
+    StrictModel,
+    TrackingCost,
+    VehicleParams,
+    attitude_from_acc,
+    barrier_lines,
+    barrier_terms,
+)
 
 
 class NMPCConfig(StrictModel):
@@ -53,14 +66,25 @@ SOLVERS: tuple[str, ...] = get_args(NMPCConfig.model_fields["solver"].annotation
 
 
 class NMPCSpec(NMPCConfig, TrackingCost, RateLoop):
-    """The whole problem: the solver's settings, the tracking cost and the rate-loop model."""
+    """The whole problem: the solver's settings, the tracking cost, the rate-loop model and the
+    scenario's constraints, whose barrier (harness.core.constraints; barrier_weight) the cost adds
+    for every predicted state after x_0."""
+
+    constraints: Constraints = Field(default_factory=Constraints)
 
     @classmethod
-    def of(cls, solver: NMPCConfig, cost: TrackingCost, rate: RateLoop) -> NMPCSpec:
+    def of(
+        cls, solver: NMPCConfig, cost: TrackingCost, rate: RateLoop, constraints: Constraints | None = None
+    ) -> NMPCSpec:
         data = {**solver.model_dump()}
         data.update({k: getattr(cost, k) for k in TrackingCost.model_fields})
         data.update({k: getattr(rate, k) for k in RateLoop.model_fields})
+        data["constraints"] = constraints or Constraints()
         return cls.model_validate(data)
+
+    @property
+    def barrier_on(self) -> bool:
+        return self.barrier_weight > 0 and bool(self.constraints)
 
 
 # --- the reference: the controller's window as sent, the NMPC's states from it ---------------
@@ -235,6 +259,8 @@ class NLPNMPC(_NMPCBase):
             obj += cs.sum1(rr * du**2)
             g.append(xs[k + 1] - F(xs[k], us[k], p_sig))
             obj += stage(xs[k + 1], p_ref[:, k + 1], 1.0 + (cfg.terminal if k == n - 1 else 0.0))
+            if cfg.barrier_on:
+                obj += barrier_casadi(xs[k + 1][0:3], p_ref[0:3, k + 1], cfg)
         w = []
         for k in range(n):
             w += [xs[k], us[k]]
@@ -406,6 +432,7 @@ class GaussNewtonNMPC(_NMPCBase):
         self.w_state = np.tile(w_state, (n, 1))  # (N, nx) weights of x_1..x_N
         self.w_state[-1] *= 1.0 + cfg.terminal
         self.w_input = np.tile(np.asarray(cfg.r, dtype=float), n)  # (N nu,)
+        self._barrier_root = np.sqrt(cfg.barrier_weight) / cfg.constraints.margin_m if cfg.barrier_on else 0.0
         self._u: Array | None = None
 
     def reset(self) -> None:
@@ -438,10 +465,44 @@ class GaussNewtonNMPC(_NMPCBase):
         e[:, 6:10] = xs[1:, 6:10] - s[:, None] * ref[1:, 6:10]
         return e
 
+    def _barrier_v(self, xs: Array, ref: Array) -> tuple[Array, Array]:
+        """The barrier's arguments v (N, m) of x_1..x_N, scaled by sqrt(weight) / margin_m, and
+        their gradients in the positions (N, m, 3) (harness.core.barrier_terms): the barrier's
+        residuals are relu of the first, its cost their sum of squares."""
+        v, dv = barrier_terms(xs[1:, 0:3], ref[1:, 0:3], self.cfg.constraints)
+        return self._barrier_root * v, self._barrier_root * dv
+
+    def _barrier_step(
+        self, hess: Array, grad: Array, g_mat: Array, xs: Array, ref: Array, x0: Array, u: Array, sigma: Array
+    ) -> Array:
+        """The QP's step with the barrier's residuals linearized through the positions' rows of G.
+        A residual relu(v) inside its line has no slope, so the QP alone would step across a line
+        it does not see (and the line search refuse every step): the rows past their lines at the
+        current states and at those of the step are linearized as v + dv G d, which puts the step's
+        states on the line (the true cost's line search then judges it). Two QPs at most."""
+        n = self.N
+        v, dv = self._barrier_v(xs, ref)
+        g_pos = g_mat.reshape(n, NX, n * NU)[:, 0:3, :]
+        jac = np.einsum("kmi,kij->kmj", dv, g_pos)  # (N, m, N nu)
+        rows = v > 0
+        lo, hi = self.u_lo - u.ravel(), self.u_hi - u.ravel()
+        for _ in range(2):
+            j, r = jac[rows], v[rows]
+            step = _box_qp(hess + j.T @ j, grad + j.T @ r, lo, hi)
+            v_step, _ = self._barrier_v(self._rollout(x0, u + step.reshape(n, NU), sigma), ref)
+            more = rows | (v_step > 0)
+            if (more == rows).all():
+                break
+            rows = more
+        return step
+
     def _cost(self, xs: Array, u: Array, ref: Array) -> float:
         e = self._residual(xs, ref)
         du = (u - self.u_hover).ravel()
-        return float(np.sum(self.w_state * e * e) + np.sum(self.w_input * du * du))
+        cost = float(np.sum(self.w_state * e * e) + np.sum(self.w_input * du * du))
+        if self.cfg.barrier_on:
+            cost += float(np.sum(np.maximum(self._barrier_v(xs, ref)[0], 0.0) ** 2))
+        return cost
 
     def solve(
         self, x0: Array, ref: Array, sigma_hat: Array, warm: bool = True, elapsed_s: float | None = None
@@ -467,7 +528,10 @@ class GaussNewtonNMPC(_NMPCBase):
                 e = self._residual(xs, ref).ravel()
                 hess = g_mat.T @ (w[:, None] * g_mat) + np.diag(self.w_input)
                 grad = g_mat.T @ (w * e) + self.w_input * (u - self.u_hover).ravel()
-                step = _box_qp(hess, grad, self.u_lo - u.ravel(), self.u_hi - u.ravel())
+                if self.cfg.barrier_on:
+                    step = self._barrier_step(hess, grad, g_mat, xs, ref, x0, u, sigma_hat)
+                else:
+                    step = _box_qp(hess, grad, self.u_lo - u.ravel(), self.u_hi - u.ravel())
                 # backtracking on the true cost of the rollout
                 alpha, accepted = 1.0, False
                 for _ls in range(4):
@@ -494,6 +558,29 @@ class GaussNewtonNMPC(_NMPCBase):
             return Solution(np.tile(self.u_hover, (n, 1)), np.tile(x0, (n + 1, 1)), ms, False, "non-finite")
         self._u = u
         return Solution(u.copy(), xs, ms, True, f"cost {cost:.4g}")
+
+
+TUBE_EPS_M2 = 1e-12  # the NLP's tube distance is sqrt(|e|^2 + this): differentiable at the tube's centre
+
+
+def barrier_casadi(p: Any, p_ref: Any, cfg: NMPCSpec) -> Any:
+    """The constraints' barrier of the position p against p_ref (CasADi expressions; harness.core.
+    constraints.BARRIER), fmax(v, 0) for relu: the MPPI rollouts' and the Gauss-Newton NMPC's,
+    with the tube's distance sqrt(|e|^2 + TUBE_EPS_M2) (1e-6 m off at most; at the centre the
+    exact norm's derivative is 0 / 0)."""
+    import casadi as cs
+
+    lines = barrier_lines(cfg.constraints)
+    b: Any = 0
+    if lines["floor_z"] is not None:
+        b += cs.fmax(lines["floor_z"] - p[2], 0) ** 2
+    if lines["tube_r"] is not None:
+        e = p - p_ref
+        b += cs.fmax(cs.sqrt(cs.sumsqr(e) + TUBE_EPS_M2) - lines["tube_r"], 0) ** 2
+    if lines["box_lo"] is not None:
+        for j in range(3):
+            b += cs.fmax(lines["box_lo"][j] - p[j], 0) ** 2 + cs.fmax(p[j] - lines["box_hi"][j], 0) ** 2
+    return cfg.barrier_weight / cfg.constraints.margin_m**2 * b
 
 
 class _Buffered:

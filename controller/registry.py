@@ -4,20 +4,24 @@ models must import without Warp or CasADi (builders import those)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from controller import l1_mpc, mppi, px4_pid
-from harness.core import Controller, ControllerConfigBase, Registry, VehicleParams
+from harness.core import Constraints, Controller, ControllerConfigBase, Registry, VehicleParams
 
 
 @dataclass(frozen=True)
 class BuildContext:
-    """What every controller may need besides its own config."""
+    """What every controller may need besides its own config. constraints: the scenario's
+    (harness.core.constraints), which every controller is given: the MPPI family's rollouts and
+    the NMPC (the guidance, l1_mpc) add their barrier to their cost; px4_pid, a cascade of PIDs
+    with no cost to add it to, flies without them (they are judged all the same)."""
 
     params: VehicleParams
     control_dt_s: float
     device: str
     seed: int
+    constraints: Constraints = field(default_factory=Constraints)
 
 
 def _px4_pid(cfg: px4_pid.PX4PIDConfig, ctx: BuildContext) -> Controller:
@@ -25,11 +29,11 @@ def _px4_pid(cfg: px4_pid.PX4PIDConfig, ctx: BuildContext) -> Controller:
 
 
 def _mppi(cfg: mppi.AnyMPPIConfig, ctx: BuildContext) -> Controller:
-    return mppi.MPPIController(cfg, ctx.params, ctx.control_dt_s, ctx.device, ctx.seed)
+    return mppi.MPPIController(cfg, ctx.params, ctx.control_dt_s, ctx.device, ctx.seed, ctx.constraints)
 
 
 def _l1_mpc(cfg: l1_mpc.L1MPCConfig, ctx: BuildContext) -> Controller:
-    return l1_mpc.L1MPC(cfg, ctx.params, ctx.control_dt_s)
+    return l1_mpc.L1MPC(cfg, ctx.params, ctx.control_dt_s, ctx.constraints)
 
 
 CONTROLLERS: Registry[Controller] = Registry("controller", group="sampi.controllers")

@@ -51,10 +51,11 @@ def build(
     p_params = plant_params(base, pcfg.mismatch)  # type: ignore[attr-defined]
     try:
         plant = plant or make_plant(pcfg, p_params)  # type: ignore[arg-type]
-        ctrl = controller or build_controller(
-            scn.controller,
-            BuildContext(params=model, control_dt_s=1.0 / scn.rates.control_hz, device=device, seed=scn.seed),
-        )
+        ctx = BuildContext(
+            params=model, control_dt_s=1.0 / scn.rates.control_hz, device=device, seed=scn.seed,
+            constraints=scn.constraints,
+        )  # fmt: skip
+        ctrl = controller or build_controller(scn.controller, ctx)
     except (ControllerBuildError, PlantBuildError) as e:
         raise FlightBuildError(str(e)) from None
     if rig is None:

@@ -137,4 +137,5 @@ def test_constraints_the_reference_keeps_load_with_nothing_to_say(tmp_path: Path
                      "margin_m: 0.03}\ngates: {violation_s_max: 0.0}\n")  # fmt: skip
     assert _load(tmp_path, text) == ([], ())
     c = load_scenario(tmp_path / "s.yaml").scenario.constraints
-    assert c.given == ("floor", "tube", "box") and c.margin_m == 0.03 and c.box_m == ((-1.5, -1.5, 0.5), (1.5, 1.5, 1.5))
+    assert c.given == ("floor", "tube", "box") and c.margin_m == 0.03
+    assert c.box_m == ((-1.5, -1.5, 0.5), (1.5, 1.5, 1.5))

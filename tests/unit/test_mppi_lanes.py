@@ -4,8 +4,8 @@ and by the kernels of a thread a rollout): the CPU's rollouts eight at a time
 rollout_kernel gives them to float32 rounding for the same inputs: with and without the nested
 disturbances, with isotropic and per-axis drag (the second rotation), with substeps, for counts
 that are not a multiple of the lanes and for a range that starts and ends inside a group, with
-per-axis cost weights (an axis mixed up in the cost shows). The stage cost is Eq. (11) on every
-device and in the lanes. The CPU's samples eight at a time (sample_lanes_kernel) are
+per-axis cost weights (an axis mixed up in the cost shows). The stage cost is Eq. (11), and with
+constraints their barrier, on every device and in the lanes. The CPU's samples eight at a time (sample_lanes_kernel) are
 sample_kernel's bit for bit."""
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from controller import mppi_kernels as mk  # noqa: E402
 from controller import mppi_lanes  # noqa: E402
 from controller.mppi import SAMPPIConfig, build_engine  # noqa: E402
 from controller.mppi_engine import MPPIEngine  # noqa: E402
-from harness.core import VehicleParams, hover_state  # noqa: E402
+from harness.core import Constraints, VehicleParams, hover_state  # noqa: E402
 
 CASES = {
     "nested, isotropic drag": (VehicleParams(), {"samples": 100, "rollouts": 20}),
@@ -175,18 +175,38 @@ def _stage_cost_eq11(xu: np.ndarray, ref: np.ndarray, last: bool, cfg: SAMPPICon
     return sc + (np.asarray(cfg.r) * (u - u_ref) ** 2).sum(1)
 
 
+# a floor, a tube and a box that many of the test's random states (positions N(0, 0.5) m) cross
+CONSTRAINED = Constraints(floor_m=-0.4, tube_m=0.6, box_m=((-0.7, -0.6, -0.8), (0.7, 0.8, 0.6)), margin_m=0.05)
+
+
+def _barrier_by_hand(xu: np.ndarray, ref: np.ndarray, c: Constraints, weight: float) -> np.ndarray:
+    """harness.core.constraints' barrier, written out: weight relu(v)^2 / margin^2 for the floor,
+    the tube and the box's six faces, each line margin_m inside its constraint."""
+    p = xu[:, 0:3]
+    r = np.repeat(ref, len(xu) // len(ref), axis=0)[:, 0:3]
+    m = c.margin_m
+    lo, hi = np.asarray(c.box_m[0]) + m, np.asarray(c.box_m[1]) - m  # type: ignore[index]
+    relu2 = lambda v: np.maximum(v, 0.0) ** 2  # noqa: E731
+    b = relu2(c.floor_m + m - p[:, 2]) + relu2(np.linalg.norm(p - r, axis=1) - (c.tube_m - m))  # type: ignore[operator]
+    b += (relu2(lo - p) + relu2(p - hi)).sum(1)
+    return weight / m**2 * b
+
+
 @pytest.mark.parametrize("device", ["cpu", pytest.param("cuda:0", marks=CUDA)])
+@pytest.mark.parametrize("constrained", [False, True])
 @pytest.mark.parametrize("last", [False, True])
-def test_the_stage_cost_is_eq11_on_every_device_and_in_the_lanes(last: bool, device: str) -> None:
+def test_the_stage_cost_is_eq11_on_every_device_and_in_the_lanes(last: bool, constrained: bool, device: str) -> None:
     """mppi_kernels.stage_cost, the one stage cost that the CPU's lanes, the CUDA kernels and the
     optimal rollout compose, is Eq. (11) (per-axis weights, the attitude term, the terminal factor
-    on the last step, the input cost): a thread a rollout on the device, and LANES rollouts a
-    thread (the VL overloads of mppi_lanes) on the CPU, which give the CPU's float kernel's
-    costs bit for bit; CUDA's agree to float32 rounding (nvcc contracts multiply-adds)."""
+    on the last step, the input cost), plus with constraints their barrier (the floor, the tube
+    around the reference, the box's faces; not scaled on the last step): a thread a rollout on the
+    device, and LANES rollouts a thread (the VL overloads of mppi_lanes) on the CPU, which give
+    the CPU's float kernel's costs bit for bit; CUDA's agree to float32 rounding (nvcc contracts
+    multiply-adds)."""
     params = VehicleParams()
     cfg = SAMPPIConfig(samples=4, q_pos=(20.0, 30.0, 45.0), q_vel=(1.0, 2.0, 3.5), q_rate=(0.05, 0.2, 0.6),
-                       r=(0.01, 0.03, 0.08, 0.2), terminal=4.0)  # fmt: skip
-    e = build_engine(cfg, params, "cpu", 1, 0.01)
+                       r=(0.01, 0.03, 0.08, 0.2), terminal=4.0, barrier_weight=3.0)  # fmt: skip
+    e = build_engine(cfg, params, "cpu", 1, 0.01, constraints=CONSTRAINED if constrained else None)
     rng = np.random.default_rng(4)
     n = 5 * mk.LANES
     q = rng.normal(size=(n, 4))
@@ -208,6 +228,10 @@ def test_the_stage_cost_is_eq11_on_every_device_and_in_the_lanes(last: bool, dev
 
     got = run(_stage_costs, n, device)
     want = _stage_cost_eq11(xu.astype(float), ref.astype(float), last, cfg, np.array(e.cost.u_ref))
+    if constrained:
+        barrier = _barrier_by_hand(xu.astype(float), ref.astype(float), CONSTRAINED, cfg.barrier_weight)
+        assert 0.2 * n < np.count_nonzero(barrier) < n  # many cross a line, and some none
+        want = want + barrier
     np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-5 * np.abs(want).max())
     lanes = run(_stage_costs_lanes, n // mk.LANES, "cpu")
     if device == "cpu":
