@@ -59,6 +59,7 @@ MAX_SAMPLES = 200_000
 # low-altitude Dryden amplitudes stop at `severe`, a 23 m/s (45 kt) wind at 20 ft. Above 30 m/s
 # (a Beaufort 11 storm) a result would be an extrapolation of the models, not a flight.
 WIND_MAX_MPS = 30.0
+EDGE_TOL_M = 1e-9  # a reference exactly margin_m inside a constraint is not within it (float rounding)
 WIND_WHY = (
     "the models here are low-speed ones (Table I's linear drag, RotorPy's small-multirotor "
     "aerodynamics, MIL-F-8785C's low-altitude turbulence, whose `severe` is a 23 m/s wind)"
@@ -199,7 +200,7 @@ def _constraints(scenario: Scenario, ref: RefWindow) -> Findings:
                  f"at or above the reference's lowest point (z {z_min:g} m at t = {t:.2f} s): every flight would break "
                  f"the constraint it was asked to keep; put the floor below the trajectory (got {c.floor_m!r})")
             )  # fmt: skip
-        elif z_min < c.floor_m + m:
+        elif z_min < c.floor_m + m - EDGE_TOL_M:
             out.warnings.append(
                 (("constraints", "floor_m"),
                  f"within margin_m ({m:g} m) of the reference's lowest point (z {z_min:g} m at t = {t:.2f} s): the "
@@ -218,7 +219,7 @@ def _constraints(scenario: Scenario, ref: RefWindow) -> Findings:
                  f"the reference leaves the box (at [{point}] m, t = {float(ref.t_s[k]):.2f} s): every flight would "
                  f"break the constraint it was asked to keep; make the box hold the trajectory (got {box})")
             )  # fmt: skip
-        elif outside[k] > -m:
+        elif outside[k] > -m + EDGE_TOL_M:
             out.warnings.append(
                 (("constraints", "box_m"),
                  f"the reference comes within margin_m ({m:g} m) of a face (at [{point}] m, t = "
