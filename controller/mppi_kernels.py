@@ -384,9 +384,9 @@ def stage_cost(
 
 @wp.func
 def barrier(px: Any, py: Any, pz: Any, p_r: wp.vec3, c: Cost):
-    """The constraints' soft barrier of a position against the reference position p_r
-    (harness.core.constraints.BARRIER): gain * the sum of relu(v)^2, v the distance past each line
-    margin_m inside a constraint: the floor's (z below floor_z), the tube's (|p - p_r| beyond
+    """The constraints' soft barrier of a position against the reference position p_r (the
+    docstring of harness.core.constraints): gain * the sum of relu(v)^2, v the distance past each
+    line margin_m inside a constraint: the floor's (z below floor_z), the tube's (|p - p_r| beyond
     tube_r), each of the box's six faces (shrunk to box_lo, box_hi). Exactly 0 inside them all."""
     o = one(px)
     b = 0.0 * o

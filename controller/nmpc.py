@@ -565,7 +565,7 @@ TUBE_EPS_M2 = 1e-12  # the NLP's tube distance is sqrt(|e|^2 + this): differenti
 
 def barrier_casadi(p: Any, p_ref: Any, cfg: NMPCSpec) -> Any:
     """The constraints' barrier of the position p against p_ref (CasADi expressions; harness.core.
-    constraints.BARRIER), fmax(v, 0) for relu: the MPPI rollouts' and the Gauss-Newton NMPC's,
+    constraints' docstring), fmax(v, 0) for relu: the MPPI rollouts' and the Gauss-Newton NMPC's,
     with the tube's distance sqrt(|e|^2 + TUBE_EPS_M2) (1e-6 m off at most; at the centre the
     exact norm's derivative is 0 / 0)."""
     import casadi as cs

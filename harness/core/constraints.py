@@ -11,10 +11,16 @@ The scenario's `constraints` block (any subset), in the world frame (ENU, metres
 
 `limits` stays the crash line (leaving it ends the flight); a constraint is a line the flight is
 judged on (harness.metrics.violations, the gate `violation_s_max`) and that the model-predictive
-controllers keep away from with a soft barrier (BARRIER; barrier_terms is its reference in
-numpy, the Gauss-Newton NMPC's residuals).
+controllers keep away from with a soft barrier (barrier_terms is its reference in numpy, the
+Gauss-Newton NMPC's residuals).
 
-The barrier, weight relu(v)^2 / margin_m^2, is exactly 0 inside the lines (a flight away from
+The barrier, for the state after each horizon step, is
+
+    weight * relu(v)^2 / margin_m^2
+
+for every constraint given (the box: each of its six faces), v the distance the position is past
+the line drawn margin_m inside the constraint (floor: floor_m + margin_m - z; tube: |p - p_ref|
+- (tube_m - margin_m); box: a face moved margin_m inward). It is exactly 0 inside the lines (a flight away from
 its constraints is the flight without them, bit for bit), `weight` on the constraint's own line
 and 4 weight one margin beyond it; it is once differentiable (sqrt(weight) relu(v) / margin_m is a
 Gauss-Newton residual) and not quadratic in the state, so the nested rollouts' variance of it is
@@ -96,7 +102,7 @@ def barrier_terms(pos_w_m: Array, ref_pos_w_m: Array, c: Constraints) -> tuple[A
     each is past each barrier's line (negative inside), (n, m), and dv/dp, (n, m, 3); the m columns
     are the floor's, the tube's and the box's six faces (x, y, z min, then max), those given.
 
-    The barrier (BARRIER) is weight relu(v)^2 / margin_m^2 summed over the columns."""
+    The barrier (the module docstring) is weight relu(v)^2 / margin_m^2 summed over the columns."""
     lines = barrier_lines(c)
     p = np.asarray(pos_w_m, dtype=float).reshape(-1, 3)
     n = len(p)
@@ -125,8 +131,3 @@ def barrier_terms(pos_w_m: Array, ref_pos_w_m: Array, c: Constraints) -> tuple[A
         return np.zeros((n, 0)), np.zeros((n, 0, 3))
     return np.stack(vs, axis=1), np.stack(grads, axis=1)
 
-
-BARRIER = """weight * relu(v)^2 / margin_m^2 for every constraint given (the box: each of its six
-faces), v the distance the position is past the line drawn margin_m inside the constraint (floor:
-floor_m + margin_m - z; tube: |p - p_ref| - (tube_m - margin_m); box: a face moved margin_m
-inward), for the state after each horizon step"""
