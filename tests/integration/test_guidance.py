@@ -645,11 +645,15 @@ def test_the_realtime_process_takes_a_window_that_is_not_the_nmpcs_grid(params: 
 
     g = RealtimeGuidance(GuidanceConfig(mode="realtime", rate_hz=50.0), NMPCSpec(), params, window_rows=41)
     traj = make_trajectory(CIRCLE)
-    x = hover_state(_window(CIRCLE, 0.0, g.cfg.nmpc).pos_w_m[0])
     try:
         deadline, t, plan = time.monotonic() + 20.0, 0.0, None
         while plan is None and time.monotonic() < deadline:
-            g.post(t, x, ref_window(traj, t, 40, 0.05), np.zeros(6))
+            # the state on the circle at t: a loaded machine's first plan may come seconds in,
+            # and a state left at t = 0 would then be a catch-up manoeuvre, not the circle's plan
+            w = ref_window(traj, t, 40, 0.05)
+            x = hover_state(w.pos_w_m[0], float(w.yaw_rad[0]))
+            x[3:6] = w.vel_w_mps[0]
+            g.post(t, x, w, np.zeros(6))
             time.sleep(0.02)
             t += 0.02
             plan = g.latest(t, 10, 0.1)
