@@ -97,6 +97,18 @@ class BodyForceConfig(_Config):
     torque_b_nm: Vec3 = (0.0, 0.0, 0.0)
 
 
+class ForcePulsesConfig(_Config):
+    type: Literal["force_pulses"]
+    force_b_n: Vec3 = Field(description="each pulse's force, body FLU, N")
+    width_s: float = Field(0.3, gt=0, le=10.0, description="each pulse's length, s")
+    rate_hz: float = Field(
+        0.5, gt=0, le=10.0,
+        description="mean pulses a second: the gaps between pulses are exponential (Poisson arrivals), drawn "
+        "from the run's seed, so no controller can learn when the next one comes",
+    )  # fmt: skip
+    end_s: float | None = Field(None, gt=0, description="no pulse starts at or after this time (left out: none)")
+
+
 class ActuatorNoiseConfig(_Config):
     type: Literal["actuator_noise"]
     std_n: float = Field(0.05, ge=0, description="std of each motor's thrust noise, N")
@@ -184,6 +196,25 @@ class BodyForce:
         if t_s < self.start_s:
             return Effect()
         return Effect(self.force.copy(), self.torque.copy())
+
+
+class ForcePulses:
+    """Unmodeled force pulses at seeded Poisson arrival times, each width_s long; the next starts
+    an exponential gap after the last ends (drawn as the flight reaches it: one draw a pulse)."""
+
+    def __init__(self, cfg: ForcePulsesConfig, params: VehicleParams, rng: np.random.Generator) -> None:
+        self.cfg = cfg
+        self.force = np.asarray(cfg.force_b_n, dtype=float)
+        self.rng = rng
+        self.next_start_s = cfg.start_s + float(rng.exponential(1.0 / cfg.rate_hz))
+
+    def effect(self, t_s: float, state: Array) -> Effect:
+        while t_s >= self.next_start_s + self.cfg.width_s:  # past this pulse: draw the next
+            self.next_start_s += self.cfg.width_s + float(self.rng.exponential(1.0 / self.cfg.rate_hz))
+        end = self.cfg.end_s
+        if t_s < self.next_start_s or (end is not None and self.next_start_s >= end):
+            return Effect()
+        return Effect(self.force.copy(), np.zeros(3))
 
 
 class ActuatorNoise:
@@ -277,6 +308,9 @@ DISTURBANCES: Registry[Disturbance] = Registry("disturbance", group="sampi.distu
 DISTURBANCES.register("wind", WindConfig, Wind, summary="steady wind (air velocity)")
 DISTURBANCES.register("fan_gust", FanGustConfig, FanGust, summary="a fan jet (air velocity field), scheduled")
 DISTURBANCES.register("body_force", BodyForceConfig, BodyForce, summary="unmodeled constant body force and torque")
+DISTURBANCES.register(
+    "force_pulses", ForcePulsesConfig, ForcePulses, summary="unmodeled body force pulses at seeded Poisson times"
+)
 DISTURBANCES.register("actuator_noise", ActuatorNoiseConfig, ActuatorNoise, summary="Gaussian motor thrust noise")
 DISTURBANCES.register("process_noise", ProcessNoiseConfig, ProcessNoise, summary="Gaussian body force and torque")
 DISTURBANCES.register("dryden", DrydenConfig, Dryden, summary="steady wind with Dryden turbulence (air velocity)")

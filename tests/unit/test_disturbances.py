@@ -71,6 +71,34 @@ def test_body_force_is_constant_in_the_body_frame(params: VehicleParams) -> None
     assert np.allclose(d.effect(3.0, tilted).force_b_n, [0, 0, -1.5])
 
 
+def test_force_pulses_come_at_seeded_poisson_times_and_stop_at_end(params: VehicleParams) -> None:
+    """On-time fraction of pulses width w at rate r (exponential gaps after each pulse): r w / (1 + r w);
+    the same seed the same pulses, another seed others; none starts at or after end_s."""
+    cfg = ADAPTER.validate_python(
+        {"type": "force_pulses", "force_b_n": [0, 0, -6], "width_s": 0.25, "rate_hz": 0.667, "start_s": 1.0,
+         "end_s": 900.0}
+    )  # fmt: skip
+    x = hover_state(np.zeros(3))
+    t = np.arange(0.0, 1000.0, 0.01)
+
+    def on(seed: int) -> np.ndarray:
+        d = make_disturbances([cfg], params, seed=seed)
+        return np.array([d.effect(float(ti), x).force_b_n[2] for ti in t])
+
+    a, b = on(5), on(6)
+    assert np.array_equal(a, on(5)) and not np.array_equal(a, b)
+    assert set(np.unique(a)) == {-6.0, 0.0}
+    assert not a[t < 1.0].any() and not a[t >= 900.25].any()
+    frac = np.count_nonzero(a[(t >= 1.0) & (t < 900.0)]) / np.count_nonzero((t >= 1.0) & (t < 900.0))
+    rw = 0.667 * 0.25
+    assert frac == pytest.approx(rw / (1 + rw), rel=0.1)  # ~540 pulses: the on-time's sampling error ~4 %
+    edges = np.flatnonzero(np.diff((a != 0).astype(int)) == 1)
+    lengths = np.flatnonzero(np.diff((a != 0).astype(int)) == -1)[: len(edges)] - edges[: len(edges)]
+    # each pulse 0.25 s on the 10 ms grid (two merge where a gap is under a tick: ~0.7 % of gaps)
+    assert np.median(lengths) * 0.01 == pytest.approx(0.25) and np.all(lengths * 0.01 >= 0.24)
+    assert np.mean(np.abs(lengths * 0.01 - 0.25) <= 0.011) > 0.97
+
+
 def test_noise_is_seeded(params: VehicleParams) -> None:
     cfgs = [
         ADAPTER.validate_python({"type": "actuator_noise", "std_n": 0.1}),
