@@ -52,14 +52,26 @@ class _MPPIConfig(ControllerConfigBase, TrackingCost, RateLoop):
     horizon_s: float = Field(1.0, gt=0)
     substeps: int = Field(1, ge=1, le=20, description="integration substeps per horizon step")
     lambda_: float = Field(1e-4, gt=0, alias="lambda", description="temperature")
-    cost_scale: Literal["raw", "spread"] = Field(
+    cost_scale: Literal["raw", "spread", "robust"] = Field(
         "spread",
         description="raw: Eq. (6) on the cost as computed (with lambda = 1e-4 against costs of order 1-30, a "
-        "hard argmin); spread: each step's cost normalized so that the average sample's excess over the best is "
-        "spread_excess cost units, on which the paper's lambda acts",
+        "hard argmin); spread: each step's cost normalized so that the average sample's excess of J_total = J-bar "
+        "+ gamma S over the best is spread_excess cost units, on which the paper's lambda acts (the scale grows with "
+        "gamma S, so gamma also flattens the weights); robust: the same with the scale_quantile-quantile of the "
+        "mean cost's excess J-bar - J-bar_min as the scale, which gamma does not move",
     )
-    spread_excess: float = Field(1e-3, gt=0, description="spread: the average sample's normalized excess cost")
-    gamma: float = Field(0.0, ge=0, description="sensitivity weight, Eq. (13)")
+    spread_excess: float = Field(
+        1e-3, gt=0, description="spread, robust: the normalized excess of the sample at the scale (tau = "
+        "spread_excess / lambda: that sample weighs e^-tau of the best)",
+    )  # fmt: skip
+    scale_quantile: float = Field(
+        0.5, gt=0, lt=1, description="robust: which quantile over the K samples of J-bar - J-bar_min is the cost "
+        "scale (0.5: the median sample's excess of the mean cost)",
+    )  # fmt: skip
+    gamma: float = Field(
+        0.0, ge=0, description="sensitivity weight of Eq. (13), in 1 / cost unit (S = Var_l J is in cost units "
+        "squared); with cost_scale robust, a gamma S of one scale weighs a sample down by e^-tau",
+    )  # fmt: skip
     # Sigma_w over [dfz, dtx, dty, dtz, dfx, dfy] (variances), paper V-A-2, read in acceleration
     # units as L1Quad's sigma: (m/s^2)^2 for forces / m, (rad/s^2)^2 for torques / J. Read as
     # N^2 and (N m)^2 the torque part is a 0.1 N m std (40 rad/s^2 here) and every rollout tumbles.
@@ -78,9 +90,9 @@ class _MPPIConfig(ControllerConfigBase, TrackingCost, RateLoop):
     launches: Launches = Field(default_factory=Launches, description="how the engine launches a step")
     diagnostics: bool | None = Field(
         None,
-        description="per-step ESS, winning sample's origin and the variance term's effect in telemetry, read from "
-        "the engine's buffers: free on the CPU device, three K-float readbacks a step on CUDA; default (None): on "
-        "for the CPU device, off on CUDA",
+        description="per-step ESS, winning sample's origin, the variance term's effect and the cost scale in "
+        "telemetry, read from the engine's buffers: free on the CPU device, three K-float readbacks and one float a "
+        "step on CUDA; default (None): on for the CPU device, off on CUDA",
     )
 
     model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True, allow_inf_nan=False)
@@ -120,8 +132,9 @@ class SAMPPIConfig(_MPPIConfig):
     gamma: float = Field(
         0.0,
         ge=0,
-        description="sensitivity weight of Eq. (13); 0 by default: the Fig. 7 sweep on the paper scenarios "
-        "(reports/paper) found every gamma > 0 slightly worse (0.03 mm at 0.02, 0.8 mm at 2)",
+        description="sensitivity weight of Eq. (13), in 1 / cost unit (S = Var_l J is in cost units squared); with "
+        "cost_scale robust, a gamma S of one scale weighs a sample down by e^-tau; 0 by default: the Fig. 7 sweep "
+        "on the paper scenarios (reports/paper) found every gamma > 0 slightly worse (0.03 mm at 0.02, 0.8 mm at 2)",
     )
 
 
@@ -140,7 +153,8 @@ def build_engine(
     sampler = Sampler(
         samples=cfg.samples, rollouts=cfg.rollouts, horizon_steps=cfg.horizon_steps, horizon_s=cfg.horizon_s,
         substeps=cfg.substeps, lam=cfg.lambda_, gamma=cfg.gamma, sigma_w=cfg.sigma_w, sigma_u=cfg.sigma_u,
-        noise_corr=cfg.noise_corr, spread_tau=cfg.spread_excess / cfg.lambda_ if cfg.cost_scale == "spread" else None,
+        noise_corr=cfg.noise_corr, spread_tau=cfg.spread_excess / cfg.lambda_ if cfg.cost_scale != "raw" else None,
+        scale_quantile=cfg.scale_quantile if cfg.cost_scale == "robust" else None,
     )  # fmt: skip
     return MPPIEngine.build(
         sampler, cfg, cfg, params, device, seed, control_dt_s, l1=cfg.l1, rate_lpf_hz=cfg.rate_lpf_hz,
@@ -297,7 +311,9 @@ class SampleDiagnostics:
       previous plan (k = 1), or a noisy sample around either (even k around U_aux, odd around the
       nominal; without guidance every sample is around the nominal);
     - variance_changed: the sample that minimises mean + gamma var is not the one that minimises
-      the mean alone (the sensitivity term changed the choice; 0 with L = 1 or gamma = 0).
+      the mean alone (the sensitivity term changed the choice; 0 with L = 1 or gamma = 0);
+    - cost_scale: the step's cost scale of Eq. (6) (cost_scale spread or robust; in cost units),
+      against which gamma S is weighed.
     """
 
     def __init__(self, engine: MPPIEngine, samples: int) -> None:
@@ -311,6 +327,7 @@ class SampleDiagnostics:
         self.origins = dict.fromkeys(ORIGINS, 0)
         self.changed = 0
         self.steps = 0
+        self.scales: list[float] = []
 
     def record(self, guided: bool) -> None:
         views = self.engine.sample_views()
@@ -328,11 +345,16 @@ class SampleDiagnostics:
         else:
             origin = "noisy_nominal"
         changed = int(np.argmin(mean)) != int(np.argmin(total))
+        scale = float(views["scale"][0])
+        self.scales.append(scale)
         self.ess.append(ess)
         self.origins[origin] += 1
         self.changed += changed
         self.steps += 1
-        self.last = {"ess": ess, "ess_frac": ess / self.K, "winner": float(best), "variance_changed": float(changed)}
+        self.last = {
+            "ess": ess, "ess_frac": ess / self.K, "winner": float(best), "variance_changed": float(changed),
+            "cost_scale": scale,
+        }  # fmt: skip
 
     def summary(self) -> dict[str, object]:
         ess = np.asarray(self.ess, dtype=float)
@@ -342,6 +364,7 @@ class SampleDiagnostics:
             "ess_frac_median": float(np.median(ess)) / self.K if ess.size else None,
             "winner_origin": {k: v / self.steps for k, v in self.origins.items()} if self.steps else {},
             "variance_changed_frac": self.changed / self.steps if self.steps else None,
+            "cost_scale_median": float(np.median(self.scales)) if self.scales else None,
             "steps": self.steps,
         }
 

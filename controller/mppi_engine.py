@@ -88,6 +88,7 @@ class Sampler:
     sigma_u: tuple[float, ...]
     noise_corr: float = 0.0
     spread_tau: float | None = None  # None: Eq. (6) on the raw cost; see MPPIEngine
+    scale_quantile: float | None = None  # with spread_tau, None: the spread's scale; in (0, 1): the robust scale's
 
 
 def default_cpu_threads() -> int:
@@ -205,10 +206,14 @@ class MPPIEngine:
         cpu_threads: int | None = None,
         spread_tau: float | None = None,
         launches: Launches | None = None,
+        scale_quantile: float | None = None,
     ) -> None:
-        """spread_tau: None, Eq. (6) on the raw cost; else on the spread-normalized cost (the
-        average sample's excess cost is spread_tau temperatures). launches: how the step is
-        launched (controller.mppi_launches.Launches; default: the device's).
+        """spread_tau: None, Eq. (6) on the raw cost; else on the normalized cost, each step's
+        cost over a cost scale, at the temperature 1 / spread_tau: scale_quantile None, the
+        spread (the average sample's excess of J_total is spread_tau temperatures); in (0, 1), the
+        robust scale (the scale_quantile-quantile of the samples' excess of J-bar, which gamma
+        does not move, is spread_tau temperatures). launches: how the step is launched
+        (controller.mppi_launches.Launches; default: the device's).
         host_par: the float64 parameters of the observer and the command (mk.PAR_*; zeros:
         no observer estimates are asked for, no rate filter); hover_thrust_n: the thrust the
         observer is told was applied before the first step."""
@@ -217,6 +222,9 @@ class MPPIEngine:
         self.model, self.cost, self.sampling = model, cost, sampling
         self.lam, self.gamma = float(lam), float(gamma)
         self.spread_tau = None if spread_tau is None else float(spread_tau)
+        if scale_quantile is not None and not 0.0 < scale_quantile < 1.0:
+            raise ValueError(f"scale_quantile must lie in (0, 1) (got {scale_quantile})")
+        self.scale_quantile = None if scale_quantile is None else float(scale_quantile)
         self.shift = float(min(max(shift, 0.0), 1.0))
         self.seed0 = int(seed)
         self.hover_thrust_n = float(hover_thrust_n)
@@ -256,6 +264,7 @@ class MPPIEngine:
         self.weights = wp.zeros(K, dtype=float, device=d)
         self.min_cost = wp.zeros(1, dtype=float, device=d)
         self.wsum = wp.zeros(1, dtype=float, device=d)
+        self.scale = wp.zeros(1, dtype=float, device=d)
         self.usum = wp.zeros(N, dtype=wp.vec4, device=d)
         self.ustar = wp.zeros(N, dtype=wp.vec4, device=d)
         self.states = wp.zeros((N + 1, NX), dtype=float, device=d)
@@ -317,8 +326,10 @@ class MPPIEngine:
         se.gamma, se.lam, se.shift = self.gamma, self.lam, self.shift
         se.spread_tau = self.spread_tau if self.spread_tau is not None else 0.0
         se.use_spread = int(self.spread_tau is not None)
+        se.scale_quantile = self.scale_quantile or 0.0
         se.mean, se.var, se.total, se.weights = self.mean, self.var, self.total, self.weights
         se.min_cost, se.wsum, se.usum, se.ustar = self.min_cost, self.wsum, self.usum, self.ustar
+        se.scale = self.scale
         se.out, se.states = self.out, self.states
         self.io = mk.HostIo()
         self.io.inputs = self.inputs
@@ -428,7 +439,7 @@ class MPPIEngine:
             cfg.samples, cfg.rollouts, cfg.horizon_steps, model, cost, smp, cfg.lam, cfg.gamma, seed, device, shift,
             host_parameters(params, rate, control_dt_s or dt, l1 or L1Config(), rate_lpf_hz, augment),
             params.hover_thrust_n,
-            cpu_threads, cfg.spread_tau, launches,
+            cpu_threads, cfg.spread_tau, launches, cfg.scale_quantile,
         )  # fmt: skip
 
     # --- the step -----------------------------------------------------------------------------
@@ -769,10 +780,14 @@ class MPPIEngine:
         }
 
     def sample_views(self) -> dict[str, Array]:
-        """The last step's weights, mean costs and total costs (K,) each: views of the device
-        buffers on the CPU device (no copy), copies read back on CUDA."""
+        """The last step's weights, mean costs and total costs (K,) each and its cost scale (1,;
+        cost_scale's, unused with raw): views of the device buffers on the CPU device (no copy),
+        copies read back on CUDA."""
         if self._views is None or self.device.is_cuda:
-            views = {"weights": self.weights.numpy(), "mean": self.mean.numpy(), "total": self.total.numpy()}
+            views = {
+                "weights": self.weights.numpy(), "mean": self.mean.numpy(), "total": self.total.numpy(),
+                "scale": self.scale.numpy(),
+            }  # fmt: skip
             if self.device.is_cuda:
                 return views
             self._views = views
@@ -796,6 +811,16 @@ class MPPIEngine:
         self.costs.assign(np.asarray(costs, dtype=np.float32))
         wp.launch(mk.stats_kernel, dim=self.K, inputs=[self.rollouts, self.end], device=self.device)
         return self.mean.numpy().astype(float), self.var.numpy().astype(float), self.total.numpy().astype(float)
+
+    def step_end_of(self, costs: Array) -> dict[str, Array]:
+        """The step's end (post_kernel, or the three launches of post_partials: what a step runs
+        after its rollouts) on given J^{k,l} (K*L,), launched directly: Eq. (12)-(13)'s mean, var
+        and total (K,), the cost scale (1,), the unnormalized Eq. (6) weights (K,) and their sum
+        (1,). It changes the engine's state as a step's end does (the nominal, the seed)."""
+        self.costs.assign(np.asarray(costs, dtype=np.float32))
+        self._op_post(False)
+        wp.synchronize_device(self.device)
+        return {b: getattr(self, b).numpy().copy() for b in ("mean", "var", "total", "scale", "weights", "wsum")}
 
     def optimal_states(self) -> Array:
         """(N+1, nx) rollout of the last optimal sequence."""

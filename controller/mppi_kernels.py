@@ -163,15 +163,17 @@ class Rollouts:
 @wp.struct
 class StepEnd:
     """The step's end's parameters and buffers, one for an engine (built once): Eq. (12)-(13)'s
-    gamma; Eq. (6)'s lambda, or (use_spread) the spread-normalized temperature spread_tau; the
-    nominal's shift (control period / step length); per sample the costs' mean, var and total
-    and the weights (K,); J_min and sum w (1,), sum_k w_k U^k (N,) vec4, U* (N,) vec4; the output
-    out (8,) and the optimal sequence's states (N+1, nx)."""
+    gamma; Eq. (6)'s lambda, or (use_spread) the normalized temperature spread_tau on the cost
+    scale that scale_quantile picks (cost_scale); the nominal's shift (control period / step
+    length); per sample the costs' mean, var and total and the weights (K,); J_min, sum w and the
+    step's cost scale (1,) each, sum_k w_k U^k (N,) vec4, U* (N,) vec4; the output out (8,) and
+    the optimal sequence's states (N+1, nx)."""
 
     gamma: float
     lam: float
     spread_tau: float
     use_spread: int
+    scale_quantile: float  # 0: the spread's scale (mean T - T_min); in (0, 1): the robust scale's quantile
     shift: float
     mean: wp.array(dtype=float)
     var: wp.array(dtype=float)
@@ -179,6 +181,7 @@ class StepEnd:
     weights: wp.array(dtype=float)
     min_cost: wp.array(dtype=float)
     wsum: wp.array(dtype=float)
+    scale: wp.array(dtype=float)
     usum: wp.array(dtype=wp.vec4)
     ustar: wp.array(dtype=wp.vec4)
     out: wp.array(dtype=float)
@@ -713,19 +716,27 @@ def sample_stats(
         v = v / float(L - 1)
     mean[k] = mu
     var[k] = v
-    t = mu + gamma * v
-    if not wp.isfinite(t):
-        t = 3.0e38
+    t = finite_cost(mu + gamma * v)
     total[k] = t
     return t
 
 
 @wp.func
-def eq6_weight(total: float, min_cost: float, lam: float, tau: float, spread: float, use_spread: int):
+def finite_cost(c: float):
+    """c, or 3e38 where it is not finite (a rollout that blew up): J_total's clamp, which the
+    robust scale applies to J-bar too."""
+    if wp.isfinite(c):
+        return c
+    return 3.0e38
+
+
+@wp.func
+def eq6_weight(total: float, min_cost: float, lam: float, tau: float, scale: float, use_spread: int):
     """Eq. (6)'s unnormalized weight with the minimum subtracted, in (0, 1]: exp(-(J - J_min) /
-    lambda), or on the spread-normalized cost exp(-tau (J - J_min) / spread) (use_spread)."""
+    lambda), or on the normalized cost exp(-tau (J - J_min) / scale) (use_spread; scale:
+    cost_scale's, the spread or the robust scale)."""
     if use_spread != 0:
-        return wp.exp(-tau * (total - min_cost) / spread)
+        return wp.exp(-tau * (total - min_cost) / scale)
     return wp.exp(-(total - min_cost) / lam)
 
 
@@ -733,6 +744,85 @@ def eq6_weight(total: float, min_cost: float, lam: float, tau: float, spread: fl
 def spread_of(total_sum: float, min_cost: float, n: int):
     """mean J - J_min over the n samples: the cost scale of the spread-normalized Eq. (6)."""
     return wp.max(total_sum / float(n) - min_cost, 1.0e-12)
+
+
+@wp.func
+def cost_scale(lane: int, nb: int, se: StepEnd, total_sum: float, min_cost: float, n: int):
+    """The cost scale of Eq. (6)'s normalized temperature this step (cost_scale): spread
+    (se.scale_quantile 0) the mean excess of J_total over its minimum (spread_of, from the n
+    samples' sum and min); robust (se.scale_quantile in (0, 1)) the scale_quantile-quantile of
+    the mean cost's excess J-bar - J-bar_min over the K samples (excess_quantile of se.mean, which
+    the block's lanes have stored), which gamma does not move. Both floored at 1e-12. Every lane
+    of the block calls it (the robust scale's tile reductions)."""
+    if se.scale_quantile > 0.0:
+        return wp.max(excess_quantile(lane, nb, se.mean, se.scale_quantile), 1.0e-12)
+    return spread_of(total_sum, min_cost, n)
+
+
+@wp.func_native(
+    """
+union { int i; float f; } u;
+u.i = bits;
+return u.f;
+"""
+)
+def float_of_bits(bits: int) -> float: ...  # the float32 whose IEEE 754 bit pattern is `bits`
+
+
+@wp.func
+def count_at_most(lane: int, nb: int, x: wp.array(dtype=float), x_min: float, t: float):
+    """How many of the samples k have finite_cost(x_k) - x_min <= t, counted by the block (every
+    lane calls it: a tile reduction)."""
+    c = wp.int32(0)
+    for k in range(lane, x.shape[0], nb):
+        if finite_cost(x[k]) - x_min <= t:
+            c += 1
+    return wp.tile_sum(wp.tile(c))[0]
+
+
+@wp.func
+def excess_quantile(lane: int, nb: int, x: wp.array(dtype=float), q: float):
+    """The q-quantile of the excesses e_k = x_k - min x over the K samples (x_k not finite read as
+    3e38, finite_cost), as numpy.quantile's default computes it: h = q (K - 1), the order
+    statistics e_(j), e_(j+1) at j = floor h, linearly interpolated. Exact, and computed by the
+    block together (every lane calls it; tile reductions, nothing stored): e_(j) by bisection over
+    the IEEE 754 bit patterns of the non-negative float32 excesses (ordered as the floats are),
+    the least pattern with more than j excesses at or below it (31 rounds of a count), then
+    e_(j+1) from one count and one min at e_(j)."""
+    K = x.shape[0]
+    lmin = float(3.4e38)
+    for k in range(lane, K, nb):
+        lmin = wp.min(lmin, finite_cost(x[k]))
+    x_min = wp.tile_min(wp.tile(lmin))[0]
+    h = q * float(K - 1)
+    j = int(h)
+    t = h - float(j)
+    lo = wp.int32(-1)  # at most j excesses at or below lo's float (-1: below every float)
+    hi = wp.int32(2139095039)  # 0x7F7FFFFF, FLT_MAX's pattern: every excess at or below it
+    for _r in range(31):  # hi - lo from 2^31 - 2^23 down to 1
+        mid = lo + (hi - lo) // 2
+        if count_at_most(lane, nb, x, x_min, float_of_bits(mid)) > j:
+            hi = mid
+        else:
+            lo = mid
+    a = float_of_bits(hi)  # e_(j)
+    c = wp.int32(0)
+    above = float(3.4e38)
+    for k in range(lane, K, nb):
+        e = finite_cost(x[k]) - x_min
+        if e <= a:
+            c += 1
+        else:
+            above = wp.min(above, e)
+    n_at_most = wp.tile_sum(wp.tile(c))[0]
+    b = wp.tile_min(wp.tile(above))[0]
+    if n_at_most > j + 1:  # e_(j+1) ties with e_(j)
+        b = a
+    # numpy's _lerp: a + (b - a) t, from b's side for t >= 0.5
+    d = b - a
+    if t >= 0.5:
+        return b - d * (1.0 - t)
+    return a + d * t
 
 
 @wp.kernel
@@ -1220,8 +1310,9 @@ def post_kernel(
     ro: Rollouts, se: StepEnd, io: HostIo, observe_lane: int, chunk: int, chunk_u: wp.array2d(dtype=wp.vec4)
 ):
     """Everything after the rollouts in one block (launch_tiled, dim 1; one graph node on CUDA):
-    Eq. (12)-(13) per sample (sample_stats), J_min and sum J (tile reductions), Eq. (6)'s weights
-    (lambda, or the spread-normalized temperature spread_tau when use_spread), the weighted sum
+    Eq. (12)-(13) per sample (sample_stats), J_min and sum J (tile reductions), the step's cost
+    scale (cost_scale, stored in se.scale), Eq. (6)'s weights (lambda, or the normalized
+    temperature spread_tau on that scale when use_spread), the weighted sum
     of Eq. (7) over chunks of `chunk` samples (chunk_u (ceil(K / chunk), N): a (chunk, row) sum a
     lane, then a row's chunks a lane), then U* and the next nominal a row a lane (finish_rows),
     the optimal sequence's rollout beside the command and the seed's advance (finish_lanes). The
@@ -1247,10 +1338,12 @@ def post_kernel(
         lsum += t
     mn = wp.tile_min(wp.tile(lmin))[0]
     ts = wp.tile_sum(wp.tile(lsum))[0]
-    spread = spread_of(ts, mn, K)
+    scale = cost_scale(lane, nb, se, ts, mn, K)
+    if lane == 0:
+        se.scale[0] = scale
     lw = float(0.0)
     for k in range(lane, K, nb):
-        w = eq6_weight(total[k], mn, se.lam, se.spread_tau, spread, se.use_spread)
+        w = eq6_weight(total[k], mn, se.lam, se.spread_tau, scale, se.use_spread)
         weights[k] = w
         lw += w
     ws = wp.tile_sum(wp.tile(lw))[0]
@@ -1342,8 +1435,10 @@ def block_weights_kernel(
     part_w: wp.array(dtype=float), part_u: wp.array2d(dtype=wp.vec4),
 ):  # fmt: skip
     """Stage 2 of 3 (launch_tiled, B blocks): every block reduces the B partials to J_min and
-    sum J (the same values in every block), then Eq. (6)'s weight of its samples (eq6_weight), the
-    block's sum of the weights and of w_k U^k_i for each step i (tile reductions)."""
+    sum J (the same values in every block) and the cost scale (cost_scale: the robust scale's
+    quantile over all K samples' J-bar, which stage 1 stored, in every block; block 0 stores it),
+    then Eq. (6)'s weight of its samples (eq6_weight), the block's sum of the weights and of
+    w_k U^k_i for each step i (tile reductions)."""
     blk, lane = wp.tid()
     nb = wp.block_dim()
     samples = ro.samples
@@ -1355,11 +1450,13 @@ def block_weights_kernel(
         lsum += part_sum[j]
     mn = wp.tile_min(wp.tile(lmin))[0]
     ts = wp.tile_sum(wp.tile(lsum))[0]
-    spread = spread_of(ts, mn, K)
+    scale = cost_scale(lane, nb, se, ts, mn, K)  # every block the same (robust: each over all K)
+    if blk == 0 and lane == 0:
+        se.scale[0] = scale
     k = blk * nb + lane
     w = float(0.0)
     if k < K:
-        w = eq6_weight(se.total[k], mn, se.lam, se.spread_tau, spread, se.use_spread)
+        w = eq6_weight(se.total[k], mn, se.lam, se.spread_tau, scale, se.use_spread)
         se.weights[k] = w
     ws = wp.tile_sum(wp.tile(w))[0]
     if lane == 0:

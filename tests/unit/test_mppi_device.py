@@ -327,3 +327,111 @@ def test_a_config_launches_choice_reaches_the_engine() -> None:
     assert build_engine(cfg, params, "cpu", 1, 0.01).post_partials
     with pytest.raises(ValueError, match=r"launches\.fused_prepre"):
         SAMPPIConfig.model_validate({"launches": {"fused_prepre": True}})
+
+
+def _robust(samples: int, rollouts: int, gamma: float, device: str, post_partials: bool, **kw: object) -> MPPIEngine:
+    cfg = SAMPPIConfig.model_validate(
+        {"samples": samples, "rollouts": rollouts, "gamma": gamma, "guidance": "off", "cost_scale": "robust", **kw}
+    )
+    return build_engine(cfg, VehicleParams(), device, 2, 0.01, Launches(post_partials=post_partials))
+
+
+@pytest.mark.parametrize("device", ["cpu", pytest.param("cuda:0", marks=CUDA)])
+@pytest.mark.parametrize("post_partials", [False, True])
+@pytest.mark.parametrize(
+    ("samples", "samples_cuda", "q"), [(100, 1300, 0.5), (37, 300, 0.9), (2, 2, 0.5), (41, 41, 0.1)]
+)
+def test_robust_scale_is_numpys_quantile_of_the_mean_costs_excess(
+    samples: int, samples_cuda: int, q: float, post_partials: bool, device: str
+) -> None:
+    """cost_scale robust: the step's end (post_kernel's one block, or the blocks of post_partials:
+    on CUDA several of 256 samples, lanes past K) computes the scale as numpy.quantile(J-bar -
+    J-bar_min, scale_quantile) over the K samples, with ties (copied samples, the minimum's too) and
+    samples whose rollouts blew up (J-bar inf or NaN, read as 3e38 as J_total is), and Eq. (6)'s weights as
+    exp(-tau (J_total - J_total_min) / scale) on it."""
+    K = samples_cuda if device != "cpu" else samples
+    L = 3
+    e = _robust(K, L, 0.7, device, post_partials, scale_quantile=q)
+    tau = e.spread_tau
+    assert tau == pytest.approx(1e-3 / 1e-4)
+    rng = np.random.default_rng(K)
+    for trial in range(3):
+        costs = rng.gamma(2.0, 3.0, size=(K, L)).astype(np.float32)
+        if K > 4:
+            costs[K // 2] = costs[0]  # a tie, the minimum's sample's where it is the minimum
+            costs[K // 3] = costs[K // 4]
+            costs[1] = costs[1].min()  # no variance: its J-bar is its minimum, often the least
+            if trial == 1:
+                costs[K - 1, 0] = np.inf
+            if trial == 2:  # a fifth of the samples blew up: the 0.9-quantile is among them
+                costs[-(K // 5) :, 1] = np.nan
+        got = e.step_end_of(costs.ravel())
+        mean = got["mean"]
+        np.testing.assert_allclose(mean, costs.mean(1), rtol=1e-5)  # (the inf sample: inf both)
+        finite = np.where(np.isfinite(mean), mean, np.float32(3e38))
+        want = np.quantile(finite - finite.min(), q)
+        np.testing.assert_allclose(got["scale"][0], want, rtol=2e-6)
+        total = got["total"]
+        with np.errstate(over="ignore"):  # in float32 as the kernel: tau 3e38 is inf (a weight of 0)
+            want_w = np.exp(-(np.float32(tau) * (total - total.min())) / got["scale"][0])
+        np.testing.assert_allclose(got["weights"], want_w, rtol=2e-5, atol=1e-30)
+        np.testing.assert_allclose(got["wsum"][0], want_w.sum(), rtol=1e-5)
+        assert want > 0
+
+
+@pytest.mark.parametrize("device", ["cpu", pytest.param("cuda:0", marks=CUDA)])
+@pytest.mark.parametrize("post_partials", [False, True])
+def test_robust_scale_does_not_move_with_gamma_and_gamma_0_weighs_the_mean_cost_alone(
+    post_partials: bool, device: str
+) -> None:
+    """The robust scale is J-bar's: on the same samples it is the same at gamma 2 as at gamma 0,
+    bit for bit, where the spread's (the mean excess of J_total = J-bar + gamma S) grows with
+    gamma; at gamma 0 the weights are a function of J-bar alone: two sets of rollouts with the same
+    means and other variances weigh the samples the same, bit for bit (costs on a 1/64 grid, so
+    the float32 means are exact whatever the order of the sums); at gamma 2 they do not."""
+    K = 300 if device != "cpu" else 60
+    L = 4
+    rng = np.random.default_rng(8)
+    mean = rng.integers(64, 64 * 40, size=K) / 64.0
+    dev = [rng.integers(0, 64 * 3, size=K) / 64.0, rng.integers(0, 64 * 3, size=K) / 64.0]
+    sign = np.array([1.0, -1.0, 1.0, -1.0])
+    costs = [(mean[:, None] + d[:, None] * sign[None, :]).ravel() for d in dev]  # per sample: m +- d
+    got = {g: [_robust(K, L, g, device, post_partials).step_end_of(c) for c in costs] for g in (0.0, 2.0)}
+    for g in (0.0, 2.0):
+        for r in got[g]:
+            np.testing.assert_array_equal(r["mean"], mean.astype(np.float32))
+            np.testing.assert_array_equal(r["scale"], got[0.0][0]["scale"])
+    np.testing.assert_array_equal(got[0.0][0]["weights"], got[0.0][1]["weights"])
+    assert not np.allclose(got[2.0][0]["weights"], got[2.0][1]["weights"], rtol=1e-2)  # S acts at gamma 2
+    assert not np.allclose(got[2.0][0]["weights"], got[0.0][0]["weights"], rtol=1e-2)
+    # the spread's scale, on the same samples, moves with gamma (what robust is for)
+    spread = {}
+    for g in (0.0, 2.0):
+        cfg = SAMPPIConfig(samples=K, rollouts=L, gamma=g, guidance="off")
+        r = build_engine(cfg, VehicleParams(), device, 2, 0.01, Launches(post_partials=post_partials)).step_end_of(
+            costs[0]
+        )
+        spread[g] = float(r["scale"][0])
+        np.testing.assert_allclose(spread[g], r["total"].mean() - r["total"].min(), rtol=1e-5)
+    assert spread[2.0] > 1.2 * spread[0.0]
+
+
+@pytest.mark.parametrize("cost_scale", ["spread", "robust"])
+def test_the_diagnostics_record_the_steps_cost_scale(cost_scale: str) -> None:
+    """SampleDiagnostics' cost_scale (telemetry) and cost_scale_median (summary.json) are the
+    scale the step's end used: the spread (mean J_total - min) or the robust quantile."""
+    from controller.mppi import SampleDiagnostics
+
+    cfg = SAMPPIConfig(samples=30, rollouts=4, gamma=0.5, guidance="off", cost_scale=cost_scale)  # type: ignore[arg-type]
+    e = build_engine(cfg, VehicleParams(), "cpu", 4, 0.01)
+    diag = SampleDiagnostics(e, cfg.samples)
+    x = hover_state(np.array([0.05, -0.05, 1.02]))
+    scales = []
+    for _ in range(3):
+        e.step(x, _ref(np.array([0.0, 0.0, 1.0])), np.zeros(6), None)
+        diag.record(guided=False)
+        mean, total = e.mean.numpy(), e.total.numpy()
+        want = np.quantile(mean - mean.min(), 0.5) if cost_scale == "robust" else total.mean() - total.min()
+        assert diag.last["cost_scale"] == pytest.approx(float(want), rel=1e-5)
+        scales.append(diag.last["cost_scale"])
+    assert diag.summary()["cost_scale_median"] == pytest.approx(float(np.median(scales)))

@@ -87,3 +87,21 @@ def test_rates_must_divide(tmp_path: Path) -> None:
     f.write_text("name: r\nduration_s: 1\ntrajectory: {type: hover}\nrates: {plant_hz: 1000, control_hz: 300}\n")
     with pytest.raises(ScenarioError, match=r":4: rates: .*multiple"):
         load_scenario(f)
+
+
+@pytest.mark.parametrize(
+    ("value", "words"), [("1.0", "less than 1"), ("0", "greater than 0"), ("-0.2", "greater than 0")]
+)
+def test_scale_quantile_out_of_range_is_located(tmp_path: Path, value: str, words: str) -> None:
+    f = tmp_path / "q.yaml"
+    f.write_text(
+        "name: q\nduration_s: 1\ntrajectory: {type: hover}\ncontroller:\n  type: sa_mppi\n  cost_scale: robust\n"
+        f"  scale_quantile: {value}\n"
+    )
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(f)
+    msg = info.value.messages[0]
+    assert msg.startswith(f"{f}:7: controller.scale_quantile:") and words in msg, msg
+    f.write_text(f.read_text().replace(f"scale_quantile: {value}", "scale_quantile: 0.25"))
+    ctl = load_scenario(f).scenario.controller
+    assert (ctl.cost_scale, ctl.scale_quantile) == ("robust", 0.25)  # type: ignore[union-attr]
