@@ -196,43 +196,49 @@ class _Figures:
             return
         many_plants = len({r["plant"] for r in self.records}) > 1
         for key in keys:
-            # one line per scenario, controller (plant) and value of the other swept keys: a point
-            # pools only the seeds of one cell
-            series: dict[str, dict[str, list[float]]] = {}
+            # one panel per scenario, in it one line per controller (plant) and value of the other
+            # swept keys: a point pools only the seeds of one cell
+            panels: dict[str, dict[str, dict[str, list[float]]]] = {}
             for r in self.records:
                 if key not in r.get("sweep", {}) or not _ok(r) or r.get("exit_status") != "completed":
                     continue
                 x = json.dumps(r["sweep"][key])
                 others = {k: v for k, v in r["sweep"].items() if k != key}
-                label = " / ".join([r["scenario"], r["controller"], *([r["plant"]] if many_plants else []),
+                label = " / ".join([r["controller"], *([r["plant"]] if many_plants else []),
                                     *([table.sweep_label(others)] if others else [])])  # fmt: skip
-                series.setdefault(label, {}).setdefault(x, []).append(r["mae_m"])
-            if not series:
+                panels.setdefault(r["scenario"], {}).setdefault(label, {}).setdefault(x, []).append(r["mae_m"])
+            if not panels:
                 self.skipped.append(f"MAE against {key}: no run flew the whole scenario")
                 continue
             xs = list(dict.fromkeys(json.dumps(r["sweep"][key]) for r in self.records if key in r.get("sweep", {})))
             numeric = all(isinstance(json.loads(x), int | float) and not isinstance(json.loads(x), bool) for x in xs)
-            counts = sorted({len(v) for pts in series.values() for v in pts.values()})
+            counts = sorted({len(v) for series in panels.values() for pts in series.values() for v in pts.values()})
             seeds = f"{counts[0]}" if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
-            fig, ax = self.plt.subplots(figsize=(6, 3.8))
-            for label, pts in series.items():
-                order = sorted(pts, key=lambda x: json.loads(x)) if numeric else [x for x in xs if x in pts]
-                pos = [json.loads(x) for x in order] if numeric else [xs.index(x) for x in order]
-                st = [table.mean_std_ci(pts[x], floor=0.0) for x in order]
-                ax.errorbar(pos, [s.mean for s in st], yerr=[0 if math.isnan(s.std) else s.std for s in st],
-                            marker="o", capsize=3, label=label)  # fmt: skip
-            if not numeric:
-                ax.set_xticks(range(len(xs)), xs)
-            ax.set_xlabel(key)
-            ax.set_ylabel("MAE (m)")
+            ncols = min(3, len(panels))
+            nrows = -(-len(panels) // ncols)
+            fig, axes = self.plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.2 * nrows + 0.6), squeeze=False)
+            for ax, (scenario, series) in zip(axes.flat, panels.items(), strict=False):
+                for label, pts in series.items():
+                    order = sorted(pts, key=lambda x: json.loads(x)) if numeric else [x for x in xs if x in pts]
+                    pos = [json.loads(x) for x in order] if numeric else [xs.index(x) for x in order]
+                    st = [table.mean_std_ci(pts[x], floor=0.0) for x in order]
+                    ax.errorbar(pos, [s.mean for s in st], yerr=[0 if math.isnan(s.std) else s.std for s in st],
+                                marker="o", capsize=3, label=label)  # fmt: skip
+                if not numeric:
+                    ax.set_xticks(range(len(xs)), xs)
+                ax.set_title(scenario, fontsize=8)
+                ax.set_xlabel(key, fontsize=7)
+                ax.set_ylabel("MAE (m)", fontsize=7)
+                ax.tick_params(labelsize=6)
+                ax.legend(fontsize=6)
+            for ax in list(axes.flat)[len(panels) :]:
+                ax.set_visible(False)
             pooled = f"each point: mean ± std over {seeds} seeds (runs that flew the whole scenario)"
-            ax.set_title(f"MAE against {key}\n{pooled}", fontsize=9)
-            ax.legend(fontsize=7, title="scenario / controller" + (" / plant" if many_plants else "")
-                      + (" / the other swept values" if len(keys) > 1 else ""), title_fontsize=7)  # fmt: skip
+            what = "controller" + (" / plant" if many_plants else "") + (" and value of the other swept keys"
+                                                                          if len(keys) > 1 else "")  # fmt: skip
+            fig.suptitle(f"MAE against {key}, a panel per scenario, a line per {what}\n{pooled}", fontsize=9)
             name = f"mae_vs_{key.replace('[', '_').replace(']', '').replace('.', '_')}.png"
-            self.save(fig, name, f"MAE against {key}: {pooled}; one line per scenario and controller"
-                      + (", plant" if many_plants else "") + (" and value of the other swept keys" if len(keys) > 1
-                                                               else ""))  # fmt: skip
+            self.save(fig, name, f"MAE against {key}: {pooled}; a panel per scenario, a line per {what}")
 
     def guidance(self) -> None:
         rows: dict[str, dict[str, list[float]]] = {}

@@ -146,6 +146,6 @@ def test_the_sweep_figure_pools_only_the_seeds_and_says_so(tmp_path: Path) -> No
     assert name == "mae_vs_gain.png" and "mean ± std over 3 seeds" in caption and "other swept keys" in caption
     ax = figs[0].axes[0]  # type: ignore[attr-defined]
     assert len(ax.containers) == 2  # one line per value of `other`, none pooled across it
-    assert "over 3 seeds" in ax.get_title()
+    assert "over 3 seeds" in figs[0]._suptitle.get_text() and ax.get_title() == "hover"  # type: ignore[attr-defined]
     for bars in ax.containers:
         assert np.ptp(bars.lines[0].get_ydata()) == pytest.approx(1.0)  # gain 1 -> 2 within one value of other
