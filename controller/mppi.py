@@ -18,7 +18,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-from pydantic import ConfigDict, Field, field_validator
+from pydantic import ConfigDict, Field, NonNegativeFloat, field_validator
 
 from controller.guidance import GuidanceConfig, make_guidance
 from controller.l1_observer import L1Config, l1_from_yaml
@@ -65,6 +65,30 @@ class _MPPIConfig(ControllerConfigBase, TrackingCost, RateLoop):
     # N^2 and (N m)^2 the torque part is a 0.1 N m std (40 rad/s^2 here) and every rollout tumbles.
     sigma_w: tuple[float, float, float, float, float, float] = (0.1, 0.01, 0.01, 0.01, 0.1, 0.1)
     sigma_u: Vec4 = Field((1.0, 0.5, 0.5, 0.2), description="input noise std [N, rad/s, rad/s, rad/s]")
+    # the nested rollouts' model uncertainty (L > 1; each of them a draw of rollout l, common to
+    # every sample k, as w^l): what makes the rollouts' spread depend on the control (issue 25)
+    thrust_gain_std: float = Field(
+        0.0, ge=0, le=0.25, description="fraction (unitless): each nested rollout's vehicle makes (1 + g) times "
+        "the commanded collective thrust, g ~ N(0, std^2) (motor or battery; 1 + g at least 0.2); 0: off",
+    )  # fmt: skip
+    mass_std: float = Field(
+        0.0, ge=0, le=0.25, description="fraction (unitless): each nested rollout's mass is the vehicle's times "
+        "(1 + mu), mu ~ N(0, std^2) (1 + mu at least 0.2); 0: off",
+    )  # fmt: skip
+    rate_w_std_radps: tuple[NonNegativeFloat, NonNegativeFloat, NonNegativeFloat] = Field(
+        (0.0, 0.0, 0.0), description="rad/s [x, y, z]: a rate-tracking disturbance added to each nested "
+        "rollout's commanded body rates (the rate loop tracks omega_cmd + w_r); held, 0.08 gives a 4.4 deg "
+        "roll and pitch std at 1 s of a hover rollout; 0: off",
+    )  # fmt: skip
+    delay_std_s: float = Field(
+        0.0, ge=0, le=0.1, description="s: each nested rollout's input delay d ~ N(0, std^2) around the "
+        "compensated one; horizon step i's input is u_i + (d / dt)(u_{i-1} - u_i), d / dt clipped to [-1, 1], "
+        "u_{-1} the last step's command; 0: off",
+    )  # fmt: skip
+    uncertainty_process: Literal["held", "walk"] = Field(
+        "held", description="the model uncertainty along the horizon: held (one draw a rollout) or walk (a random "
+        "walk from 0 whose std reaches the stated one at the horizon's last step)",
+    )  # fmt: skip
     noise_corr: float = Field(0.0, ge=0, lt=1, description="AR(1) correlation of the input noise along the horizon")
     observer: bool = False
     l1: L1Config = Field(default_factory=L1Config)
@@ -141,6 +165,8 @@ def build_engine(
         samples=cfg.samples, rollouts=cfg.rollouts, horizon_steps=cfg.horizon_steps, horizon_s=cfg.horizon_s,
         substeps=cfg.substeps, lam=cfg.lambda_, gamma=cfg.gamma, sigma_w=cfg.sigma_w, sigma_u=cfg.sigma_u,
         noise_corr=cfg.noise_corr, spread_tau=cfg.spread_excess / cfg.lambda_ if cfg.cost_scale == "spread" else None,
+        thrust_gain_std=cfg.thrust_gain_std, mass_std=cfg.mass_std, rate_w_std_radps=cfg.rate_w_std_radps,
+        delay_std_s=cfg.delay_std_s, uncertainty_process=cfg.uncertainty_process,
     )  # fmt: skip
     return MPPIEngine.build(
         sampler, cfg, cfg, params, device, seed, control_dt_s, l1=cfg.l1, rate_lpf_hz=cfg.rate_lpf_hz,

@@ -46,6 +46,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import warp as wp
@@ -75,7 +76,14 @@ Op = Callable[[], None]
 class Sampler:
     """The sampler's sizes and noise: K samples of N steps over horizon_s, L nested rollouts each,
     temperature lam, sensitivity weight gamma, Sigma_w (6 variances over [dfz, dtx, dty, dtz, dfx,
-    dfy], acceleration units), input noise std sigma_u (4,) and its AR(1) correlation."""
+    dfy], acceleration units), input noise std sigma_u (4,) and its AR(1) correlation. The nested
+    rollouts' model uncertainty (L > 1; every std 0 by default: none), each rollout's own draw,
+    common to every sample: thrust_gain_std (fraction: the vehicle makes 1 + g times the commanded
+    collective thrust), mass_std (fraction: its mass is the vehicle's times 1 + mu),
+    rate_w_std_radps (3,) (rad/s: a rate-tracking disturbance added to the commanded body rates),
+    delay_std_s (s: an input delay around the compensated one, mppi_kernels.model_input), held per
+    rollout over the horizon or a random walk along it (uncertainty_process; the stds are then
+    the walk's at the horizon's end)."""
 
     samples: int
     rollouts: int
@@ -88,6 +96,17 @@ class Sampler:
     sigma_u: tuple[float, ...]
     noise_corr: float = 0.0
     spread_tau: float | None = None  # None: Eq. (6) on the raw cost; see MPPIEngine
+    thrust_gain_std: float = 0.0
+    mass_std: float = 0.0
+    rate_w_std_radps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    delay_std_s: float = 0.0
+    uncertainty_process: Literal["held", "walk"] = "held"
+
+    @property
+    def uncertain(self) -> bool:
+        """Whether the nested rollouts carry a model uncertainty (L > 1 and a std above 0)."""
+        stds = (self.thrust_gain_std, self.mass_std, *self.rate_w_std_radps, self.delay_std_s)
+        return self.rollouts > 1 and any(v > 0 for v in stds)
 
 
 def default_cpu_threads() -> int:
@@ -250,6 +269,11 @@ class MPPIEngine:
         self.costs = wp.zeros(K * L, dtype=float, device=d)
         self.w_f = wp.zeros((L, N), dtype=wp.vec3, device=d)
         self.w_t = wp.zeros((L, N), dtype=wp.vec3, device=d)
+        # the rollouts' model uncertainty (mppi_kernels.uncertainty_of), only read when it is on
+        unc = (L, N) if sampling.unc_on else (1, 1)
+        self.w_k = wp.zeros(unc, dtype=wp.vec3, device=d)
+        self.w_r = wp.zeros(unc, dtype=wp.vec3, device=d)
+        self.u_before = wp.zeros(1, dtype=wp.vec4, device=d)  # the step's u_{-1}: the last step's U*_0
         self.mean = wp.zeros(K, dtype=float, device=d)
         self.var = wp.zeros(K, dtype=float, device=d)
         self.total = wp.zeros(K, dtype=float, device=d)
@@ -310,6 +334,7 @@ class MPPIEngine:
         ro = self.rollouts
         ro.nominal, ro.aux, ro.use_aux, ro.seed = self.nominal, self.aux, self.use_aux, self.seed
         ro.x0, ro.ref, ro.sigma_hat, ro.w_f, ro.w_t = self.x0, self.ref, self.sigma_hat, self.w_f, self.w_t
+        ro.w_k, ro.w_r, ro.ustar, ro.u_before = self.w_k, self.w_r, self.ustar, self.u_before
         ro.samples, ro.costs = self.samples, self.costs
         ro.m, ro.c, ro.smp, ro.L = self.model, self.cost, self.sampling, L
         self.end = mk.StepEnd()
@@ -423,6 +448,15 @@ class MPPIEngine:
         smp.w_std_t = wp.vec3(dtx * jx, dty * jy, dtz * jz)
         smp.noise_on = 1 if cfg.rollouts > 1 else 0
         smp.corr = cfg.noise_corr
+        # the model uncertainty's raw draws (mppi_kernels.uncertainty_step): [g, mu, the delay in
+        # horizon steps, the rate disturbance (rad/s)]; a walk's step increment is std / sqrt(N),
+        # so that its std at the horizon's last step is the stated one
+        walk = cfg.uncertainty_process == "walk"
+        per_step = 1.0 / math.sqrt(cfg.horizon_steps) if walk else 1.0
+        unc = (cfg.thrust_gain_std, cfg.mass_std, cfg.delay_std_s / dt, *cfg.rate_w_std_radps)
+        smp.unc_on = int(cfg.uncertain)
+        smp.unc_walk = int(walk)
+        smp.unc_std = wp.spatial_vector(*(v * per_step for v in unc))
         shift = (control_dt_s or dt) / dt
         return cls(
             cfg.samples, cfg.rollouts, cfg.horizon_steps, model, cost, smp, cfg.lam, cfg.gamma, seed, device, shift,
@@ -434,10 +468,12 @@ class MPPIEngine:
     # --- the step -----------------------------------------------------------------------------
 
     def reset(self, state: Array | None = None) -> None:
-        """Nominal back to hover and the seed back to its start: a reset engine repeats itself.
+        """Nominal and the last U* back to hover and the seed back to its start: a reset engine
+        repeats itself.
         With a state: the observer starts from it (L1Observer.reset), the rate filter at its rates,
         the last input hover thrust and no torque."""
         self.nominal.assign(np.tile(self._u_ref, (self.N, 1)))
+        self.ustar.assign(np.tile(self._u_ref, (self.N, 1)))  # u_{-1} of the rollouts' input delay: hover
         self.seed.assign(np.array([self.seed0], dtype=np.int32))
         self._in_np[self._at["use_aux"]] = 0.0
         obs = np.zeros(mk.OBS_SIZE)

@@ -21,7 +21,11 @@ Random numbers: a per-thread PCG stream from wp.rand_init(seed[0], offset). seed
 device and advances once per step (at the step's end, finish_lanes), so a captured CUDA graph
 draws new samples every replay. The disturbances w^l (L, N) are drawn once per step
 (draw_disturbance, in prepare_kernel) and shared by every sample k (common random numbers: S^k
-then compares sequences under the same disturbances); sample noise uses offsets past them.
+then compares sequences under the same disturbances); sample noise uses offsets past them. The
+nested rollouts' model uncertainty (a thrust gain, a mass factor, a rate-tracking disturbance, an
+input delay; Sampling.unc_*, off by default) is drawn the same way, rollout l's from the offset
+UNC_STREAM + l (draw_uncertainty), common to every sample, and enters the model step through
+model_input.
 """
 
 from __future__ import annotations
@@ -113,6 +117,14 @@ class Sampling:
     w_std_t: wp.vec3  # std of the body torque disturbance w, N m
     noise_on: int  # 1: draw w^l in the rollouts (L > 1)
     corr: float  # AR(1) correlation of the input noise along the horizon
+    # the nested rollouts' model uncertainty (uncertainty_step; every field 0, the default of a new
+    # struct: none): on (L > 1 and a std > 0), the process (1: a random walk along the horizon, 0:
+    # held per rollout), and the std of the raw draws z, [thrust gain (fraction), mass (fraction),
+    # input delay (fraction of a horizon step), rate-tracking disturbance x, y, z (rad/s)]: the
+    # stds themselves when held, a step's increment when a walk (std / sqrt(N))
+    unc_on: int
+    unc_walk: int
+    unc_std: wp.spatial_vector
 
 
 @wp.struct
@@ -140,8 +152,11 @@ class Rollouts:
     """The sampling's and the rollouts' buffers and parameters, one for an engine (built once):
     the nominal and U_aux (N,) vec4, use_aux (1,) and the seed (1,); x0 (nx,), the reference
     rows ref (N+1, nx), sigma_hat (6,) and the disturbances w^l, w_f and w_t (L, N) vec3 (what
-    prepare_kernel fills); the samples (K, N) vec4 and the costs J^{k,l} (K*L,); the model, the
-    cost, the sampling and L."""
+    prepare_kernel fills), and the rollouts' model uncertainty (smp.unc_on) w_k, w_r (L, N) vec3
+    (uncertainty_of), the last step's U* (N,) vec4 (the step's end's, read before it writes the
+    new one) and u_before (1,) vec4, its row 0 as the step's prepare read it: u_{-1} of the
+    rollouts' input delay, the command being applied when the step starts; the samples (K, N)
+    vec4 and the costs J^{k,l} (K*L,); the model, the cost, the sampling and L."""
 
     nominal: wp.array(dtype=wp.vec4)
     aux: wp.array(dtype=wp.vec4)
@@ -152,6 +167,10 @@ class Rollouts:
     sigma_hat: wp.array(dtype=float)
     w_f: wp.array2d(dtype=wp.vec3)
     w_t: wp.array2d(dtype=wp.vec3)
+    w_k: wp.array2d(dtype=wp.vec3)
+    w_r: wp.array2d(dtype=wp.vec3)
+    ustar: wp.array(dtype=wp.vec4)
+    u_before: wp.array(dtype=wp.vec4)
     samples: wp.array2d(dtype=wp.vec4)
     costs: wp.array(dtype=float)
     m: Model
@@ -287,10 +306,11 @@ def rotate(qw: Any, qx: Any, qy: Any, qz: Any, x: Any, y: Any, z: Any, s: float)
 def step_model(
     px: Any, py: Any, pz: Any, vx: Any, vy: Any, vz: Any, qw: Any, qx: Any, qy: Any, qz: Any, wx: Any, wy: Any,
     wz: Any, uf: Any, u1: Any, u2: Any, u3: Any, dfx: Any, dfy: Any, dfz: Any, dtx: Any, dty: Any, dtz: Any,
-    h: float, m: Model,
+    inv_mass: Any, h: float, m: Model,
 ):  # fmt: skip
     """One step h of Eq. (8) with drag, the input u = [f_T, omega_cmd] passing through the rate
-    loop tau_B = J K_w (omega_cmd - omega_B), the body force df and torque dtau added: the state
+    loop tau_B = J K_w (omega_cmd - omega_B), the body force df and torque dtau added, on a
+    vehicle of inverse mass inv_mass (m.inv_mass, or a nested rollout's: model_input): the state
     (p, v, q as w x y z, omega) after it. omega is integrated exactly for the step (a linear ODE
     once the gyroscopic and disturbance terms are frozen), q by a step with the mean omega,
     renormalized, then v with the thrust rotated by the mid-step attitude, and p by the
@@ -332,9 +352,9 @@ def step_model(
         fy = fy - m.drag[1] * by
         fz = fz - m.drag[2] * bz
     rx, ry, rz = rotate(mw, mx, my, mz, fx, fy, fz, 1.0)
-    nvx = vx + h * ((rx - drx) * m.inv_mass)
-    nvy = vy + h * ((ry - dry) * m.inv_mass)
-    nvz = vz + h * ((rz - drz) * m.inv_mass - m.gravity * one(vz))
+    nvx = vx + h * vmul(rx - drx, inv_mass)
+    nvy = vy + h * vmul(ry - dry, inv_mass)
+    nvz = vz + h * (vmul(rz - drz, inv_mass) - m.gravity * one(vz))
     npx = px + (0.5 * h) * (vx + nvx)
     npy = py + (0.5 * h) * (vy + nvy)
     npz = pz + (0.5 * h) * (vz + nvz)
@@ -406,20 +426,23 @@ def barrier(px: Any, py: Any, pz: Any, p_r: wp.vec3, c: Cost):
 @wp.func
 def rollout_step(
     px: Any, py: Any, pz: Any, vx: Any, vy: Any, vz: Any, qw: Any, qx: Any, qy: Any, qz: Any, wx: Any, wy: Any,
-    wz: Any, uf: Any, u1: Any, u2: Any, u3: Any, dfx: Any, dfy: Any, dfz: Any, dtx: Any, dty: Any, dtz: Any,
-    ref: Any, row: int, last: bool, m: Model, c: Cost,
+    wz: Any, uf: Any, u1: Any, u2: Any, u3: Any, af: Any, a1: Any, a2: Any, a3: Any, dfx: Any, dfy: Any, dfz: Any,
+    dtx: Any, dty: Any, dtz: Any, inv_mass: Any, ref: Any, row: int, last: bool, m: Model, c: Cost,
 ):  # fmt: skip
     """One horizon step of a rollout (Eq. 10): m.substeps model steps (step_model) under the
-    input u and the disturbance df, dtau, then the step's cost (stage_cost) against the reference
-    row `row` of ref (reference_at: the reference rows, or the float64 inputs themselves): the
-    state after it and the cost. The reference is read after the model steps (read before, its
-    values would be live across them). The CPU's lanes (mppi_lanes.rollout_lanes_kernel) compose
-    the same two functions in the same order themselves."""
+    input a the rollout's vehicle gets (the sample's u, or with the nested rollouts' model
+    uncertainty model_input's), the disturbance df, dtau and the inverse mass inv_mass, then the
+    step's cost (stage_cost, on the sample's own u) against the reference row `row` of ref
+    (reference_at: the reference rows, or the float64 inputs themselves): the state after it and
+    the cost. The reference is read after the model steps (read before, its values would be live
+    across them). The CPU's lanes (mppi_lanes.rollout_lanes_kernel) compose the same functions
+    in the same order themselves."""
     h = m.dt / float(m.substeps)
     for _s in range(m.substeps):
         px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = step_model(
-            px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, uf, u1, u2, u3, dfx, dfy, dfz, dtx, dty, dtz, h, m
-        )
+            px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, af, a1, a2, a3, dfx, dfy, dfz, dtx, dty, dtz,
+            inv_mass, h, m,
+        )  # fmt: skip
     p_r, v_r, q_r, w_r = reference_at(ref, row, m)
     cost = stage_cost(px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, uf, u1, u2, u3, p_r, v_r, q_r, w_r, last, c)
     return px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, cost
@@ -432,7 +455,7 @@ def step_state(
     """step_model on one rollout's state as vectors (q: Warp's x, y, z, w quaternion)."""
     px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = step_model(
         p[0], p[1], p[2], v[0], v[1], v[2], q[3], q[0], q[1], q[2], w[0], w[1], w[2], u[0], u[1], u[2], u[3],
-        df[0], df[1], df[2], dtau[0], dtau[1], dtau[2], h, m,
+        df[0], df[1], df[2], dtau[0], dtau[1], dtau[2], m.inv_mass, h, m,
     )  # fmt: skip
     return wp.vec3(px, py, pz), wp.vec3(vx, vy, vz), wp.quat(qx, qy, qz, qw), wp.vec3(wx, wy, wz)
 
@@ -480,6 +503,88 @@ def draw_disturbance(
     f, t = disturbance_of(seed[0], smp, l, i, w_f.shape[1])
     w_f[l, i] = f
     w_t[l, i] = t
+
+
+# The nested rollouts' model uncertainty (Sampling.unc_*): rollout l's own random stream (offset
+# UNC_STREAM + l, past the disturbances' L N and the samples' K), the same for every sample k
+# (common random numbers, as w^l), drawn along the horizon: z_0 = s n_0, then z_i = z_0 (held) or
+# z_{i-1} + s n_i (walk), n_i ~ N(0, I_6), s = Sampling.unc_std. uncertainty_of turns z_i into
+# what the rollout's model step takes (model_input).
+UNC_STREAM = wp.constant(1 << 30)
+FACTOR_MIN = wp.constant(0.2)  # the least thrust gain 1 + g and mass factor 1 + mu (a draw past -0.8 is clipped)
+
+
+@wp.func
+def uncertainty_step(rng: wp.uint32, i: int, z: wp.spatial_vector, smp: Sampling):
+    """z_i from z_{i-1} (any value at i = 0) and the stream's next six normals, which every step
+    draws, held or not: z_i and the advanced random state (a wp.func advances a copy)."""
+    a = box_muller(wp.randf(rng), wp.randf(rng))
+    b = box_muller(wp.randf(rng), wp.randf(rng))
+    c = box_muller(wp.randf(rng), wp.randf(rng))
+    dz = wp.cw_mul(smp.unc_std, wp.spatial_vector(a[0], a[1], b[0], b[1], c[0], c[1]))
+    out = z
+    if i == 0:
+        out = dz
+    elif smp.unc_walk != 0:
+        out = z + dz
+    return out, rng
+
+
+@wp.func
+def uncertainty_of(z: wp.spatial_vector):
+    """What a rollout's model takes from its raw draw z = [g, mu, delay, rate (3)]: w_k = [the
+    thrust gain 1 + g, the inverse-mass factor 1 / (1 + mu) (each of 1 + g and 1 + mu at least
+    FACTOR_MIN), the delay as a fraction of a horizon step clipped to [-1, 1]] and w_r, the
+    rate-tracking disturbance (rad/s)."""
+    gain = wp.max(1.0 + z[0], FACTOR_MIN)
+    inv_mass_factor = 1.0 / wp.max(1.0 + z[1], FACTOR_MIN)
+    return wp.vec3(gain, inv_mass_factor, wp.clamp(z[2], -1.0, 1.0)), wp.vec3(z[3], z[4], z[5])
+
+
+@wp.func
+def draw_uncertainty(
+    seed: wp.array(dtype=int), smp: Sampling, l: int, w_k: wp.array2d(dtype=wp.vec3),
+    w_r: wp.array2d(dtype=wp.vec3),
+):  # fmt: skip
+    """Rollout l's uncertainty along the horizon, w_k[l, :] and w_r[l, :] (one thread a rollout)."""
+    rng = wp.rand_init(seed[0], UNC_STREAM + l)
+    z = wp.spatial_vector()
+    for i in range(w_k.shape[1]):
+        z, rng = uncertainty_step(rng, i, z, smp)
+        k, r = uncertainty_of(z)
+        w_k[l, i] = k
+        w_r[l, i] = r
+
+
+@wp.func
+def model_input(
+    uf: Any, u1: Any, u2: Any, u3: Any, pf: Any, p1: Any, p2: Any, p3: Any, gain: Any, delay: Any, rx: Any,
+    ry: Any, rz: Any, lo: wp.vec4, hi: wp.vec4,
+):  # fmt: skip
+    """The input a nested rollout's vehicle gets at a horizon step for the sample's u there,
+    after the sample's u at the step before, p (at the first step the last step's U*_0, the
+    command being applied): the input delay d to first order, u + (d / dt) (u_prev - u) (delay =
+    d / dt in [-1, 1]: d > 0, later, blends the two steps' inputs; d < 0, earlier, extrapolates
+    the backward slope), clamped to the input limits as the samples are; then the collective
+    thrust times the thrust gain 1 + g and the rate-tracking disturbance (rad/s) added to the
+    commanded rates (the rate loop tracks omega_cmd + w_r). Floats or VLs."""
+    o = one(uf)
+    ef = wp.max(wp.min(uf + vmul(delay, pf - uf), hi[0] * o), lo[0] * o)
+    e1 = wp.max(wp.min(u1 + vmul(delay, p1 - u1), hi[1] * o), lo[1] * o)
+    e2 = wp.max(wp.min(u2 + vmul(delay, p2 - u2), hi[2] * o), lo[2] * o)
+    e3 = wp.max(wp.min(u3 + vmul(delay, p3 - u3), hi[3] * o), lo[3] * o)
+    return vmul(gain, ef), e1 + rx, e2 + ry, e3 + rz
+
+
+@wp.func
+def applied_input(u: wp.vec4, u_prev: wp.vec4, k: wp.vec3, r: wp.vec3, smp: Sampling, m: Model):
+    """model_input of one rollout (w_k = k, w_r = r): the input its vehicle gets and its inverse
+    mass."""
+    af, a1, a2, a3 = model_input(
+        u[0], u[1], u[2], u[3], u_prev[0], u_prev[1], u_prev[2], u_prev[3], k[0], k[2], r[0], r[1], r[2], smp.lo,
+        smp.hi,
+    )  # fmt: skip
+    return wp.vec4(af, a1, a2, a3), m.inv_mass * k[1]
 
 
 @wp.func
@@ -608,30 +713,36 @@ def reference_at(io: HostIo, row: int, m: Model):  # noqa: F811
 
 @wp.func
 def rollout_step_at(
-    p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3, u: wp.vec4, df_hat: wp.vec3, dt_hat: wp.vec3, l: int, i: int,
-    n_steps: int, w_f: wp.array2d(dtype=wp.vec3), w_t: wp.array2d(dtype=wp.vec3), ref: wp.array2d(dtype=float),
-    m: Model, c: Cost, smp: Sampling,
+    p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3, u: wp.vec4, u_prev: wp.vec4, df_hat: wp.vec3, dt_hat: wp.vec3,
+    l: int, i: int, n_steps: int, ro: Rollouts,
 ):  # fmt: skip
-    """Horizon step i of rollout l under input u (Eq. 10, disturbance sigma_hat + w^l_i) against
-    ref's row i + 1 (rollout_step_of)."""
+    """Horizon step i of rollout l under input u (Eq. 10, disturbance sigma_hat + w^l_i; with
+    the model uncertainty, smp.unc_on, the input and mass model_input gives from w_k, w_r and
+    u_prev, the sample's input at step i - 1) against ref's row i + 1 (rollout_step_of)."""
+    smp = ro.smp
     df = df_hat
     dtau = dt_hat
     if smp.noise_on != 0:
-        df = df + w_f[l, i]
-        dtau = dtau + w_t[l, i]
-    return rollout_step_of(p, v, q, w, u, df, dtau, ref, i + 1, i == n_steps - 1, m, c)
+        df = df + ro.w_f[l, i]
+        dtau = dtau + ro.w_t[l, i]
+    a = u
+    inv_mass = ro.m.inv_mass
+    if smp.unc_on != 0:
+        a, inv_mass = applied_input(u, u_prev, ro.w_k[l, i], ro.w_r[l, i], smp, ro.m)
+    return rollout_step_of(p, v, q, w, u, a, inv_mass, df, dtau, ro.ref, i + 1, i == n_steps - 1, ro.m, ro.c)
 
 
 @wp.func
 def rollout_step_of(
-    p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3, u: wp.vec4, df: wp.vec3, dtau: wp.vec3, ref: Any, row: int,
-    last: bool, m: Model, c: Cost,
+    p: wp.vec3, v: wp.vec3, q: wp.quat, w: wp.vec3, u: wp.vec4, a: wp.vec4, inv_mass: float, df: wp.vec3,
+    dtau: wp.vec3, ref: Any, row: int, last: bool, m: Model, c: Cost,
 ):  # fmt: skip
-    """rollout_step on one rollout's state as vectors (q: Warp's x, y, z, w quaternion): the state
-    after the horizon step and its cost against reference row `row` of ref."""
+    """rollout_step on one rollout's state as vectors (q: Warp's x, y, z, w quaternion), the
+    sample's input u (its cost) and the input a the vehicle gets, of inverse mass inv_mass: the
+    state after the horizon step and its cost against reference row `row` of ref."""
     px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, cost = rollout_step(
         p[0], p[1], p[2], v[0], v[1], v[2], q[3], q[0], q[1], q[2], w[0], w[1], w[2], u[0], u[1], u[2], u[3],
-        df[0], df[1], df[2], dtau[0], dtau[1], dtau[2], ref, row, last, m, c,
+        a[0], a[1], a[2], a[3], df[0], df[1], df[2], dtau[0], dtau[1], dtau[2], inv_mass, ref, row, last, m, c,
     )  # fmt: skip
     return wp.vec3(px, py, pz), wp.vec3(vx, vy, vz), wp.quat(qx, qy, qz, qw), wp.vec3(wx, wy, wz), cost
 
@@ -646,13 +757,25 @@ def rollout_kernel(ro: Rollouts, offset: int):
     p, v, q, w = load_state(ro.x0)
     df_hat, dt_hat = load_sigma(ro.sigma_hat)
     n_steps = ro.samples.shape[1]
+    u_prev = first_prev_input(ro)
     total = float(0.0)
     for i in range(n_steps):
         u = ro.samples[k, i]
-        p, v, q, w, sc = rollout_step_at(p, v, q, w, u, df_hat, dt_hat, l, i, n_steps, ro.w_f, ro.w_t, ro.ref, ro.m,
-                                         ro.c, ro.smp)  # fmt: skip
+        p, v, q, w, sc = rollout_step_at(p, v, q, w, u, u_prev, df_hat, dt_hat, l, i, n_steps, ro)
+        u_prev = u
         total += sc
     ro.costs[tid] = total
+
+
+@wp.func
+def first_prev_input(ro: Rollouts):
+    """u_{-1} of the rollouts' input delay (model_input): the last step's U*_0, the command being
+    applied when this step starts, as prepare_kernel stored it (read only with the model
+    uncertainty on)."""
+    u = wp.vec4(0.0)
+    if ro.smp.unc_on != 0:
+        u = ro.u_before[0]
+    return u
 
 
 @wp.kernel
@@ -671,6 +794,7 @@ def sample_rollout_kernel(ro: Rollouts):
     eps = wp.vec4(0.0)
     p, v, q, w = load_state(ro.x0)
     df_hat, dt_hat = load_sigma(ro.sigma_hat)
+    u_prev = first_prev_input(ro)
     total = float(0.0)
     for i in range(n_steps):
         u = sample_mean(guided, i, ro.nominal, ro.aux)
@@ -679,8 +803,8 @@ def sample_rollout_kernel(ro: Rollouts):
         u = wp.max(wp.min(u, ro.smp.hi), ro.smp.lo)
         if l == 0:
             samples[k, i] = u
-        p, v, q, w, sc = rollout_step_at(p, v, q, w, u, df_hat, dt_hat, l, i, n_steps, ro.w_f, ro.w_t, ro.ref, ro.m,
-                                         ro.c, ro.smp)  # fmt: skip
+        p, v, q, w, sc = rollout_step_at(p, v, q, w, u, u_prev, df_hat, dt_hat, l, i, n_steps, ro)
+        u_prev = u
         total += sc
     ro.costs[tid] = total
 
@@ -1145,8 +1269,10 @@ def prepare_kernel(io: HostIo, nt: int, run_observer: int, ro: Rollouts):
     """Everything before the sampling in one launch (one graph node on CUDA): every thread its
     share of the inputs (unpack), thread 0 the observer (run_observer), thread i <= N the
     reference row i (reference_row, from the float32 values of the inputs), thread j < L N the
-    disturbance w^l_i (draw_disturbance) when they are drawn. The launch has nt threads: at least
-    N + 1 and (with the disturbances) L N."""
+    disturbance w^l_i (draw_disturbance) when they are drawn, thread l < L rollout l's model
+    uncertainty along the horizon (draw_uncertainty, smp.unc_on) and thread 0 its u_{-1}, the last
+    step's U*_0, into u_before. The launch has nt threads: at least N + 1 and (with the
+    disturbances) L N."""
     tid = wp.tid()
     unpack(tid, nt, io, ro.aux, ro.x0, ro.use_aux)
     if tid == 0 and run_observer != 0:
@@ -1157,6 +1283,11 @@ def prepare_kernel(io: HostIo, nt: int, run_observer: int, ro: Rollouts):
     if ro.smp.noise_on != 0 and tid < ro.w_f.shape[0] * n_steps:
         l = tid // n_steps
         draw_disturbance(ro.seed, ro.smp, l, tid - l * n_steps, ro.w_f, ro.w_t)
+    if ro.smp.unc_on != 0:
+        if tid < ro.w_k.shape[0]:
+            draw_uncertainty(ro.seed, ro.smp, tid, ro.w_k, ro.w_r)
+        if tid == 0:
+            ro.u_before[0] = ro.ustar[0]
 
 
 @wp.kernel
@@ -1166,9 +1297,10 @@ def prepare_rollout_kernel(io: HostIo, run_observer: int, ro: Rollouts):
     reference rows: reference_of, step by step), computes the observer's sigma_hat without
     storing anything of the observer (observed_sigma; the step's end runs observe() once, so no
     thread here reads a state another has stored), draws its disturbances w^l_i (disturbance_of)
-    and its sample k as sample_rollout_kernel, and rolls it out. The arrays prepare_kernel fills
-    for the step's end and the diagnostics (x0, aux, use_aux, ref, w) are stored by the first
-    threads and those of sample 0. Samples and costs are the two launches': on the CPU bit for
+    and its model uncertainty (uncertainty_step, the stream of draw_uncertainty's row l) and its
+    sample k as sample_rollout_kernel, and rolls it out. The arrays prepare_kernel fills
+    for the step's end and the diagnostics (x0, aux, use_aux, ref, w, w_k, w_r, u_before) are
+    stored by the first threads and those of sample 0. Samples and costs are the two launches': on the CPU bit for
     bit, on CUDA to float32 rounding (with the reference and w in registers nvcc may contract
     multiply-adds differently; tests/unit/test_mppi_device.py)."""
     tid = wp.tid()
@@ -1191,6 +1323,13 @@ def prepare_rollout_kernel(io: HostIo, run_observer: int, ro: Rollouts):
     guided = float(io.inputs[io.use_aux_at]) != 0.0 and k % 2 == 0
     rng = wp.rand_init(ro.seed[0], L * n_steps + k)
     eps = wp.vec4(0.0)
+    rng_unc = wp.rand_init(ro.seed[0], UNC_STREAM + l)
+    z = wp.spatial_vector()
+    u_prev = wp.vec4(0.0)
+    if smp.unc_on != 0:  # prepare_kernel's u_before, read by every thread itself
+        u_prev = ro.ustar[0]
+        if tid == 0:
+            ro.u_before[0] = u_prev
     total = float(0.0)
     for i in range(n_steps):
         u = ro.nominal[i]
@@ -1210,7 +1349,18 @@ def prepare_rollout_kernel(io: HostIo, run_observer: int, ro: Rollouts):
             if k == 0:
                 ro.w_f[l, i] = f
                 ro.w_t[l, i] = t
-        p, v, q, w, sc = rollout_step_of(p, v, q, w, u, df, dtau, io, i + 1, i == n_steps - 1, ro.m, ro.c)
+        a = u
+        inv_mass = ro.m.inv_mass
+        if smp.unc_on != 0:  # draw_uncertainty's row l, step by step
+            z, rng_unc = uncertainty_step(rng_unc, i, z, smp)
+            wk, wr = uncertainty_of(z)
+            if k == 0:
+                ro.w_k[l, i] = wk
+                ro.w_r[l, i] = wr
+            a, inv_mass = applied_input(u, u_prev, wk, wr, smp, ro.m)
+        p, v, q, w, sc = rollout_step_of(p, v, q, w, u, a, inv_mass, df, dtau, io, i + 1, i == n_steps - 1, ro.m,
+                                         ro.c)  # fmt: skip
+        u_prev = u
         total += sc
     ro.costs[tid] = total
 

@@ -1,6 +1,7 @@
 """The CPU's rollouts and samples, LANES at a time. rollout_lanes_kernel composes the rollout of
-mppi_kernels (its model step, step_model, and its stage cost, stage_cost: what rollout_step
-composes for a thread a rollout) over LANES rollouts at once, every state component a
+mppi_kernels (its model step, step_model, the nested rollouts' model uncertainty, model_input,
+and its stage cost, stage_cost: what rollout_step and rollout_step_at compose for a thread a
+rollout) over LANES rollouts at once, every state component a
 mppi_kernels.VL (a LANES-vector, structure of arrays), so that the compiler puts the lanes in one
 vector register; sample_lanes_kernel does sample_kernel's sampling over LANES samples. Both give,
 bit for bit, what the kernels of a thread a rollout or a sample (rollout_kernel, sample_kernel)
@@ -22,7 +23,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from controller.mppi_kernels import LANES, NL, VL, Rollouts, reference_at, stage_cost, step_model
+from controller.mppi_kernels import LANES, NL, VL, Rollouts, model_input, reference_at, stage_cost, step_model
 
 VI = wp.types.vector(length=LANES, dtype=int)
 VU = wp.types.vector(length=LANES, dtype=wp.uint32)
@@ -80,11 +81,34 @@ def disturbance_lanes(
     return x, y, z
 
 
+@wp.func
+def uncertainty_lanes(w_k: wp.array2d(dtype=wp.vec3), w_r: wp.array2d(dtype=wp.vec3), ll: VI, i: int):
+    """The lanes' model uncertainty at step i (a gather of rows ll of w_k, w_r): the thrust gain,
+    the inverse-mass factor, the delay fraction and the rate disturbance (3), as VLs."""
+    gain = VL()
+    imf = VL()
+    delay = VL()
+    rx = VL()
+    ry = VL()
+    rz = VL()
+    for j in range(NL):
+        k = w_k[ll[j], i]
+        r = w_r[ll[j], i]
+        gain[j] = k[0]
+        imf[j] = k[1]
+        delay[j] = k[2]
+        rx[j] = r[0]
+        ry[j] = r[1]
+        rz[j] = r[2]
+    return gain, imf, delay, rx, ry, rz
+
+
 @wp.kernel
 def rollout_lanes_kernel(ro: Rollouts, offset: int, end: int):
     """rollout_kernel's costs J^{k,l} of rollouts offset + LANES tid ... + LANES - 1 (those below
     `end`; the lanes past it repeat the last rollout and store nothing), integrated together:
-    lane j is rollout r = offset + LANES tid + j, sample k = r // L, disturbance row l = r % L."""
+    lane j is rollout r = offset + LANES tid + j, sample k = r // L, disturbance row l = r % L
+    (w^l, and with the model uncertainty on w_k, w_r of row l)."""
     r0 = offset + NL * wp.tid()
     L = ro.L
     m = ro.m
@@ -97,23 +121,47 @@ def rollout_lanes_kernel(ro: Rollouts, offset: int, end: int):
     px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = state_lanes(ro.x0)
     h = m.dt / float(m.substeps)
     n_steps = ro.samples.shape[1]
+    smp = ro.smp
+    inv_mass0 = VL(m.inv_mass)
+    # the sample's input at the step before (mppi_kernels.first_prev_input at the first step)
+    pu = wp.vec4(0.0)
+    if smp.unc_on != 0:
+        pu = ro.u_before[0]
+    pf = VL(pu[0])
+    p1 = VL(pu[1])
+    p2 = VL(pu[2])
+    p3 = VL(pu[3])
     total = VL()
     for i in range(n_steps):
         uf, u1, u2, u3 = input_lanes(ro.samples, kk, i)
-        dfx, dfy, dfz = disturbance_lanes(ro.sigma_hat, 0, ro.w_f, ll, i, ro.smp.noise_on)
-        dtx, dty, dtz = disturbance_lanes(ro.sigma_hat, 3, ro.w_t, ll, i, ro.smp.noise_on)
+        dfx, dfy, dfz = disturbance_lanes(ro.sigma_hat, 0, ro.w_f, ll, i, smp.noise_on)
+        dtx, dty, dtz = disturbance_lanes(ro.sigma_hat, 3, ro.w_t, ll, i, smp.noise_on)
+        af = uf
+        a1 = u1
+        a2 = u2
+        a3 = u3
+        inv_mass = inv_mass0
+        if smp.unc_on != 0:  # mppi_kernels.rollout_step_at's model uncertainty (applied_input)
+            gain, imf, delay, rx, ry, rz = uncertainty_lanes(ro.w_k, ro.w_r, ll, i)
+            af, a1, a2, a3 = model_input(uf, u1, u2, u3, pf, p1, p2, p3, gain, delay, rx, ry, rz, smp.lo, smp.hi)
+            inv_mass = m.inv_mass * imf
         # mppi_kernels.rollout_step's parts, composed here: called as one function it made this
         # kernel 8-11% slower, its substep loop alone in a function 2-6% (timed once, in-process
         # against the kernel before, with a throwaway script)
         for _s in range(m.substeps):
             px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = step_model(
-                px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, uf, u1, u2, u3, dfx, dfy, dfz, dtx, dty, dtz, h, m
-            )
+                px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, af, a1, a2, a3, dfx, dfy, dfz, dtx, dty, dtz,
+                inv_mass, h, m,
+            )  # fmt: skip
         p_r, v_r, q_r, w_r = reference_at(ro.ref, i + 1, m)
         total = total + stage_cost(
             px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz, uf, u1, u2, u3, p_r, v_r, q_r, w_r, i == n_steps - 1,
             ro.c,
         )  # fmt: skip
+        pf = uf
+        p1 = u1
+        p2 = u2
+        p3 = u3
     for j in range(NL):
         if r0 + j < end:
             ro.costs[r0 + j] = total[j]

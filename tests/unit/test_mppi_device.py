@@ -105,10 +105,16 @@ def test_device_input_augmentation_equals_the_host(device: str) -> None:
     assert abs(out[OUT_AUG] - out[OUT_U]) > 1e-4
 
 
-@pytest.mark.parametrize(("samples", "rollouts"), [(7, 3), (100, 20), (9, 1)])
-def test_split_samples_and_rollouts_equal_one_launch(samples: int, rollouts: int) -> None:
+# every channel of the nested rollouts' model uncertainty on (a walk: each step its own draw)
+UNCERTAIN = {"thrust_gain_std": 0.1, "mass_std": 0.1, "rate_w_std_radps": (0.2, 0.3, 0.1), "delay_std_s": 0.03,
+             "uncertainty_process": "walk"}  # fmt: skip
+
+
+@pytest.mark.parametrize(("samples", "rollouts", "uncertain"), [(7, 3, False), (100, 20, False), (9, 1, False),
+                                                                 (30, 6, True)])  # fmt: skip
+def test_split_samples_and_rollouts_equal_one_launch(samples: int, rollouts: int, uncertain: bool) -> None:
     params = VehicleParams()
-    cfg = SAMPPIConfig(samples=samples, rollouts=rollouts, guidance="off")
+    cfg = SAMPPIConfig(samples=samples, rollouts=rollouts, guidance="off", **(UNCERTAIN if uncertain else {}))  # type: ignore[arg-type]
     engines = {t: build_engine(cfg.model_copy(update={"cpu_threads": t}), params, "cpu", 5, 0.01) for t in (1, 2, 3)}
     x = hover_state(np.array([0.05, -0.05, 1.02]))
     ref = _ref(np.array([0.0, 0.0, 1.0]))
@@ -167,17 +173,21 @@ def test_block_partials_equal_the_one_block(name: str, device: str) -> None:
 
 @pytest.mark.parametrize("device", ["cpu", pytest.param("cuda:0", marks=CUDA)])
 @pytest.mark.parametrize(
-    ("samples", "rollouts", "sigma_u"), [(9, 1, None), (12, 4, None), (10, 3, (20.0, 9.0, 9.0, 9.0))]
+    ("samples", "rollouts", "sigma_u", "uncertain"),
+    [(9, 1, None, False), (12, 4, None, False), (10, 3, (20.0, 9.0, 9.0, 9.0), False), (12, 4, None, True)],
 )
 def test_fused_sampling_draws_and_rolls_out_as_the_two_kernels(
-    samples: int, rollouts: int, sigma_u: tuple[float, float, float, float] | None, device: str
+    samples: int, rollouts: int, sigma_u: tuple[float, float, float, float] | None, uncertain: bool, device: str
 ) -> None:
     """CUDA draws each rollout's sample in its own thread (sample_rollout_kernel): the samples are
     sample_kernel's and the costs rollout_kernel's on them, guided or not, clamped to the input
-    limits (the wide sigma_u case); on the CPU bit for bit, on CUDA to float32 rounding (nvcc
-    may fuse multiply-adds differently in the two kernels)."""
+    limits (the wide sigma_u case), with the nested rollouts' model uncertainty or not; on the CPU
+    bit for bit, on CUDA to float32 rounding (nvcc may fuse multiply-adds differently in the two
+    kernels)."""
     params = VehicleParams()
-    over = {} if sigma_u is None else {"sigma_u": sigma_u}
+    over: dict[str, object] = {} if sigma_u is None else {"sigma_u": sigma_u}
+    if uncertain:
+        over.update(UNCERTAIN)
     cfg = SAMPPIConfig(samples=samples, rollouts=rollouts, guidance="off", cpu_threads=1, **over)  # type: ignore[arg-type]
     fused = build_engine(cfg, params, device, 6, 0.01, Launches(fused_sampling=True, fused_prepare=False))
     two = build_engine(cfg, params, device, 6, 0.01, Launches(fused_sampling=False))
@@ -208,7 +218,10 @@ def test_fused_sampling_draws_and_rolls_out_as_the_two_kernels(
 
 
 @pytest.mark.parametrize("device", ["cpu", pytest.param("cuda:0", marks=CUDA)])
-@pytest.mark.parametrize(("name", "samples", "rollouts"), [("sa_mppi", 2, 3), ("sa_mppi", 12, 4), ("l1_mppi", 9, 1)])
+@pytest.mark.parametrize(
+    ("name", "samples", "rollouts"),
+    [("sa_mppi", 2, 3), ("sa_mppi", 12, 4), ("l1_mppi", 9, 1), ("sa_mppi_uncertain", 12, 4)],
+)
 def test_fused_prepare_gives_the_step_of_prepare_kernel(name: str, samples: int, rollouts: int, device: str) -> None:
     """prepare_rollout_kernel (each rollout thread reads the float64 inputs, computes the
     observer's sigma_hat without storing it, draws its disturbances; the step's end stores the
@@ -228,7 +241,8 @@ def test_fused_prepare_gives_the_step_of_prepare_kernel(name: str, samples: int,
     if name == "l1_mppi":
         cfg = L1MPPIConfig(samples=samples, l1=L1Config(mode="input"), rate_lpf_hz=20.0, cpu_threads=1)
     else:
-        cfg = SAMPPIConfig(samples=samples, rollouts=rollouts, gamma=0.3, guidance="off", rate_lpf_hz=20.0)
+        over = UNCERTAIN if name == "sa_mppi_uncertain" else {}
+        cfg = SAMPPIConfig(samples=samples, rollouts=rollouts, gamma=0.3, guidance="off", rate_lpf_hz=20.0, **over)  # type: ignore[arg-type]
     choices = [
         Launches(fused_prepare=True, mapped_output=True, early_output=False),
         Launches(fused_prepare=False, mapped_output=True, early_output=False),
@@ -254,7 +268,7 @@ def test_fused_prepare_gives_the_step_of_prepare_kernel(name: str, samples: int,
     sigmas = []
     engines = (fused, two, copied, early, parts)
     for step, x in enumerate(_states(9, seed=7)):
-        state = {b: getattr(two, b).numpy().copy() for b in ("nominal", "obs", "seed", "sigma_hat")}
+        state = {b: getattr(two, b).numpy().copy() for b in ("nominal", "ustar", "obs", "seed", "sigma_hat")}
         for e in (*engines[2:], fused):
             for b, v in state.items():
                 getattr(e, b).assign(v)
@@ -270,7 +284,8 @@ def test_fused_prepare_gives_the_step_of_prepare_kernel(name: str, samples: int,
         same(parts.obs.numpy(), fused.obs.numpy())
         np.testing.assert_array_equal(outs[2], outs[0])
         np.testing.assert_array_equal(outs[3], outs[0])
-        for buf in ("samples", "costs", "obs", "sigma_hat", "x0", "ref", "aux", "use_aux", "w_f", "w_t", "nominal"):
+        for buf in ("samples", "costs", "obs", "sigma_hat", "x0", "ref", "aux", "use_aux", "w_f", "w_t", "w_k", "w_r",
+                    "u_before", "nominal"):  # fmt: skip
             same(getattr(fused, buf).numpy(), getattr(two, buf).numpy())
         sigmas.append(outs[0][OUT_SIGMA : OUT_SIGMA + 6])
         assert np.ptp(fused.costs.numpy()) > 0
@@ -278,6 +293,9 @@ def test_fused_prepare_gives_the_step_of_prepare_kernel(name: str, samples: int,
     assert np.abs(fused.ref.numpy()[:, 7:10]).max() > 1e-2  # the reference attitude is not level
     if rollouts > 1:
         assert np.abs(fused.w_f.numpy()).max() > 0
+    if name == "sa_mppi_uncertain":  # each rollout's own draw, a walk along the horizon
+        w_k = fused.w_k.numpy()
+        assert w_k.shape == (rollouts, cfg.horizon_steps, 3) and np.ptp(w_k[:, 0]) > 0 and np.ptp(w_k[0, :]) > 0
 
 
 @pytest.mark.parametrize("machine", ["x86_64", "AMD64", "aarch64"])

@@ -4,7 +4,8 @@ and by the kernels of a thread a rollout): the CPU's rollouts eight at a time
 rollout_kernel gives them to float32 rounding for the same inputs: with and without the nested
 disturbances, with isotropic and per-axis drag (the second rotation), with substeps, for counts
 that are not a multiple of the lanes and for a range that starts and ends inside a group, with
-per-axis cost weights (an axis mixed up in the cost shows). The stage cost is Eq. (11), and with
+per-axis cost weights (an axis mixed up in the cost shows), with the nested rollouts' model
+uncertainty (thrust gain, mass, rate disturbance, input delay; held and a walk). The stage cost is Eq. (11), and with
 constraints their barrier, on every device and in the lanes. The CPU's samples eight at a time (sample_lanes_kernel) are
 sample_kernel's bit for bit."""
 
@@ -21,6 +22,9 @@ from controller.mppi import SAMPPIConfig, build_engine  # noqa: E402
 from controller.mppi_engine import MPPIEngine  # noqa: E402
 from harness.core import Constraints, VehicleParams, hover_state  # noqa: E402
 
+# every channel of the nested rollouts' model uncertainty on (mppi.py's fields), large enough that
+# a channel read wrong in one kernel shows
+UNCERTAIN = {"thrust_gain_std": 0.1, "mass_std": 0.1, "rate_w_std_radps": (0.2, 0.3, 0.1), "delay_std_s": 0.03}
 CASES = {
     "nested, isotropic drag": (VehicleParams(), {"samples": 100, "rollouts": 20}),
     "per-axis drag and weights, 3 substeps": (
@@ -29,6 +33,11 @@ CASES = {
          "q_rate": (0.05, 0.2, 0.6), "r": (0.01, 0.03, 0.08, 0.2)},
     ),
     "no disturbances (L = 1)": (VehicleParams(drag_n_per_mps=(0.2, 0.1, 0.3)), {"samples": 13, "rollouts": 1}),
+    "model uncertainty, held": (VehicleParams(), {"samples": 12, "rollouts": 7, **UNCERTAIN}),
+    "model uncertainty, a walk, per-axis drag, 2 substeps": (
+        VehicleParams(drag_n_per_mps=(0.1, 0.25, 0.05)),
+        {"samples": 9, "rollouts": 5, "substeps": 2, **UNCERTAIN, "uncertainty_process": "walk"},
+    ),
 }  # fmt: skip
 CUDA = pytest.mark.skipif(not wp.is_cuda_available(), reason="no CUDA device")
 
@@ -66,7 +75,7 @@ def test_lanes_equal_the_rollouts_of_a_thread_each(case: str, device: str) -> No
     dev = e
     if device != "cpu":
         dev = _engine(*CASES[case], device=device)
-        for buf in ("x0", "ref", "samples", "sigma_hat", "w_f", "w_t"):
+        for buf in ("x0", "ref", "samples", "sigma_hat", "w_f", "w_t", "w_k", "w_r", "u_before"):
             getattr(dev, buf).assign(getattr(e, buf).numpy())
     scalar = dev.costs_scalar()
     assert np.isfinite(scalar).all() and np.ptp(scalar) > 0

@@ -87,3 +87,33 @@ def test_rates_must_divide(tmp_path: Path) -> None:
     f.write_text("name: r\nduration_s: 1\ntrajectory: {type: hover}\nrates: {plant_hz: 1000, control_hz: 300}\n")
     with pytest.raises(ScenarioError, match=r":4: rates: .*multiple"):
         load_scenario(f)
+
+
+@pytest.mark.parametrize(
+    ("line", "field", "words"),
+    [
+        ("thrust_gain_std: -0.05", "controller.thrust_gain_std", "greater than or equal to 0"),
+        ("mass_std: 0.5", "controller.mass_std", "less than or equal to 0.25"),
+        ("rate_w_std_radps: [0.08, -0.1, 0.0]", "controller.rate_w_std_radps[1]", "greater than or equal to 0"),
+        ("delay_std_s: 0.2", "controller.delay_std_s", "less than or equal to 0.1"),
+        ("uncertainty_process: drift", "controller.uncertainty_process", "'held' or 'walk'"),
+    ],
+)
+def test_the_rollouts_model_uncertainty_is_validated_and_located(
+    tmp_path: Path, line: str, field: str, words: str
+) -> None:
+    """The MPPI family's model-uncertainty fields (controller.mppi): a refused value is the
+    scenario's located one-line error naming the field; good values load."""
+    head = "name: u\nduration_s: 1\ntrajectory: {type: hover}\ncontroller:\n  type: sa_mppi\n  guidance: off\n"
+    good = tmp_path / "good.yaml"
+    good.write_text(f"{head}  thrust_gain_std: 0.05\n  rate_w_std_radps: [0.08, 0.08, 0.08]\n"
+                    "  uncertainty_process: walk\n")  # fmt: skip
+    cfg = load_scenario(good).scenario.controller
+    assert (cfg.thrust_gain_std, cfg.rate_w_std_radps, cfg.uncertainty_process) == (0.05, (0.08, 0.08, 0.08), "walk")  # type: ignore[union-attr]
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(f"{head}  {line}\n")
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(bad)
+    msg = info.value.messages[0]
+    assert msg.startswith(f"{bad}:7: {field}: "), msg
+    assert words in msg
