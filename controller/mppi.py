@@ -77,7 +77,7 @@ class _MPPIConfig(ControllerConfigBase, TrackingCost, RateLoop):
     )  # fmt: skip
     rate_w_std_radps: tuple[NonNegativeFloat, NonNegativeFloat, NonNegativeFloat] = Field(
         (0.0, 0.0, 0.0), description="rad/s [x, y, z]: a rate-tracking disturbance added to each nested "
-        "rollout's commanded body rates (the rate loop tracks omega_cmd + w_r); held, 0.08 gives a 4.4 deg "
+        "rollout's commanded body rates (the rate loop tracks omega_cmd + w_r); held, 0.08 gives a 4.3 deg "
         "roll and pitch std at 1 s of a hover rollout; 0: off",
     )  # fmt: skip
     delay_std_s: float = Field(
