@@ -21,4 +21,14 @@ disturbances:
 controller:
   type: sa_mppi
   nmpc_guidance: {mode: simtime, rate_hz: 50, latency_s: 0.01}
+  # the sampler of the pre-registered sweep (reports/paper/risk/PREREGISTRATION.md, "Settings"):
+  # gamma in its stated unit (Eq. 6's scale from the mean cost alone), and a model uncertainty in
+  # the nested rollouts that depends on the control (thrust gain and mass 5 %, 0.08 rad/s on the
+  # rates, 10 ms of input delay, each held per rollout)
+  cost_scale: robust
+  thrust_gain_std: 0.05
+  mass_std: 0.05
+  rate_w_std_radps: [0.08, 0.08, 0.08]
+  delay_std_s: 0.01
+  uncertainty_process: held
 gates: {crash: must_not}
