@@ -180,6 +180,19 @@ def main(suites: list[Path]) -> None:
                 f"(McNemar p = {p_c:.2g}); MAE {dm.mean() * 1e3:+.2f} mm (p = "
                 f"{'n/a' if p_mae is None else f'{p_mae:.2g}'}): **{v}**"
             )
+        extra = sorted(float(a.split("=")[1]) for a in arms if a.startswith("gamma=")
+                       and float(a.split("=")[1]) not in (0.0, *GAMMAS))  # fmt: skip
+        for g in extra:  # flown after the sweep: reported apart, no part of the rule
+            a = arms[f"gamma={g:g}"]
+            seeds = sorted(set(base) & set(a))
+            dv, dm = paired(base, a, "time_s"), paired(base, a, "mae_m")
+            pv, pm = wilcoxon_p(dv), wilcoxon_p(dm)
+            crash_diff = sum(a[s]["crashed"] for s in seeds) - sum(base[s]["crashed"] for s in seeds)
+            print(
+                f"- exploratory, not pre-registered: gamma {g:g} vs 0 over {len(seeds)} seeds: violation time "
+                f"{dv.mean():+.3f} s (unadjusted p = {'n/a' if pv is None else f'{pv:.2g}'}), crashes "
+                f"{crash_diff:+d}, MAE {dm.mean() * 1e3:+.2f} mm (p = {'n/a' if pm is None else f'{pm:.2g}'})"
+            )
         others = (
             ("L=1", "L = 1 against L = 20 at gamma 0"),
             ("margin", "gamma 0 with the constraint moved inward by the best gamma's mean extra clearance"),
