@@ -158,7 +158,9 @@ class SAMPPIConfig(_MPPIConfig):
         ge=0,
         description="sensitivity weight of Eq. (13), in 1 / cost unit (S = Var_l J is in cost units squared); with "
         "cost_scale robust, a gamma S of one scale weighs a sample down by e^-tau; 0 by default: the Fig. 7 sweep "
-        "on the paper scenarios (reports/paper) found every gamma > 0 slightly worse (0.03 mm at 0.02, 0.8 mm at 2)",
+        "on the paper scenarios (reports/paper) found every gamma > 0 slightly worse (0.03 mm at 0.02, 0.8 mm at 2), "
+        "and the pre-registered risk sweep (reports/paper/risk) every gamma of 0.1, 0.5, 2 worse on all three risk "
+        "scenarios",
     )
 
 

@@ -61,7 +61,8 @@ def arm_of(s: dict[str, Any]) -> str:
         return f"L={int(float(sw['controller.rollouts']))}"
     if "constraints.floor_m" in sw or "constraints.tube_m" in sw:
         return "margin"
-    return f"gamma={float(sw.get('controller.gamma', s['controller_info'].get('gamma', 0.0))):g}"
+    gamma = f"gamma={float(sw.get('controller.gamma', s['controller_info'].get('gamma', 0.0))):g}"
+    return f"{sw['controller.cost_scale']}:{gamma}" if "controller.cost_scale" in sw else gamma
 
 
 def load(suites: list[Path]) -> dict[str, dict[str, dict[int, dict[str, Any]]]]:
@@ -182,6 +183,18 @@ def main(suites: list[Path]) -> None:
             )
         extra = sorted(float(a.split("=")[1]) for a in arms if a.startswith("gamma=")
                        and float(a.split("=")[1]) not in (0.0, *GAMMAS))  # fmt: skip
+        for prefix in sorted({a.split(":")[0] for a in arms if ":" in a}):  # another cost scale, flown after
+            b0 = arms.get(f"{prefix}:gamma=0", {})
+            for a_name in sorted(a for a in arms if a.startswith(f"{prefix}:") and a != f"{prefix}:gamma=0"):
+                a = arms[a_name]
+                seeds = sorted(set(b0) & set(a))
+                dv, dm = paired(b0, a, "time_s"), paired(b0, a, "mae_m")
+                pv, pm = wilcoxon_p(dv), wilcoxon_p(dm)
+                print(
+                    f"- exploratory, not pre-registered: {a_name} vs {prefix}:gamma=0 over {len(seeds)} seeds: "
+                    f"violation time {dv.mean():+.3f} s (unadjusted p = {'n/a' if pv is None else f'{pv:.2g}'}), "
+                    f"MAE {dm.mean() * 1e3:+.2f} mm (p = {'n/a' if pm is None else f'{pm:.2g}'})"
+                )
         for g in extra:  # flown after the sweep: reported apart, no part of the rule
             a = arms[f"gamma={g:g}"]
             seeds = sorted(set(base) & set(a))
