@@ -20,6 +20,7 @@ EXAMPLES: dict[str, dict[str, dict[str, object]]] = {
         "wind": {"vel_w_mps": [2.0, 1.0, 0.0]},
         "fan_gust": {"pos_w_m": [0.0, -2.0, 1.0], "dir_w": [0.0, 1.0, 0.0]},
         "body_force": {"force_b_n": [0.0, 0.0, -1.0]},
+        "force_pulses": {"force_b_n": [0.0, 0.0, -6.0], "rate_hz": 5.0},
         "actuator_noise": {},
         "process_noise": {},
         "dryden": {"mean_wind_w_mps": [3.0, 0.0, 0.0], "severity": "light"},
