@@ -108,6 +108,18 @@ def paired(base: dict[int, dict[str, Any]], arm: dict[int, dict[str, Any]], key:
     return np.array([arm[s][key] - base[s][key] for s in seeds])
 
 
+def pair_line(label: str, base: dict[int, dict[str, Any]], arm: dict[int, dict[str, Any]]) -> str:
+    """One paired comparison outside the rule: violation time, crashes and MAE of arm against
+    base over their common seeds, with unadjusted Wilcoxon p-values."""
+    seeds = sorted(set(base) & set(arm))
+    dv, dm = paired(base, arm, "time_s"), paired(base, arm, "mae_m")
+    pv, pm = wilcoxon_p(dv), wilcoxon_p(dm)
+    crash_diff = sum(arm[s]["crashed"] for s in seeds) - sum(base[s]["crashed"] for s in seeds)
+    return (f"- {label}, {len(seeds)} seeds: violation time {dv.mean():+.3f} s (unadjusted p = "
+            f"{'n/a' if pv is None else f'{pv:.2g}'}), crashes {crash_diff:+d}, MAE {dm.mean() * 1e3:+.2f} mm "
+            f"(p = {'n/a' if pm is None else f'{pm:.2g}'})")  # fmt: skip
+
+
 def cell(rs: dict[int, dict[str, Any]]) -> str:
     v = np.array([r["time_s"] for r in rs.values()])
     dep = np.array([r["depth_integral_m_s"] for r in rs.values()])
@@ -186,45 +198,17 @@ def main(suites: list[Path]) -> None:
         for prefix in sorted({a.split(":")[0] for a in arms if ":" in a}):  # another cost scale, flown after
             b0 = arms.get(f"{prefix}:gamma=0", {})
             for a_name in sorted(a for a in arms if a.startswith(f"{prefix}:") and a != f"{prefix}:gamma=0"):
-                a = arms[a_name]
-                seeds = sorted(set(b0) & set(a))
-                dv, dm = paired(b0, a, "time_s"), paired(b0, a, "mae_m")
-                pv, pm = wilcoxon_p(dv), wilcoxon_p(dm)
-                print(
-                    f"- exploratory, not pre-registered: {a_name} vs {prefix}:gamma=0 over {len(seeds)} seeds: "
-                    f"violation time {dv.mean():+.3f} s (unadjusted p = {'n/a' if pv is None else f'{pv:.2g}'}), "
-                    f"MAE {dm.mean() * 1e3:+.2f} mm (p = {'n/a' if pm is None else f'{pm:.2g}'})"
-                )
+                print(pair_line(f"exploratory, not pre-registered: {a_name} vs {prefix}:gamma=0", b0, arms[a_name]))
         for g in extra:  # flown after the sweep: reported apart, no part of the rule
-            a = arms[f"gamma={g:g}"]
-            seeds = sorted(set(base) & set(a))
-            dv, dm = paired(base, a, "time_s"), paired(base, a, "mae_m")
-            pv, pm = wilcoxon_p(dv), wilcoxon_p(dm)
-            crash_diff = sum(a[s]["crashed"] for s in seeds) - sum(base[s]["crashed"] for s in seeds)
-            print(
-                f"- exploratory, not pre-registered: gamma {g:g} vs 0 over {len(seeds)} seeds: violation time "
-                f"{dv.mean():+.3f} s (unadjusted p = {'n/a' if pv is None else f'{pv:.2g}'}), crashes "
-                f"{crash_diff:+d}, MAE {dm.mean() * 1e3:+.2f} mm (p = {'n/a' if pm is None else f'{pm:.2g}'})"
-            )
+            print(pair_line(f"exploratory, not pre-registered: gamma {g:g} vs 0", base, arms[f"gamma={g:g}"]))
         others = (
             ("L=1", "L = 1 against L = 20 at gamma 0"),
             ("margin", "gamma 0 with the constraint moved inward by the best gamma's mean extra clearance"),
         )
         for other, label in others:
-            a = arms.get(other)
-            if not a:
-                continue
-            ref_arm = "gamma=0" if other == "L=1" else best_gamma(arms)
-            b = arms.get(ref_arm, {})
-            seeds = sorted(set(b) & set(a))
-            dv, dm = paired(b, a, "time_s"), paired(b, a, "mae_m")
-            pv, pm = wilcoxon_p(dv), wilcoxon_p(dm)
-            print(
-                f"- {label} (against {ref_arm}, {len(seeds)} seeds): violation time {dv.mean():+.3f} s (p = "
-                f"{'n/a' if pv is None else f'{pv:.2g}'}), crashes "
-                f"{sum(a[s]['crashed'] for s in seeds) - sum(b[s]['crashed'] for s in seeds):+d}, MAE "
-                f"{dm.mean() * 1e3:+.2f} mm (p = {'n/a' if pm is None else f'{pm:.2g}'})"
-            )
+            if arms.get(other):
+                ref_arm = "gamma=0" if other == "L=1" else best_gamma(arms)
+                print(pair_line(f"{label} (against {ref_arm})", arms.get(ref_arm, {}), arms[other]))
     print("\n## The decision rule (PREREGISTRATION.md)\n")
     for g in GAMMAS:
         vs = [verdicts[sc].get(g, "not flown") for sc in sorted(verdicts)]
