@@ -31,6 +31,9 @@ class Entry(Generic[T]):
     build: Callable[..., T]
     extra: str = ""  # the optional-dependency extra its builder needs ("" for none)
     summary: str = ""
+    # the batched builder (harness.core.batch's roles: many vehicles in lockstep), None where the
+    # type cannot batch (the batch executor refuses it, naming it)
+    batch: Callable[..., Any] | None = None
 
     def missing(self, role: str, exc: ImportError) -> str:
         """What a user reads when the builder's import failed: the module and the extra to install."""
@@ -57,11 +60,12 @@ class Registry(Generic[T]):
         self._loaded = not group
 
     def register(
-        self, name: str, config: type[BaseModel], build: Callable[..., T], extra: str = "", summary: str = ""
+        self, name: str, config: type[BaseModel], build: Callable[..., T], extra: str = "", summary: str = "",
+        batch: Callable[..., Any] | None = None,
     ) -> None:
         if name in self._entries:
             raise ValueError(f"{self.role} {name!r} is registered twice")
-        self._entries[name] = Entry(name, config, build, extra, summary)
+        self._entries[name] = Entry(name, config, build, extra, summary, batch)
 
     def _load_entry_points(self) -> None:
         if self._loaded:
