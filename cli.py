@@ -931,7 +931,7 @@ def suite(
     sweep: Annotated[list[str] | None, typer.Option(help="key=v1,v2 (a dotted scenario field); repeatable")] = None,
     duration: Annotated[float | None, typer.Option(help="override every scenario's duration_s")] = None,
     jobs: Annotated[int, typer.Option(help="worker processes (local) or CPUs of a local Ray instance")] = 2,
-    executor: Annotated[str, typer.Option(help="local or ray")] = "local",
+    executor: Annotated[str, typer.Option(help="local, ray or batch (lockstep vehicles on --device)")] = "local",
     ray_address: Annotated[str | None, typer.Option(help="auto, HOST:PORT or ray://HOST:PORT (default: local)")] = None,
     out_dir: Annotated[Path | None, typer.Option("--out", help="suite folder (default reports/suites/<time>)")] = None,
     resume: Annotated[bool, typer.Option("--resume", help="go on with --out, skipping its finished runs")] = False,

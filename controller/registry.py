@@ -32,12 +32,19 @@ def _mppi(cfg: mppi.AnyMPPIConfig, ctx: BuildContext) -> Controller:
     return mppi.MPPIController(cfg, ctx.params, ctx.control_dt_s, ctx.device, ctx.seed, ctx.constraints)
 
 
+def _px4_pid_batch(cfgs: list[px4_pid.PX4PIDConfig], ctxs: list[BuildContext], device: str) -> object:
+    from controller import px4_pid_batch  # Warp, imported only by a batch
+
+    return px4_pid_batch.build(cfgs, ctxs, device)
+
+
 def _l1_mpc(cfg: l1_mpc.L1MPCConfig, ctx: BuildContext) -> Controller:
     return l1_mpc.L1MPC(cfg, ctx.params, ctx.control_dt_s, ctx.constraints)
 
 
 CONTROLLERS: Registry[Controller] = Registry("controller", group="sampi.controllers")
-CONTROLLERS.register("px4_pid", px4_pid.PX4PIDConfig, _px4_pid, summary="PX4-style cascaded PID (CPU)")
+CONTROLLERS.register("px4_pid", px4_pid.PX4PIDConfig, _px4_pid, summary="PX4-style cascaded PID (CPU)",
+                     batch=_px4_pid_batch)
 CONTROLLERS.register("mppi", mppi.MPPIConfig, _mppi, extra="warp", summary="MPPI, K = 5000 (Warp)")
 CONTROLLERS.register("l1_mppi", mppi.L1MPPIConfig, _mppi, extra="warp", summary="MPPI with the L1 observer (Warp)")
 CONTROLLERS.register("sa_mppi", mppi.SAMPPIConfig, _mppi, extra="warp", summary="SA-MPPI (Warp + CasADi guidance)")

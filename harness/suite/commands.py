@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from harness.suite.executors import Executor, LocalExecutor, RayExecutor
+from harness.suite.executors import BatchExecutor, Executor, LocalExecutor, RayExecutor
 from harness.suite.matrix import RunSpec, SuiteInputError, expand, parse_names, parse_seed_list, parse_sweeps
 from harness.suite.suite import check_out_dir, controller_types
 
@@ -121,8 +121,8 @@ def prepare(
 
     check_jobs(jobs)
     check_device(device)
-    if executor not in ("local", "ray"):
-        raise SuiteInputError([f"--executor: must be local or ray (got {executor!r})"])
+    if executor not in ("local", "ray", "batch"):
+        raise SuiteInputError([f"--executor: must be local, ray or batch (got {executor!r})"])
     if ray_address is not None and executor != "ray":
         raise SuiteInputError(["--ray-address: only with --executor ray"])
     if duration_s is not None and not duration_s > 0:
@@ -139,7 +139,11 @@ def prepare(
     if resume:
         check_resume(out, arguments, specs)
     warm = controller_types(specs)
-    ex: Executor = (
-        RayExecutor(ray_address, jobs, warm, device) if executor == "ray" else LocalExecutor(jobs, warm, device)
-    )
+    ex: Executor
+    if executor == "ray":
+        ex = RayExecutor(ray_address, jobs, warm, device)
+    elif executor == "batch":
+        ex = BatchExecutor(jobs, warm, device)
+    else:
+        ex = LocalExecutor(jobs, warm, device)
     return Prepared(specs, out, ex, arguments)

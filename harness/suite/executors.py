@@ -163,3 +163,77 @@ class RayExecutor:
         if self.started:
             self.ray.shutdown()
             self.started = False
+
+
+class BatchExecutor:
+    """The runs that share a controller type, a plant type and the rates fly in lockstep as one
+    batch of vehicles on `device` (harness.batch), at most `max_vehicles` a batch; each vehicle is
+    judged and recorded as its own run. Runs that cannot batch (harness.batch.batch_problem) fly on
+    a LocalExecutor of `jobs` workers; `notes` says which and why (the CLI prints it)."""
+
+    name = "batch"
+
+    def __init__(self, jobs: int, warm: tuple[str, ...] = (), device: str = "cpu", max_vehicles: int = 1024) -> None:
+        self.jobs, self.warm, self.device, self.max_vehicles = jobs, warm, device, max_vehicles
+        self.local: LocalExecutor | None = None
+        self.notes: list[str] = []
+        self.batches: list[dict[str, Any]] = []  # each batch's record (harness.batch.BatchResult.info)
+
+    def plan(self, jobs: list[Job]) -> tuple[list[list[Job]], list[tuple[Job, str]]]:
+        """(batches, [(job, why it cannot batch)]); a batch's runs share harness.batch.batch_key."""
+        from harness.batch import batch_key, batch_problem
+
+        groups: dict[Any, list[Job]] = {}
+        rest: list[tuple[Job, str]] = []
+        for j in jobs:
+            why = batch_problem(j.loaded)
+            if why:
+                rest.append((j, why))
+            else:
+                groups.setdefault(batch_key(j.loaded), []).append(j)
+        batches = [g[i : i + self.max_vehicles] for g in groups.values() for i in range(0, len(g), self.max_vehicles)]
+        return batches, rest
+
+    def run(self, jobs: list[Job]) -> Iterator[Result]:
+        import sys
+        import time
+
+        from harness.batch import Batch
+        from harness.core.batch import BatchBuildError
+        from harness.suite.worker import record_flight
+
+        batches, rest = self.plan(jobs)
+        reasons: dict[str, int] = {}
+        for _, why in rest:
+            reasons[why] = reasons.get(why, 0) + 1
+        self.notes = [f"batch: {sum(map(len, batches))} runs in {len(batches)} batches on {self.device}"]
+        self.notes += [f"batch: {n} runs fly on the local executor instead: {why}" for why, n in reasons.items()]
+        for line in self.notes:
+            print(line, file=sys.stderr)
+        for group in batches:
+            t0 = time.perf_counter()
+            try:
+                batch = Batch([j.loaded for j in group], self.device)
+            except (BatchBuildError, ImportError, ValueError) as e:
+                for j in group:
+                    yield j, error_record(j, f"batch: {e}"), {}
+                continue
+            build_s = time.perf_counter() - t0
+            result = batch.fly()
+            self.batches.append({**result.info, "build_s": build_s})
+            share = {"batch": {**result.info, "build_s": build_s}}
+            for j, log in zip(group, result.logs, strict=True):
+                timing = {"build_s": build_s / len(group), "fly_s": result.info["fly_s"] / len(group)}
+                rec, files = record_flight(j, log, timing, extra=share)
+                yield j, rec, files
+        if rest:
+            self.local = LocalExecutor(self.jobs, self.warm, self.device)
+            yield from self.local.run([j for j, _ in rest])
+
+    def stop(self) -> None:
+        if self.local is not None:
+            self.local.stop()
+
+    def close(self) -> None:
+        if self.local is not None:
+            self.local.close()

@@ -126,9 +126,6 @@ def run_job(job: Job, warm_controllers: tuple[str, ...] = ()) -> tuple[dict[str,
 
 def _run(job: Job) -> tuple[dict[str, Any], dict[str, bytes]]:
     from harness.flight import build
-    from harness.gates import judge
-    from harness.metrics import compute_metrics
-    from harness.record import summary_dict, write_csv, write_summary
     from harness.runner import fly
 
     t0 = time.perf_counter()
@@ -136,12 +133,25 @@ def _run(job: Job) -> tuple[dict[str, Any], dict[str, bytes]]:
     t1 = time.perf_counter()
     log = fly(flight)
     t2 = time.perf_counter()
+    return record_flight(job, log, {"build_s": t1 - t0, "fly_s": t2 - t1})
+
+
+def record_flight(job: Job, log: Any, timing: dict[str, float], extra: dict[str, Any] | None = None
+                  ) -> tuple[dict[str, Any], dict[str, bytes]]:
+    """Judge and record a flown FlightLog as the run `job`: (record, {file name: bytes}). The one
+    tail of every executor's run (the batch's vehicles too)."""
+    from harness.gates import judge
+    from harness.metrics import compute_metrics
+    from harness.record import summary_dict, write_csv, write_summary
+
+    t2 = time.perf_counter()
     scn = job.loaded.scenario
     metrics = compute_metrics(log)
     verdict = judge(metrics, scn.gates_for())
     extra = {
         "scenario_file": job.meta.get("scenario_file"), "device": job.device, "run_id": job.run_id,
         "sweep": job.meta.get("sweep", {}), "provenance": {**job.provenance, "overrides": job.overrides},
+        **(extra or {}),
     }  # fmt: skip
     summary = summary_dict(log, metrics, verdict, scn.duration_s, extra=extra)
     files: dict[str, bytes] = {}
@@ -153,7 +163,8 @@ def _run(job: Job) -> tuple[dict[str, Any], dict[str, bytes]]:
         for name in RUN_FILES:
             files[name] = (d / name).read_bytes()
     t3 = time.perf_counter()
-    timing = {"build_s": t1 - t0, "fly_s": t2 - t1, "record_s": t3 - t2, "wall_s": t3 - t0}
+    timing = {**timing, "record_s": t3 - t2}
+    timing["wall_s"] = sum(v for k, v in timing.items() if k in ("build_s", "fly_s", "record_s"))
     rec = _record(job, summary, timing)
     if log.error:
         rec["error"] = log.error

@@ -1,0 +1,296 @@
+"""Many flights in lockstep: B scenarios that share a controller type, a plant type and their rates
+fly as one batch of B vehicles on one device (harness.core.batch's layout), one control step at a
+time for all of them, and each comes out as its own FlightLog, judged as a single flight is.
+
+    control tick   check (crash, finish) -> controller.update -> record
+    plant step     x substeps: effect = 0, each disturbance adds, plant.step, clock += 1
+
+A control step only launches kernels (on CUDA it is captured once as a graph and replayed); the
+records are written on the device into a chunk of `chunk` ticks and copied to the host once a
+chunk (the only host synchronization), where each vehicle's rows are appended to its log. A vehicle
+that crashes, diverges or finishes leaves the batch (alive = 0): every kernel leaves its rows alone
+and the others fly on undisturbed.
+
+What the batch cannot fly yet is refused by `batch_problem` (the executor then flies it on the
+local executor and says so): a controller, plant or disturbance type without a batched builder,
+a rig that is not ideal, a realtime guidance.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from controller.registry import CONTROLLERS, BuildContext
+from harness.core import NX, ExitStatus, hover_state
+from harness.core.batch import CMD_COLS, EFFECT_COLS, REF_COLS, BatchBuildError, BatchController, BatchPlant
+from harness.disturbances import DISTURBANCES
+from harness.flightlog import FlightLog
+from harness.plants import PLANTS, plant_params
+from harness.rig import RigConfig
+from harness.runner import GROUNDED_S
+from harness.scenario_io import LoadedScenario, load_rig
+from harness.trajectories import make_trajectory
+
+# exit codes written by the check kernel (0: still flying)
+EXIT_CODES = (
+    None, ExitStatus.COMPLETED, ExitStatus.DIVERGED, ExitStatus.GROUND, ExitStatus.TILT, ExitStatus.FLY_AWAY,
+    ExitStatus.GROUNDED,
+)  # fmt: skip
+REC_COLS = NX + 3 + 3 + CMD_COLS + 4  # state, ref pos, ref vel, cmd, motors
+
+
+def batch_key(loaded: LoadedScenario) -> tuple[Any, ...]:
+    """What must be equal across one batch: the controller's and the plant's types, the rates, and
+    the controller's shape (its `batch_shape`, e.g. MPPI's samples, horizon and rollouts)."""
+    scn = loaded.scenario
+    ctrl = scn.controller
+    shape = getattr(ctrl, "batch_shape", None)
+    return (ctrl.type, scn.plant.type, scn.rates.control_hz, scn.rates.plant_hz,
+            shape() if callable(shape) else None)  # fmt: skip
+
+
+def batch_problem(loaded: LoadedScenario) -> str:
+    """Why this scenario cannot fly in a batch ("" when it can)."""
+    scn = loaded.scenario
+    if CONTROLLERS[scn.controller.type].batch is None:
+        return f"controller {scn.controller.type} has no batched form"
+    if PLANTS[scn.plant.type].batch is None:
+        return f"plant {scn.plant.type} has no batched form"
+    for d in scn.disturbances:
+        if DISTURBANCES[d.type].batch is None:  # type: ignore[attr-defined]
+            return f"disturbance {d.type} has no batched form"  # type: ignore[attr-defined]
+    try:
+        rig = scn.rig if isinstance(scn.rig, RigConfig) else load_rig(scn.rig)
+    except Exception as e:  # the single flight reports it
+        return f"rig: {e}"
+    if not rig.ideal:
+        return "a rig other than the ideal one does not batch yet"
+    if getattr(scn.controller, "realtime", False):
+        return "realtime guidance paces the flight to the wall clock (one flight at a time)"
+    return ""
+
+
+def reference_table(loaded: list[LoadedScenario], n_rows: int, dt_s: float) -> np.ndarray:
+    """(B, n_rows, 10) float32: each vehicle's reference every dt_s from t = 0 (pos, vel, acc, yaw);
+    vehicles whose trajectories are the same config share one evaluation."""
+    out = np.zeros((len(loaded), n_rows, REF_COLS), dtype=np.float32)
+    ts = dt_s * np.arange(n_rows, dtype=np.float64)
+    cache: dict[str, np.ndarray] = {}
+    for b, ls in enumerate(loaded):
+        cfg = ls.scenario.trajectory
+        key = json.dumps(cfg.model_dump(mode="json"), sort_keys=True)  # type: ignore[attr-defined]
+        rows = cache.get(key)
+        if rows is None:
+            traj = make_trajectory(cfg)
+            rows = np.zeros((n_rows, REF_COLS))
+            window = getattr(traj, "window", None)
+            if window is not None:
+                pos, vel, acc, yaw = window(ts)
+                rows[:, 0:3], rows[:, 3:6], rows[:, 6:9], rows[:, 9] = pos, vel, acc, yaw
+            else:
+                for i, t in enumerate(ts):
+                    p, v, a = traj.pos_vel_acc(float(t))
+                    rows[i, 0:3], rows[i, 3:6], rows[i, 6:9], rows[i, 9] = p, v, a, traj.yaw_rad(float(t))
+            cache[key] = rows
+        out[b] = rows
+    return out
+
+
+@dataclass
+class BatchResult:
+    logs: list[FlightLog]
+    info: dict[str, Any]  # the batch's own record: vehicles, device, graph, wall times
+
+
+class Batch:
+    """B flights built for lockstep (all of `loaded` must share `batch_key`). Raises BatchBuildError."""
+
+    def __init__(self, loaded: list[LoadedScenario], device: str = "cpu", chunk: int = 100) -> None:
+        import warp as wp
+
+        from harness.batch_kernels import check_kernel, clock_kernel, record_kernel, zero_kernel
+
+        if not loaded:
+            raise BatchBuildError("a batch needs at least one flight")
+        keys = {batch_key(ls) for ls in loaded}
+        if len(keys) > 1:
+            got = sorted(map(str, keys))
+            raise BatchBuildError(f"one batch flies one controller type, plant type and rate (got {got})")
+        for ls in loaded:
+            why = batch_problem(ls)
+            if why:
+                raise BatchBuildError(f"{ls.path}: {why}")
+        self.wp, self.loaded, self.device, self.chunk = wp, loaded, device, chunk
+        self._k = (check_kernel, clock_kernel, record_kernel, zero_kernel)
+        scns = [ls.scenario for ls in loaded]
+        s0 = scns[0]
+        self.B = len(loaded)
+        self.control_dt_s = 1.0 / s0.rates.control_hz
+        self.plant_dt_s = 1.0 / s0.rates.plant_hz
+        self.substeps = s0.rates.plant_hz // s0.rates.control_hz
+        self.n_ticks = np.array([round(s.duration_s * s.rates.control_hz) for s in scns], dtype=np.int32)
+        self.params = [plant_params(ls.plant_vehicle or ls.vehicle, s.plant.mismatch)  # type: ignore[attr-defined]
+                       for ls, s in zip(loaded, scns, strict=True)]  # fmt: skip
+        pentry = PLANTS[s0.plant.type]
+        self.plant: BatchPlant = pentry.batch([s.plant for s in scns], self.params, device)  # type: ignore[misc]
+        ctxs = [BuildContext(params=ls.vehicle, control_dt_s=self.control_dt_s, device=device, seed=s.seed,
+                             constraints=s.constraints) for ls, s in zip(loaded, scns, strict=True)]  # fmt: skip
+        centry = CONTROLLERS[s0.controller.type]
+        self.controller: BatchController = centry.batch([s.controller for s in scns], ctxs, device)  # type: ignore[misc]
+        self.disturbances = self._disturbances(scns)
+        horizon_rows = int(np.ceil(self.controller.ref_steps * self.controller.ref_dt_s / self.control_dt_s)) + 2
+        self.n_rows = int(self.n_ticks.max()) + horizon_rows
+        with wp.ScopedDevice(device):
+            self.ref = wp.array(reference_table(loaded, self.n_rows, self.control_dt_s), dtype=float)
+            self.cmd = wp.zeros((self.B, CMD_COLS), dtype=float)
+            self.effect = wp.zeros((self.B, EFFECT_COLS), dtype=float)
+            self.alive = wp.zeros(self.B, dtype=wp.int32)
+            self.clock = wp.zeros(1, dtype=wp.int32)
+            self.tick = wp.zeros(1, dtype=wp.int32)
+            self.exit_code = wp.zeros(self.B, dtype=wp.int32)
+            self.exit_tick = wp.zeros(self.B, dtype=wp.int32)
+            self.resting = wp.zeros(self.B, dtype=wp.int32)
+            self.n_ticks_d = wp.array(self.n_ticks, dtype=wp.int32)
+            lim = np.array([[s.limits.floor_m, np.cos(s.limits.max_tilt_rad) - 1e-12, s.limits.max_error_m,
+                             max(1, round(GROUNDED_S * s.rates.control_hz))]
+                            for s in scns], dtype=np.float32)  # fmt: skip
+            self.limits = wp.array(lim, dtype=float)
+            self.rec = wp.zeros((chunk, self.B, REC_COLS), dtype=float)
+        self.graph: Any = None
+        self.capture_s = 0.0
+
+    def _disturbances(self, scns: list[Any]) -> list[Any]:
+        """One batched disturbance per (type, occurrence) slot; the single flight's seeding (one
+        SeedSequence child per disturbance of the scenario, in order) passed as each vehicle's seed."""
+        slots: dict[tuple[str, int], list[Any]] = {}
+        seeds: dict[tuple[str, int], list[int]] = {}
+        for b, s in enumerate(scns):
+            count: dict[str, int] = {}
+            children = np.random.SeedSequence(s.seed).spawn(len(s.disturbances))
+            for cfg, child in zip(s.disturbances, children, strict=True):
+                j = count.get(cfg.type, 0)
+                count[cfg.type] = j + 1
+                key = (cfg.type, j)
+                slots.setdefault(key, [None] * self.B)[b] = cfg
+                seeds.setdefault(key, [0] * self.B)[b] = int(child.generate_state(1)[0])
+        out = []
+        for (kind, _), cfgs in slots.items():
+            out.append(DISTURBANCES[kind].batch(cfgs, self.params, seeds[(kind, _)], self.device))  # type: ignore[misc]
+        return out
+
+    def _step(self) -> None:
+        """One control tick of every vehicle: launches only."""
+        wp = self.wp
+        check_kernel, clock_kernel, record_kernel, zero_kernel = self._k
+        B = self.B
+        wp.launch(check_kernel, dim=B, inputs=[self.tick, self.plant.state, self.ref, self.limits, self.n_ticks_d,
+                                               self.alive, self.exit_code, self.exit_tick, self.resting])  # fmt: skip
+        self.controller.update(self.tick, self.plant.state, self.ref, self.alive, self.cmd)
+        wp.launch(record_kernel, dim=B, inputs=[self.tick, self.plant.state, self.ref, self.cmd, self.plant.motors_n,
+                                                self.alive, self.rec])  # fmt: skip
+        for _ in range(self.substeps):
+            wp.launch(zero_kernel, dim=B, inputs=[self.effect])
+            for d in self.disturbances:
+                d.add(self.clock, self.plant_dt_s, self.plant.state, self.alive, self.effect)
+            self.plant.step(self.plant_dt_s, self.cmd, self.controller.cmd_kind, self.effect, self.alive)
+            wp.launch(clock_kernel, dim=1, inputs=[self.clock, 1])
+        wp.launch(clock_kernel, dim=1, inputs=[self.tick, 1])
+
+    def fly(self) -> BatchResult:
+        wp = self.wp
+        scns = [ls.scenario for ls in self.loaded]
+        x0 = np.zeros((self.B, NX))
+        for b, s in enumerate(scns):  # the single flight's start: hovering at the reference, in float64
+            traj = make_trajectory(s.trajectory)
+            x0[b] = hover_state(traj.pos_vel_acc(0.0)[0], traj.yaw_rad(0.0))
+        self.plant.reset(x0)
+        self.controller.reset(x0)
+        for d in self.disturbances:
+            d.reset()
+        with wp.ScopedDevice(self.device):
+            self.alive.assign(np.ones(self.B, dtype=np.int32))
+            for a in (self.clock, self.tick, self.exit_code, self.exit_tick, self.resting):
+                a.zero_()
+        cuda = wp.get_device(self.device).is_cuda
+        n_max = int(self.n_ticks.max())
+        rows: list[list[np.ndarray]] = [[] for _ in range(self.B)]
+        wall0 = time.perf_counter()
+        chunk_ms: list[float] = []
+        k = 0
+        with wp.ScopedDevice(self.device):
+            if cuda and self.graph is None:
+                t0 = time.perf_counter()
+                with wp.ScopedCapture() as capture:
+                    self._step()
+                self.graph = capture.graph
+                # capturing does not run the step: nothing flown yet
+                self.capture_s = time.perf_counter() - t0
+            fly0 = time.perf_counter()
+            while k <= n_max:  # tick n_max only checks (the final state) and records nothing
+                n = min(self.chunk, n_max + 1 - k)
+                t0 = time.perf_counter()
+                for _ in range(n):
+                    if self.graph is not None:
+                        wp.capture_launch(self.graph)
+                    else:
+                        self._step()
+                rec = self.rec.numpy()  # waits for the chunk
+                chunk_ms.append((time.perf_counter() - t0) * 1e3 / n)
+                for b in range(self.B):
+                    rows[b].append(rec[:n, b].astype(np.float64))
+                k += n
+                if not self.alive.numpy().any():
+                    break
+            fly_s = time.perf_counter() - fly0
+        exit_code, exit_tick = self.exit_code.numpy(), self.exit_tick.numpy()
+        step_per_tick = np.repeat(np.array(chunk_ms), self.chunk)[: n_max + 1]
+        logs = [self._log(b, np.concatenate(rows[b]), int(exit_code[b]), int(exit_tick[b]), step_per_tick)
+                for b in range(self.B)]  # fmt: skip
+        info = {
+            "vehicles": self.B, "device": self.device, "graph": self.graph is not None,
+            "capture_s": self.capture_s, "fly_s": fly_s, "wall_s": time.perf_counter() - wall0,
+            "ticks": int(min(k, n_max + 1)), "chunk": self.chunk,
+            "flight_s_per_s": float(sum(lg.duration_s for lg in logs) / max(fly_s, 1e-9)),
+        }  # fmt: skip
+        for lg in logs:
+            lg.plant_info["batch"] = {k: info[k] for k in ("vehicles", "device", "graph")}
+        return BatchResult(logs, info)
+
+    def _log(self, b: int, rec: np.ndarray, code: int, tick: int, step_ms: np.ndarray) -> FlightLog:
+        ls = self.loaded[b]
+        scn = ls.scenario
+        status = EXIT_CODES[code] if 0 < code < len(EXIT_CODES) else None
+        if status is None:  # never left the batch: the flight ended with the loop (a bug if ever seen)
+            status, tick = ExitStatus.CONTROLLER_ERROR, int(self.n_ticks[b])
+        n = int(tick)
+        rec = rec[:n]
+        i = 0
+
+        def take(width: int) -> np.ndarray:
+            nonlocal i
+            out = rec[:, i : i + width]
+            i += width
+            return out
+
+        state, ref_pos, ref_vel, cmd, motors = take(NX), take(3), take(3), take(CMD_COLS), take(4)
+        plant_info = self.plant.info()[b]
+        plant_info = {**plant_info, "vehicle": self.params[b].name, "model_vehicle": ls.vehicle.name}
+        return FlightLog(
+            scenario=scn.name, controller=self.controller.name, plant=self.plant.name, seed=scn.seed,
+            control_dt_s=self.control_dt_s, t_s=self.control_dt_s * np.arange(n, dtype=np.float64),
+            state=state, ref_pos_w_m=ref_pos, ref_vel_w_mps=ref_vel, thrust_cmd_n=cmd[:, 0].copy(),
+            body_cmd=cmd[:, 1:4].copy(), command_kind=self.controller.cmd_kind, motor_thrusts_n=motors,
+            step_ms=step_ms[:n].copy(), controller_info=self.controller.info()[b], plant_info=plant_info,
+            exit_status=status, exit_t_s=n * self.control_dt_s, planned_s=scn.duration_s,
+            rig_info={"name": "ideal"}, constraints=scn.constraints,
+        )  # fmt: skip
+
+
+def fly_batch(loaded: list[LoadedScenario], device: str = "cpu", chunk: int = 100) -> BatchResult:
+    """Build and fly one batch (all of `loaded` share batch_key). Raises BatchBuildError."""
+    return Batch(loaded, device, chunk).fly()
