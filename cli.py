@@ -849,6 +849,55 @@ def bench_flight(
         _write_json(json_out, _bench_record(command, result=r.__dict__))
 
 
+@bench_app.command("batch")
+def bench_batch(
+    scenario: Annotated[Path, typer.Argument(help="scenario YAML file")] = Path("scenarios/circle_wind.yaml"),
+    vehicles: Annotated[str, typer.Option(help="comma list of batch sizes B")] = "1,10,100",
+    duration: Annotated[float | None, typer.Option(help="override duration_s (default 20 s)")] = 20.0,
+    device: Annotated[str, typer.Option(help="cpu or cuda:0")] = "cpu",
+    json_out: Annotated[Path | None, typer.Option("--json", help="also write the results as JSON")] = None,
+) -> None:
+    """Fly B copies of a scenario (seeds seed, seed+1, ...) in lockstep as one batch: simulated
+    flight-seconds per wall second in the steady state (compilation and graph capture timed apart),
+    memory per vehicle, and one control tick's time by part."""
+    from harness import bench
+    from harness.core.batch import BatchBuildError
+    from harness.scenario_io import ScenarioError
+
+    if not (device == "cpu" or device.startswith("cuda")):
+        _fail_input([f"--device: must be cpu or cuda[:N] (got {device!r})"])
+    try:
+        sizes = [int(v) for v in vehicles.split(",")]
+    except ValueError:
+        _fail_input([f"--vehicles: a comma list of whole numbers (got {vehicles!r})"])
+    if not sizes or min(sizes) < 1:
+        _fail_input([f"--vehicles: each at least 1 (got {vehicles!r})"])
+    _check_out_file(json_out, "--json")
+    try:
+        rows = bench.bench_batch(scenario, sizes, duration, device)
+    except ScenarioError as e:
+        _fail_input(e.messages)
+    except BatchBuildError as e:
+        _fail_input([f"{scenario}: {e}"])
+    r0 = rows[0]
+    parts = list(r0.parts_ms)
+    print_table(
+        f"{r0.scenario} ({r0.controller}, {r0.plant}, {device}), {_machine_line()}",
+        ("B", "flight-s/s", "first fly s", "MiB/vehicle", *[f"{p} ms" for p in parts]),
+        [[str(r.vehicles), f"{r.flight_s_per_s:.1f}", f"{r.first_fly_s:.2f}",
+          f"{r.memory_bytes_per_vehicle / 2**20:.3f}", *[f"{r.parts_ms.get(p, 0.0):.3f}" for p in parts]]
+         for r in rows],
+    )  # fmt: skip
+    for r in rows:
+        gpu = "" if r.gpu_high_mib is None else f", device memory high {r.gpu_high_mib:.0f} MiB"
+        out.print(f"B = {r.vehicles}: {r.flight_s:.0f} flight-s in {r.fly_s:.2f} s ({r.completed} completed); build "
+                  f"{r.build_s:.2f} s, capture {r.capture_s:.2f} s, graph {'yes' if r.graph else 'no'}{gpu}",
+                  highlight=False)  # fmt: skip
+    if json_out is not None:
+        command = f"sampi bench batch {scenario} --vehicles {vehicles} --duration {duration} --device {device}"
+        _write_json(json_out, _bench_record(command, results=[r.__dict__ for r in rows]))
+
+
 @bench_app.command("jitter")
 def bench_jitter(
     seconds: Annotated[float, typer.Option(min=0.1, help="how long to run the loop")] = 60.0,

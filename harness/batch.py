@@ -183,30 +183,67 @@ class Batch:
             out.append(DISTURBANCES[kind].batch(cfgs, self.params, seeds[(kind, _)], self.device))  # type: ignore[misc]
         return out
 
-    def _step(self) -> None:
-        """One control tick of every vehicle: launches only."""
+    def _parts(self) -> list[tuple[str, Any]]:
+        """One control tick of every vehicle as its parts, in order: (name, launch it)."""
         wp = self.wp
         check_kernel, clock_kernel, record_kernel, zero_kernel = self._k
         B = self.B
-        wp.launch(check_kernel, dim=B, inputs=[self.tick, self.plant.state, self.ref, self.limits, self.n_ticks_d,
-                                               self.alive, self.exit_code, self.exit_tick, self.resting])  # fmt: skip
-        self.controller.update(self.tick, self.plant.state, self.ref, self.alive, self.cmd)
-        wp.launch(record_kernel, dim=B, inputs=[self.tick, self.plant.state, self.ref, self.cmd, self.plant.motors_n,
-                                                self.alive, self.rec])  # fmt: skip
-        for _ in range(self.substeps):
+
+        def check() -> None:
+            wp.launch(check_kernel, dim=B, inputs=[self.tick, self.plant.state, self.ref, self.limits,
+                                                   self.n_ticks_d, self.alive, self.exit_code, self.exit_tick,
+                                                   self.resting])  # fmt: skip
+
+        def control() -> None:
+            self.controller.update(self.tick, self.plant.state, self.ref, self.alive, self.cmd)
+
+        def record() -> None:
+            wp.launch(record_kernel, dim=B, inputs=[self.tick, self.plant.state, self.ref, self.cmd,
+                                                    self.plant.motors_n, self.alive, self.rec])  # fmt: skip
+
+        def disturb() -> None:
             wp.launch(zero_kernel, dim=B, inputs=[self.effect])
             for d in self.disturbances:
                 d.add(self.clock, self.plant_dt_s, self.plant.state, self.alive, self.effect)
+
+        def plant() -> None:
             self.plant.step(self.plant_dt_s, self.cmd, self.controller.cmd_kind, self.effect, self.alive)
             wp.launch(clock_kernel, dim=1, inputs=[self.clock, 1])
-        wp.launch(clock_kernel, dim=1, inputs=[self.tick, 1])
 
-    def fly(self) -> BatchResult:
+        def tick() -> None:
+            wp.launch(clock_kernel, dim=1, inputs=[self.tick, 1])
+
+        subs = [p for _ in range(self.substeps) for p in (("disturbances", disturb), ("plant", plant))]
+        return [("check", check), ("controller", control), ("records", record), *subs, ("records", tick)]
+
+    def _step(self) -> None:
+        """One control tick of every vehicle: launches only."""
+        for _, launch in self._parts():
+            launch()
+
+    def profile(self, ticks: int) -> dict[str, float]:
+        """One control tick's wall time by part, ms (the mean over `ticks` ticks from the start, the
+        device synchronized after each part: the parts' sum exceeds a graph's replay)."""
         wp = self.wp
-        scns = [ls.scenario for ls in self.loaded]
+        self._reset()
+        out: dict[str, float] = {}
+        parts = self._parts()
+        with wp.ScopedDevice(self.device):
+            for _ in range(ticks):
+                for name, launch in parts:
+                    wp.synchronize_device(self.device)
+                    t0 = time.perf_counter()
+                    launch()
+                    wp.synchronize_device(self.device)
+                    out[name] = out.get(name, 0.0) + (time.perf_counter() - t0) * 1e3 / ticks
+        return out
+
+    def _reset(self) -> None:
+        """Every vehicle back at its start (host -> device; not captured)."""
+        wp = self.wp
         x0 = np.zeros((self.B, NX))
-        for b, s in enumerate(scns):  # the single flight's start: hovering at the reference, in float64
-            traj = make_trajectory(s.trajectory)
+        for b, ls in enumerate(self.loaded):  # the single flight's start: hovering at the reference, in float64
+            traj = make_trajectory(ls.scenario.trajectory)
             x0[b] = hover_state(traj.pos_vel_acc(0.0)[0], traj.yaw_rad(0.0))
         self.plant.reset(x0)
         self.controller.reset(x0)
@@ -216,6 +253,10 @@ class Batch:
             self.alive.assign(np.ones(self.B, dtype=np.int32))
             for a in (self.clock, self.tick, self.exit_code, self.exit_tick, self.resting):
                 a.zero_()
+
+    def fly(self) -> BatchResult:
+        wp = self.wp
+        self._reset()
         cuda = wp.get_device(self.device).is_cuda
         n_max = int(self.n_ticks.max())
         rows: list[list[np.ndarray]] = [[] for _ in range(self.B)]

@@ -631,3 +631,75 @@ def bench_jitter(seconds: float = 60.0, period_s: float = 0.01, work_ms: float =
         p99_ms=float(np.percentile(late, 99)), max_ms=float(late[worst]), max_at_s=worst * period_s,
         over_period=int(np.count_nonzero(late > period_s * 1e3)),
     )  # fmt: skip
+
+
+@dataclass
+class BatchTiming:
+    """One batch size: B vehicles of `scenario` (seeds seed..seed+B-1) flown in lockstep."""
+
+    vehicles: int
+    scenario: str
+    controller: str
+    plant: str
+    device: str
+    flight_s: float  # simulated flight-seconds flown (all vehicles)
+    fly_s: float  # wall time of the steady-state flight (compilation and graph capture apart)
+    flight_s_per_s: float
+    first_fly_s: float  # the first flight: compiles the kernels (and captures the graph on CUDA)
+    build_s: float
+    capture_s: float
+    graph: bool
+    memory_bytes_per_vehicle: float  # the batch's device arrays / B
+    gpu_high_mib: float | None
+    parts_ms: dict[str, float] = field(default_factory=dict)  # one control tick's time by part (synchronized)
+    completed: int = 0
+
+
+def array_bytes(obj: Any, seen: set[int] | None = None, depth: int = 0) -> int:
+    """The bytes of the Warp arrays reachable through `obj`'s attributes (lists included), each once."""
+    import warp as wp
+
+    seen = set() if seen is None else seen
+    if id(obj) in seen or depth > 4:
+        return 0
+    seen.add(id(obj))
+    if isinstance(obj, wp.array):
+        return int(obj.capacity)
+    if isinstance(obj, list | tuple):
+        return sum(array_bytes(o, seen, depth + 1) for o in obj)
+    d = getattr(obj, "__dict__", None)
+    if not d:
+        return 0
+    return sum(array_bytes(v, seen, depth + 1) for k, v in d.items() if k not in ("loaded", "wp", "params"))
+
+
+def bench_batch(
+    scenario: Path, vehicles: list[int], duration_s: float | None = 20.0, device: str = "cpu", profile_ticks: int = 50
+) -> list[BatchTiming]:
+    """For each B: build a batch of B copies of `scenario` (seeds seed, seed+1, ...), fly it once
+    (compiling and capturing), then again (the steady state timed), and time one control tick's
+    parts with a synchronization after each (check, controller, records, disturbances, plant)."""
+    from harness.batch import Batch
+    from harness.scenario_io import apply_overrides, load_scenario
+
+    loaded, _ = apply_overrides(load_scenario(scenario), duration_s=duration_s)
+    out = []
+    for n in vehicles:
+        group = [apply_overrides(loaded, seed=loaded.scenario.seed + i)[0] for i in range(n)]
+        t0 = time.perf_counter()
+        batch = Batch(group, device)
+        build_s = time.perf_counter() - t0
+        first = batch.fly()
+        second = batch.fly()
+        parts = batch.profile(profile_ticks)
+        out.append(BatchTiming(
+            vehicles=n, scenario=loaded.scenario.name, controller=batch.controller.name, plant=batch.plant.name,
+            device=device, flight_s=sum(lg.exit_t_s for lg in second.logs), fly_s=second.info["fly_s"],
+            flight_s_per_s=sum(lg.exit_t_s for lg in second.logs) / second.info["fly_s"],
+            first_fly_s=first.info["fly_s"], build_s=build_s, capture_s=first.info["capture_s"],
+            graph=bool(second.info["graph"]), memory_bytes_per_vehicle=array_bytes(batch) / n,
+            gpu_high_mib=_gpu_high_mib(device), parts_ms=parts,
+            completed=sum(1 for lg in second.logs if lg.exit_status.completed),
+        ))  # fmt: skip
+        del batch
+    return out
