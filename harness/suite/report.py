@@ -4,6 +4,8 @@
 - altitude_composite.png: altitude under the composite disturbance (wind + body force);
 - motors_mppi_vs_sa_mppi.png: the motor thrusts of MPPI and SA-MPPI in the same scenario;
 - step_time.png: the controller step time (wall clock) per controller, every step of every run;
+- mae_distribution.png: the MAE of every flight that completed, one panel per cell (condition and
+  column), one box per controller (median, quartiles, whiskers at p5 and p95 as in the table);
 - mae_vs_<key>.png: MAE (mean +- std over the seeds of one cell) against each swept value, one
   line per scenario, controller (plant) and value of the other swept keys;
 - guidance_on_off.png: MAE of the MPPI family with the NMPC guidance on and off, paired by
@@ -189,6 +191,53 @@ class _Figures:
         ax.set_title("step time per controller (box: quartiles, whiskers 1.5 IQR)", fontsize=9)
         self.save(fig, "step_time.png", "Controller step time per controller, every step of every run")
 
+    def mae_distribution(self) -> None:
+        """A panel per cell (condition and column), a box per controller: the MAE over the flights
+        that completed (whiskers at the table's p5 and p95, the flights beyond them as dots)."""
+        panels = []
+        for cond, (cols, rows, grid) in table.layout(table.cells(self.records)).items():
+            for col, label in zip(cols, table.column_labels(cols, grid), strict=True):
+                cs = [grid[(ctrl, col)] for ctrl in rows if (ctrl, col) in grid]
+                if any(c.maes for c in cs):
+                    panels.append((f"{cond}: {label}" if cond else label, cs))
+        if not panels:
+            self.skipped.append("MAE distribution: no run flew the whole scenario")
+            return
+        ncol = min(3, len(panels))
+        nrow = math.ceil(len(panels) / ncol)
+        fig, axes = self.plt.subplots(nrow, ncol, figsize=(4.4 * ncol, 3.6 * nrow), squeeze=False)
+        for ax, (title, cs) in zip(axes.flat, panels, strict=False):
+            drawn = [c for c in cs if c.maes]
+            pos = [i + 1 for i, c in enumerate(cs) if c.maes]
+            box = ax.boxplot([list(c.maes) for c in drawn], positions=pos, whis=(5, 95), patch_artist=True,
+                             widths=0.6, flierprops={"markersize": 2, "alpha": 0.5})  # fmt: skip
+            for patch, c in zip(box["boxes"], drawn, strict=True):
+                patch.set_facecolor(self.color[c.controller])
+                patch.set_alpha(0.6)
+            for i, c in enumerate(cs):
+                if not c.maes:
+                    ax.text(i + 1, 0.5, "none\ncompleted", transform=ax.get_xaxis_transform(), ha="center",
+                            va="center", fontsize=7, color="gray")  # fmt: skip
+            values = [v for c in drawn for v in c.maes if v > 0]
+            log = bool(values) and max(values) > 10 * min(values)  # a spread of 10x or more: ratios read best
+            if log:
+                ax.set_yscale("log")
+            labels = [f"{c.controller}\nn={c.mae.n}" + (f", {c.crashes} crashed" if c.crashes else "")
+                      + (f", {c.runs - c.mae.n - c.crashes} other" if c.runs - c.mae.n - c.crashes else "")
+                      for c in cs]  # fmt: skip
+            ax.set_xticks(range(1, len(cs) + 1), labels, fontsize=7)
+            ax.set_xlim(0.4, len(cs) + 0.6)
+            ax.set_title(title, fontsize=9)
+            ax.set_ylabel("MAE (m, log scale)" if log else "MAE (m)", fontsize=8)
+            ax.tick_params(axis="y", which="both", labelsize=7)
+        for ax in list(axes.flat)[len(panels) :]:
+            ax.set_visible(False)
+        what = "box: quartiles and median; whiskers: p5 and p95; dots beyond"
+        fig.suptitle(f"MAE over the flights that completed\n{what}", fontsize=9)
+        self.save(fig, "mae_distribution.png", "MAE distribution per controller, a panel per cell: box quartiles and "
+                  "median, whiskers at p5 and p95 (the table's), dots beyond; over the flights that completed the "
+                  "scenario (n under each box; crashed and stopped runs are not in it)")  # fmt: skip
+
     def sweeps(self) -> None:
         keys = list(dict.fromkeys(k for r in self.records for k in r.get("sweep", {})))
         if not keys:
@@ -265,7 +314,9 @@ class _Figures:
 
 def write_report(out_dir: Path, records: list[dict[str, Any]], stopped: str = "") -> None:
     figs = _Figures(out_dir, records)
-    for draw in (figs.xy_paths, figs.altitude_composite, figs.motors, figs.step_time, figs.sweeps, figs.guidance):
+    draws = (figs.xy_paths, figs.altitude_composite, figs.motors, figs.step_time, figs.mae_distribution, figs.sweeps,
+             figs.guidance)  # fmt: skip
+    for draw in draws:
         draw()
     bad = [r for r in records if not r.get("passed")]
     lines = [table.markdown(records).replace("# Suite results", "# Suite report", 1)]

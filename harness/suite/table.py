@@ -5,7 +5,10 @@ scenarios (with the plant and the sweep values when the suite has several), head
 trajectory as the paper heads them (Circle, Lemniscate, Star). A cell is the MAE mean +- std over
 the seeds that flew the whole scenario, the 95 % confidence interval of that mean (Student's t,
 its lower end clipped at 0), the mean RMSE and the crash count; the best mean MAE of a column (among the
-cells with no crash and no error) is marked. Pure functions of the records, except the writers.
+cells with no crash and no error) is marked. A second table per condition holds the Monte Carlo
+statements of each cell: the crash rate over the runs flown with its 95 % Wilson score interval,
+and the MAE quantiles (p5, p50, p95) over the flights that completed. Pure functions of the
+records, except the writers.
 """
 
 from __future__ import annotations
@@ -17,6 +20,8 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from harness.core.stats import percentiles, wilson_interval
 
 # Two-sided 95 % quantiles of Student's t, t_{0.975}(df) for df = 1..30.
 _T975 = (
@@ -79,6 +84,26 @@ class Cell:
     best: bool = False
     scenario: str = ""
     trajectory: str = ""  # the column's trajectory type: its label in the paper's words (Circle, Star)
+    maes: tuple[float, ...] = ()  # the MAE of each flight that completed (what `mae` summarizes)
+
+    @property
+    def flown(self) -> int:
+        """The runs that flew (a run that raised before or outside its flight did not)."""
+        return self.runs - self.errors
+
+    @property
+    def crash_ci(self) -> tuple[float, float]:
+        """The 95 % Wilson score interval of the crash rate crashes / flown ((nan, nan): none flown)."""
+        return wilson_interval(self.crashes, self.flown)
+
+    @property
+    def mae_quantiles(self) -> dict[str, float | None]:
+        """{'p5', 'median', 'p95'}: the MAE quantiles over the flights that completed (linear
+        interpolation between order statistics; None where none completed)."""
+        return percentiles(self.maes, QUANTILES)
+
+
+QUANTILES = (5, 50, 95)  # the MAE quantiles of a cell, in percent
 
 
 def sweep_label(sweep: dict[str, Any]) -> str:
@@ -111,7 +136,8 @@ def cells(records: list[dict[str, Any]]) -> list[Cell]:
         rmses = [float(r["rmse_m"]) for r in ok if r.get("rmse_m") is not None]
         out.append(Cell(cond, col, ctrl, len(rs), crashes, errors, len(rs) - len(ok) - crashes - errors,
                         mean_std_ci(maes, floor=0.0), sum(rmses) / len(rmses) if rmses else float("nan"),
-                        scenario=rs[0]["scenario"], trajectory=str(rs[0].get("trajectory") or "")))  # fmt: skip
+                        scenario=rs[0]["scenario"], trajectory=str(rs[0].get("trajectory") or ""),
+                        maes=tuple(maes)))  # fmt: skip
     return _mark_best(out)
 
 
@@ -185,28 +211,75 @@ def column_labels(cols: list[str], grid: dict[tuple[str, str], Cell]) -> list[st
     return [f"{b} ({by_col[col].scenario})" if base.count(b) > 1 else b for b, col in zip(base, cols, strict=True)]
 
 
+def seed_ranges(seeds: list[int]) -> str:
+    """Sorted seeds as runs of consecutive ones: [1, 2, 3, 7, 9, 10] -> '1-3, 7, 9-10'."""
+    runs: list[list[int]] = []
+    for s in sorted(set(seeds)):
+        if runs and s == runs[-1][-1] + 1:
+            runs[-1].append(s)
+        else:
+            runs.append([s])
+    return ", ".join(str(r[0]) if len(r) == 1 else f"{r[0]}-{r[-1]}" for r in runs)
+
+
+def percent_interval(low: float, high: float) -> str:
+    """A proportion's interval in percent, rounded outward (the text contains the interval), to
+    three significant digits of its width: (0, 0.0038268) -> '0-0.383 %'."""
+    if not (math.isfinite(low) and math.isfinite(high)):
+        return "-"
+    lo, hi = 100 * low, 100 * high
+    digits = max(1, 2 - math.floor(math.log10(hi - lo))) if hi > lo else 1
+    scale = 10**digits
+    lo_t = "0" if lo == 0 else f"{math.floor(lo * scale + 1e-9) / scale:.{digits}f}"
+    hi_t = "100" if hi == 100 else f"{math.ceil(hi * scale - 1e-9) / scale:.{digits}f}"
+    return f"{lo_t}-{hi_t} %"
+
+
+MONTE_CARLO_HEADER = "| column | controller | crashed | 95 % CI | p5 | p50 | p95 | n |"
+
+
+def monte_carlo_row(label: str, c: Cell) -> str:
+    """One row of a condition's second table: crashes / flown, its Wilson interval, the MAE
+    quantiles over the completed flights and their count."""
+    q = c.mae_quantiles
+    qs = [_f(math.nan if v is None else v) for v in (q["p5"], q["median"], q["p95"])]
+    crashed = f"{c.crashes} / {c.flown}" if c.flown else "-"
+    return " | ".join(["", label, c.controller, crashed, percent_interval(*c.crash_ci), *qs, str(c.mae.n), ""]).strip()
+
+
 def markdown(records: list[dict[str, Any]]) -> str:
     cs = cells(records)
-    n_seeds = sorted({r["seed"] for r in records})
     lines = [
         "# Suite results",
         "",
-        f"{len(records)} runs; seeds {', '.join(map(str, n_seeds))}. Cells: MAE (m) mean ± std over the seeds that "
-        "flew the whole scenario, [95 % confidence interval of the mean, Student's t; its lower end clipped at 0, "
-        "as an MAE is never negative], mean RMSE (m), crashes. **Bold**: the best mean MAE of the column (cells "
-        "with no crash or error). Columns: the trajectory (the scenario's name where two share one).",
+        f"{len(records)} runs; seeds {seed_ranges([r['seed'] for r in records])}. Cells: MAE (m) mean ± std over "
+        "the seeds that flew the whole scenario, [95 % confidence interval of the mean, Student's t; its lower end "
+        "clipped at 0, as an MAE is never negative], mean RMSE (m), crashes. **Bold**: the best mean MAE of the column "
+        "(cells with no crash or error). Columns: the trajectory (the scenario's name where two share one).",
+        "",
+        "Then, per condition, the crash rate and MAE quantiles of each cell: crashed = crashes / runs flown (a run "
+        "that raised did not fly), 95 % CI = its Wilson score interval (rounded outward); p5, p50, p95 = MAE (m) "
+        "quantiles over the n flights that completed the scenario (crashed and stopped ones are not in them; "
+        "linear between order statistics, so with few seeds p5 and p95 lie near the extremes).",
     ]
-    for cond, (cols, rows, grid) in layout(cs).items():
+    laid = layout(cs)
+    for cond, (cols, rows, grid) in laid.items():
         lines += ["", f"## {cond or 'all'}", "", "| controller | " + " | ".join(column_labels(cols, grid)) + " |",
                   "|---|" + "---|" * len(cols)]  # fmt: skip
         for ctrl in rows:
             texts = [cell_text(grid[(ctrl, c)]) if (ctrl, c) in grid else "" for c in cols]
             lines.append(f"| {ctrl} | " + " | ".join(texts) + " |")
+    for cond, (cols, rows, grid) in laid.items():
+        lines += ["", f"## {cond or 'all'}: crash rate and MAE quantiles", "", MONTE_CARLO_HEADER,
+                  "|---" * MONTE_CARLO_HEADER.count(" | ") + "|---|"]  # fmt: skip
+        for col, label in zip(cols, column_labels(cols, grid), strict=True):
+            lines += [monte_carlo_row(label, grid[(ctrl, col)]) for ctrl in rows if (ctrl, col) in grid]
     return "\n".join(lines) + "\n"
 
 
 CSV_HEADER = ("condition", "column", "controller", "runs", "ok_runs", "crashes", "errors", "other_stops", "mae_mean_m",
-              "mae_std_m", "mae_ci95_low_m", "mae_ci95_high_m", "rmse_mean_m", "best")  # fmt: skip
+              "mae_std_m", "mae_ci95_low_m", "mae_ci95_high_m", "rmse_mean_m", "best", "flown", "crash_rate",
+              "crash_rate_ci95_low", "crash_rate_ci95_high", "mae_p5_m", "mae_p50_m", "mae_p95_m")  # fmt: skip
 
 
 def write_tables(out_dir: Path, records: list[dict[str, Any]]) -> None:
@@ -215,7 +288,13 @@ def write_tables(out_dir: Path, records: list[dict[str, Any]]) -> None:
         w = csv.writer(f)
         w.writerow(CSV_HEADER)
         for c in cells(records):
+            q = c.mae_quantiles
+            rate = c.crashes / c.flown if c.flown else math.nan
             w.writerow([c.condition, c.column, c.controller, c.runs, c.mae.n, c.crashes, c.errors, c.incomplete,
-                        *(f"{x:.6g}" if math.isfinite(x) else "" for x in
-                          (c.mae.mean, c.mae.std, c.mae.ci_low, c.mae.ci_high, c.rmse_mean)),
-                        int(c.best)])  # fmt: skip
+                        *map(_g, (c.mae.mean, c.mae.std, c.mae.ci_low, c.mae.ci_high, c.rmse_mean)), int(c.best),
+                        c.flown, *map(_g, (rate, *c.crash_ci, q["p5"], q["median"], q["p95"]))])  # fmt: skip
+
+
+def _g(x: float | None) -> str:
+    """A number for table.csv: 6 significant digits, empty where undefined."""
+    return f"{x:.6g}" if x is not None and math.isfinite(x) else ""

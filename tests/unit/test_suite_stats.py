@@ -149,3 +149,85 @@ def test_the_sweep_figure_pools_only_the_seeds_and_says_so(tmp_path: Path) -> No
     assert "over 3 seeds" in figs[0]._suptitle.get_text() and ax.get_title() == "hover"  # type: ignore[attr-defined]
     for bars in ax.containers:
         assert np.ptp(bars.lines[0].get_ydata()) == pytest.approx(1.0)  # gain 1 -> 2 within one value of other
+
+
+def _monte_carlo_suite(tmp_path: Path) -> list[dict[str, object]]:
+    """A hand-made results.jsonl: sa_mppi's 21 completed flights (MAE 0.001 .. 0.021 m, shuffled)
+    and one crash (its MAE of 5 m must be in no quantile), one run that raised (not flown); mppi's
+    4 flights, all crashed."""
+    recs = [_rec("circle_wind", "sa_mppi", seed, 0.001 * (1 + (5 * seed) % 21)) for seed in range(21)]
+    recs += [_rec("circle_wind", "sa_mppi", 21, 5.0, crashed=True), _rec("circle_wind", "sa_mppi", 22, None,
+             status="error")]  # fmt: skip
+    recs += [_rec("circle_wind", "mppi", seed, 3.0, crashed=True) for seed in range(4)]
+    for r in recs:
+        r["trajectory"] = "circle"
+        results.append(tmp_path / "results.jsonl", r)
+    return results.read(tmp_path / "results.jsonl")
+
+
+def test_crash_rate_and_mae_quantiles_per_cell(tmp_path: Path) -> None:
+    import csv
+
+    from harness.suite.table import write_tables
+
+    recs = _monte_carlo_suite(tmp_path)
+    cs = {c.controller: c for c in cells(recs)}
+    sa, mppi = cs["sa_mppi"], cs["mppi"]
+    assert (sa.flown, sa.crashes, sa.mae.n, mppi.flown, mppi.crashes, mppi.mae.n) == (22, 1, 21, 4, 4, 0)
+    assert sa.mae_quantiles == pytest.approx({"p5": 0.002, "median": 0.011, "p95": 0.020})
+    assert mppi.mae_quantiles == {"p5": None, "median": None, "p95": None}
+    write_tables(tmp_path, recs)
+    md = (tmp_path / "table.md").read_text()
+    assert "seeds 0-22." in md and "## wind: crash rate and MAE quantiles" in md
+    # 1 of 22: Wilson [0.00807, 0.21798] (by hand: centre 0.113029 -+ 0.104956), 0.8-21.8 % rounded outward;
+    # 4 of 4: [0.5101, 1]
+    assert "| Circle | sa_mppi | 1 / 22 | 0.8-21.8 % | 0.0020 | 0.0110 | 0.0200 | 21 |" in md
+    assert "| Circle | mppi | 4 / 4 | 51.0-100 % | - | - | - | 0 |" in md
+    assert max(len(line) for line in md.splitlines() if line.startswith("| Circle |")) <= 80  # 80 columns
+    with (tmp_path / "table.csv").open() as f:
+        row = next(r for r in csv.DictReader(f) if r["controller"] == "sa_mppi")
+    assert row["flown"] == "22" and float(row["crash_rate"]) == pytest.approx(1 / 22)
+    assert float(row["crash_rate_ci95_low"]) == pytest.approx(0.00807, abs=5e-6)
+    assert float(row["crash_rate_ci95_high"]) == pytest.approx(0.21798, abs=5e-6)
+    assert float(row["mae_p5_m"]) == pytest.approx(0.002) and float(row["mae_p95_m"]) == pytest.approx(0.020)
+
+
+def test_a_crash_free_cell_states_its_upper_bound() -> None:
+    from harness.core.stats import wilson_interval
+    from harness.suite.table import percent_interval, seed_ranges
+
+    assert percent_interval(*wilson_interval(0, 1000)) == "0-0.383 %"  # 0.38268 %: rounded up, never down
+    assert percent_interval(*wilson_interval(1000, 1000)) == "99.617-100 %"
+    assert percent_interval(*wilson_interval(5, 10)) == "23.6-76.4 %"  # 23.66-76.34, outward
+    assert percent_interval(math.nan, math.nan) == "-"
+    assert seed_ranges([3, 1, 2, 7, 10, 9, 2]) == "1-3, 7, 9-10"
+
+
+def test_the_report_draws_the_mae_distribution_per_controller(tmp_path: Path) -> None:
+    from harness.suite.report import _Figures, write_report
+
+    recs = _monte_carlo_suite(tmp_path)
+    write_report(tmp_path, recs)
+    assert (tmp_path / "figures" / "mae_distribution.png").stat().st_size > 0
+    md = (tmp_path / "report.md").read_text()
+    assert "(figures/mae_distribution.png)" in md and "| Circle | sa_mppi | 1 / 22 |" in md
+    assert '<img src="figures/mae_distribution.png"' in (tmp_path / "report.html").read_text()
+
+    figs: list[object] = []
+
+    class Keep(_Figures):
+        def save(self, fig: object, name: str, caption: str) -> None:
+            figs.append(fig)
+
+    Keep(tmp_path, recs).mae_distribution()
+    (ax,) = [a for a in figs[0].axes if a.get_visible()]  # type: ignore[attr-defined]
+    ys = sorted({round(float(y), 9) for line in ax.lines for y in line.get_ydata()})
+    # one box (mppi completed none): whiskers at p5 and p95, the median, the two flights beyond as dots
+    assert {0.001, 0.002, 0.011, 0.020, 0.021} <= set(ys) and max(ys) < 1.0  # the crash's 5 m is not in it
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["sa_mppi\nn=21, 1 crashed, 1 other", "mppi\nn=0, 4 crashed"]
+    assert ax.get_title() == "wind: Circle" and ax.get_yscale() == "log"  # 0.001 .. 0.021: a spread of 21x
+
+    none = [r | {"status": "error", "mae_m": None, "completed": False} for r in recs]
+    f = Keep(tmp_path, none)
+    f.mae_distribution()
+    assert f.skipped == ["MAE distribution: no run flew the whole scenario"]
