@@ -72,10 +72,11 @@ def test_the_suite_writes_every_run_and_the_tables(suite_dir: Path) -> None:
         assert {"summary.json", "trajectory.csv", "step_ms.npy"} <= {p.name for p in d.iterdir()}
         assert json.loads((d / "summary.json").read_text())["run_id"] == r["run_id"]
     for name in ("table.md", "table.csv", "report.md", "report.html", "suite.json", "figures/xy_paths.png",
-                 "figures/step_time.png"):  # fmt: skip
+                 "figures/step_time.png", "figures/mae_distribution.png"):  # fmt: skip
         assert (suite_dir / name).stat().st_size > 0, name
     table = (suite_dir / "table.md").read_text()
     assert "## nominal" in table and "## force" in table and "crash 2/2" in table
+    assert "| Hover | px4_pid | 2 / 2 | 34.2-100 % | - | - | - | 0 |" in table  # falls.yaml: Wilson of 2 in 2
     with (suite_dir / "table.csv").open() as f:
         rows = list(csv.DictReader(f))
     hover = next(r for r in rows if r["column"] == "hover")
