@@ -39,7 +39,7 @@ from harness.core import (
 )
 
 if TYPE_CHECKING:
-    from controller.mppi_engine import MPPIEngine
+    from controller.mppi_engine import MPPIEngine, Sampler
 
 
 class _MPPIConfig(ControllerConfigBase, TrackingCost, RateLoop):
@@ -174,20 +174,26 @@ def build_engine(
     """The Warp engine for a config (imports Warp); launches: how the step is launched
     (default: the config's `launches`); constraints: the scenario's, whose barrier the rollouts'
     cost adds (cfg.barrier_weight)."""
-    from controller.mppi_engine import MPPIEngine, Sampler
+    from controller.mppi_engine import MPPIEngine
 
-    sampler = Sampler(
+    return MPPIEngine.build(
+        sampler_of(cfg), cfg, cfg, params, device, seed, control_dt_s, l1=cfg.l1, rate_lpf_hz=cfg.rate_lpf_hz,
+        cpu_threads=cfg.cpu_threads, augment=cfg.observer and cfg.l1.mode == "input",
+        launches=launches if launches is not None else cfg.launches, constraints=constraints,
+    )  # fmt: skip
+
+
+def sampler_of(cfg: AnyMPPIConfig) -> Sampler:
+    """The engine's Sampler for a config (imports Warp): its sizes, noise and model uncertainty."""
+    from controller.mppi_engine import Sampler
+
+    return Sampler(
         samples=cfg.samples, rollouts=cfg.rollouts, horizon_steps=cfg.horizon_steps, horizon_s=cfg.horizon_s,
         substeps=cfg.substeps, lam=cfg.lambda_, gamma=cfg.gamma, sigma_w=cfg.sigma_w, sigma_u=cfg.sigma_u,
         noise_corr=cfg.noise_corr, spread_tau=cfg.spread_excess / cfg.lambda_ if cfg.cost_scale != "raw" else None,
         scale_quantile=cfg.scale_quantile if cfg.cost_scale == "robust" else None,
         thrust_gain_std=cfg.thrust_gain_std, mass_std=cfg.mass_std, rate_w_std_radps=cfg.rate_w_std_radps,
         delay_std_s=cfg.delay_std_s, uncertainty_process=cfg.uncertainty_process,
-    )  # fmt: skip
-    return MPPIEngine.build(
-        sampler, cfg, cfg, params, device, seed, control_dt_s, l1=cfg.l1, rate_lpf_hz=cfg.rate_lpf_hz,
-        cpu_threads=cfg.cpu_threads, augment=cfg.observer and cfg.l1.mode == "input",
-        launches=launches if launches is not None else cfg.launches, constraints=constraints,
     )  # fmt: skip
 
 

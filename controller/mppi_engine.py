@@ -46,7 +46,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import warp as wp
@@ -206,36 +206,17 @@ def run_parallel(jobs: list[Op], threads: int | None = None) -> None:
             raise rnd.error
 
 
-class MPPIEngine:
+class VehicleBuffers:
+    """One vehicle's device buffers (those the kernels' structs Rollouts, StepEnd and HostIo
+    name) and its fixed parameters: MPPIEngine's for its one vehicle, and each vehicle's of a
+    batch (controller.mppi_batch), so that both run the kernels of mppi_kernels over the same
+    buffers. Arguments as MPPIEngine's."""
+
     def __init__(
-        self,
-        samples: int,
-        rollouts: int,
-        horizon_steps: int,
-        model: mk.Model,
-        cost: mk.Cost,
-        sampling: mk.Sampling,
-        lam: float,
-        gamma: float,
-        seed: int,
-        device: str = "cpu",
-        shift: float = 1.0,
-        host_par: Array | None = None,
-        hover_thrust_n: float = 0.0,
-        cpu_threads: int | None = None,
-        spread_tau: float | None = None,
-        launches: Launches | None = None,
-        scale_quantile: float | None = None,
-    ) -> None:
-        """spread_tau: None, Eq. (6) on the raw cost; else on the normalized cost, each step's
-        cost over a cost scale, at the temperature 1 / spread_tau: scale_quantile None, the
-        spread (the average sample's excess of J_total is spread_tau temperatures); in (0, 1), the
-        robust scale (the scale_quantile-quantile of the samples' excess of J-bar, which gamma
-        does not move, is spread_tau temperatures). launches: how the step is launched
-        (controller.mppi_launches.Launches; default: the device's).
-        host_par: the float64 parameters of the observer and the command (mk.PAR_*; zeros:
-        no observer estimates are asked for, no rate filter); hover_thrust_n: the thrust the
-        observer is told was applied before the first step."""
+        self, samples: int, rollouts: int, horizon_steps: int, model: mk.Model, cost: mk.Cost,
+        sampling: mk.Sampling, lam: float, gamma: float, seed: int, device: str, shift: float,
+        host_par: Array | None, hover_thrust_n: float, spread_tau: float | None, scale_quantile: float | None,
+    ) -> None:  # fmt: skip
         self.K, self.L, self.N = samples, rollouts, horizon_steps
         self.device = wp.get_device(device)
         self.model, self.cost, self.sampling = model, cost, sampling
@@ -293,6 +274,92 @@ class MPPIEngine:
         self.ustar = wp.zeros(N, dtype=wp.vec4, device=d)
         self.states = wp.zeros((N + 1, NX), dtype=float, device=d)
         self.out = wp.zeros(8, dtype=float, device=d)
+        self.done = wp.zeros(1, dtype=wp.float64, device=d)  # early_output's ticket word
+
+    def _structs(self, signal_done: int) -> None:
+        """The kernels' structs over the buffers (built once the buffers are final: MPPIEngine's
+        mapped output replaces out64 and done first); signal_done: HostIo's."""
+        # the kernels' two structs, over the buffers above (the same arrays: a buffer is written in
+        # place, never replaced) and the model, cost and sampling (copied: fixed for the engine)
+        self.rollouts = mk.Rollouts()
+        ro = self.rollouts
+        ro.nominal, ro.aux, ro.use_aux, ro.seed = self.nominal, self.aux, self.use_aux, self.seed
+        ro.x0, ro.ref, ro.sigma_hat, ro.w_f, ro.w_t = self.x0, self.ref, self.sigma_hat, self.w_f, self.w_t
+        ro.w_k, ro.w_r, ro.ustar, ro.u_before = self.w_k, self.w_r, self.ustar, self.u_before
+        ro.samples, ro.costs = self.samples, self.costs
+        ro.m, ro.c, ro.smp, ro.L = self.model, self.cost, self.sampling, self.L
+        self.end = mk.StepEnd()
+        se = self.end
+        se.gamma, se.lam, se.shift = self.gamma, self.lam, self.shift
+        se.spread_tau = self.spread_tau if self.spread_tau is not None else 0.0
+        se.use_spread = int(self.spread_tau is not None)
+        se.scale_quantile = self.scale_quantile or 0.0
+        se.mean, se.var, se.total, se.weights = self.mean, self.var, self.total, self.weights
+        se.min_cost, se.wsum, se.usum, se.ustar = self.min_cost, self.wsum, self.usum, self.ustar
+        se.scale = self.scale
+        se.out, se.states = self.out, self.states
+        self.io = mk.HostIo()
+        self.io.inputs = self.inputs
+        self.io.x_at, self.io.ref_at, self.io.sigma_at = self._at["x0"], self._at["ref_pva"], self._at["sigma"]
+        self.io.use_aux_at, self.io.observe_at = self._at["use_aux"], self._at["observe"]
+        self.io.par, self.io.obs, self.io.out64 = self.par, self.obs, self.out64
+        self.io.signal_done, self.io.ticket_at, self.io.done = signal_done, self._at["ticket"], self.done
+
+    def reset_buffers(self, state: Array | None = None) -> None:
+        """The nominal and the last U* back to hover, the seed to its start, the observer's state
+        (at the state, when given: MPPIEngine.reset)."""
+        self.nominal.assign(np.tile(self._u_ref, (self.N, 1)))
+        self.ustar.assign(np.tile(self._u_ref, (self.N, 1)))  # u_{-1} of the rollouts' input delay: hover
+        self.seed.assign(np.array([self.seed0], dtype=np.int32))
+        obs = np.zeros(mk.OBS_SIZE)
+        obs[mk.OBS_THRUST] = self.hover_thrust_n
+        if state is not None:
+            x = np.asarray(state, dtype=np.float64)
+            obs[mk.OBS_VHAT : mk.OBS_VHAT + 3] = x[3:6]
+            obs[mk.OBS_WHAT : mk.OBS_WHAT + 3] = x[10:13]
+            obs[mk.OBS_PREV : mk.OBS_PREV + NX] = x
+            obs[mk.OBS_HAVE] = 1.0
+            obs[mk.OBS_RATE_F : mk.OBS_RATE_F + 3] = x[10:13]
+        self.obs.assign(obs)
+
+
+class MPPIEngine(VehicleBuffers):
+    def __init__(
+        self,
+        samples: int,
+        rollouts: int,
+        horizon_steps: int,
+        model: mk.Model,
+        cost: mk.Cost,
+        sampling: mk.Sampling,
+        lam: float,
+        gamma: float,
+        seed: int,
+        device: str = "cpu",
+        shift: float = 1.0,
+        host_par: Array | None = None,
+        hover_thrust_n: float = 0.0,
+        cpu_threads: int | None = None,
+        spread_tau: float | None = None,
+        launches: Launches | None = None,
+        scale_quantile: float | None = None,
+    ) -> None:
+        """spread_tau: None, Eq. (6) on the raw cost; else on the normalized cost, each step's
+        cost over a cost scale, at the temperature 1 / spread_tau: scale_quantile None, the
+        spread (the average sample's excess of J_total is spread_tau temperatures); in (0, 1), the
+        robust scale (the scale_quantile-quantile of the samples' excess of J-bar, which gamma
+        does not move, is spread_tau temperatures). launches: how the step is launched
+        (controller.mppi_launches.Launches; default: the device's).
+        host_par: the float64 parameters of the observer and the command (mk.PAR_*; zeros:
+        no observer estimates are asked for, no rate filter); hover_thrust_n: the thrust the
+        observer is told was applied before the first step."""
+        super().__init__(
+            samples, rollouts, horizon_steps, model, cost, sampling, lam, gamma, seed, device, shift, host_par,
+            hover_thrust_n, spread_tau, scale_quantile,
+        )  # fmt: skip
+        d = self.device
+        K, N = self.K, self.N
+        at = self.inputs.shape[0]
         # post_kernel's block: on CUDA a lane per sample up to POST_BLOCK_MAX (at least two warps:
         # the end of the step runs the optimal rollout on the second); on the CPU one lane
         self.post_block = min(POST_BLOCK_MAX, max(64, 32 * math.ceil(K / 32))) if self.device.is_cuda else 1
@@ -323,7 +390,6 @@ class MPPIEngine:
         self.part_u = wp.zeros((n_parts, N), dtype=wp.vec4, device=d)
         # host staging: pinned host buffers on CUDA; on the CPU the device buffers themselves
         # early_output's ticket word (the kernels store it only then; in host memory with mapped_output)
-        self.done = wp.zeros(1, dtype=wp.float64, device=d)
         self.h_done = self.done
         if d.is_cuda:
             self.h_inputs = wp.zeros(at, dtype=wp.float64, device="cpu", pinned=True)
@@ -337,31 +403,7 @@ class MPPIEngine:
                 self.done = wp.array(ptr=self.h_done.ptr, dtype=wp.float64, shape=1, device=d)
         else:
             self.h_inputs, self.h_out, self.h_obs = self.inputs, self.out64, self.obs
-        # the kernels' two structs, over the buffers above (the same arrays: a buffer is written in
-        # place, never replaced) and the model, cost and sampling (copied: fixed for the engine)
-        self.rollouts = mk.Rollouts()
-        ro = self.rollouts
-        ro.nominal, ro.aux, ro.use_aux, ro.seed = self.nominal, self.aux, self.use_aux, self.seed
-        ro.x0, ro.ref, ro.sigma_hat, ro.w_f, ro.w_t = self.x0, self.ref, self.sigma_hat, self.w_f, self.w_t
-        ro.w_k, ro.w_r, ro.ustar, ro.u_before = self.w_k, self.w_r, self.ustar, self.u_before
-        ro.samples, ro.costs = self.samples, self.costs
-        ro.m, ro.c, ro.smp, ro.L = self.model, self.cost, self.sampling, L
-        self.end = mk.StepEnd()
-        se = self.end
-        se.gamma, se.lam, se.shift = self.gamma, self.lam, self.shift
-        se.spread_tau = self.spread_tau if self.spread_tau is not None else 0.0
-        se.use_spread = int(self.spread_tau is not None)
-        se.scale_quantile = self.scale_quantile or 0.0
-        se.mean, se.var, se.total, se.weights = self.mean, self.var, self.total, self.weights
-        se.min_cost, se.wsum, se.usum, se.ustar = self.min_cost, self.wsum, self.usum, self.ustar
-        se.scale = self.scale
-        se.out, se.states = self.out, self.states
-        self.io = mk.HostIo()
-        self.io.inputs = self.inputs
-        self.io.x_at, self.io.ref_at, self.io.sigma_at = self._at["x0"], self._at["ref_pva"], self._at["sigma"]
-        self.io.use_aux_at, self.io.observe_at = self._at["use_aux"], self._at["observe"]
-        self.io.par, self.io.obs, self.io.out64 = self.par, self.obs, self.out64
-        self.io.signal_done, self.io.ticket_at, self.io.done = int(self.early_output), self._at["ticket"], self.done
+        self._structs(int(self.early_output))
         self._done_np = self.h_done.numpy() if self.early_output else np.zeros(1)
         self._ticket = 0
         inp = self.h_inputs.numpy()
@@ -424,57 +466,8 @@ class MPPIEngine:
         the rollouts. launches: how the step is launched (Launches). constraints: the scenario's,
         whose barrier (cost_w.barrier_weight; harness.core.constraints) every rollout's stage cost
         adds (none: the cost is Eq. 11's alone)."""
-        dt = cfg.horizon_s / cfg.horizon_steps
-        model = mk.Model()
-        model.mass = params.mass_kg
-        model.inv_mass = 1.0 / params.mass_kg
-        model.inertia = wp.vec3(*params.inertia_kgm2)
-        model.inv_inertia = wp.vec3(*(1.0 / params.inertia))
-        model.drag = wp.vec3(*params.drag_n_per_mps)
-        model.drag_isotropic = int(max(params.drag_n_per_mps) == min(params.drag_n_per_mps))
-        model.gravity = params.gravity_mps2
-        model.dt = dt
-        model.substeps = cfg.substeps
-        model.inv_inertia_gain = wp.vec3(*(1.0 / (params.inertia * np.asarray(rate.rate_gain))))
-        model.rate_decay = wp.vec3(*np.exp(-np.asarray(rate.rate_gain) * dt / cfg.substeps))
-        cost = mk.Cost()
-        cost.q_pos = wp.vec3(*cost_w.q_pos)
-        cost.q_vel = wp.vec3(*cost_w.q_vel)
-        cost.q_att = cost_w.q_att
-        cost.q_rate = wp.vec3(*cost_w.q_rate)
-        cost.r = wp.vec4(*cost_w.r)
-        cost.terminal = cost_w.terminal
-        cost.u_ref = wp.vec4(params.hover_thrust_n, 0.0, 0.0, 0.0)
-        barrier_cost(cost, constraints or Constraints(), cost_w.barrier_weight)
-        smp = mk.Sampling()
-        smp.sigma = wp.vec4(*cfg.sigma_u)
-        rl = rate.rate_limit_radps
-        smp.lo = wp.vec4(0.0, -rl[0], -rl[1], -rl[2])
-        smp.hi = wp.vec4(params.collective_max_n, rl[0], rl[1], rl[2])
-        # Sigma_w is over the disturbance accelerations (L1Quad's sigma units): m/s^2 for the
-        # forces, rad/s^2 for the torques; the rollouts add it as a force (N) and torque (N m).
-        dfz, dtx, dty, dtz, dfx, dfy = (math.sqrt(v) for v in cfg.sigma_w)
-        jx, jy, jz = params.inertia_kgm2
-        smp.w_std_f = wp.vec3(dfx * params.mass_kg, dfy * params.mass_kg, dfz * params.mass_kg)
-        smp.w_std_t = wp.vec3(dtx * jx, dty * jy, dtz * jz)
-        smp.noise_on = 1 if cfg.rollouts > 1 else 0
-        smp.corr = cfg.noise_corr
-        # the model uncertainty's raw draws (mppi_kernels.uncertainty_step): [g, mu, the delay in
-        # horizon steps, the rate disturbance (rad/s)]; a walk's step increment is std / sqrt(N),
-        # so that its std at the horizon's last step is the stated one
-        walk = cfg.uncertainty_process == "walk"
-        per_step = 1.0 / math.sqrt(cfg.horizon_steps) if walk else 1.0
-        unc = (cfg.thrust_gain_std, cfg.mass_std, cfg.delay_std_s / dt, *cfg.rate_w_std_radps)
-        smp.unc_on = int(cfg.uncertain)
-        smp.unc_walk = int(walk)
-        smp.unc_std = wp.spatial_vector(*(v * per_step for v in unc))
-        shift = (control_dt_s or dt) / dt
-        return cls(
-            cfg.samples, cfg.rollouts, cfg.horizon_steps, model, cost, smp, cfg.lam, cfg.gamma, seed, device, shift,
-            host_parameters(params, rate, control_dt_s or dt, l1 or L1Config(), rate_lpf_hz, augment),
-            params.hover_thrust_n,
-            cpu_threads, cfg.spread_tau, launches, cfg.scale_quantile,
-        )  # fmt: skip
+        args = vehicle_args(cfg, cost_w, rate, params, seed, control_dt_s, l1, rate_lpf_hz, augment, constraints)
+        return cls(**args, device=device, cpu_threads=cpu_threads, launches=launches)
 
     # --- the step -----------------------------------------------------------------------------
 
@@ -483,20 +476,8 @@ class MPPIEngine:
         repeats itself.
         With a state: the observer starts from it (L1Observer.reset), the rate filter at its rates,
         the last input hover thrust and no torque."""
-        self.nominal.assign(np.tile(self._u_ref, (self.N, 1)))
-        self.ustar.assign(np.tile(self._u_ref, (self.N, 1)))  # u_{-1} of the rollouts' input delay: hover
-        self.seed.assign(np.array([self.seed0], dtype=np.int32))
+        self.reset_buffers(state)
         self._in_np[self._at["use_aux"]] = 0.0
-        obs = np.zeros(mk.OBS_SIZE)
-        obs[mk.OBS_THRUST] = self.hover_thrust_n
-        if state is not None:
-            x = np.asarray(state, dtype=np.float64)
-            obs[mk.OBS_VHAT : mk.OBS_VHAT + 3] = x[3:6]
-            obs[mk.OBS_WHAT : mk.OBS_WHAT + 3] = x[10:13]
-            obs[mk.OBS_PREV : mk.OBS_PREV + NX] = x
-            obs[mk.OBS_HAVE] = 1.0
-            obs[mk.OBS_RATE_F : mk.OBS_RATE_F + 3] = x[10:13]
-        self.obs.assign(obs)
         self._observed = False
 
     # the launches, grouped as they are captured
@@ -865,6 +846,67 @@ class MPPIEngine:
     def optimal_sequence(self) -> Array:
         """(N, nu) the last U*."""
         return self.ustar.numpy().astype(float)
+
+
+def vehicle_args(
+    cfg: Sampler, cost_w: TrackingCost, rate: RateLoop, params: VehicleParams, seed: int,
+    control_dt_s: float | None = None, l1: L1Config | None = None, rate_lpf_hz: float | None = None,
+    augment: bool = False, constraints: Constraints | None = None,
+) -> dict[str, Any]:  # fmt: skip
+    """VehicleBuffers' arguments (MPPIEngine's but the device and the launches) for a sampler, a
+    cost, a rate loop and a vehicle: the Warp structs of its model, cost and sampling, the shift,
+    the float64 parameters of the observer and the command (MPPIEngine.build's arguments)."""
+    dt = cfg.horizon_s / cfg.horizon_steps
+    model = mk.Model()
+    model.mass = params.mass_kg
+    model.inv_mass = 1.0 / params.mass_kg
+    model.inertia = wp.vec3(*params.inertia_kgm2)
+    model.inv_inertia = wp.vec3(*(1.0 / params.inertia))
+    model.drag = wp.vec3(*params.drag_n_per_mps)
+    model.drag_isotropic = int(max(params.drag_n_per_mps) == min(params.drag_n_per_mps))
+    model.gravity = params.gravity_mps2
+    model.dt = dt
+    model.substeps = cfg.substeps
+    model.inv_inertia_gain = wp.vec3(*(1.0 / (params.inertia * np.asarray(rate.rate_gain))))
+    model.rate_decay = wp.vec3(*np.exp(-np.asarray(rate.rate_gain) * dt / cfg.substeps))
+    cost = mk.Cost()
+    cost.q_pos = wp.vec3(*cost_w.q_pos)
+    cost.q_vel = wp.vec3(*cost_w.q_vel)
+    cost.q_att = cost_w.q_att
+    cost.q_rate = wp.vec3(*cost_w.q_rate)
+    cost.r = wp.vec4(*cost_w.r)
+    cost.terminal = cost_w.terminal
+    cost.u_ref = wp.vec4(params.hover_thrust_n, 0.0, 0.0, 0.0)
+    barrier_cost(cost, constraints or Constraints(), cost_w.barrier_weight)
+    smp = mk.Sampling()
+    smp.sigma = wp.vec4(*cfg.sigma_u)
+    rl = rate.rate_limit_radps
+    smp.lo = wp.vec4(0.0, -rl[0], -rl[1], -rl[2])
+    smp.hi = wp.vec4(params.collective_max_n, rl[0], rl[1], rl[2])
+    # Sigma_w is over the disturbance accelerations (L1Quad's sigma units): m/s^2 for the
+    # forces, rad/s^2 for the torques; the rollouts add it as a force (N) and torque (N m).
+    dfz, dtx, dty, dtz, dfx, dfy = (math.sqrt(v) for v in cfg.sigma_w)
+    jx, jy, jz = params.inertia_kgm2
+    smp.w_std_f = wp.vec3(dfx * params.mass_kg, dfy * params.mass_kg, dfz * params.mass_kg)
+    smp.w_std_t = wp.vec3(dtx * jx, dty * jy, dtz * jz)
+    smp.noise_on = 1 if cfg.rollouts > 1 else 0
+    smp.corr = cfg.noise_corr
+    # the model uncertainty's raw draws (mppi_kernels.uncertainty_step): [g, mu, the delay in
+    # horizon steps, the rate disturbance (rad/s)]; a walk's step increment is std / sqrt(N),
+    # so that its std at the horizon's last step is the stated one
+    walk = cfg.uncertainty_process == "walk"
+    per_step = 1.0 / math.sqrt(cfg.horizon_steps) if walk else 1.0
+    unc = (cfg.thrust_gain_std, cfg.mass_std, cfg.delay_std_s / dt, *cfg.rate_w_std_radps)
+    smp.unc_on = int(cfg.uncertain)
+    smp.unc_walk = int(walk)
+    smp.unc_std = wp.spatial_vector(*(v * per_step for v in unc))
+    shift = (control_dt_s or dt) / dt
+    return {
+        "samples": cfg.samples, "rollouts": cfg.rollouts, "horizon_steps": cfg.horizon_steps, "model": model,
+        "cost": cost, "sampling": smp, "lam": cfg.lam, "gamma": cfg.gamma, "seed": seed, "shift": shift,
+        "host_par": host_parameters(params, rate, control_dt_s or dt, l1 or L1Config(), rate_lpf_hz, augment),
+        "hover_thrust_n": params.hover_thrust_n, "spread_tau": cfg.spread_tau, "scale_quantile": cfg.scale_quantile,
+    }  # fmt: skip
 
 
 def barrier_cost(cost: mk.Cost, constraints: Constraints, weight: float) -> None:

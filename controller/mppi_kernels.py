@@ -678,7 +678,12 @@ def sample_kernel(ro: Rollouts, offset: int):
     Thread ids start at `offset` (the CPU splits the launch).
     The noise is N(0, Sigma_u) at every step, correlated along the horizon by an AR(1) filter
     eps_i = rho eps_{i-1} + sqrt(1 - rho^2) n_i (rho = smp.corr; 0 gives white noise)."""
-    k = wp.tid() + offset
+    sample_thread(ro, wp.tid() + offset)
+
+
+@wp.func
+def sample_thread(ro: Rollouts, k: int):
+    """Sample k of sample_kernel (samples[k, :])."""
     samples = ro.samples
     n_steps = samples.shape[1]
     guided = ro.use_aux[0] != 0.0 and k % 2 == 0
@@ -754,7 +759,12 @@ def rollout_step_of(
 def rollout_kernel(ro: Rollouts, offset: int):
     """costs[k * L + l] (K*L,): J^{k,l} of Eq. (11) for the rollout of Eq. (10), x_t^{k,l} = x_t,
     disturbance sigma_hat + w^l_i. Thread ids start at `offset` (the CPU splits the launch)."""
-    tid = wp.tid() + offset
+    rollout_thread(ro, wp.tid() + offset)
+
+
+@wp.func
+def rollout_thread(ro: Rollouts, tid: int):
+    """Rollout tid = k L + l of rollout_kernel: costs[tid]."""
     k = tid // ro.L
     l = tid - k * ro.L
     p, v, q, w = load_state(ro.x0)
@@ -787,7 +797,20 @@ def sample_rollout_kernel(ro: Rollouts):
     rollout (k, l) draws sample k itself, step by step, as sample_kernel does (the L threads of a
     sample draw the same numbers; l = 0 stores them for the weighted sum), and rolls it out.
     Samples and costs are the two kernels', bit for bit."""
-    tid = wp.tid()
+    sample_rollout_thread(ro, wp.tid())
+
+
+@wp.kernel
+def sample_rollout_batch_kernel(ros: wp.array(dtype=Rollouts), alive: wp.array(dtype=wp.int32)):
+    """sample_rollout_kernel of B vehicles (dim (B, K L)): vehicle b's rollouts over its buffers."""
+    b, tid = wp.tid()
+    if alive[b] != 0:
+        sample_rollout_thread(ros[b], tid)
+
+
+@wp.func
+def sample_rollout_thread(ro: Rollouts, tid: int):
+    """Rollout tid = k L + l of sample_rollout_kernel: its sample drawn, stored (l = 0), rolled out."""
     k = tid // ro.L
     l = tid - k * ro.L
     samples = ro.samples
@@ -1356,14 +1379,30 @@ def observer_kernel(io: HostIo, sigma_hat: wp.array(dtype=float)):
 
 @wp.kernel
 def prepare_kernel(io: HostIo, nt: int, run_observer: int, ro: Rollouts):
-    """Everything before the sampling in one launch (one graph node on CUDA): every thread its
+    """Everything before the sampling in one launch (one graph node on CUDA): prepare_thread."""
+    prepare_thread(wp.tid(), nt, io, run_observer, ro)
+
+
+@wp.kernel
+def prepare_batch_kernel(
+    ios: wp.array(dtype=HostIo), ros: wp.array(dtype=Rollouts), alive: wp.array(dtype=wp.int32), nt: int
+):
+    """prepare_kernel of B vehicles (dim (B, nt)): vehicle b's thread tid is prepare_thread over
+    its own buffers, the observer on (its input flag `observe` says whether it estimates)."""
+    b, tid = wp.tid()
+    if alive[b] != 0:
+        prepare_thread(tid, nt, ios[b], 1, ros[b])
+
+
+@wp.func
+def prepare_thread(tid: int, nt: int, io: HostIo, run_observer: int, ro: Rollouts):
+    """Thread tid of prepare_kernel's launch over nt threads: every thread its
     share of the inputs (unpack), thread 0 the observer (run_observer), thread i <= N the
     reference row i (reference_row, from the float32 values of the inputs), thread j < L N the
     disturbance w^l_i (draw_disturbance) when they are drawn, thread l < L rollout l's model
     uncertainty along the horizon (draw_uncertainty, smp.unc_on) and thread 0 its u_{-1}, the last
     step's U*_0, into u_before. The launch has nt threads: at least N + 1 and (with the
     disturbances) L N."""
-    tid = wp.tid()
     unpack(tid, nt, io, ro.aux, ro.x0, ro.use_aux)
     if tid == 0 and run_observer != 0:
         observe(io, ro.sigma_hat)
@@ -1473,7 +1512,77 @@ def post_kernel(
     negative) first runs the observer (observe(): prepare_rollout_kernel computed its sigma_hat
     without storing it), beside the others' statistics."""
     _blk, lane = wp.tid()
-    nb = wp.block_dim()
+    post_block(lane, wp.block_dim(), ro, se, io, observe_lane, chunk, chunk_u)
+
+
+@wp.kernel
+def post_batch_kernel(
+    ros: wp.array(dtype=Rollouts), ses: wp.array(dtype=StepEnd), ios: wp.array(dtype=HostIo),
+    alive: wp.array(dtype=wp.int32), chunk: int, chunk_us: wp.array3d(dtype=wp.vec4), wrench: int,
+    cmd: wp.array2d(dtype=float),
+):  # fmt: skip
+    """post_kernel of B vehicles (launch_tiled, dim [B]: a block a vehicle, over its buffers and its
+    chunk_us[b]), then the vehicle's command into cmd[b] (command_row, lane 0, which stored it)."""
+    b, lane = wp.tid()
+    if alive[b] != 0:
+        io = ios[b]
+        post_block(lane, wp.block_dim(), ros[b], ses[b], io, -1, chunk, chunk_us[b])
+        if lane == 0:
+            command_row(io, wrench, cmd, b)
+
+
+@wp.func
+def command_row(io: HostIo, wrench: int, cmd: wp.array2d(dtype=float), b: int):
+    """Row b of a batch's cmd (B, 4) from a vehicle's float64 output (rounded to float32): what
+    MPPIController.update returns, [thrust, x, y, z], the rate-filtered rates (CTBR) or the rate
+    loop's torque (wrench), or with the L1 input augmentation (PAR_AUG) its command."""
+    out64 = io.out64
+    t_at = OUT_U
+    x_at = OUT_RATE_F
+    if wrench != 0:
+        x_at = OUT_TAU
+    if io.par[PAR_AUG] != wp.float64(0.0):
+        t_at = OUT_AUG
+        x_at = OUT_AUG + 1
+        if wrench != 0:
+            x_at = OUT_AUG + 4
+    cmd[b, 0] = float(out64[t_at])
+    for j in range(3):
+        cmd[b, 1 + j] = float(out64[x_at + j])
+
+
+@wp.kernel
+def gather_batch_kernel(
+    ios: wp.array(dtype=HostIo), alive: wp.array(dtype=wp.int32), tick: wp.array(dtype=wp.int32),
+    state: wp.array2d(dtype=float), ref: wp.array3d(dtype=float), stride: int,
+    rows: int, observes: wp.array(dtype=wp.int32),
+):  # fmt: skip
+    """The batch's inputs into each vehicle's float64 input buffer (what MPPIController.update
+    writes there; dim (B, max(13, rows))): x0 from state[b], the rows reference rows i = 0 .. N at
+    t = (tick + i stride) control periods (the ref table's row tick + i stride, the last where it
+    ends), no U_aux, and the observer's flag observes[b]."""
+    b, t = wp.tid()
+    if alive[b] == 0:
+        return
+    io = ios[b]
+    inputs = io.inputs
+    if t < 13:
+        inputs[io.x_at + t] = wp.float64(state[b, t])
+    if t < rows:
+        row = wp.min(tick[0] + t * stride, ref.shape[1] - 1)
+        for j in range(10):
+            inputs[io.ref_at + 10 * t + j] = wp.float64(ref[b, row, j])
+    if t == 0:
+        inputs[io.use_aux_at] = wp.float64(0.0)
+        inputs[io.observe_at] = wp.float64(float(observes[b]))
+
+
+@wp.func
+def post_block(
+    lane: int, nb: int, ro: Rollouts, se: StepEnd, io: HostIo, observe_lane: int, chunk: int,
+    chunk_u: wp.array2d(dtype=wp.vec4),
+):  # fmt: skip
+    """Lane `lane` of post_kernel's block of nb lanes."""
     total = se.total
     weights = se.weights
     samples = ro.samples

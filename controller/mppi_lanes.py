@@ -109,7 +109,21 @@ def rollout_lanes_kernel(ro: Rollouts, offset: int, end: int):
     `end`; the lanes past it repeat the last rollout and store nothing), integrated together:
     lane j is rollout r = offset + LANES tid + j, sample k = r // L, disturbance row l = r % L
     (w^l, and with the model uncertainty on w_k, w_r of row l)."""
-    r0 = offset + NL * wp.tid()
+    rollout_lanes(ro, offset + NL * wp.tid(), end)
+
+
+@wp.kernel
+def rollout_lanes_batch_kernel(ros: wp.array(dtype=Rollouts), alive: wp.array(dtype=wp.int32), end: int):
+    """rollout_lanes_kernel of B vehicles (dim (B, ceil(end / LANES))), all `end` = K L rollouts
+    of vehicle b over its own buffers."""
+    b, t = wp.tid()
+    if alive[b] != 0:
+        rollout_lanes(ros[b], NL * t, end)
+
+
+@wp.func
+def rollout_lanes(ro: Rollouts, r0: int, end: int):
+    """The costs of rollouts r0 ... r0 + LANES - 1 (those below `end`) of rollout_lanes_kernel."""
     L = ro.L
     m = ro.m
     kk = VI()
@@ -217,7 +231,21 @@ def sample_lanes_kernel(ro: Rollouts, offset: int, end: int):
     random chains overlap instead of waiting on each other; the AR(1) filter, Sigma_u and the clamp
     are sample_kernel's operations on LANES-vectors. Lanes past `end` repeat the last sample and
     store nothing; k = 0 and 1 (no noise) draw and discard."""
-    k0 = offset + NL * wp.tid()
+    sample_lanes(ro, offset + NL * wp.tid(), end)
+
+
+@wp.kernel
+def sample_lanes_batch_kernel(ros: wp.array(dtype=Rollouts), alive: wp.array(dtype=wp.int32), end: int):
+    """sample_lanes_kernel of B vehicles (dim (B, ceil(end / LANES))), all `end` = K samples of
+    vehicle b over its own buffers."""
+    b, t = wp.tid()
+    if alive[b] != 0:
+        sample_lanes(ros[b], NL * t, end)
+
+
+@wp.func
+def sample_lanes(ro: Rollouts, k0: int, end: int):
+    """Samples k0 ... k0 + LANES - 1 (those below `end`) of sample_lanes_kernel."""
     samples = ro.samples
     smp = ro.smp
     n_steps = samples.shape[1]
