@@ -305,6 +305,26 @@ class VehicleBuffers:
         self.io.par, self.io.obs, self.io.out64 = self.par, self.obs, self.out64
         self.io.signal_done, self.io.ticket_at, self.io.done = signal_done, self._at["ticket"], self.done
 
+    def post_layout(self) -> tuple[int, int]:
+        """post_kernel's block and its weighted sum's chunk (samples a partial sum)."""
+        K, N = self.K, self.N
+        # the block: on CUDA a lane per sample up to POST_BLOCK_MAX (at least two warps: the end
+        # of the step runs the optimal rollout on the second); on the CPU one lane
+        block = min(POST_BLOCK_MAX, max(64, 32 * math.ceil(K / 32))) if self.device.is_cuda else 1
+        # (a tile reduction synchronizes the block, the kernels' barriers, only with two warps or more)
+        assert block >= 64 or not self.device.is_cuda
+        # the chunks: on CUDA enough for a (row, chunk) pair a lane, on the CPU CHUNK
+        chunk = math.ceil(K / max(1, block // N)) if self.device.is_cuda else CHUNK
+        return block, chunk
+
+    def prepare_threads(self) -> int:
+        """prepare_kernel's threads: nx inputs, the N + 1 reference rows, (with w) the L N disturbances."""
+        return max(13, self.N + 1, self.L * self.N if self.sampling.noise_on else 0)
+
+    def buffer_bytes(self) -> int:
+        """Bytes of the device buffers."""
+        return sum(v.capacity for v in vars(self).values() if isinstance(v, wp.array) and v.device == self.device)
+
     def reset_buffers(self, state: Array | None = None) -> None:
         """The nominal and the last U* back to hover, the seed to its start, the observer's state
         (at the state, when given: MPPIEngine.reset)."""
@@ -360,14 +380,8 @@ class MPPIEngine(VehicleBuffers):
         d = self.device
         K, N = self.K, self.N
         at = self.inputs.shape[0]
-        # post_kernel's block: on CUDA a lane per sample up to POST_BLOCK_MAX (at least two warps:
-        # the end of the step runs the optimal rollout on the second); on the CPU one lane
-        self.post_block = min(POST_BLOCK_MAX, max(64, 32 * math.ceil(K / 32))) if self.device.is_cuda else 1
+        self.post_block, self.post_chunk = self.post_layout()
         self.combine_block = 64 if self.device.is_cuda else 1  # two warps (finish_lanes)
-        # (a tile reduction synchronizes the block, the kernels' barriers, only with two warps or more)
-        assert self.post_block >= 64 or not self.device.is_cuda
-        # the weighted sum's chunks: on CUDA enough for a (row, chunk) pair a lane, on the CPU CHUNK
-        self.post_chunk = math.ceil(K / max(1, self.post_block // N)) if self.device.is_cuda else CHUNK
         cuda = self.device.is_cuda
         self.launches = (launches or Launches()).resolved(cuda, cuda and K > POST_ONE_BLOCK_MAX_K)
         self.fused_sampling = bool(self.launches.fused_sampling)
@@ -493,7 +507,7 @@ class MPPIEngine(VehicleBuffers):
 
     def _op_prepare(self, run_observer: bool) -> None:
         """The inputs, the observer (run_observer), the reference states and the disturbances w."""
-        dim = max(13, self.N + 1, self.L * self.N if self.sampling.noise_on else 0)
+        dim = self.prepare_threads()
         inputs = [self.io, dim, int(run_observer), self.rollouts]
         wp.launch(mk.prepare_kernel, dim=dim, inputs=inputs, device=self.device)
 
@@ -779,10 +793,6 @@ class MPPIEngine(VehicleBuffers):
         out = {k: float(np.median(v)) for k, v in per.items()}
         out["graph"] = float(np.median(graph)) if graph else float("nan")
         return out
-
-    def buffer_bytes(self) -> int:
-        """Bytes of the engine's device buffers."""
-        return sum(v.capacity for v in vars(self).values() if isinstance(v, wp.array) and v.device == self.device)
 
     def rollout_model_steps(self) -> int:
         """Model integration steps a control step: K L N substeps."""

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 
 from controller import l1_mpc, mppi, px4_pid
 from harness.core import Constraints, Controller, ControllerConfigBase, Registry, VehicleParams
+from harness.core.batch import BatchController
 
 
 @dataclass(frozen=True)
@@ -32,15 +33,26 @@ def _mppi(cfg: mppi.AnyMPPIConfig, ctx: BuildContext) -> Controller:
     return mppi.MPPIController(cfg, ctx.params, ctx.control_dt_s, ctx.device, ctx.seed, ctx.constraints)
 
 
+def _mppi_batch(cfgs: list[mppi.AnyMPPIConfig], ctxs: list[BuildContext], device: str) -> BatchController:
+    from controller.mppi_batch import BatchMPPI
+
+    return BatchMPPI(cfgs, ctxs, device)
+
+
 def _l1_mpc(cfg: l1_mpc.L1MPCConfig, ctx: BuildContext) -> Controller:
     return l1_mpc.L1MPC(cfg, ctx.params, ctx.control_dt_s, ctx.constraints)
 
 
 CONTROLLERS: Registry[Controller] = Registry("controller", group="sampi.controllers")
 CONTROLLERS.register("px4_pid", px4_pid.PX4PIDConfig, _px4_pid, summary="PX4-style cascaded PID (CPU)")
-CONTROLLERS.register("mppi", mppi.MPPIConfig, _mppi, extra="warp", summary="MPPI, K = 5000 (Warp)")
-CONTROLLERS.register("l1_mppi", mppi.L1MPPIConfig, _mppi, extra="warp", summary="MPPI with the L1 observer (Warp)")
-CONTROLLERS.register("sa_mppi", mppi.SAMPPIConfig, _mppi, extra="warp", summary="SA-MPPI (Warp + CasADi guidance)")
+CONTROLLERS.register("mppi", mppi.MPPIConfig, _mppi, extra="warp", summary="MPPI, K = 5000 (Warp)", batch=_mppi_batch)
+CONTROLLERS.register(
+    "l1_mppi", mppi.L1MPPIConfig, _mppi, extra="warp", summary="MPPI with the L1 observer (Warp)", batch=_mppi_batch
+)
+# sa_mppi batches with guidance: off only (its guidance in the batch waits for the Warp NMPC solver)
+CONTROLLERS.register(
+    "sa_mppi", mppi.SAMPPIConfig, _mppi, extra="warp", summary="SA-MPPI (Warp + CasADi guidance)", batch=_mppi_batch
+)
 CONTROLLERS.register("l1_mpc", l1_mpc.L1MPCConfig, _l1_mpc, extra="nmpc", summary="NMPC with the L1 observer (CasADi)")
 
 
