@@ -12,7 +12,13 @@ sample).
 
 A module of its own because it is compiled without the cap that Warp's default CPU flags put on
 LLVM's SLP vectorizer (-mllvm=-slp-recursion-max-depth=4, which keeps the 8-wide expressions
-scalar); the scalar kernels of mppi_kernels keep the default. Both were timed once with throwaway
+scalar), and with a higher inline threshold (100000 for Warp's 9000), so that the kernels' bodies
+(rollout_lanes, sample_lanes: @wp.funcs that the batch's kernels, controller/mppi_batch.py, call
+too) are inlined into them as when they were the kernels' own text: without it the CPU step of
+sa_mppi took about 20% longer (0.68-0.75 ms against 0.57-0.59 median, mppi 8.45-8.53 against
+8.03-8.11; with it 0.545-0.550 against 0.532-0.541 and 7.93-7.98 against 7.81-7.98, interleaved
+runs on the shared 2-CPU VM, a throwaway script); the scalar kernels of mppi_kernels keep the
+default. Both were timed once with throwaway
 scripts (the kernel alone, one core), not with a bench command: `sampi bench controllers` gives
 the step.
 
@@ -31,7 +37,10 @@ VU = wp.types.vector(length=LANES, dtype=wp.uint32)
 # Warp's default CPU flags without the SLP vectorizer's depth cap (Warp 1.19's default:
 # "-march=native -mllvm=-inline-threshold=9000 -mllvm=-inline-cold-callsite-threshold=3000
 # -mllvm=-slp-recursion-max-depth=4")
-CPU_FLAGS = " ".join(f for f in (wp.config.cpu_compiler_flags or "-march=native").split() if "slp-recursion" not in f)
+CPU_FLAGS = " ".join(
+    f for f in (wp.config.cpu_compiler_flags or "-march=native").split() if "slp-recursion" not in f
+    and "inline-threshold" not in f
+) + " -mllvm=-inline-threshold=100000"
 wp.set_module_options({"enable_backward": False, "cpu_compiler_flags": CPU_FLAGS})
 
 
