@@ -12,7 +12,13 @@ sample).
 
 A module of its own because it is compiled without the cap that Warp's default CPU flags put on
 LLVM's SLP vectorizer (-mllvm=-slp-recursion-max-depth=4, which keeps the 8-wide expressions
-scalar); the scalar kernels of mppi_kernels keep the default. Both were timed once with throwaway
+scalar), and with a higher inline threshold (100000 for Warp's 9000), so that the kernels' bodies
+(rollout_lanes, sample_lanes: @wp.funcs that the batch's kernels, controller/mppi_batch.py, call
+too) are inlined into them as when they were the kernels' own text: without it the CPU step of
+sa_mppi took about 20% longer (0.68-0.75 ms against 0.57-0.59 median, mppi 8.45-8.53 against
+8.03-8.11; with it 0.545-0.550 against 0.532-0.541 and 7.93-7.98 against 7.81-7.98, interleaved
+runs on the shared 2-CPU VM, a throwaway script); the scalar kernels of mppi_kernels keep the
+default. Both were timed once with throwaway
 scripts (the kernel alone, one core), not with a bench command: `sampi bench controllers` gives
 the step.
 
@@ -31,7 +37,10 @@ VU = wp.types.vector(length=LANES, dtype=wp.uint32)
 # Warp's default CPU flags without the SLP vectorizer's depth cap (Warp 1.19's default:
 # "-march=native -mllvm=-inline-threshold=9000 -mllvm=-inline-cold-callsite-threshold=3000
 # -mllvm=-slp-recursion-max-depth=4")
-CPU_FLAGS = " ".join(f for f in (wp.config.cpu_compiler_flags or "-march=native").split() if "slp-recursion" not in f)
+CPU_FLAGS = " ".join(
+    f for f in (wp.config.cpu_compiler_flags or "-march=native").split() if "slp-recursion" not in f
+    and "inline-threshold" not in f
+) + " -mllvm=-inline-threshold=100000"
 wp.set_module_options({"enable_backward": False, "cpu_compiler_flags": CPU_FLAGS})
 
 
@@ -109,7 +118,21 @@ def rollout_lanes_kernel(ro: Rollouts, offset: int, end: int):
     `end`; the lanes past it repeat the last rollout and store nothing), integrated together:
     lane j is rollout r = offset + LANES tid + j, sample k = r // L, disturbance row l = r % L
     (w^l, and with the model uncertainty on w_k, w_r of row l)."""
-    r0 = offset + NL * wp.tid()
+    rollout_lanes(ro, offset + NL * wp.tid(), end)
+
+
+@wp.kernel
+def rollout_lanes_batch_kernel(ros: wp.array(dtype=Rollouts), alive: wp.array(dtype=wp.int32), end: int):
+    """rollout_lanes_kernel of B vehicles (dim (B, ceil(end / LANES))), all `end` = K L rollouts
+    of vehicle b over its own buffers."""
+    b, t = wp.tid()
+    if alive[b] != 0:
+        rollout_lanes(ros[b], NL * t, end)
+
+
+@wp.func
+def rollout_lanes(ro: Rollouts, r0: int, end: int):
+    """The costs of rollouts r0 ... r0 + LANES - 1 (those below `end`) of rollout_lanes_kernel."""
     L = ro.L
     m = ro.m
     kk = VI()
@@ -217,7 +240,21 @@ def sample_lanes_kernel(ro: Rollouts, offset: int, end: int):
     random chains overlap instead of waiting on each other; the AR(1) filter, Sigma_u and the clamp
     are sample_kernel's operations on LANES-vectors. Lanes past `end` repeat the last sample and
     store nothing; k = 0 and 1 (no noise) draw and discard."""
-    k0 = offset + NL * wp.tid()
+    sample_lanes(ro, offset + NL * wp.tid(), end)
+
+
+@wp.kernel
+def sample_lanes_batch_kernel(ros: wp.array(dtype=Rollouts), alive: wp.array(dtype=wp.int32), end: int):
+    """sample_lanes_kernel of B vehicles (dim (B, ceil(end / LANES))), all `end` = K samples of
+    vehicle b over its own buffers."""
+    b, t = wp.tid()
+    if alive[b] != 0:
+        sample_lanes(ros[b], NL * t, end)
+
+
+@wp.func
+def sample_lanes(ro: Rollouts, k0: int, end: int):
+    """Samples k0 ... k0 + LANES - 1 (those below `end`) of sample_lanes_kernel."""
     samples = ro.samples
     smp = ro.smp
     n_steps = samples.shape[1]
