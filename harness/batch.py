@@ -44,14 +44,17 @@ EXIT_CODES = (
 REC_COLS = NX + 3 + 3 + CMD_COLS + 4  # state, ref pos, ref vel, cmd, motors
 
 
+# controller fields that fix an array's shape or a kernel's form: equal across one batch
+SHAPE_FIELDS = ("samples", "rollouts", "horizon_steps", "horizon_s", "output")
+
+
 def batch_key(loaded: LoadedScenario) -> tuple[Any, ...]:
     """What must be equal across one batch: the controller's and the plant's types, the rates, and
-    the controller's shape (its `batch_shape`, e.g. MPPI's samples, horizon and rollouts)."""
+    the controller's shape (SHAPE_FIELDS, e.g. MPPI's samples, rollouts and horizon)."""
     scn = loaded.scenario
     ctrl = scn.controller
-    shape = getattr(ctrl, "batch_shape", None)
-    return (ctrl.type, scn.plant.type, scn.rates.control_hz, scn.rates.plant_hz,
-            shape() if callable(shape) else None)  # fmt: skip
+    shape = tuple(getattr(ctrl, f, None) for f in SHAPE_FIELDS)
+    return (ctrl.type, scn.plant.type, scn.rates.control_hz, scn.rates.plant_hz, shape)
 
 
 def batch_problem(loaded: LoadedScenario) -> str:
@@ -70,6 +73,8 @@ def batch_problem(loaded: LoadedScenario) -> str:
         return f"rig: {e}"
     if not rig.ideal:
         return "a rig other than the ideal one does not batch yet"
+    if getattr(scn.controller, "guidance", "off") == "on":
+        return f"{scn.controller.type}'s NMPC guidance does not batch yet (guidance: off does)"
     if getattr(scn.controller, "realtime", False):
         return "realtime guidance paces the flight to the wall clock (one flight at a time)"
     return ""
