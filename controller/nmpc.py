@@ -11,6 +11,9 @@ through the rate-loop model tau_B = J K_w (omega_cmd - omega_B); see `discrete_m
 Multiple shooting, variables ordered x0, u0, x1, u1, ..., xN so that fatrop can detect the
 optimal-control structure; warm-started from the last solution, shifted.
 
+`solver: warp` is the Gauss-Newton solver's iterations in Warp (controller.nmpc_warp: B vehicles
+at once, the batch's guidance; here one, on Warp's CPU device).
+
 `solve` returns a Solution; a failed or non-finite solve returns ok=False and the caller keeps
 sampling around its own nominal.
 """
@@ -19,7 +22,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any, Literal, get_args
+from typing import TYPE_CHECKING, Any, Literal, get_args
 
 import numpy as np
 from pydantic import Field
@@ -40,6 +43,9 @@ from harness.core import (
     barrier_terms,
 )
 
+if TYPE_CHECKING:
+    from controller.nmpc_warp import WarpNMPC
+
 
 class NMPCConfig(StrictModel):
     """The solver's settings. The cost weights and the rate-loop model are not here: they are the
@@ -47,8 +53,10 @@ class NMPCConfig(StrictModel):
 
     horizon_s: float = Field(2.0, gt=0)
     horizon_steps: int = Field(20, ge=2, le=100)
-    solver: Literal["gn", "fatrop", "ipopt", "sqp"] = Field(
-        "gn", description="gn: Gauss-Newton SQP on the condensed QP (default); or a CasADi NLP solver"
+    solver: Literal["gn", "fatrop", "ipopt", "sqp", "warp"] = Field(
+        "gn",
+        description="gn: Gauss-Newton SQP on the condensed QP (default); or a CasADi NLP solver; warp: gn's "
+        "iterations in Warp on its CPU device (controller.nmpc_warp, the batch's NMPC)",
     )
     max_iter: int = Field(30, ge=1, le=1000, description="NLP solvers' iteration limit")
     gn_iterations: int = Field(
@@ -631,5 +639,9 @@ def _box_qp(h: Array, g: Array, lo: Array, hi: Array, iters: int = 20) -> Array:
     return d
 
 
-def make_nmpc(cfg: NMPCSpec, params: VehicleParams) -> GaussNewtonNMPC | NLPNMPC:
+def make_nmpc(cfg: NMPCSpec, params: VehicleParams) -> GaussNewtonNMPC | NLPNMPC | WarpNMPC:
+    if cfg.solver == "warp":
+        from controller.nmpc_warp import WarpNMPC  # Warp only for this solver
+
+        return WarpNMPC(cfg, params)
     return GaussNewtonNMPC(cfg, params) if cfg.solver == "gn" else NLPNMPC(cfg, params)
