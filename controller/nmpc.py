@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Literal, get_args
+from typing import Any, Literal, get_args
 
 import numpy as np
 from pydantic import Field
@@ -42,9 +42,6 @@ from harness.core import (
     barrier_lines,
     barrier_terms,
 )
-
-if TYPE_CHECKING:
-    from controller.nmpc_warp import WarpNMPC
 
 
 class NMPCConfig(StrictModel):
@@ -639,9 +636,38 @@ def _box_qp(h: Array, g: Array, lo: Array, hi: Array, iters: int = 20) -> Array:
     return d
 
 
+class WarpNMPC:
+    """`solver: warp`: controller.nmpc_warp's BatchGaussNewton for one vehicle, on Warp's CPU device,
+    behind GaussNewtonNMPC's interface (Warp imported when one is built)."""
+
+    def __init__(self, cfg: NMPCSpec, params: VehicleParams, device: str = "cpu") -> None:
+        from controller.nmpc_warp import BatchGaussNewton
+
+        self.cfg = cfg
+        self.N = cfg.horizon_steps
+        self.dt_s = cfg.horizon_s / cfg.horizon_steps
+        self.batch = BatchGaussNewton([cfg], [params], device)
+        self.functions = f"warp ({self.batch.device})"
+
+    def reset(self) -> None:
+        self.batch.reset()
+
+    def solve(
+        self, x0: Array, ref: Array, sigma_hat: Array, warm: bool = True, elapsed_s: float | None = None
+    ) -> Solution:
+        """As GaussNewtonNMPC.solve (the Warp solver's float32 plan, as float64)."""
+        t0 = time.perf_counter()
+        self.batch.set_problem(x0[None], ref[None], sigma_hat[None], np.array([int(warm)]),
+                               np.array([-1.0 if elapsed_s is None else elapsed_s]))  # fmt: skip
+        self.batch.solve()
+        u, xs, cost, ok = self.batch.results()
+        ms = (time.perf_counter() - t0) * 1e3
+        if not ok[0]:
+            return Solution(u[0], np.tile(x0, (self.N + 1, 1)), ms, False, "non-finite")
+        return Solution(u[0], xs[0], ms, True, f"cost {cost[0]:.4g}")
+
+
 def make_nmpc(cfg: NMPCSpec, params: VehicleParams) -> GaussNewtonNMPC | NLPNMPC | WarpNMPC:
     if cfg.solver == "warp":
-        from controller.nmpc_warp import WarpNMPC  # Warp only for this solver
-
         return WarpNMPC(cfg, params)
     return GaussNewtonNMPC(cfg, params) if cfg.solver == "gn" else NLPNMPC(cfg, params)

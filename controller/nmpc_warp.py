@@ -1,4 +1,5 @@
-"""The guidance's NMPC for B vehicles at once, in Warp (issue 27's batch; `nmpc: {solver: warp}`).
+"""The guidance's NMPC for B vehicles at once, in Warp (issue 27's batch; `nmpc: {solver: warp}`:
+controller.nmpc.WarpNMPC, one vehicle).
 
 The problem is controller.nmpc's (paper IV-B: 2.0 s over 20 steps): the same discrete model
 (`discrete_model`: the rate loop's body rates exactly, RK4 on position, velocity and attitude,
@@ -45,7 +46,6 @@ the caller before `solve` and the results read after it:
 # Python's: mypy is off here as pyproject.toml has it for mppi_kernels)
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import numpy as np
@@ -53,7 +53,6 @@ import warp as wp
 
 from controller import mppi_kernels as mk  # Warp initialized as the engine does it; Cost and reference_pose
 from controller.mppi_engine import barrier_cost
-from controller.nmpc import NMPCSpec, Solution
 from harness.core import NU, NX, VehicleParams
 from harness.core.batch import BatchBuildError
 
@@ -727,13 +726,14 @@ def _same(field: str, values: list[Any]) -> Any:
 
 
 class BatchGaussNewton:
-    """The Gauss-Newton NMPC of controller.nmpc for B vehicles (module docstring): specs and params
-    one per vehicle (weights, constraints, rate loop and vehicle may differ; horizon_s,
-    horizon_steps and gn_iterations fix the launches and must be equal, else BatchBuildError).
+    """The Gauss-Newton NMPC of controller.nmpc for B vehicles (module docstring): specs
+    (controller.nmpc.NMPCSpec) and params one per vehicle (weights, constraints, rate loop and
+    vehicle may differ; horizon_s, horizon_steps and gn_iterations fix the launches and must be
+    equal, else BatchBuildError).
     The problem's and the results' arrays (module docstring) are attributes; `solve()` launches
     kernels only."""
 
-    def __init__(self, specs: list[NMPCSpec], params: list[VehicleParams], device: str = "cpu") -> None:
+    def __init__(self, specs: list[Any], params: list[VehicleParams], device: str = "cpu") -> None:
         if len(specs) != len(params) or not specs:
             raise BatchBuildError(f"nmpc_warp: one spec and one vehicle per row (got {len(specs)} and {len(params)})")
         self.B = len(specs)
@@ -841,30 +841,3 @@ class BatchGaussNewton:
         """(u (B, N, 4), xs (B, N+1, 13), cost (B,), ok (B,)) as float64 / bool numpy arrays."""
         return (self.u.numpy().astype(float), self.xs.numpy().astype(float), self.cost.numpy().astype(float),
                 self.ok.numpy() != 0)  # fmt: skip
-
-
-class WarpNMPC:
-    """`nmpc: {solver: warp}`: BatchGaussNewton for one vehicle behind GaussNewtonNMPC's interface
-    (solve(x0, ref, sigma_hat, warm, elapsed_s) -> Solution), on Warp's CPU device."""
-
-    def __init__(self, cfg: NMPCSpec, params: VehicleParams, device: str = "cpu") -> None:
-        self.cfg = cfg
-        self.N = cfg.horizon_steps
-        self.dt_s = cfg.horizon_s / cfg.horizon_steps
-        self.batch = BatchGaussNewton([cfg], [params], device)
-        self.functions = f"warp ({self.batch.device})"
-
-    def reset(self) -> None:
-        self.batch.reset()
-
-    def solve(self, x0: np.ndarray, ref: np.ndarray, sigma_hat: np.ndarray, warm: bool = True,
-              elapsed_s: float | None = None) -> Solution:  # fmt: skip
-        t0 = time.perf_counter()
-        self.batch.set_problem(x0[None], ref[None], sigma_hat[None], np.array([int(warm)]),
-                               np.array([-1.0 if elapsed_s is None else elapsed_s]))  # fmt: skip
-        self.batch.solve()
-        u, xs, cost, ok = self.batch.results()
-        ms = (time.perf_counter() - t0) * 1e3
-        if not ok[0]:
-            return Solution(u[0], np.tile(x0, (self.N + 1, 1)), ms, False, "non-finite")
-        return Solution(u[0], xs[0], ms, True, f"cost {cost[0]:.4g}")

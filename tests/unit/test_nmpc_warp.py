@@ -1,11 +1,12 @@
 """controller.nmpc_warp: the batched Gauss-Newton NMPC in Warp against the CasADi gn solver on the
 same problems, a batch against its vehicles' single solves, and `nmpc: {solver: warp}` in flight.
 
-Tolerances (float32 in Warp against CasADi's float64, Warp's CPU device): without the barrier,
-the plans' inputs within 1e-4 (N and rad/s; 1e-5 to 4e-5 seen), the predicted states within 1e-4
-(m, m/s, quaternion, rad/s; 4e-7 to 3e-5 seen), and CasADi's cost of the Warp plan within 1e-5
-relative of CasADi's cost of its own; with the barrier (its gain weight / margin_m^2 = 25,000
-amplifies the rounding), 1e-2 and 1e-3 relative."""
+Tolerances (float32 in Warp against CasADi's float64, Warp's CPU device; the figures seen on the
+cases below): without the barrier, the plans' inputs within 1e-4 (N and rad/s; 1.5e-6 to 3.7e-5
+seen), the predicted states within 1e-4 (m, m/s, quaternion, rad/s; 3.7e-7 to 3.1e-5 seen), and
+CasADi's cost of the Warp plan within 1e-5 relative of CasADi's cost of its own (1.8e-6 at most
+seen); with the barrier (its gain weight / margin_m^2 = 25,000 amplifies the rounding), 5e-3, 1e-3
+and 1e-3 relative (3.3e-4 and 7.6e-4, 2.5e-5 and 5.1e-5, 2.7e-6 and 8.3e-5 seen)."""
 
 from __future__ import annotations
 
@@ -17,8 +18,8 @@ import pytest
 pytest.importorskip("casadi")
 pytest.importorskip("warp")
 
-from controller.nmpc import GaussNewtonNMPC, NMPCSpec, reference_states
-from controller.nmpc_warp import BatchGaussNewton, WarpNMPC
+from controller.nmpc import GaussNewtonNMPC, NMPCSpec, WarpNMPC, reference_states
+from controller.nmpc_warp import BatchGaussNewton
 from harness.core import Constraints, RefWindow, VehicleParams, hover_state
 from harness.core.batch import BatchBuildError
 from harness.trajectories import CircleConfig, HoverConfig, make_trajectory, ref_window
@@ -66,18 +67,28 @@ def test_its_plans_are_the_casadi_gauss_newton_solvers(params: VehicleParams, ca
         assert np.sum((want.u <= g.u_lo.reshape(20, 4) + 1e-9) | (want.u >= g.u_hi.reshape(20, 4) - 1e-9)) > 0
 
 
-def test_the_barrier_is_casadis(params: VehicleParams) -> None:
-    """A floor the falling vehicle's plan crosses and a tube: the barrier's rows linearized, the
-    second QP with the step's rows (the barrier changes the plan: it is not the one without)."""
-    spec = NMPCSpec(constraints=Constraints(floor_m=0.6, tube_m=1.0))
-    x, ref = _problem(params, CASES[2])
+BARRIER_CASES = [
+    # falling through a floor and a tube: rows past their lines at the current rollout already
+    ("falling", Constraints(floor_m=0.6, tube_m=1.0), CASES[2]),
+    # above a floor raised over the reference: no row past at hover, the step's states cross it (the
+    # second QP, with the step's rows)
+    ("step_crosses", Constraints(floor_m=1.1), ("hover_high", HOVER, 0.0, [0.0, 0.0, 0.4], [0.0, 0.0, 0.0], 0.0)),
+]
+
+
+@pytest.mark.parametrize(("constraints", "case"), [c[1:] for c in BARRIER_CASES], ids=[c[0] for c in BARRIER_CASES])
+def test_the_barrier_is_casadis(params: VehicleParams, constraints: Constraints, case: tuple) -> None:  # type: ignore[type-arg]
+    """The barrier's rows linearized through the positions, as GaussNewtonNMPC._barrier_step (the
+    barrier changes the plan: it is not the one without)."""
+    spec = NMPCSpec(constraints=constraints)
+    x, ref = _problem(params, case)
     g = GaussNewtonNMPC(spec, params)
     want = g.solve(x, ref, SIGMA, warm=False)
     got = WarpNMPC(spec, params).solve(x, ref, SIGMA, warm=False)
     free = GaussNewtonNMPC(NMPCSpec(), params).solve(x, ref, SIGMA, warm=False)
     assert np.abs(free.u - want.u).max() > 0.1
-    assert np.abs(got.u - want.u).max() < 1e-2
-    assert np.abs(got.x - want.x).max() < 1e-2
+    assert np.abs(got.u - want.u).max() < 5e-3
+    assert np.abs(got.x - want.x).max() < 1e-3
     c_got, c_want = _casadi_cost(g, x, got.u, ref), _casadi_cost(g, x, want.u, ref)
     assert abs(c_got - c_want) <= 1e-3 * c_want
 
