@@ -11,6 +11,9 @@ through the rate-loop model tau_B = J K_w (omega_cmd - omega_B); see `discrete_m
 Multiple shooting, variables ordered x0, u0, x1, u1, ..., xN so that fatrop can detect the
 optimal-control structure; warm-started from the last solution, shifted.
 
+`solver: warp` is the Gauss-Newton solver's iterations in Warp (controller.nmpc_warp: B vehicles
+at once, the batch's guidance; here one, on Warp's CPU device).
+
 `solve` returns a Solution; a failed or non-finite solve returns ok=False and the caller keeps
 sampling around its own nominal.
 """
@@ -47,8 +50,10 @@ class NMPCConfig(StrictModel):
 
     horizon_s: float = Field(2.0, gt=0)
     horizon_steps: int = Field(20, ge=2, le=100)
-    solver: Literal["gn", "fatrop", "ipopt", "sqp"] = Field(
-        "gn", description="gn: Gauss-Newton SQP on the condensed QP (default); or a CasADi NLP solver"
+    solver: Literal["gn", "fatrop", "ipopt", "sqp", "warp"] = Field(
+        "gn",
+        description="gn: Gauss-Newton SQP on the condensed QP (default); or a CasADi NLP solver; warp: gn's "
+        "iterations in Warp on its CPU device (controller.nmpc_warp, the batch's NMPC)",
     )
     max_iter: int = Field(30, ge=1, le=1000, description="NLP solvers' iteration limit")
     gn_iterations: int = Field(
@@ -631,5 +636,38 @@ def _box_qp(h: Array, g: Array, lo: Array, hi: Array, iters: int = 20) -> Array:
     return d
 
 
-def make_nmpc(cfg: NMPCSpec, params: VehicleParams) -> GaussNewtonNMPC | NLPNMPC:
+class WarpNMPC:
+    """`solver: warp`: controller.nmpc_warp's BatchGaussNewton for one vehicle, on Warp's CPU device,
+    behind GaussNewtonNMPC's interface (Warp imported when one is built)."""
+
+    def __init__(self, cfg: NMPCSpec, params: VehicleParams, device: str = "cpu") -> None:
+        from controller.nmpc_warp import BatchGaussNewton
+
+        self.cfg = cfg
+        self.N = cfg.horizon_steps
+        self.dt_s = cfg.horizon_s / cfg.horizon_steps
+        self.batch = BatchGaussNewton([cfg], [params], device)
+        self.functions = f"warp ({self.batch.device})"
+
+    def reset(self) -> None:
+        self.batch.reset()
+
+    def solve(
+        self, x0: Array, ref: Array, sigma_hat: Array, warm: bool = True, elapsed_s: float | None = None
+    ) -> Solution:
+        """As GaussNewtonNMPC.solve (the Warp solver's float32 plan, as float64)."""
+        t0 = time.perf_counter()
+        self.batch.set_problem(x0[None], ref[None], sigma_hat[None], np.array([int(warm)]),
+                               np.array([-1.0 if elapsed_s is None else elapsed_s]))  # fmt: skip
+        self.batch.solve()
+        u, xs, cost, ok = self.batch.results()
+        ms = (time.perf_counter() - t0) * 1e3
+        if not ok[0]:
+            return Solution(u[0], np.tile(x0, (self.N + 1, 1)), ms, False, "non-finite")
+        return Solution(u[0], xs[0], ms, True, f"cost {cost[0]:.4g}")
+
+
+def make_nmpc(cfg: NMPCSpec, params: VehicleParams) -> GaussNewtonNMPC | NLPNMPC | WarpNMPC:
+    if cfg.solver == "warp":
+        return WarpNMPC(cfg, params)
     return GaussNewtonNMPC(cfg, params) if cfg.solver == "gn" else NLPNMPC(cfg, params)
