@@ -6,6 +6,9 @@ one module plus one `register` line here.
 
 from __future__ import annotations
 
+from importlib import import_module
+from typing import Any
+
 from harness.core import Plant, Registry
 from harness.plants.base import Mismatch, PlantBuildError, PlantConfigBase, model_differences, plant_params
 from harness.plants.jsbsim_plant import JSBSimConfig, JSBSimPlant
@@ -13,8 +16,20 @@ from harness.plants.model import ModelPlant, ModelPlantConfig
 from harness.plants.px4_like import PX4LikeConfig, PX4LikePlant
 from harness.plants.rotorpy_plant import RotorPyConfig, RotorPyPlant
 
+
+def _batch(module: str) -> Any:
+    """The batched builder of harness.plants.<module> (harness.core.batch), its module (and Warp)
+    imported at the first build, so that this registry imports without Warp."""
+
+    def build(configs: list[Any], params: list[Any], device: str) -> Any:
+        return import_module(f"harness.plants.{module}").build_batch(configs, params, device)
+
+    return build
+
+
 PLANTS: Registry[Plant] = Registry("plant", group="sampi.plants")
-PLANTS.register("px4_like", PX4LikeConfig, PX4LikePlant, summary="core rigid body, lagged motors, PX4 rate PID, mixer")
+PLANTS.register("px4_like", PX4LikeConfig, PX4LikePlant, summary="core rigid body, lagged motors, PX4 rate PID, mixer",
+                batch=_batch("px4_like_batch"))  # fmt: skip
 PLANTS.register("rotorpy", RotorPyConfig, RotorPyPlant, extra="rotorpy", summary="RotorPy aerodynamics, air-relative")
 PLANTS.register("jsbsim", JSBSimConfig, JSBSimPlant, extra="sim", summary="JSBSim 6-DOF, atmosphere, turbulence")
 PLANTS.register("model", ModelPlantConfig, ModelPlant, summary="the controllers' model: rate-loop model, no motors")
