@@ -30,7 +30,8 @@ def _batch(module: str) -> Any:
 PLANTS: Registry[Plant] = Registry("plant", group="sampi.plants")
 PLANTS.register("px4_like", PX4LikeConfig, PX4LikePlant, summary="core rigid body, lagged motors, PX4 rate PID, mixer",
                 batch=_batch("px4_like_batch"))  # fmt: skip
-PLANTS.register("rotorpy", RotorPyConfig, RotorPyPlant, extra="rotorpy", summary="RotorPy aerodynamics, air-relative")
+PLANTS.register("rotorpy", RotorPyConfig, RotorPyPlant, extra="rotorpy", summary="RotorPy aerodynamics, air-relative",
+                batch=_batch("rotorpy_batch"))  # fmt: skip
 PLANTS.register("jsbsim", JSBSimConfig, JSBSimPlant, extra="sim", summary="JSBSim 6-DOF, atmosphere, turbulence")
 PLANTS.register("model", ModelPlantConfig, ModelPlant, summary="the controllers' model: rate-loop model, no motors")
 

@@ -111,42 +111,36 @@ def _body(params: VehicleParams) -> Any:
     return pb
 
 
-class PX4LikeBatch:
-    """B px4_like plants on one Warp device: `state` (B, 13) and `motors_n` (B, 4) as
-    harness.core.batch says; each vehicle's motor command (normalized, after the lag) and rate-loop
-    state are the plant's own arrays (`motor_u`, `front`)."""
+class BatchPlantBase:
+    """What both batched plants share: the vehicles, the front ends, state (B, 13), motors_n
+    (B, 4), the actuators' state `act` ((B,) vec4: px4_like's motor commands, rotorpy's rotor
+    speeds), the vehicles' `body` struct array and the step kernel (each class's `kernel`)."""
 
-    name = "px4_like"
+    name = ""
+    kernel: Any = None
 
-    def __init__(self, configs: list[PX4LikeConfig], params: list[VehicleParams], device: str) -> None:
+    def __init__(self, configs: list[Any], params: list[VehicleParams], device: str) -> None:
         check_batch(self.name, configs, params)
         self.n = len(params)
         self.device = str(wp.get_device(device))
         self.configs = configs
         self.params = params
         self.front = FrontEnds([c.rate_gains for c in configs], params, self.device)
-        self.body = wp.array([_body(p) for p in params], dtype=k.Px4Body, device=self.device)
         self.state = wp.zeros((self.n, STATE_COLS), dtype=wp.float32, device=self.device)
         self.motors_n = wp.zeros((self.n, 4), dtype=wp.float32, device=self.device)
-        self.motor_u = wp.zeros(self.n, dtype=wp.vec4, device=self.device)
+        self.act = wp.zeros(self.n, dtype=wp.vec4, device=self.device)
+        self.body: Any = None  # the subclass's struct array
 
     def arrays(self) -> list[Any]:
         """Every device array the plant holds (its memory)."""
-        return [self.state, self.motors_n, self.motor_u, self.body, *self.front.arrays()]
+        return [self.state, self.motors_n, self.act, self.body, *self.front.arrays()]
 
-    def reset(self, state0: Any, motor_thrusts_n: Any | None = None) -> None:
-        """PX4LikePlant.reset of every vehicle: state0 (B, 13), the motors at motor_thrusts_n
-        (B, 4), N (default: each vehicle's hover thrust / 4), the rate loops cleared."""
-        x = host_rows(state0, self.n, STATE_COLS, "state0")
-        if motor_thrusts_n is None:
-            thrusts = np.array([np.full(4, p.hover_thrust_n / 4.0) for p in self.params])
-        else:
-            thrusts = host_rows(motor_thrusts_n, self.n, 4, "motor_thrusts_n")
-        u = np.array([p.command_from_thrust(t) for p, t in zip(self.params, thrusts, strict=True)])
-        f = np.array([p.thrust_from_command(c) for p, c in zip(self.params, u, strict=True)])
-        self.state.assign(x.astype(np.float32))
-        self.motor_u.assign(u.astype(np.float32))
-        self.motors_n.assign(f.astype(np.float32))
+    def _copy_in(self, state0: Any, act: np.ndarray, motors_n: np.ndarray) -> None:
+        """Before a flight (host -> device, not captured): the state, the actuators, the motor
+        thrusts, the rate loops cleared."""
+        self.state.assign(host_rows(state0, self.n, STATE_COLS, "state0").astype(np.float32))
+        self.act.assign(act.astype(np.float32))
+        self.motors_n.assign(motors_n.astype(np.float32))
         self.front.reset()
 
     def step(self, dt_s: float, cmd: Any, cmd_kind: str, effect: Any, alive: Any) -> None:
@@ -154,15 +148,46 @@ class PX4LikeBatch:
         effect (B, 9), alive (B,) int32 (launches only)."""
         kind = check_step(self.name, self.n, cmd, cmd_kind, effect, alive)
         wp.launch(
-            k.px4_like_step_kernel, dim=self.n, device=self.device,
-            inputs=[float(dt_s), kind, cmd, effect, alive, self.front.state, self.body, self.state, self.motor_u,
+            self.kernel, dim=self.n, device=self.device,
+            inputs=[float(dt_s), kind, cmd, effect, alive, self.front.state, self.body, self.state, self.act,
                     self.motors_n],
         )  # fmt: skip
 
     def info(self) -> list[dict[str, object]]:
         per = bytes_per_vehicle(self.arrays(), self.n)
         step = f"warp float32 ({self.device})"
-        return [{"type": self.name, "vehicle": p.name, "step": step, "bytes_per_vehicle": per} for p in self.params]
+        return [
+            {"type": self.name, "vehicle": p.name, **self._info(b), "step": step, "bytes_per_vehicle": per}
+            for b, p in enumerate(self.params)
+        ]
+
+    def _info(self, b: int) -> dict[str, object]:
+        """Vehicle b's plant-specific info."""
+        return {}
+
+
+class PX4LikeBatch(BatchPlantBase):
+    """B px4_like plants on one Warp device: `state` (B, 13) and `motors_n` (B, 4) as
+    harness.core.batch says; `act` holds each vehicle's normalized motor commands (after the
+    lag), `front` its rate loop."""
+
+    name = "px4_like"
+    kernel = k.px4_like_step_kernel
+
+    def __init__(self, configs: list[PX4LikeConfig], params: list[VehicleParams], device: str) -> None:
+        super().__init__(configs, params, device)
+        self.body = wp.array([_body(p) for p in params], dtype=k.Px4Body, device=self.device)
+
+    def reset(self, state0: Any, motor_thrusts_n: Any | None = None) -> None:
+        """PX4LikePlant.reset of every vehicle: state0 (B, 13), the motors at motor_thrusts_n
+        (B, 4), N (default: each vehicle's hover thrust / 4), the rate loops cleared."""
+        if motor_thrusts_n is None:
+            thrusts = np.array([np.full(4, p.hover_thrust_n / 4.0) for p in self.params])
+        else:
+            thrusts = host_rows(motor_thrusts_n, self.n, 4, "motor_thrusts_n")
+        u = np.array([p.command_from_thrust(t) for p, t in zip(self.params, thrusts, strict=True)])
+        f = np.array([p.thrust_from_command(c) for p, c in zip(self.params, u, strict=True)])
+        self._copy_in(state0, u, f)
 
 
 def build_batch(configs: list[PX4LikeConfig], params: list[VehicleParams], device: str) -> PX4LikeBatch:

@@ -1,13 +1,18 @@
 """The batched plants (harness.plants.px4_like_batch, rotorpy_batch: float32 Warp kernels on
-Warp's CPU device) against the single-vehicle plants (float64) step for step: B = 3 vehicles with
-different vehicles, mismatches, rate gains, commands and disturbance effects; a dead vehicle's
-rows stay as they were; the memory a vehicle takes.
+Warp's CPU device) against the single-vehicle plants (float64: PX4LikePlant, RotorPyPlant) step
+for step: B = 3 vehicles with different vehicles, mismatches, rate gains, commands and
+disturbance effects; a dead vehicle's rows stay as they were; the memory a vehicle takes.
 
-Where float32 rounding shows (measured on these runs, 300 steps of 1 ms, px4_like): the largest
+Where float32 rounding shows (measured on these runs, 300 steps of 1 ms). px4_like: the largest
 difference is in the position, up to 4e-6 m: the batch stores the state in float32, so every step
 rounds a position of metres to its ulp (4.8e-7 m at 5 m) while the step adds only v dt to it;
 velocities, rates and motor thrusts stay within 4e-6 (m/s, rad/s, N), the quaternion within
-5e-7. The tolerances below are four to five times what was measured."""
+5e-7. rotorpy: the same (positions within 5e-6 m, the rest within 5e-6) but for the saturated
+vehicle under a wrench (vehicle 1: the mixer at both bounds of the motor range), whose rates and
+rotor thrusts drift apart up to 7e-5 (rad/s, N; velocities 1.1e-5 m/s) from step 62 on, while one
+motor's setpoint sits at 0 N: consistent with float32's mixer leaving a few 1e-7 N there, which
+the rotor speed command sqrt(T / k_eta) (its slope unbounded at 0) turns into a fraction of a
+rad/s. The tolerances below are four to five times what was measured."""
 
 from __future__ import annotations
 
@@ -116,6 +121,7 @@ def fly(
 
 # tolerances on |batch - single| over the whole run, per block of the state (+ motors, N)
 TOL = {"pos": 2e-5, "vel": 1e-5, "quat": 2e-6, "rate": 2e-5, "motors": 2e-5}
+TOL_ROTORPY = {"pos": 2e-5, "vel": 5e-5, "quat": 2e-5, "rate": 3e-4, "motors": 3e-4}
 BLOCKS = {"pos": slice(0, 3), "vel": slice(3, 6), "quat": slice(6, 10), "rate": slice(10, 13), "motors": slice(13, 17)}
 
 
@@ -131,22 +137,12 @@ def _px4(params: VehicleParams) -> tuple[PX4LikeBatch, list[PX4LikePlant], list[
     return PX4LikeBatch(configs, vehicles, "cpu"), refs, vehicles
 
 
-@pytest.mark.parametrize("kind", ["ctbr", "wrench"])
-def test_px4_like_batch_is_px4_like_step_for_step(params: VehicleParams, kind: str) -> None:
-    batch, refs, vehicles = _px4(params)
-    got, want, _ = fly(batch, refs, kind, vehicles)
-    assert np.isfinite(got).all()
-    moved = np.abs(want[-1, :, :13] - want[0, :, :13]).max(axis=1)
-    assert (moved > 0.05).all()  # every vehicle went somewhere
-    err = _errors(got, want, list(range(B)))
-    print(kind, err)
-    assert all(err[n] < TOL[n] for n in TOL), err
-
-
-def test_a_dead_vehicle_is_left_alone(params: VehicleParams) -> None:
+@pytest.mark.parametrize("plant", ["px4_like", "rotorpy"])
+def test_a_dead_vehicle_is_left_alone(params: VehicleParams, plant: str) -> None:
     """Vehicle 1 dies at step 100: its state, motors and rate loop stay as they were, bit for
     bit; the living vehicles still fly as the single plant."""
-    batch, refs, vehicles = _px4(params)
+    batch, refs, vehicles = BUILD[plant](params)
+    tol = TOLS[plant]
 
     def alive_at(i: int) -> np.ndarray:
         return np.array([1, 0 if i >= 100 else 1, 1], dtype=np.int32)
@@ -157,14 +153,69 @@ def test_a_dead_vehicle_is_left_alone(params: VehicleParams) -> None:
     assert all((f[1] == fronts[99][1]).all() for f in fronts[100:])
     assert np.abs(got[99, 1] - want[99, 1]).max() < 5e-4  # it had flown as the plant until then
     err = _errors(got, want, [0, 2])
-    assert all(err[n] < TOL[n] for n in TOL), err
+    assert all(err[n] < tol[n] for n in tol), err
 
 
-def test_px4_like_batch_memory_per_vehicle(params: VehicleParams) -> None:
+@pytest.mark.parametrize("plant", ["px4_like", "rotorpy"])
+def test_memory_per_vehicle(params: VehicleParams, plant: str) -> None:
     """info()'s bytes per vehicle are the plant's arrays: state (13) and motors (4) float32, the
-    motor commands (vec4), the vehicle (Px4Body) and the front end (FrontEnd, its integral and
-    previous rate, vec3 each, and one int32)."""
-    batch, _, _ = _px4(params)
-    want = 4 * (13 + 4 + 4) + ctypes.sizeof(k.Px4Body.ctype) + ctypes.sizeof(k.FrontEnd.ctype) + 4 * (3 + 3 + 1)
-    assert [i["bytes_per_vehicle"] for i in batch.info()] == [want] * B
-    print("px4_like bytes per vehicle", want)
+    motor commands or rotor speeds (vec4), the vehicle (Px4Body or RotorPyBody) and the front end
+    (FrontEnd, its integral and previous rate, vec3 each, and one int32)."""
+    batch, _, _ = BUILD[plant](params)
+    body = k.Px4Body if plant == "px4_like" else k.RotorPyBody
+    want = 4 * (13 + 4 + 4) + ctypes.sizeof(body.ctype) + ctypes.sizeof(k.FrontEnd.ctype) + 4 * (3 + 3 + 1)
+    assert [i["bytes_per_vehicle"] for i in batch.info()] == [want] * B  # type: ignore[attr-defined]
+    print(plant, "bytes per vehicle", want)
+
+
+def _rotorpy(params: VehicleParams) -> tuple[object, list[object], list[VehicleParams]]:
+    pytest.importorskip("rotorpy")
+    from harness.plants.rotorpy_batch import RotorPyBatch
+    from harness.plants.rotorpy_plant import RotorPyConfig, RotorPyPlant
+
+    vehicles = _vehicles(params)
+    configs = [
+        RotorPyConfig(rate_gains=GAINS[0]),
+        RotorPyConfig(params="heavy_1600g", rate_gains=GAINS[1]),
+        RotorPyConfig(rate_gains=GAINS[2], aero="rotor_drag", mismatch=Mismatch(drag=2.0, thrust=0.9)),
+    ]
+    refs: list[object] = [RotorPyPlant(p, c) for p, c in zip(vehicles, configs, strict=True)]
+    return RotorPyBatch(configs, vehicles, "cpu"), refs, vehicles
+
+
+BUILD = {"px4_like": _px4, "rotorpy": _rotorpy}
+TOLS = {"px4_like": TOL, "rotorpy": TOL_ROTORPY}
+
+
+@pytest.mark.parametrize("kind", ["ctbr", "wrench"])
+@pytest.mark.parametrize("plant", ["px4_like", "rotorpy"])
+def test_the_batch_is_the_plant_step_for_step(params: VehicleParams, plant: str, kind: str) -> None:
+    """Every vehicle's state and motor thrusts, every step, within TOLS[plant] of the single plant's."""
+    batch, refs, vehicles = BUILD[plant](params)
+    tol = TOLS[plant]
+    got, want, _ = fly(batch, refs, kind, vehicles)
+    assert np.isfinite(got).all()
+    moved = np.abs(want[-1, :, :13] - want[0, :, :13]).max(axis=1)
+    assert (moved > 0.05).all()  # every vehicle went somewhere
+    err = _errors(got, want, list(range(B)))
+    print(plant, kind, err)
+    assert all(err[n] < tol[n] for n in tol), err
+
+
+def test_the_registry_builds_the_batches_and_imports_without_warp(params: VehicleParams) -> None:
+    """PLANTS' px4_like and rotorpy entries name their batched builders (harness.core.batch's
+    signature); harness.plants itself imports no Warp (the builders import it at the first build)."""
+    import subprocess
+    import sys
+
+    from harness.plants import PLANTS
+    from harness.plants.px4_like_batch import PX4LikeBatch
+    from harness.plants.rotorpy_batch import RotorPyBatch
+
+    for name, cls in (("px4_like", PX4LikeBatch), ("rotorpy", RotorPyBatch)):
+        entry = PLANTS[name]
+        assert entry.batch is not None
+        built = entry.batch([entry.config.model_validate({"type": name})] * 2, [params] * 2, "cpu")
+        assert isinstance(built, cls) and built.state.shape == (2, 13)
+    code = "import sys, harness.plants; sys.exit('warp' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
