@@ -14,6 +14,8 @@ Written once and composed by both plants:
 - `rk4`: one RK4 step and the quaternion's renormalization, over either plant's state vector;
   `deriv` is overloaded by the plant's parameter struct (Px4Body: linear drag on the air-relative
   velocity; RotorPyBody: RotorPy's rotor wrench and aerodynamics, `rotorpy_wrench`).
+- `plant_step_kernel`: one step of either plant (overloaded on the body struct array): load,
+  front end, `actuate` (px4_like's lagged motors, rotorpy's rotor speed commands), rk4, `finish`.
 
 Everything is float32 (the single-vehicle plants run float64: tests/unit/test_plant_batch.py says
 how far apart they drift and where).
@@ -289,28 +291,36 @@ def effect_of(effect: wp.array2d(dtype=float), b: int, col: int):
     return wp.vec3(effect[b, col], effect[b, col + 1], effect[b, col + 2])
 
 
-# --- the kernels -------------------------------------------------------------------------------
+# --- the kernel (one for both plants; the plant's parts overloaded by its parameter struct) ----
 
 
-@wp.kernel
-def px4_like_step_kernel(
-    dt: float, kind: int, cmd: wp.array2d(dtype=float), effect: wp.array2d(dtype=float),
-    alive: wp.array(dtype=wp.int32), fs: FrontEndState, body: wp.array(dtype=Px4Body),
-    state: wp.array2d(dtype=float), motor_u: wp.array(dtype=wp.vec4), motors_n: wp.array2d(dtype=float),
-):  # fmt: skip
-    """PX4LikePlant.step of every living vehicle: the front end, the lagged motors (the lag on the
-    normalized command, VehicleParams' thrust map and its inverse), the allocation, RK4."""
-    b = wp.tid()
-    if alive[b] == 0:
-        return
+@wp.func
+def load(state: wp.array2d(dtype=float), b: int, act: wp.vec4, pb: Px4Body):
+    """px4_like's integrated state: harness.core's 13."""
     x = vec13()
     for j in range(13):
         x[j] = state[b, j]
-    sp = px4_front_end(fs, b, kind, cmd[b, 0], wp.vec3(cmd[b, 1], cmd[b, 2], cmd[b, 3]),
-                       wp.vec3(x[10], x[11], x[12]), dt)  # fmt: skip
-    pb = body[b]
+    return x
+
+
+@wp.func
+def load(state: wp.array2d(dtype=float), b: int, act: wp.vec4, rb: RotorPyBody):  # noqa: F811
+    """rotorpy's integrated state: harness.core's 13, then the rotor speeds (act)."""
+    x = vec17()
+    for j in range(13):
+        x[j] = state[b, j]
+    for k in range(4):
+        x[13 + k] = act[k]
+    return x
+
+
+@wp.func
+def actuate(sp: wp.vec4, act: wp.vec4, dt: float, pb: Px4Body):
+    """px4_like's motors: each normalized command (act) one lag step towards the command of its
+    thrust setpoint (VehicleParams.command_from_thrust), and their thrusts (thrust_from_command):
+    what RK4 holds (the wrench [f_T, tau] of the allocation), the new commands, the thrusts."""
     alpha = 1.0 - wp.exp(-dt / pb.motor_tau)
-    mu = motor_u[b]
+    mu = act
     thr = wp.vec4()
     for k in range(4):
         f = wp.min(wp.max(sp[k], pb.t_min), pb.t_max)
@@ -320,44 +330,61 @@ def px4_like_step_kernel(
         mu[k] = mc
         v = wp.min(wp.max(mc, 0.0), 1.0)
         thr[k] = wp.min(wp.max(pb.c2 * v * v + pb.c1 * v + pb.c0, pb.t_min), pb.t_max)
-    motor_u[b] = mu
     w = wp.vec4(wp.dot(pb.alloc_t, thr), wp.dot(pb.alloc_x, thr), wp.dot(pb.alloc_y, thr), wp.dot(pb.alloc_z, thr))
-    xn = rk4(x, w, effect_of(effect, b, 0), effect_of(effect, b, 3), effect_of(effect, b, 6), dt, pb)
-    for j in range(13):
-        state[b, j] = xn[j]
-    for k in range(4):
-        motors_n[b, k] = thr[k]
+    return w, mu, thr
 
 
-@wp.kernel
-def rotorpy_step_kernel(
-    dt: float, kind: int, cmd: wp.array2d(dtype=float), effect: wp.array2d(dtype=float),
-    alive: wp.array(dtype=wp.int32), fs: FrontEndState, body: wp.array(dtype=RotorPyBody),
-    state: wp.array2d(dtype=float), rotor_radps: wp.array(dtype=wp.vec4), motors_n: wp.array2d(dtype=float),
-):  # fmt: skip
-    """RotorPyPlant.step of every living vehicle: the front end, the rotor speed commands
-    sqrt(T_i / k_eta) within [w_min, w_max], RK4 of RotorPy's derivative with the commands held,
-    the rotor speeds clipped."""
-    b = wp.tid()
-    if alive[b] == 0:
-        return
-    rb = body[b]
-    x = vec17()
-    for j in range(13):
-        x[j] = state[b, j]
-    rotor = rotor_radps[b]
-    for k in range(4):
-        x[13 + k] = rotor[k]
-    sp = px4_front_end(fs, b, kind, cmd[b, 0], wp.vec3(cmd[b, 1], cmd[b, 2], cmd[b, 3]),
-                       wp.vec3(x[10], x[11], x[12]), dt)  # fmt: skip
+@wp.func
+def actuate(sp: wp.vec4, act: wp.vec4, dt: float, rb: RotorPyBody):  # noqa: F811
+    """rotorpy's rotor speed commands sqrt(T_i / k_eta) within [w_min, w_max] (what RK4 holds);
+    the rotor speeds (act) are integrated by RK4 itself."""
     w_cmd = wp.vec4()
     for k in range(4):
         w_cmd[k] = wp.min(wp.max(wp.sqrt(wp.max(sp[k], 0.0) / rb.k_eta), rb.w_min), rb.w_max)
-    xn = rk4(x, w_cmd, effect_of(effect, b, 0), effect_of(effect, b, 3), effect_of(effect, b, 6), dt, rb)
+    return w_cmd, act, act
+
+
+@wp.func
+def finish(xn: vec13, act: wp.vec4, thr: wp.vec4, pb: Px4Body):
+    """px4_like after RK4: the motor commands and thrusts of actuate."""
+    return act, thr
+
+
+@wp.func
+def finish(xn: vec17, act: wp.vec4, thr: wp.vec4, rb: RotorPyBody):  # noqa: F811
+    """rotorpy after RK4: the rotor speeds clipped to [w_min, w_max], their thrusts k_eta w^2."""
+    rotor = wp.vec4()
+    for k in range(4):
+        rotor[k] = wp.min(wp.max(xn[13 + k], rb.w_min), rb.w_max)
+    return rotor, rb.k_eta * wp.cw_mul(rotor, rotor)
+
+
+@wp.kernel
+def plant_step_kernel(
+    dt: float, kind: int, cmd: wp.array2d(dtype=float), effect: wp.array2d(dtype=float),
+    alive: wp.array(dtype=wp.int32), fs: FrontEndState, body: wp.array(dtype=Any), state: wp.array2d(dtype=float),
+    act: wp.array(dtype=wp.vec4), motors_n: wp.array2d(dtype=float),
+):  # fmt: skip
+    """One step dt of every living vehicle b, its plant's by body's struct (PX4LikePlant.step for
+    Px4Body, RotorPyPlant.step for RotorPyBody): the front end's motor thrust setpoints, the
+    actuators (act: px4_like's normalized motor commands, rotorpy's rotor speeds), RK4 of the
+    plant's derivative with the actuators' output held, then state, act and motors_n (N)."""
+    b = wp.tid()
+    if alive[b] == 0:
+        return
+    pb = body[b]
+    x = load(state, b, act[b], pb)
+    sp = px4_front_end(fs, b, kind, cmd[b, 0], wp.vec3(cmd[b, 1], cmd[b, 2], cmd[b, 3]),
+                       wp.vec3(x[10], x[11], x[12]), dt)  # fmt: skip
+    u, act_new, thr = actuate(sp, act[b], dt, pb)
+    xn = rk4(x, u, effect_of(effect, b, 0), effect_of(effect, b, 3), effect_of(effect, b, 6), dt, pb)
     for j in range(13):
         state[b, j] = xn[j]
+    act_out, thrusts = finish(xn, act_new, thr, pb)
+    act[b] = act_out
     for k in range(4):
-        wk = wp.min(wp.max(xn[13 + k], rb.w_min), rb.w_max)
-        rotor[k] = wk
-        motors_n[b, k] = rb.k_eta * wk * wk
-    rotor_radps[b] = rotor
+        motors_n[b, k] = thrusts[k]
+
+
+wp.overload(plant_step_kernel, {"body": wp.array(dtype=Px4Body)})
+wp.overload(plant_step_kernel, {"body": wp.array(dtype=RotorPyBody)})

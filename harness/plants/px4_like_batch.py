@@ -172,7 +172,7 @@ class PX4LikeBatch(BatchPlantBase):
     lag), `front` its rate loop."""
 
     name = "px4_like"
-    kernel = k.px4_like_step_kernel
+    kernel = k.plant_step_kernel
 
     def __init__(self, configs: list[PX4LikeConfig], params: list[VehicleParams], device: str) -> None:
         super().__init__(configs, params, device)

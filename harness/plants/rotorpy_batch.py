@@ -1,6 +1,6 @@
 """rotorpy for B vehicles in lockstep (harness.core.batch's BatchPlant): RotorPyPlant.step ported
-to float32 Warp kernels (harness.plants.batch_wp.rotorpy_step_kernel): the same PX4 front end as
-px4_like's batch (batch_wp.px4_front_end), rotor speed commands sqrt(T_i / k_eta), and RK4 of
+to float32 Warp (harness.plants.batch_wp.plant_step_kernel on RotorPyBody): the same PX4 front
+end as px4_like's batch (batch_wp.px4_front_end), rotor speed commands sqrt(T_i / k_eta), and RK4 of
 RotorPy's state derivative (rotor-speed lag, thrust and yaw moments, rotor drag and induced
 inflow, translational lift, blade flapping, parasitic drag, on the air-relative velocity;
 batch_wp.rotorpy_wrench is Multirotor.compute_body_wrench). Each vehicle has its own vehicle,
@@ -47,7 +47,7 @@ class RotorPyBatch(BatchPlantBase):
     (rad/s), `front` its rate loop."""
 
     name = "rotorpy"
-    kernel = k.rotorpy_step_kernel
+    kernel = k.plant_step_kernel
 
     def __init__(self, configs: list[RotorPyConfig], params: list[VehicleParams], device: str) -> None:
         super().__init__(configs, params, device)
