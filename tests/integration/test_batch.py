@@ -1,0 +1,107 @@
+"""The batch (harness.batch, `sampi suite --executor batch`) against the single flight: a batch of
+one and each vehicle of a batch fly their own single flight (px4_pid on px4_like, Warp's CPU
+device); a crashing vehicle leaves the batch without disturbing the rest; the suite's folder is the
+local executor's, and what cannot batch flies on the local executor, said."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+pytest.importorskip("warp")
+
+from harness.batch import fly_batch  # noqa: E402
+from harness.core import ExitStatus  # noqa: E402
+from harness.metrics import compute_metrics  # noqa: E402
+from harness.runner import run_scenario  # noqa: E402
+from harness.scenario_io import load_scenario  # noqa: E402
+
+pytestmark = pytest.mark.integration
+
+
+def _scenario(tmp: Path, name: str, **over: object) -> Path:
+    data: dict[str, object] = {
+        "name": name, "duration_s": 3.0, "seed": 5, "vehicle": "table1",
+        "trajectory": {"type": "circle", "radius_m": 1.0, "period_s": 4.0, "altitude_m": 1.0, "ramp_s": 1.0},
+        "disturbances": [{"type": "wind", "vel_w_mps": [2.0, 0.0, 0.0]}],
+        "controller": {"type": "px4_pid"},
+    }  # fmt: skip
+    data.update(over)
+    path = tmp / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def _mae(log: object) -> float:
+    return float(compute_metrics(log).mae_m)  # type: ignore[arg-type]
+
+
+def _close(a: float, b: float) -> bool:
+    """Issue 27's bar: within 1 % or 0.2 mm."""
+    return abs(a - b) <= max(0.01 * abs(b), 2e-4)
+
+
+def test_a_batch_of_one_flies_the_single_flight(tmp_path: Path) -> None:
+    loaded = load_scenario(_scenario(tmp_path, "one"))
+    single = run_scenario(loaded)
+    (batched,) = fly_batch([loaded]).logs
+    assert batched.exit_status is single.exit_status is ExitStatus.COMPLETED
+    assert batched.state.shape == single.state.shape
+    assert _close(_mae(batched), _mae(single)), (_mae(batched), _mae(single))
+    # float32 against float64: the paths agree to well under a millimetre
+    assert np.abs(batched.state[:, 0:3] - single.state[:, 0:3]).max() < 1e-3
+
+
+def test_each_vehicle_of_a_batch_flies_its_own_single_flight(tmp_path: Path) -> None:
+    paths = [
+        _scenario(tmp_path, "a"),
+        _scenario(tmp_path, "b", seed=9, disturbances=[{"type": "wind", "vel_w_mps": [0.0, -3.0, 0.0]}]),
+        _scenario(tmp_path, "c", disturbances=[{"type": "body_force", "force_b_n": [0.5, 0.0, -1.0]}],
+                  plant={"type": "px4_like", "mismatch": {"mass": 1.2}}),
+        _scenario(tmp_path, "d", trajectory={"type": "hover", "pos_w_m": [0.5, 0.0, 1.5]}, duration_s=2.0),
+    ]  # fmt: skip
+    loaded = [load_scenario(p) for p in paths]
+    logs = fly_batch(loaded).logs
+    for ls, lg in zip(loaded, logs, strict=True):
+        single = run_scenario(ls)
+        assert lg.exit_status is single.exit_status, ls.path
+        assert len(lg.t_s) == len(single.t_s), ls.path
+        assert _close(_mae(lg), _mae(single)), (ls.path, _mae(lg), _mae(single))
+
+
+def test_a_crashing_vehicle_leaves_the_batch_and_the_rest_fly_on(tmp_path: Path) -> None:
+    calm = load_scenario(_scenario(tmp_path, "calm"))
+    falls = load_scenario(_scenario(tmp_path, "falls", disturbances=[{"type": "body_force",
+                                                                       "force_b_n": [0.0, 0.0, -60.0]}]))  # fmt: skip
+    alone = fly_batch([calm]).logs[0]
+    logs = fly_batch([calm, falls, calm]).logs
+    single_fall = run_scenario(falls)
+    assert logs[1].exit_status is ExitStatus.GROUND is single_fall.exit_status
+    assert abs(logs[1].exit_t_s - single_fall.exit_t_s) <= 0.02
+    for lg in (logs[0], logs[2]):  # bit for bit the batch without the crash
+        assert lg.exit_status is ExitStatus.COMPLETED
+        np.testing.assert_array_equal(lg.state, alone.state)
+
+
+def test_suite_batch_writes_the_local_executors_folder(root: Path, tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from cli import app
+
+    scn = _scenario(tmp_path, "suite", duration_s=1.5)
+    out = tmp_path / "s"
+    result = CliRunner().invoke(app, ["suite", str(scn), "--seeds", "3", "--executor", "batch", "--jobs", "1",
+                                      "--out", str(out), "-q"])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    recs = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    assert len(recs) == 3 and all(r["completed"] for r in recs)
+    assert {r["seed"] for r in recs} == {5, 6, 7}
+    for r in recs:
+        summary = json.loads((out / "runs" / r["run_id"] / "summary.json").read_text())
+        assert summary["batch"]["vehicles"] == 3
+    for name in ("table.md", "table.csv", "report.md"):
+        assert (out / name).exists(), name
