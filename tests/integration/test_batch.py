@@ -105,3 +105,20 @@ def test_suite_batch_writes_the_local_executors_folder(root: Path, tmp_path: Pat
         assert summary["batch"]["vehicles"] == 3
     for name in ("table.md", "table.csv", "report.md"):
         assert (out / name).exists(), name
+
+
+@pytest.mark.parametrize("ctrl", ["mppi", "l1_mppi"])
+def test_mppi_family_vehicles_fly_their_single_flights(tmp_path: Path, ctrl: str) -> None:
+    """K x B rollouts a launch: each vehicle (its own seed, one heavier) flies its single flight."""
+    controller = {"type": ctrl, "samples": 300}
+    paths = [
+        _scenario(tmp_path, "m0", controller=controller, duration_s=1.5),
+        _scenario(tmp_path, "m1", controller=controller, duration_s=1.5, seed=8,
+                  plant={"type": "px4_like", "mismatch": {"mass": 1.15}}),
+    ]  # fmt: skip
+    loaded = [load_scenario(p) for p in paths]
+    logs = fly_batch(loaded).logs
+    for ls, lg in zip(loaded, logs, strict=True):
+        single = run_scenario(ls)
+        assert lg.exit_status is single.exit_status is ExitStatus.COMPLETED, ls.path
+        assert _close(_mae(lg), _mae(single)), (ls.path, _mae(lg), _mae(single))
