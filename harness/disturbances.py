@@ -24,16 +24,25 @@ scenario's seed fixes every random draw.
   the airspeed; discretized exactly at each step. W20 is the wind speed at 20 ft, given or from
   the severity (light 15 kt, moderate 30 kt, severe 45 kt). An air velocity, for every plant
   (the jsbsim plant can instead run JSBSim's own turbulence: its `turbulence` option).
+
+Every type also flies in a batch (many vehicles in lockstep, harness.core.batch): its registry
+entry's `batch` builds it for B vehicles from each vehicle's own single-vehicle object, in Warp
+kernels (harness.disturbances_batch, imported only then); `batch_disturbances` builds a batch's
+slots, each vehicle seeded as its single flight is (disturbance_seeds). Deterministic types give
+the single flight's effect, force_pulses its own pulse times; the noise types draw per-vehicle
+streams on the device (the same distribution, not numpy's draws).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, Field, field_validator, model_validator
 
 from harness.core import POS, VEL, Array, Disturbance, Effect, Registry, StrictModel, VehicleParams, allocation_matrix
+from harness.core.batch import BatchBuildError, BatchDisturbance
 
 Vec3 = tuple[float, float, float]
 
@@ -304,16 +313,53 @@ class Combined:
         return Effect(force, torque, air)
 
 
+def _batched(kind: str) -> Callable[..., BatchDisturbance]:
+    """`kind`'s batched builder (harness.core.batch's disturbance signature, and duration_s: the
+    flight's length, which force_pulses without an end_s needs). Each vehicle's disturbance is first
+    built as the local executor builds it, with np.random.default_rng(its seed); the batch
+    (harness.disturbances_batch, which imports Warp) takes its parameters from those objects.
+    seeds[b]: the SeedSequence of vehicle b's generator for it (batch_disturbances passes the child
+    make_disturbances spawns), or an int (SeedSequence(int)); ignored where configs[b] is None."""
+
+    def build(
+        configs: list[BaseModel | None], params: list[VehicleParams], seeds: list[int | np.random.SeedSequence],
+        device: str, duration_s: float | None = None,
+    ) -> BatchDisturbance:  # fmt: skip
+        import harness.disturbances_batch as disturbances_batch  # Warp: only where a batch is built
+
+        seqs = [s if isinstance(s, np.random.SeedSequence) else np.random.SeedSequence(s) for s in seeds]
+        singles = [None if c is None else make_disturbance(c, p, np.random.default_rng(q))
+                   for c, p, q in zip(configs, params, seqs, strict=True)]  # fmt: skip
+        return disturbances_batch.build(kind, configs, singles, seqs, device, duration_s)
+
+    return build
+
+
 DISTURBANCES: Registry[Disturbance] = Registry("disturbance", group="sampi.disturbances")
-DISTURBANCES.register("wind", WindConfig, Wind, summary="steady wind (air velocity)")
-DISTURBANCES.register("fan_gust", FanGustConfig, FanGust, summary="a fan jet (air velocity field), scheduled")
-DISTURBANCES.register("body_force", BodyForceConfig, BodyForce, summary="unmodeled constant body force and torque")
+DISTURBANCES.register("wind", WindConfig, Wind, summary="steady wind (air velocity)", batch=_batched("wind"))
 DISTURBANCES.register(
-    "force_pulses", ForcePulsesConfig, ForcePulses, summary="unmodeled body force pulses at seeded Poisson times"
+    "fan_gust", FanGustConfig, FanGust, summary="a fan jet (air velocity field), scheduled", batch=_batched("fan_gust")
 )
-DISTURBANCES.register("actuator_noise", ActuatorNoiseConfig, ActuatorNoise, summary="Gaussian motor thrust noise")
-DISTURBANCES.register("process_noise", ProcessNoiseConfig, ProcessNoise, summary="Gaussian body force and torque")
-DISTURBANCES.register("dryden", DrydenConfig, Dryden, summary="steady wind with Dryden turbulence (air velocity)")
+DISTURBANCES.register(
+    "body_force", BodyForceConfig, BodyForce, summary="unmodeled constant body force and torque",
+    batch=_batched("body_force"),
+)  # fmt: skip
+DISTURBANCES.register(
+    "force_pulses", ForcePulsesConfig, ForcePulses, summary="unmodeled body force pulses at seeded Poisson times",
+    batch=_batched("force_pulses"),
+)  # fmt: skip
+DISTURBANCES.register(
+    "actuator_noise", ActuatorNoiseConfig, ActuatorNoise, summary="Gaussian motor thrust noise",
+    batch=_batched("actuator_noise"),
+)  # fmt: skip
+DISTURBANCES.register(
+    "process_noise", ProcessNoiseConfig, ProcessNoise, summary="Gaussian body force and torque",
+    batch=_batched("process_noise"),
+)  # fmt: skip
+DISTURBANCES.register(
+    "dryden", DrydenConfig, Dryden, summary="steady wind with Dryden turbulence (air velocity)",
+    batch=_batched("dryden"),
+)  # fmt: skip
 
 
 def make_disturbance(cfg: BaseModel, params: VehicleParams, rng: np.random.Generator) -> Disturbance:
@@ -322,8 +368,48 @@ def make_disturbance(cfg: BaseModel, params: VehicleParams, rng: np.random.Gener
 
 def make_disturbances(cfgs: list[BaseModel], params: VehicleParams, seed: int) -> Combined:
     """Build every disturbance, each with its own generator spawned from the scenario seed."""
-    seeds = np.random.SeedSequence(seed).spawn(len(cfgs))
+    seeds = disturbance_seeds(seed, len(cfgs))
     return Combined([make_disturbance(c, params, np.random.default_rng(s)) for c, s in zip(cfgs, seeds, strict=True)])
+
+
+def disturbance_seeds(seed: int, n: int) -> list[np.random.SeedSequence]:
+    """The seeds of a flight's n disturbances' generators (the i-th disturbance's the i-th child of
+    the scenario seed): the single flight's and the batch's."""
+    return np.random.SeedSequence(seed).spawn(n)
+
+
+def batch_disturbances(
+    per_vehicle_cfgs: list[list[BaseModel]], params: list[VehicleParams], seeds: list[int], device: str,
+    duration_s: float | None = None,
+) -> list[BatchDisturbance]:  # fmt: skip
+    """The disturbances of B vehicles as the batch's slots: one BatchDisturbance per (type,
+    occurrence), in the order they first appear (vehicle b's second `wind` is slot (wind, 1); a
+    vehicle lacking a slot gets nothing added there). Vehicle b's disturbances are seeded from
+    seeds[b] as make_disturbances seeds its single flight (disturbance_seeds: the same seed means
+    the same generators). duration_s: the longest flight, s (force_pulses without an end_s draws
+    its schedule over it). A type that cannot batch raises BatchBuildError naming it, before
+    anything is built."""
+    n = len(per_vehicle_cfgs)
+    if len(params) != n or len(seeds) != n:
+        raise ValueError(f"{n} vehicles' disturbances, {len(params)} params and {len(seeds)} seeds")
+    slots: dict[tuple[str, int], tuple[list[BaseModel | None], list[int | np.random.SeedSequence]]] = {}
+    for b, (cfgs, seed) in enumerate(zip(per_vehicle_cfgs, seeds, strict=True)):
+        seen: dict[str, int] = {}
+        for cfg, child in zip(cfgs, disturbance_seeds(seed, len(cfgs)), strict=True):
+            kind: str = cfg.type  # type: ignore[attr-defined]
+            k = seen[kind] = seen.get(kind, -1) + 1
+            slot_cfgs, slot_seeds = slots.setdefault((kind, k), ([None] * n, list(seeds)))
+            slot_cfgs[b], slot_seeds[b] = cfg, child
+    for kind, _ in slots:
+        if DISTURBANCES[kind].batch is None:
+            raise BatchBuildError(f"disturbance {kind!r} cannot fly in a batch (its type has no batched builder)")
+    extra = {} if duration_s is None else {"duration_s": duration_s}
+    out: list[BatchDisturbance] = []
+    for (kind, _), (slot_cfgs, slot_seeds) in slots.items():
+        builder = DISTURBANCES[kind].batch
+        assert builder is not None
+        out.append(builder(slot_cfgs, params, slot_seeds, device, **extra))
+    return out
 
 
 def active_windows(cfgs: list[BaseModel], duration_s: float) -> list[dict[str, object]]:

@@ -89,18 +89,29 @@ def test_the_core_imports_nothing_else_of_the_project() -> None:
     assert bad == set()
 
 
+def _part(module: str) -> str | None:
+    """The part a module belongs to: a part's package or module, or its batched companion
+    `<part>_batch` (harness.disturbances_batch: the Warp kernels beside a one-module part)."""
+    return next((p for p in PARTS if _within(module, p) or _within(module, p + "_batch")), None)
+
+
 def test_parts_take_from_the_harness_only_the_core() -> None:
     graph = import_graph()
     breaches = set()
     for a, deps in graph.items():
-        if not any(_within(a, p) for p in PARTS):
+        own = _part(a)
+        if own is None:
             continue
         for b in deps:
-            own = next(p for p in PARTS if _within(a, p))
-            if _within(b, "harness.core") or _within(b, own):
+            if _within(b, "harness.core") or _part(b) == own:
                 continue
             breaches.add((a, b))
     assert breaches == set()
+
+
+def test_a_companion_is_its_parts_own_and_no_other() -> None:
+    assert _part("harness.disturbances_batch") == _part("harness.disturbances") == "harness.disturbances"
+    assert _part("harness.disturbances_batches") is None and _part("harness.flight") is None
 
 
 def test_nothing_imports_the_cli() -> None:
