@@ -28,7 +28,7 @@ import numpy as np
 from controller.registry import CONTROLLERS, BuildContext
 from harness.core import NX, ExitStatus, hover_state
 from harness.core.batch import CMD_COLS, EFFECT_COLS, REF_COLS, BatchBuildError, BatchController, BatchPlant
-from harness.disturbances import DISTURBANCES
+from harness.disturbances import DISTURBANCES, batch_disturbances
 from harness.flightlog import FlightLog
 from harness.plants import PLANTS, plant_params
 from harness.rig import RigConfig
@@ -170,23 +170,10 @@ class Batch:
         self.capture_s = 0.0
 
     def _disturbances(self, scns: list[Any]) -> list[Any]:
-        """One batched disturbance per (type, occurrence) slot; the single flight's seeding (one
-        SeedSequence child per disturbance of the scenario, in order) passed as each vehicle's seed."""
-        slots: dict[tuple[str, int], list[Any]] = {}
-        seeds: dict[tuple[str, int], list[int]] = {}
-        for b, s in enumerate(scns):
-            count: dict[str, int] = {}
-            children = np.random.SeedSequence(s.seed).spawn(len(s.disturbances))
-            for cfg, child in zip(s.disturbances, children, strict=True):
-                j = count.get(cfg.type, 0)
-                count[cfg.type] = j + 1
-                key = (cfg.type, j)
-                slots.setdefault(key, [None] * self.B)[b] = cfg
-                seeds.setdefault(key, [0] * self.B)[b] = int(child.generate_state(1)[0])
-        out = []
-        for (kind, _), cfgs in slots.items():
-            out.append(DISTURBANCES[kind].batch(cfgs, self.params, seeds[(kind, _)], self.device))  # type: ignore[misc]
-        return out
+        """One batched disturbance per (type, occurrence) slot, each vehicle seeded as its single
+        flight seeds it (harness.disturbances.batch_disturbances)."""
+        return batch_disturbances([list(s.disturbances) for s in scns], self.params, [s.seed for s in scns],
+                                  self.device, duration_s=max(s.duration_s for s in scns))  # fmt: skip
 
     def _parts(self) -> list[tuple[str, Any]]:
         """One control tick of every vehicle as its parts, in order: (name, launch it)."""

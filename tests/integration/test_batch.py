@@ -14,11 +14,11 @@ import yaml
 
 pytest.importorskip("warp")
 
-from harness.batch import fly_batch  # noqa: E402
-from harness.core import ExitStatus  # noqa: E402
-from harness.metrics import compute_metrics  # noqa: E402
-from harness.runner import run_scenario  # noqa: E402
-from harness.scenario_io import load_scenario  # noqa: E402
+from harness.batch import fly_batch
+from harness.core import ExitStatus
+from harness.metrics import compute_metrics
+from harness.runner import run_scenario
+from harness.scenario_io import load_scenario
 
 pytestmark = pytest.mark.integration
 
@@ -62,7 +62,8 @@ def test_each_vehicle_of_a_batch_flies_its_own_single_flight(tmp_path: Path) -> 
         _scenario(tmp_path, "b", seed=9, disturbances=[{"type": "wind", "vel_w_mps": [0.0, -3.0, 0.0]}]),
         _scenario(tmp_path, "c", disturbances=[{"type": "body_force", "force_b_n": [0.5, 0.0, -1.0]}],
                   plant={"type": "px4_like", "mismatch": {"mass": 1.2}}),
-        _scenario(tmp_path, "d", trajectory={"type": "hover", "pos_w_m": [0.5, 0.0, 1.5]}, duration_s=2.0),
+        _scenario(tmp_path, "d", trajectory={"type": "hover", "center_m": [0.5, 0.0], "altitude_m": 1.5,
+                                             "yaw_rad": 0.7}, duration_s=2.0),
     ]  # fmt: skip
     loaded = [load_scenario(p) for p in paths]
     logs = fly_batch(loaded).logs
@@ -94,15 +95,19 @@ def test_suite_batch_writes_the_local_executors_folder(root: Path, tmp_path: Pat
 
     scn = _scenario(tmp_path, "suite", duration_s=1.5)
     out = tmp_path / "s"
-    result = CliRunner().invoke(app, ["suite", str(scn), "--seeds", "3", "--executor", "batch", "--jobs", "1",
-                                      "--out", str(out), "-q"])  # fmt: skip
+    result = CliRunner().invoke(app, ["suite", str(scn), "--seeds", "3", "--controllers", "px4_pid,l1_mpc",
+                                      "--executor", "batch", "--jobs", "1", "--out", str(out), "-q"])  # fmt: skip
     assert result.exit_code == 0, result.output
+    assert "batch: 3 runs fly on the local executor instead: controller l1_mpc has no batched form" in result.output
     recs = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
-    assert len(recs) == 3 and all(r["completed"] for r in recs)
-    assert {r["seed"] for r in recs} == {5, 6, 7}
+    assert len(recs) == 6 and all(r["completed"] for r in recs)
+    assert {(r["controller"], r["seed"]) for r in recs} == {(c, s) for c in ("px4_pid", "l1_mpc") for s in (5, 6, 7)}
     for r in recs:
         summary = json.loads((out / "runs" / r["run_id"] / "summary.json").read_text())
-        assert summary["batch"]["vehicles"] == 3
+        if r["controller"] == "px4_pid":
+            assert summary["batch"]["vehicles"] == 3
+        else:
+            assert "batch" not in summary
     for name in ("table.md", "table.csv", "report.md"):
         assert (out / name).exists(), name
 
