@@ -879,15 +879,7 @@ def vehicle_args(
     model.substeps = cfg.substeps
     model.inv_inertia_gain = wp.vec3(*(1.0 / (params.inertia * np.asarray(rate.rate_gain))))
     model.rate_decay = wp.vec3(*np.exp(-np.asarray(rate.rate_gain) * dt / cfg.substeps))
-    cost = mk.Cost()
-    cost.q_pos = wp.vec3(*cost_w.q_pos)
-    cost.q_vel = wp.vec3(*cost_w.q_vel)
-    cost.q_att = cost_w.q_att
-    cost.q_rate = wp.vec3(*cost_w.q_rate)
-    cost.r = wp.vec4(*cost_w.r)
-    cost.terminal = cost_w.terminal
-    cost.u_ref = wp.vec4(params.hover_thrust_n, 0.0, 0.0, 0.0)
-    barrier_cost(cost, constraints or Constraints(), cost_w.barrier_weight)
+    cost = tracking_cost(cost_w, params, constraints)
     smp = mk.Sampling()
     smp.sigma = wp.vec4(*cfg.sigma_u)
     rl = rate.rate_limit_radps
@@ -917,6 +909,22 @@ def vehicle_args(
         "host_par": host_parameters(params, rate, control_dt_s or dt, l1 or L1Config(), rate_lpf_hz, augment),
         "hover_thrust_n": params.hover_thrust_n, "spread_tau": cfg.spread_tau, "scale_quantile": cfg.scale_quantile,
     }  # fmt: skip
+
+
+def tracking_cost(cost_w: TrackingCost, params: VehicleParams, constraints: Constraints | None = None) -> mk.Cost:
+    """The stage cost's struct (mppi_kernels.Cost) of a tracking cost for a vehicle: the weights,
+    the hover input as u_ref and the constraints' barrier at cost_w.barrier_weight. The MPPI's
+    (vehicle_args) and the Warp NMPC's (controller.nmpc_warp, whose spec is a TrackingCost)."""
+    cost = mk.Cost()
+    cost.q_pos = wp.vec3(*cost_w.q_pos)
+    cost.q_vel = wp.vec3(*cost_w.q_vel)
+    cost.q_att = cost_w.q_att
+    cost.q_rate = wp.vec3(*cost_w.q_rate)
+    cost.r = wp.vec4(*cost_w.r)
+    cost.terminal = cost_w.terminal
+    cost.u_ref = wp.vec4(params.hover_thrust_n, 0.0, 0.0, 0.0)
+    barrier_cost(cost, constraints or Constraints(), cost_w.barrier_weight)
+    return cost
 
 
 def barrier_cost(cost: mk.Cost, constraints: Constraints, weight: float) -> None:

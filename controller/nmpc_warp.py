@@ -52,7 +52,7 @@ import numpy as np
 import warp as wp
 
 from controller import mppi_kernels as mk  # Warp initialized as the engine does it; Cost and reference_pose
-from controller.mppi_engine import barrier_cost
+from controller.mppi_engine import tracking_cost
 from harness.core import NU, NX, VehicleParams
 from harness.core.batch import BatchBuildError
 
@@ -756,16 +756,7 @@ class BatchGaussNewton:
             d.u_lo = wp.vec4(0.0, -rl[0], -rl[1], -rl[2])
             d.u_hi = wp.vec4(p.collective_max_n, rl[0], rl[1], rl[2])
             dyn.append(d)
-            c = mk.Cost()
-            c.q_pos = wp.vec3(*s.q_pos)
-            c.q_vel = wp.vec3(*s.q_vel)
-            c.q_att = s.q_att
-            c.q_rate = wp.vec3(*s.q_rate)
-            c.r = wp.vec4(*s.r)
-            c.terminal = s.terminal
-            c.u_ref = wp.vec4(p.hover_thrust_n, 0.0, 0.0, 0.0)
-            barrier_cost(c, s.constraints, s.barrier_weight)
-            costs.append(c)
+            costs.append(tracking_cost(s, p, s.constraints))
         B, N, dev = self.B, self.N, self.device
         f32, i32 = wp.float32, wp.int32
         w = Work()
