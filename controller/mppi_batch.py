@@ -1,5 +1,5 @@
-"""BatchMPPI: the Warp MPPI family (mppi, l1_mppi; sa_mppi with `guidance: off`) for B vehicles
-in lockstep, harness.core.batch's BatchController: K x L x B rollouts a launch.
+"""BatchMPPI: the Warp MPPI family (mppi, l1_mppi, sa_mppi with its guidance) for B vehicles in
+lockstep, harness.core.batch's BatchController: K x L x B rollouts a launch.
 
 The batch is not another copy of the rollout: each of its kernels (mppi_kernels.*_batch_kernel,
 mppi_lanes.*_batch_kernel) runs, for vehicle b, the body of the single-vehicle kernel (the
@@ -22,9 +22,18 @@ vehicle with K > 1024 takes the three launches of post_partials for its latency;
 card). A dead vehicle (alive 0) is skipped by every launch: its buffers and its cmd row stay.
 
 sigma_hat (B, 6): each vehicle's observer estimate after the step (the rollouts' model's,
-zeros without the observer); what a batched guidance reads. Not batched: sa_mppi's guidance
-(`guidance: on` is refused: it waits for the Warp NMPC solver), the per-step sample diagnostics,
-Launches' choices (the batch has its own).
+zeros without the observer); what the guidance reads.
+
+sa_mppi's guidance (`guidance: on`, simtime: a batch flies in simulated time; realtime is refused)
+is controller.nmpc_warp's BatchGuidance, launched between prepare_batch_kernel (the observer, so
+this tick's sigma_hat) and the samples: each vehicle's requests at its own rate_hz, each plan
+acting latency_s after its request, max_age_s, a failed solve leaving the plan in use, as
+controller.guidance.SimtimeGuidance times them, all on the device from the tick (the step stays
+one capturable sequence of launches); its NMPC is the Warp Gauss-Newton solver whatever the
+scenario's `nmpc.solver` (CasADi per vehicle cannot batch: info() records both). Its plans are
+those of a single controller with `nmpc: {solver: warp}` up to the float32 reference states'
+rounding (tests/unit/test_mppi_batch.py). Not batched: the per-step sample diagnostics, Launches'
+choices (the batch has its own).
 """
 
 from __future__ import annotations
@@ -40,6 +49,8 @@ from controller import mppi_kernels as mk
 from controller import mppi_lanes
 from controller.mppi import AnyMPPIConfig, sampler_of
 from controller.mppi_engine import VehicleBuffers, vehicle_args
+from controller.nmpc import NMPCSpec, window_steps
+from controller.nmpc_warp import BatchGuidance
 from harness.core import Constraints, VehicleParams
 from harness.core.batch import CMD_COLS, REF_COLS, STATE_COLS, BatchBuildError
 
@@ -80,10 +91,10 @@ class BatchMPPI:
         for field in SAME:
             _same(name, field, [getattr(c, field) for c in cfgs])
         for b, c in enumerate(cfgs):
-            if c.guidance == "on":
+            if c.guidance == "on" and c.nmpc_guidance.mode != "simtime":
                 raise BatchBuildError(
-                    f"controller {name}: guidance cannot batch yet (vehicle {b}; got on): the batch's guidance waits "
-                    "for the Warp NMPC solver; set guidance: off"
+                    f"controller {name}: nmpc_guidance.mode must be simtime in a batch (vehicle {b}; got "
+                    f"{c.nmpc_guidance.mode}): a batch flies in simulated time"
                 )
         dt = _same(name, "control_dt_s", [float(x.control_dt_s) for x in ctxs])
         cfg = cfgs[0]
@@ -101,6 +112,7 @@ class BatchMPPI:
             )
         self.stride = round(ratio)  # ref table rows a horizon step
         self.device = wp.get_device(device)
+        self.guidance = self._guidance(cfgs, ctxs, dt, device)
         d = self.device
         self.sigma_hat = wp.zeros((self.B, 6), dtype=float, device=d)
         self.vehicles: list[VehicleBuffers] = []
@@ -123,6 +135,24 @@ class BatchMPPI:
         self.ios = wp.array([v.io for v in self.vehicles], dtype=mk.HostIo, device=d)
         self.wrench = int(self.cmd_kind == "wrench")
 
+    def _guidance(self, cfgs: Sequence[AnyMPPIConfig], ctxs: Sequence[VehicleContext], dt: float,
+                  device: str) -> BatchGuidance | None:  # fmt: skip
+        """The batch's guidance (None when no vehicle's is on): every vehicle's NMPC problem as its
+        single controller's make_guidance poses it (a vehicle without guidance gets the first guided
+        one's solver settings with its own cost: it never requests), solved by the Warp solver;
+        the reference rows the NMPC's horizon takes (MPPIController.ref_steps)."""
+        guided = [c for c in cfgs if c.guidance == "on"]
+        if not guided:
+            return None
+        first = guided[0].nmpc_guidance.nmpc
+        specs = [
+            NMPCSpec.of(c.nmpc_guidance.nmpc if c.guidance == "on" else first, c, c, x.constraints)
+            for c, x in zip(cfgs, ctxs, strict=True)
+        ]
+        self.ref_steps = max(self.N, window_steps(first.horizon_s, self.ref_dt_s))
+        guides = [c.nmpc_guidance if c.guidance == "on" else None for c in cfgs]
+        return BatchGuidance(guides, specs, [x.params for x in ctxs], dt, self.ref_dt_s, device)
+
     def reset(self, state0: Any) -> None:
         """Every vehicle's nominal, last U*, seed and observer back to the start, the observer and
         the rate filter at its row of state0 (B, 13) (MPPIController.reset)."""
@@ -132,6 +162,8 @@ class BatchMPPI:
         for v, row in zip(self.vehicles, x, strict=True):
             v.reset_buffers(row)
         self.sigma_hat.zero_()
+        if self.guidance is not None:
+            self.guidance.reset()
 
     def update(self, tick: Any, state: Any, ref: Any, alive: Any, cmd: Any) -> None:
         """Each living vehicle's command for control tick tick[0] into cmd (B, 4): launches only.
@@ -145,6 +177,8 @@ class BatchMPPI:
         )  # fmt: skip
         nt = self.prepare_threads
         wp.launch(mk.prepare_batch_kernel, dim=(B, nt), inputs=[self.ios, self.ros, alive, nt], device=d)
+        if self.guidance is not None:  # after the observer (sigma_hat), before the samples (U_aux)
+            self.guidance.step(tick, alive, state, self.sigma_hat, ref, self.ros)
         if d.is_cuda:
             wp.launch(mk.sample_rollout_batch_kernel, dim=(B, K * L), inputs=[self.ros, alive], device=d)
         else:
@@ -164,18 +198,32 @@ class BatchMPPI:
         )  # fmt: skip
 
     def info(self) -> list[dict[str, object]]:
-        """Each vehicle's MPPIController.info() (no sample diagnostics in a batch)."""
-        return [self._info(c) for c in self.cfgs]
+        """Each vehicle's MPPIController.info() (no sample diagnostics in a batch); a guided
+        vehicle's guidance with its counts (after a flight: a copy from the device) and the solver
+        that flew it, the Warp one, with the one its scenario names."""
+        counts = self.guidance.counts() if self.guidance is not None else None
+        return [self._info(b, c, counts) for b, c in enumerate(self.cfgs)]
 
-    def _info(self, c: AnyMPPIConfig) -> dict[str, object]:
+    def _info(self, b: int, c: AnyMPPIConfig, counts: Any) -> dict[str, object]:
+        guidance: dict[str, object] = {"requested": c.guidance, "active": False}
+        if c.guidance == "on" and counts is not None:
+            g = c.nmpc_guidance
+            solves, failures, used, stale = (int(v) for v in counts[b])
+            guidance = {
+                "requested": "on", "active": True, "mode": "simtime", "rate_hz": g.rate_hz, "latency_s": g.latency_s,
+                "solves": solves, "failures": failures, "used_steps": used, "stale_steps": stale,
+                "solver": "warp", "scenario_solver": g.nmpc.solver,
+                "functions": f"warp (the batch's Gauss-Newton NMPC, {self.B} vehicles, {self.device}; a batch always "
+                "solves with it, whatever solver the scenario names)",
+            }  # fmt: skip
         return {
             "K": c.samples, "L": c.rollouts, "N": c.horizon_steps, "lambda": c.lambda_, "gamma": c.gamma,
             "observer": c.observer, "l1": c.l1.mode if c.observer else "off", "output": c.output,
-            "device": str(self.device), "guidance": {"requested": c.guidance, "active": False}, "batch": self.B,
+            "device": str(self.device), "guidance": guidance, "batch": self.B,
         }  # fmt: skip
 
     def buffer_bytes(self) -> int:
         """Bytes of the batch's device buffers, every vehicle's and the shared ones."""
         own = sum(a.capacity for a in (self.sigma_hat, self.chunk_us, self.observes, self.ros, self.ses, self.ios))
-        return own + sum(v.buffer_bytes() for v in self.vehicles)
-
+        guide = self.guidance.buffer_bytes() if self.guidance is not None else 0
+        return own + guide + sum(v.buffer_bytes() for v in self.vehicles)

@@ -39,6 +39,11 @@ the caller before `solve` and the results read after it:
     xs        (B, N+1, 13)   its predicted states
     cost      (B,)           its cost
     ok        (B,)   int32   1: finite (0: u is hover, xs x0, and the next solve starts cold)
+
+BatchGuidance (the end of the module) is sa_mppi's guidance in a batch (controller.mppi_batch):
+controller.guidance.SimtimeGuidance's timing on the device (requests at rate_hz, each plan acting
+latency_s after its request, none older than max_age_s, a failed solve leaving the plan in use)
+around this solver, launched every control tick with only the requesting vehicles active.
 """
 
 # mypy: ignore-errors
@@ -716,6 +721,135 @@ def reference_kernel(
     ref[b, j, 9] = q[2]
 
 
+# --- the guidance's timing in a batch: controller.guidance.SimtimeGuidance's, on the device ------
+
+
+@wp.struct
+class Timing:
+    """Each vehicle's guidance timing (controller.guidance.GuidanceConfig: rate_hz as its period,
+    latency_s, max_age_s; guided 0: its guidance is off) and its state, row b vehicle b: the tick
+    of its last request (-1: none since the reset); the pending plan (0: none, 1: the solver's u,
+    2: a failed solve's, no plan), its request's tick; the plan in use (have_plan, its request's
+    tick, its inputs plan_u (B, N_aux, 4)); counts (B, 4): solves, failures, steps guided, steps
+    whose plan was too old (GuidanceStats' solves, failures, used, stale)."""
+
+    guided: wp.array(dtype=wp.int32)
+    period_s: wp.array(dtype=wp.float64)
+    latency_s: wp.array(dtype=wp.float64)
+    max_age_s: wp.array(dtype=wp.float64)
+    last_req: wp.array(dtype=wp.int32)
+    pending: wp.array(dtype=wp.int32)
+    pend_tick: wp.array(dtype=wp.int32)
+    have_plan: wp.array(dtype=wp.int32)
+    plan_tick: wp.array(dtype=wp.int32)
+    plan_u: wp.array3d(dtype=float)
+    counts: wp.array2d(dtype=wp.int32)
+
+
+@wp.func
+def take_pending(g: Timing, w: Work, b: int, n: int, dt: wp.float64, superseded: int):
+    """SimtimeGuidance._take_pending at tick n: the pending plan, due once t + 1e-9 >= t_request +
+    latency_s (t = tick dt, the runner's), becomes the plan in use; at a request (superseded) one
+    not yet due is dropped; a failed solve's leaves the plan in use as it is."""
+    if g.pending[b] == 0:
+        return
+    due = wp.float64(n) * dt + wp.float64(1.0e-9) >= wp.float64(g.pend_tick[b]) * dt + g.latency_s[b]
+    if not due and superseded == 0:
+        return
+    if due and g.pending[b] == 1:
+        for k in range(g.plan_u.shape[1]):
+            for j in range(4):
+                g.plan_u[b, k, j] = w.u[b, k, j]
+        g.have_plan[b] = 1
+        g.plan_tick[b] = g.pend_tick[b]
+    g.pending[b] = 0
+
+
+@wp.kernel(enable_backward=False)
+def request_kernel(
+    g: Timing, w: Work, tick: wp.array(dtype=wp.int32), alive: wp.array(dtype=wp.int32),
+    state: wp.array2d(dtype=float), sigma_hat: wp.array2d(dtype=float), dt: wp.float64,
+):  # fmt: skip
+    """Each living guided vehicle whose request is due at tick n (SimtimeGuidance.due: the first
+    tick, then each tick a multiple of the period passes, to 1e-9 s) posts its state, its
+    sigma_hat and the time since its last request to the solver (active 1; 0 for every other):
+    the pending plan taken or dropped first, as SimtimeGuidance._post does."""
+    b = wp.tid()
+    w.active[b] = 0
+    if alive[b] == 0 or g.guided[b] == 0:
+        return
+    n = tick[0]
+    last = g.last_req[b]
+    if last >= 0:
+        eps = wp.float64(1.0e-9)
+        now = wp.floor((wp.float64(n) * dt + eps) / g.period_s[b])
+        before = wp.floor((wp.float64(n - 1) * dt + eps) / g.period_s[b])
+        if now <= before:
+            return
+    take_pending(g, w, b, n, dt, 1)
+    w.elapsed_s[b] = -1.0
+    if last >= 0:
+        w.elapsed_s[b] = float(wp.float64(n) * dt - wp.float64(last) * dt)
+    g.last_req[b] = n
+    w.active[b] = 1
+    w.warm[b] = 1
+    for j in range(13):
+        w.x0[b, j] = state[b, j]
+    for j in range(6):
+        w.sigma[b, j] = sigma_hat[b, j]
+    g.counts[b, 0] = g.counts[b, 0] + 1
+
+
+@wp.kernel(enable_backward=False)
+def plan_kernel(
+    g: Timing, w: Work, tick: wp.array(dtype=wp.int32), alive: wp.array(dtype=wp.int32),
+    ros: wp.array(dtype=mk.Rollouts), dt: wp.float64, ref_dt: wp.float64, plan_dt: wp.float64,
+):  # fmt: skip
+    """After the solve: a request's result pending (a failed one counted), the pending plan taken
+    when due, and the samples' U_aux (Rollouts' aux, use_aux) from the plan in use:
+    controller.guidance.shift_plan's inputs at t + j ref_dt (linear interpolation in float64 on
+    the plan's steps, held past its end, rounded to float32 as the engine's unpack rounds
+    MPPIController's), none when there is no plan or it is older than max_age_s
+    (controller.guidance._use). A vehicle whose guidance is off keeps the gather's use_aux 0."""
+    b = wp.tid()
+    if alive[b] == 0 or g.guided[b] == 0:
+        return
+    n = tick[0]
+    if w.active[b] != 0:
+        g.pending[b] = 1
+        if w.ok[b] == 0:
+            g.pending[b] = 2
+            g.counts[b, 1] = g.counts[b, 1] + 1
+        g.pend_tick[b] = n
+    take_pending(g, w, b, n, dt, 0)
+    ro = ros[b]
+    ro.use_aux[0] = 0.0
+    if g.have_plan[b] == 0:
+        return
+    age = wp.float64(n) * dt - wp.float64(g.plan_tick[b]) * dt
+    if age > g.max_age_s[b]:
+        g.counts[b, 3] = g.counts[b, 3] + 1
+        return
+    g.counts[b, 2] = g.counts[b, 2] + 1
+    ro.use_aux[0] = 1.0
+    last = g.plan_u.shape[1] - 1
+    for i in range(ro.aux.shape[0]):
+        idx = (age + ref_dt * wp.float64(i)) / plan_dt
+        u = wp.vec4()
+        for c in range(4):
+            v = wp.float64(g.plan_u[b, last, c])
+            if idx < wp.float64(0.0):
+                v = wp.float64(g.plan_u[b, 0, c])
+            elif idx < wp.float64(last):
+                j = int(wp.floor(idx))
+                lo = wp.float64(g.plan_u[b, j, c])
+                v = lo
+                if idx != wp.float64(j):  # np.interp's slope (xp one apart) times the offset, plus the left value
+                    v = (wp.float64(g.plan_u[b, j + 1, c]) - lo) * (idx - wp.float64(j)) + lo
+            u[c] = float(v)
+        ro.aux[i] = u
+
+
 # --- the host side: built once, solve() only launches -----------------------------------------
 
 
@@ -811,6 +945,11 @@ class BatchGaussNewton:
         wp.launch(reference_kernel, dim=(self.B, self.N + 1),
                   inputs=[table, tick, stride, self.gravity, self.active, self.ref], device=self.device)  # fmt: skip
 
+    def buffer_bytes(self) -> int:
+        """Bytes of the solver's device buffers."""
+        arrays = [getattr(self._w, f) for f in Work.vars] + [self._out, self.gravity]
+        return sum(a.capacity for a in arrays)
+
     # host helpers (copies in and out: before or after a solve, never inside a captured step)
 
     def set_problem(self, x0: np.ndarray, ref: np.ndarray, sigma: np.ndarray, warm: np.ndarray | None = None,
@@ -832,3 +971,86 @@ class BatchGaussNewton:
         """(u (B, N, 4), xs (B, N+1, 13), cost (B,), ok (B,)) as float64 / bool numpy arrays."""
         return (self.u.numpy().astype(float), self.xs.numpy().astype(float), self.cost.numpy().astype(float),
                 self.ok.numpy() != 0)  # fmt: skip
+
+
+class BatchGuidance:
+    """sa_mppi's asynchronous guidance for B vehicles (controller.mppi_batch.BatchMPPI's, issue 27):
+    controller.guidance.SimtimeGuidance's timing on the device, its NMPC this module's
+    BatchGaussNewton (whatever solver a scenario names: CasADi per vehicle cannot batch).
+
+    guides: one controller.guidance.GuidanceConfig per vehicle, None where its guidance is off (it
+    never requests and samples around its nominal only); specs, params: each vehicle's NMPC
+    problem and vehicle (BatchGaussNewton's); control_dt_s: the control period, ref_dt_s: the
+    MPPI's horizon step (the samples' U_aux rows). The NMPC's step must be a whole number of control
+    periods: its reference rows are the batch's reference table's rows every `stride`.
+
+    `step` (launches only, the same every tick: the tick is read on the device) runs, after the
+    observer: request_kernel (who requests at this tick, their problems posted), the NMPC's
+    reference from the table, the solve (every tick; only the requesting vehicles are active),
+    plan_kernel (each result pending until latency_s after its request, then the plan in use;
+    each guided vehicle's U_aux from it). A dead vehicle is left alone by every launch."""
+
+    def __init__(self, guides: list[Any], specs: list[Any], params: list[VehicleParams], control_dt_s: float,
+                 ref_dt_s: float, device: str) -> None:  # fmt: skip
+        if not len(guides) == len(specs) == len(params):
+            raise BatchBuildError(f"nmpc_warp: one guidance, spec and vehicle per row (got {len(guides)}, "
+                                  f"{len(specs)} and {len(params)})")  # fmt: skip
+        self.solver = BatchGaussNewton(specs, params, device)
+        s = self.solver
+        self.B, self.device = s.B, s.device
+        self.control_dt_s, self.ref_dt_s = float(control_dt_s), float(ref_dt_s)
+        ratio = s.dt_s / self.control_dt_s
+        if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+            raise BatchBuildError(
+                f"nmpc_warp: the guidance NMPC's step nmpc_guidance.nmpc.horizon_s / horizon_steps must be a whole "
+                f"number of control periods {self.control_dt_s:g} s in a batch (the reference table's rows; got "
+                f"{s.dt_s:g} s)"
+            )
+        self.stride = round(ratio)
+        self.guides = list(guides)
+        dev, B = self.device, self.B
+        on = [g is not None for g in guides]
+        g = Timing()
+        g.guided = wp.array(np.array(on, dtype=np.int32), dtype=wp.int32, device=dev)
+        g.period_s = wp.array([1.0 / x.rate_hz if x else 1.0 for x in guides], dtype=wp.float64, device=dev)
+        g.latency_s = wp.array([x.latency_s if x else 0.0 for x in guides], dtype=wp.float64, device=dev)
+        g.max_age_s = wp.array([x.max_age_s if x else 0.0 for x in guides], dtype=wp.float64, device=dev)
+        for name in ("last_req", "pending", "pend_tick", "have_plan", "plan_tick"):
+            setattr(g, name, wp.zeros(B, dtype=wp.int32, device=dev))
+        g.plan_u = wp.zeros((B, s.N, NU), dtype=wp.float32, device=dev)
+        g.counts = wp.zeros((B, 4), dtype=wp.int32, device=dev)
+        self.timing = g
+        self.reset()
+
+    def reset(self) -> None:
+        """Every vehicle's guidance back to its start (SimtimeGuidance.reset): no request, no plan
+        pending or in use, the next solve cold; the counts zeroed."""
+        g = self.timing
+        g.last_req.fill_(-1)
+        for a in (g.pending, g.pend_tick, g.have_plan, g.plan_tick, g.plan_u, g.counts):
+            a.zero_()
+        self.solver.reset()
+
+    def step(self, tick: Any, alive: Any, state: Any, sigma_hat: Any, table: Any, ros: Any) -> None:
+        """The guidance's part of control tick tick[0] (launches only): state (B, 13), sigma_hat
+        (B, 6) the observer's estimate of this tick, table the batch's reference table (B, T, 10),
+        ros the vehicles' mppi_kernels.Rollouts (their aux and use_aux written)."""
+        s, g, dev, B = self.solver, self.timing, self.device, self.B
+        dt = wp.float64(self.control_dt_s)
+        wp.launch(request_kernel, dim=B, inputs=[g, s._w, tick, alive, state, sigma_hat, dt], device=dev)
+        s.reference_from_table(table, tick, self.stride)
+        s.solve()
+        wp.launch(plan_kernel, dim=B,
+                  inputs=[g, s._w, tick, alive, ros, dt, wp.float64(self.ref_dt_s), wp.float64(s.dt_s)],
+                  device=dev)  # fmt: skip
+
+    def counts(self) -> np.ndarray:
+        """(B, 4) int: each vehicle's solves, failures, guided steps and stale steps (a copy from the
+        device: after a flight, not in a step)."""
+        return self.timing.counts.numpy().astype(int)
+
+    def buffer_bytes(self) -> int:
+        g = self.timing
+        arrays = [getattr(g, f) for f in ("guided", "period_s", "latency_s", "max_age_s", "last_req", "pending",
+                                          "pend_tick", "have_plan", "plan_tick", "plan_u", "counts")]  # fmt: skip
+        return sum(a.capacity for a in arrays) + self.solver.buffer_bytes()

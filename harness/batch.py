@@ -73,8 +73,8 @@ def batch_problem(loaded: LoadedScenario) -> str:
         return f"rig: {e}"
     if not rig.ideal:
         return "a rig other than the ideal one does not batch yet"
-    if getattr(scn.controller, "guidance", "off") == "on":
-        return f"{scn.controller.type}'s NMPC guidance does not batch yet (guidance: off does)"
+    if getattr(scn.controller, "guidance", "off") == "on" and scn.controller.nmpc_guidance.mode == "realtime":  # type: ignore[attr-defined]
+        return "realtime guidance paces the flight to the wall clock (simtime's batches, on the Warp NMPC)"
     if getattr(scn.controller, "realtime", False):
         return "realtime guidance paces the flight to the wall clock (one flight at a time)"
     return ""
