@@ -982,7 +982,9 @@ class BatchGuidance:
     never requests and samples around its nominal only); specs, params: each vehicle's NMPC
     problem and vehicle (BatchGaussNewton's); control_dt_s: the control period, ref_dt_s: the
     MPPI's horizon step (the samples' U_aux rows). The NMPC's step must be a whole number of control
-    periods: its reference rows are the batch's reference table's rows every `stride`.
+    periods: its reference rows are the batch's reference table's rows every `stride` (the
+    trajectory at the NMPC's own grid; a single controller interpolates its window's points onto
+    that grid, the same points when the MPPI's horizon step is the NMPC's, as by default: 0.1 s).
 
     `step` (launches only, the same every tick: the tick is read on the device) runs, after the
     observer: request_kernel (who requests at this tick, their problems posted), the NMPC's
