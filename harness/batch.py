@@ -73,10 +73,9 @@ def batch_problem(loaded: LoadedScenario) -> str:
         return f"rig: {e}"
     if not rig.ideal:
         return "a rig other than the ideal one does not batch yet"
-    if getattr(scn.controller, "guidance", "off") == "on" and scn.controller.nmpc_guidance.mode == "realtime":  # type: ignore[attr-defined]
-        return "realtime guidance paces the flight to the wall clock (simtime's batches, on the Warp NMPC)"
-    if getattr(scn.controller, "realtime", False):
-        return "realtime guidance paces the flight to the wall clock (one flight at a time)"
+    guidance = getattr(scn.controller, "nmpc_guidance", None)
+    if getattr(scn.controller, "guidance", "off") == "on" and getattr(guidance, "mode", "") == "realtime":
+        return "realtime guidance paces the flight to the wall clock (guidance mode simtime batches, on the Warp NMPC)"
     return ""
 
 

@@ -127,3 +127,18 @@ def test_mppi_family_vehicles_fly_their_single_flights(tmp_path: Path, ctrl: str
         single = run_scenario(ls)
         assert lg.exit_status is single.exit_status is ExitStatus.COMPLETED, ls.path
         assert _close(_mae(lg), _mae(single)), (ls.path, _mae(lg), _mae(single))
+
+
+def test_sa_mppi_with_its_guidance_flies_its_single_flight(tmp_path: Path) -> None:
+    """The guidance in the batch (the Warp Gauss-Newton NMPC, a plan acting latency_s after its
+    request) against single flights whose guidance is the same solver."""
+    controller = {"type": "sa_mppi", "samples": 100, "nmpc_guidance": {"nmpc": {"solver": "warp"}}}
+    paths = [_scenario(tmp_path, f"sa{i}", controller=controller, duration_s=1.5, seed=5 + i) for i in range(2)]
+    loaded = [load_scenario(p) for p in paths]
+    logs = fly_batch(loaded).logs
+    for ls, lg in zip(loaded, logs, strict=True):
+        single = run_scenario(ls)
+        assert lg.exit_status is single.exit_status is ExitStatus.COMPLETED, ls.path
+        assert _close(_mae(lg), _mae(single)), (ls.path, _mae(lg), _mae(single))
+        g = lg.controller_info["guidance"]
+        assert g["solves"] == single.controller_info["guidance"]["solves"] and g["failures"] == 0  # type: ignore[index]
