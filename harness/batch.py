@@ -11,9 +11,18 @@ chunk (the only host synchronization), where each vehicle's rows are appended to
 that crashes, diverges or finishes leaves the batch (alive = 0): every kernel leaves its rows alone
 and the others fly on undisturbed.
 
+A rig other than the ideal one (harness.rig.batch: the state the controllers read, late and noisy;
+the command, late, through PX4's inner loop) stands between the plants and the controllers as it
+does in harness.runner.fly, with its delay compensation (harness.delay_batch) where the rig asks
+for it; the ideal rig flies the loop above, bit for bit what it was:
+
+    control tick   check -> rig.read -> controller.update(seen) -> record -> rig.issue
+    plant step     effect = 0, disturbances add, rig.before_step, plant.step(rig's command),
+                   clock += 1, rig.after_step
+
 What the batch cannot fly yet is refused by `batch_problem` (the executor then flies it on the
 local executor and says so): a controller, plant or disturbance type without a batched builder,
-a rig that is not ideal, a realtime guidance.
+a wrench controller behind a delaying rig without an inner loop, a realtime guidance.
 """
 
 from __future__ import annotations
@@ -26,8 +35,8 @@ from typing import Any
 import numpy as np
 
 from controller.registry import CONTROLLERS, BuildContext
-from harness.core import NX, ExitStatus, hover_state
-from harness.core.batch import CMD_COLS, EFFECT_COLS, REF_COLS, BatchBuildError, BatchController, BatchPlant
+from harness.core import NX, ExitStatus, RateGains, RateLoop, hover_state, lowpass_alpha
+from harness.core.batch import CMD_COLS, EFFECT_COLS, REF_COLS, BatchBuildError, BatchController, BatchPlant, BatchRig
 from harness.disturbances import DISTURBANCES
 from harness.flightlog import FlightLog
 from harness.plants import PLANTS, plant_params
@@ -49,12 +58,29 @@ SHAPE_FIELDS = ("samples", "rollouts", "horizon_steps", "horizon_s", "output")
 
 
 def batch_key(loaded: LoadedScenario) -> tuple[Any, ...]:
-    """What must be equal across one batch: the controller's and the plant's types, the rates, and
-    the controller's shape (SHAPE_FIELDS, e.g. MPPI's samples, rollouts and horizon)."""
+    """What must be equal across one batch: the controller's and the plant's types, the rates, the
+    controller's shape (SHAPE_FIELDS, e.g. MPPI's samples, rollouts and horizon), and the rig's
+    form (rig_form)."""
     scn = loaded.scenario
     ctrl = scn.controller
     shape = tuple(getattr(ctrl, f, None) for f in SHAPE_FIELDS)
-    return (ctrl.type, scn.plant.type, scn.rates.control_hz, scn.rates.plant_hz, shape)
+    return (ctrl.type, scn.plant.type, scn.rates.control_hz, scn.rates.plant_hz, shape, rig_form(loaded))
+
+
+def rig_of(loaded: LoadedScenario) -> RigConfig:
+    """The scenario's rig, its parts (raises ScenarioError)."""
+    rig = loaded.scenario.rig
+    return rig if isinstance(rig, RigConfig) else load_rig(rig)
+
+
+def rig_form(loaded: LoadedScenario) -> tuple[Any, ...]:
+    """What of the rig fixes the batch's loop: ideal (the loop without a rig), or a SimRig with or
+    without an inner loop (the plants fly torques or rates) and with or without compensation."""
+    try:
+        rig = rig_of(loaded)
+    except Exception:  # batch_problem reports it
+        return ("unreadable",)
+    return ("ideal",) if rig.ideal else ("sim", rig.inner_loop is not None, rig.compensates())
 
 
 def batch_problem(loaded: LoadedScenario) -> str:
@@ -68,11 +94,12 @@ def batch_problem(loaded: LoadedScenario) -> str:
         if DISTURBANCES[d.type].batch is None:  # type: ignore[attr-defined]
             return f"disturbance {d.type} has no batched form"  # type: ignore[attr-defined]
     try:
-        rig = scn.rig if isinstance(scn.rig, RigConfig) else load_rig(scn.rig)
+        rig = rig_of(loaded)
     except Exception as e:  # the single flight reports it
         return f"rig: {e}"
-    if not rig.ideal:
-        return "a rig other than the ideal one does not batch yet"
+    wrench = getattr(scn.controller, "output", "ctbr") == "wrench"
+    if not rig.ideal and rig.inner_loop is None and rig.has_delay and wrench:
+        return "a wrench controller behind a rig's delay without an inner loop flies the hover's rates first (no batch)"
     if getattr(scn.controller, "guidance", "off") == "on":
         return f"{scn.controller.type}'s NMPC guidance does not batch yet (guidance: off does)"
     if getattr(scn.controller, "realtime", False):
@@ -150,6 +177,7 @@ class Batch:
         self.disturbances = self._disturbances(scns)
         horizon_rows = int(np.ceil(self.controller.ref_steps * self.controller.ref_dt_s / self.control_dt_s)) + 2
         self.n_rows = int(self.n_ticks.max()) + horizon_rows
+        self.rig: BatchRig | None = self._rig(scns)
         with wp.ScopedDevice(device):
             self.ref = wp.array(reference_table(loaded, self.n_rows, self.control_dt_s), dtype=float)
             self.cmd = wp.zeros((self.B, CMD_COLS), dtype=float)
@@ -166,8 +194,32 @@ class Batch:
                             for s in scns], dtype=np.float32)  # fmt: skip
             self.limits = wp.array(lim, dtype=float)
             self.rec = wp.zeros((chunk, self.B, REC_COLS), dtype=float)
+            self.seen_rec = None if self.rig is None else wp.zeros((chunk, self.B, NX), dtype=float)
         self.graph: Any = None
         self.capture_s = 0.0
+
+    def _rig(self, scns: list[Any]) -> BatchRig | None:
+        """The batch's rig (None: the ideal one, the loop without a rig), and the controllers behind
+        it wrapped in their delay compensation where the rig compensates (harness.flight.build's)."""
+        rigs = [rig_of(ls) for ls in self.loaded]
+        if rigs[0].ideal:
+            return None
+        from harness.rig.batch import build_batch_rig
+
+        gains = [getattr(s.plant, "rate_gains", None) or RateGains() for s in scns]
+        rig = build_batch_rig(rigs, self.params, gains, self.plant_dt_s, self.control_dt_s, [s.seed for s in scns],
+                              [int(n) for n in self.n_ticks], self.controller.cmd_kind, self.device)  # fmt: skip
+        if rigs[0].compensates():
+            from harness.delay_batch import DelayCompensatedBatch
+
+            delays = [r.nominal_delay_s for r in rigs]
+            self.controller = DelayCompensatedBatch(
+                self.controller, [ls.vehicle for ls in self.loaded], [d[0] for d in delays], [d[1] for d in delays],
+                [getattr(s.controller, "rate_gain", RateLoop().rate_gain) for s in scns],
+                [lowpass_alpha(self.control_dt_s, r.command.rate_lowpass_hz) for r in rigs], self.control_dt_s,
+                self.n_rows, self.device,
+            )  # fmt: skip
+        return rig
 
     def _disturbances(self, scns: list[Any]) -> list[Any]:
         """One batched disturbance per (type, occurrence) slot; the single flight's seeding (one
@@ -199,12 +251,17 @@ class Batch:
                                                    self.n_ticks_d, self.alive, self.exit_code, self.exit_tick,
                                                    self.resting])  # fmt: skip
 
+        rig = self.rig
+        seen = self.plant.state if rig is None else rig.seen
+
         def control() -> None:
-            self.controller.update(self.tick, self.plant.state, self.ref, self.alive, self.cmd)
+            self.controller.update(self.tick, seen, self.ref, self.alive, self.cmd)
 
         def record() -> None:
             wp.launch(record_kernel, dim=B, inputs=[self.tick, self.plant.state, self.ref, self.cmd,
                                                     self.plant.motors_n, self.alive, self.rec])  # fmt: skip
+            if rig is not None:
+                rig.record(self.tick, self.alive, self.seen_rec)
 
         def disturb() -> None:
             wp.launch(zero_kernel, dim=B, inputs=[self.effect])
@@ -218,8 +275,28 @@ class Batch:
         def tick() -> None:
             wp.launch(clock_kernel, dim=1, inputs=[self.tick, 1])
 
-        subs = [p for _ in range(self.substeps) for p in (("disturbances", disturb), ("plant", plant))]
-        return [("check", check), ("controller", control), ("records", record), *subs, ("records", tick)]
+        if rig is None:  # the ideal rig: the loop as it was
+            subs = [p for _ in range(self.substeps) for p in (("disturbances", disturb), ("plant", plant))]
+            return [("check", check), ("controller", control), ("records", record), *subs, ("records", tick)]
+
+        def read() -> None:
+            rig.read(self.tick, self.alive)
+
+        def issue() -> None:
+            rig.issue(self.tick, self.cmd, self.alive)
+
+        def rig_before() -> None:
+            rig.before_step(self.clock, self.plant.motors_n, self.alive, self.effect)
+
+        def rig_plant() -> None:
+            self.plant.step(self.plant_dt_s, rig.plant_cmd, rig.plant_cmd_kind, self.effect, self.alive)
+            wp.launch(clock_kernel, dim=1, inputs=[self.clock, 1])
+            rig.after_step(self.clock, self.plant.state, self.alive)
+
+        subs = [p for _ in range(self.substeps)
+                for p in (("disturbances", disturb), ("rig", rig_before), ("plant", rig_plant))]  # fmt: skip
+        return [("check", check), ("rig", read), ("controller", control), ("records", record), ("rig", issue), *subs,
+                ("records", tick)]  # fmt: skip
 
     def _step(self) -> None:
         """One control tick of every vehicle: launches only."""
@@ -251,6 +328,8 @@ class Batch:
             traj = make_trajectory(ls.scenario.trajectory)
             x0[b] = hover_state(traj.pos_vel_acc(0.0)[0], traj.yaw_rad(0.0))
         self.plant.reset(x0)
+        if self.rig is not None:
+            self.rig.reset(x0)
         self.controller.reset(x0)
         for d in self.disturbances:
             d.reset()
@@ -265,6 +344,7 @@ class Batch:
         cuda = wp.get_device(self.device).is_cuda
         n_max = int(self.n_ticks.max())
         rows: list[list[np.ndarray]] = [[] for _ in range(self.B)]
+        seen_rows: list[list[np.ndarray]] = [[] for _ in range(self.B)]
         wall0 = time.perf_counter()
         chunk_ms: list[float] = []
         k = 0
@@ -287,15 +367,19 @@ class Batch:
                         self._step()
                 rec = self.rec.numpy()  # waits for the chunk
                 chunk_ms.append((time.perf_counter() - t0) * 1e3 / n)
+                seen_rec = None if self.seen_rec is None else self.seen_rec.numpy()
                 for b in range(self.B):
                     rows[b].append(rec[:n, b].astype(np.float64))
+                    if seen_rec is not None:
+                        seen_rows[b].append(seen_rec[:n, b].astype(np.float64))
                 k += n
                 if not self.alive.numpy().any():
                     break
             fly_s = time.perf_counter() - fly0
         exit_code, exit_tick = self.exit_code.numpy(), self.exit_tick.numpy()
         step_per_tick = np.repeat(np.array(chunk_ms), self.chunk)[: n_max + 1]
-        logs = [self._log(b, np.concatenate(rows[b]), int(exit_code[b]), int(exit_tick[b]), step_per_tick)
+        logs = [self._log(b, np.concatenate(rows[b]), int(exit_code[b]), int(exit_tick[b]), step_per_tick,
+                          np.concatenate(seen_rows[b]) if seen_rows[b] else None)
                 for b in range(self.B)]  # fmt: skip
         info = {
             "vehicles": self.B, "device": self.device, "graph": self.graph is not None,
@@ -307,7 +391,8 @@ class Batch:
             lg.plant_info["batch"] = {k: info[k] for k in ("vehicles", "device", "graph")}
         return BatchResult(logs, info)
 
-    def _log(self, b: int, rec: np.ndarray, code: int, tick: int, step_ms: np.ndarray) -> FlightLog:
+    def _log(self, b: int, rec: np.ndarray, code: int, tick: int, step_ms: np.ndarray,
+             seen: np.ndarray | None = None) -> FlightLog:  # fmt: skip
         ls = self.loaded[b]
         scn = ls.scenario
         status = EXIT_CODES[code] if 0 < code < len(EXIT_CODES) else None
@@ -333,7 +418,8 @@ class Batch:
             body_cmd=cmd[:, 1:4].copy(), command_kind=self.controller.cmd_kind, motor_thrusts_n=motors,
             step_ms=step_ms[:n].copy(), controller_info=self.controller.info()[b], plant_info=plant_info,
             exit_status=status, exit_t_s=n * self.control_dt_s, planned_s=scn.duration_s,
-            rig_info={"name": "ideal"}, constraints=scn.constraints,
+            seen_state=None if seen is None else seen[:n],
+            rig_info={"name": "ideal"} if self.rig is None else self.rig.info(b, n), constraints=scn.constraints,
         )  # fmt: skip
 
 

@@ -98,3 +98,35 @@ class BatchController(Protocol):
 
     def info(self) -> list[dict[str, object]]:
         """Each vehicle's controller info (as Controller.info())."""
+
+
+class BatchRig(Protocol):
+    """B vehicles' rigs (harness.rig.SimRig's parts), between the plants' truth and the
+    controllers, both ways. The loop calls, each control tick: read (after the check), the
+    controller on `seen`, record, issue; each plant step: before_step (after the disturbances
+    added their effect), the plant on `plant_cmd` as `plant_cmd_kind`, the clock, after_step."""
+
+    seen: Any  # wp.array2d(dtype=float32), (B, 13): the state each controller reads at this tick
+    plant_cmd: Any  # wp.array2d(dtype=float32), (B, 4): what each plant flies in this step
+    plant_cmd_kind: str  # "ctbr" or "wrench" (an inner loop turns rates into torques)
+
+    def reset(self, state0: Any) -> None:
+        """state0 (B, 13) numpy: every rig at its start (host -> device, not captured)."""
+
+    def read(self, tick: Any, alive: Any) -> None:
+        """seen: the state each living vehicle's controller reads at control tick `tick`: launches only."""
+
+    def issue(self, tick: Any, cmd: Any, alive: Any) -> None:
+        """The controllers' commands cmd (B, 4) at this tick: launches only."""
+
+    def before_step(self, clock: Any, motors_n: Any, alive: Any, effect: Any) -> None:
+        """The plant step from `clock`: plant_cmd, and the rig's wrench added to effect: launches only."""
+
+    def after_step(self, clock: Any, state: Any, alive: Any) -> None:
+        """The plants' truth after the step (clock already advanced): launches only."""
+
+    def record(self, tick: Any, alive: Any, rec: Any) -> None:
+        """seen into the records' chunk rec (C, B, 13), row tick % C: launches only."""
+
+    def info(self, b: int, ticks: int) -> dict[str, object]:
+        """Vehicle b's rig record (as Rig.info()) after `ticks` control ticks."""

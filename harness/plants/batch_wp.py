@@ -31,6 +31,8 @@ from typing import Any
 
 import warp as wp
 
+from harness.core.rate_pid_wp import rate_pid_law
+
 wp.config.log_level = wp.LOG_ERROR  # no init banner or module-load lines
 wp.init()
 wp.set_module_options({"enable_backward": False})
@@ -123,12 +125,9 @@ class RotorPyBody:
 
 @wp.func
 def rate_pid(sp: wp.vec3, w: wp.vec3, rate_dot: wp.vec3, dt: float, fe: FrontEnd, integral: wp.vec3):
-    """RateController.update3_with_rate_dot: the torque setpoint (N m) and the new integral."""
-    err = sp - w
-    integ = integral + wp.cw_mul(fe.i, err) * dt
-    integ = wp.max(-fe.i_limit, integ)
-    integ = wp.min(fe.i_limit, integ)
-    tau = wp.cw_mul(fe.inertia, wp.cw_mul(fe.p, err) + integ - wp.cw_mul(fe.d, rate_dot) + wp.cw_mul(fe.ff, sp))
+    """RateController.update3_with_rate_dot (harness.core.rate_pid_wp's law, the rig's inner loop's
+    too): the torque setpoint (N m) and the new integral."""
+    tau, integ = rate_pid_law(sp, w, rate_dot, dt, fe.p, fe.i, fe.d, fe.ff, fe.i_limit, fe.inertia, integral)
     return tau, integ
 
 
