@@ -260,8 +260,6 @@ class Batch:
         def record() -> None:
             wp.launch(record_kernel, dim=B, inputs=[self.tick, self.plant.state, self.ref, self.cmd,
                                                     self.plant.motors_n, self.alive, self.rec])  # fmt: skip
-            if rig is not None:
-                rig.record(self.tick, self.alive, self.seen_rec)
 
         def disturb() -> None:
             wp.launch(zero_kernel, dim=B, inputs=[self.effect])
@@ -280,7 +278,7 @@ class Batch:
             return [("check", check), ("controller", control), ("records", record), *subs, ("records", tick)]
 
         def read() -> None:
-            rig.read(self.tick, self.alive)
+            rig.read(self.tick, self.alive, self.seen_rec)
 
         def issue() -> None:
             rig.issue(self.tick, self.cmd, self.alive)

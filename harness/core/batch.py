@@ -103,7 +103,7 @@ class BatchController(Protocol):
 class BatchRig(Protocol):
     """B vehicles' rigs (harness.rig.SimRig's parts), between the plants' truth and the
     controllers, both ways. The loop calls, each control tick: read (after the check), the
-    controller on `seen`, record, issue; each plant step: before_step (after the disturbances
+    controller on `seen`, issue; each plant step: before_step (after the disturbances
     added their effect), the plant on `plant_cmd` as `plant_cmd_kind`, the clock, after_step."""
 
     seen: Any  # wp.array2d(dtype=float32), (B, 13): the state each controller reads at this tick
@@ -113,8 +113,9 @@ class BatchRig(Protocol):
     def reset(self, state0: Any) -> None:
         """state0 (B, 13) numpy: every rig at its start (host -> device, not captured)."""
 
-    def read(self, tick: Any, alive: Any) -> None:
-        """seen: the state each living vehicle's controller reads at control tick `tick`: launches only."""
+    def read(self, tick: Any, alive: Any, rec: Any) -> None:
+        """seen: the state each living vehicle's controller reads at control tick `tick`, also into the
+        records' chunk rec (C, B, 13), row tick % C: launches only."""
 
     def issue(self, tick: Any, cmd: Any, alive: Any) -> None:
         """The controllers' commands cmd (B, 4) at this tick: launches only."""
@@ -124,9 +125,6 @@ class BatchRig(Protocol):
 
     def after_step(self, clock: Any, state: Any, alive: Any) -> None:
         """The plants' truth after the step (clock already advanced): launches only."""
-
-    def record(self, tick: Any, alive: Any, rec: Any) -> None:
-        """seen into the records' chunk rec (C, B, 13), row tick % C: launches only."""
 
     def info(self, b: int, ticks: int) -> dict[str, object]:
         """Vehicle b's rig record (as Rig.info()) after `ticks` control ticks."""

@@ -243,9 +243,9 @@ class SimRigBatch:
                       self.plant_cmd):  # fmt: skip
                 a.zero_()
 
-    def read(self, tick: Any, alive: Any) -> None:
+    def read(self, tick: Any, alive: Any, rec: Any) -> None:
         wp.launch(k.read_kernel, dim=self.B, inputs=[tick, alive, self.x0, self.ring, self.idx, self.off, self.flags,
-                                                     self.seen], device=self.device)  # fmt: skip
+                                                     self.seen, rec], device=self.device)  # fmt: skip
 
     def issue(self, tick: Any, cmd: Any, alive: Any) -> None:
         wp.launch(k.issue_kernel, dim=self.B, inputs=[tick, alive, cmd, self.ctbr, self.lp_alpha, self.filt,
@@ -262,9 +262,6 @@ class SimRigBatch:
         wp.launch(k.after_step_kernel, dim=self.B,
                   inputs=[clock, alive, self.plant_dt_s, state, self.inner_on, self.gains, self.gyro_noise,
                           self.gyro_f, self.dgyro_f, self.ring], device=self.device)  # fmt: skip
-
-    def record(self, tick: Any, alive: Any, rec: Any) -> None:
-        wp.launch(k.record_seen_kernel, dim=self.B, inputs=[tick, alive, self.seen, rec], device=self.device)
 
     def info(self, b: int, ticks: int) -> dict[str, object]:
         """Vehicle b's SimRig.info() after `ticks` control ticks (its parts' counters then)."""

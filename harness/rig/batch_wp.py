@@ -5,8 +5,8 @@ The random draws of every part are a schedule (they depend on the time only, nev
 so harness.rig.batch draws them on the host at build from each vehicle's own SimRig (the single
 flight's own numpy streams, in the single flight's order) and hands the kernels tables:
 
-    read_kernel        the state part at a control tick: the newest message delivered, as the
-                       push index j of the truth it samples (its ring slot), its noise (additive on
+    read_kernel        the state part at a control tick (and into the records): the newest message
+                       delivered, as the push index j of the truth it samples (its ring slot), its noise (additive on
                        position, velocity and rates; a small rotation on the attitude) and, for
                        finite-difference velocities, the previous sample's index and 1 / its age
     issue_kernel       the command part at a tick: the rate low-pass, the command into its ring
@@ -69,24 +69,13 @@ class Actuation:
     alloc_z: wp.vec4
 
 
-@wp.kernel
-def read_kernel(
-    tick: wp.array(dtype=wp.int32), alive: wp.array(dtype=wp.int32), x0: wp.array2d(dtype=float),
-    ring: wp.array3d(dtype=float), idx: wp.array3d(dtype=wp.int32), off: wp.array3d(dtype=float),
-    flags: wp.array2d(dtype=wp.int32), seen: wp.array2d(dtype=float),
+@wp.func
+def sample(
+    k: int, b: int, j: int, ring: wp.array3d(dtype=float),
+    idx: wp.array3d(dtype=wp.int32), off: wp.array3d(dtype=float), flags: wp.array2d(dtype=wp.int32),
+    seen: wp.array2d(dtype=float),
 ):  # fmt: skip
-    """StateSource.read at tick k: seen[b] = the newest delivered sample of the truth (idx[b, k] =
-    [j, jp]: its push index, -1 for the start state before any message, and the previous sample's
-    for finite differences) with its noise. flags[b] = [attitude noise, finite-difference velocity]."""
-    b = wp.tid()
-    if alive[b] == 0:
-        return
-    k = tick[0]
-    j = idx[b, k, 0]
-    if j < 0:  # before the first message: the start state, known
-        for i in range(13):
-            seen[b, i] = x0[b, i]
-        return
+    """Vehicle b's seen state at tick k: push j of the truth (ring slot j % R) with its noise."""
     R = ring.shape[1]
     s = j % R
     for i in range(3):
@@ -117,6 +106,31 @@ def read_kernel(
         q = m / wp.length(m)
     for i in range(4):
         seen[b, 6 + i] = q[i]
+
+
+@wp.kernel
+def read_kernel(
+    tick: wp.array(dtype=wp.int32), alive: wp.array(dtype=wp.int32), x0: wp.array2d(dtype=float),
+    ring: wp.array3d(dtype=float), idx: wp.array3d(dtype=wp.int32), off: wp.array3d(dtype=float),
+    flags: wp.array2d(dtype=wp.int32), seen: wp.array2d(dtype=float), rec: wp.array3d(dtype=float),
+):  # fmt: skip
+    """StateSource.read at tick k: seen[b] = the newest delivered sample of the truth (idx[b, k] =
+    [j, jp]: its push index, -1 for the start state before any message, and the previous sample's
+    for finite differences) with its noise. flags[b] = [attitude noise, finite-difference velocity].
+    Also into the records' chunk rec (C, B, 13), row k % C (the FlightLog's seen_state)."""
+    b = wp.tid()
+    if alive[b] == 0:
+        return
+    k = tick[0]
+    j = idx[b, k, 0]
+    if j < 0:  # before the first message: the start state, known
+        for i in range(13):
+            seen[b, i] = x0[b, i]
+    else:
+        sample(k, b, j, ring, idx, off, flags, seen)
+    r = k % rec.shape[0]
+    for i in range(13):
+        rec[r, b, i] = seen[b, i]
 
 
 @wp.kernel
@@ -224,17 +238,3 @@ def after_step_kernel(
         dgyro_f[b] = dgyro_f[b] + g.a_dgyro * ((f - prev) / plant_dt - dgyro_f[b])
         for i in range(3):
             ring[b, s, 10 + i] = f[i]
-
-
-@wp.kernel
-def record_seen_kernel(
-    tick: wp.array(dtype=wp.int32), alive: wp.array(dtype=wp.int32), seen: wp.array2d(dtype=float),
-    rec: wp.array3d(dtype=float),
-):  # fmt: skip
-    """The state the controller read at tick k into the chunk's row k % C (the FlightLog's seen_state)."""
-    b = wp.tid()
-    if alive[b] == 0:
-        return
-    r = tick[0] % rec.shape[0]
-    for i in range(13):
-        rec[r, b, i] = seen[b, i]
