@@ -857,7 +857,7 @@ def bench_batch(
     device: Annotated[str, typer.Option(help="cpu or cuda:0")] = "cpu",
     json_out: Annotated[Path | None, typer.Option("--json", help="also write the results as JSON")] = None,
 ) -> None:
-    """Fly B copies of a scenario (seeds seed, seed+1, ...) in lockstep as one batch: simulated
+    """Fly B copies of a scenario (seeds seed, seed+1 and on) in lockstep as one batch: simulated
     flight-seconds per wall second in the steady state (compilation and graph capture timed apart),
     memory per vehicle, and one control tick's time by part."""
     from harness import bench
