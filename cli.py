@@ -982,6 +982,11 @@ def suite(
     jobs: Annotated[int, typer.Option(help="worker processes (local) or CPUs of a local Ray instance")] = 2,
     executor: Annotated[str, typer.Option(help="local, ray or batch (lockstep vehicles on --device)")] = "local",
     ray_address: Annotated[str | None, typer.Option(help="auto, HOST:PORT or ray://HOST:PORT (default: local)")] = None,
+    batch: Annotated[bool, typer.Option("--batch", help="with --executor ray: one Ray task per batch of vehicles")] = (
+        False
+    ),
+    gpus_per_task: Annotated[float | None, typer.Option(help="with --executor ray: GPUs per Ray task, e.g. 1")] = None,
+    max_vehicles: Annotated[int | None, typer.Option(help="most vehicles a batch (default 1024)")] = None,
     out_dir: Annotated[Path | None, typer.Option("--out", help="suite folder (default reports/suites/<time>)")] = None,
     resume: Annotated[bool, typer.Option("--resume", help="go on with --out, skipping its finished runs")] = False,
     device: Annotated[str, typer.Option(help="cpu or cuda:0 (for the Warp controllers)")] = "cpu",
@@ -997,7 +1002,7 @@ def suite(
 
     try:
         prep = prepare(list(paths or []), controllers, plants, seeds, seed_list, sweep, duration, jobs, executor,
-                       ray_address, out_dir, resume, device)  # fmt: skip
+                       ray_address, out_dir, resume, device, batch, gpus_per_task, max_vehicles)  # fmt: skip
     except SuiteInputError as e:
         _fail_input(e.messages)
     if check_junit_path(junit):

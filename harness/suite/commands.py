@@ -14,6 +14,8 @@ from harness.suite.executors import BatchExecutor, Executor, LocalExecutor, RayE
 from harness.suite.matrix import RunSpec, SuiteInputError, expand, parse_names, parse_seed_list, parse_sweeps
 from harness.suite.suite import check_out_dir, controller_types
 
+MAX_VEHICLES = 1024  # a batch's vehicles when --max-vehicles is not given
+
 
 @dataclass
 class Prepared:
@@ -34,7 +36,8 @@ def matrix_arguments(
     device: str,
 ) -> dict[str, Any]:
     """The arguments that decide what a suite flies, parsed (JSON values, paths absolute). The
-    rest (--jobs, --executor, --ray-address, --quiet) only decide where and how it is flown."""
+    rest (--jobs, --executor, --ray-address, --batch, --gpus-per-task, --max-vehicles, --quiet) only
+    decide where and how it is flown."""
     return {
         "PATH": [str(p.resolve()) for p in paths], "--controllers": controllers, "--plants": plants,
         "--seeds": seeds, "--seed-list": seed_list, "--sweep": [f"{k}={','.join(map(str, v))}" for k, v in sweeps],
@@ -100,6 +103,39 @@ def check_device(device: str) -> None:
         raise SuiteInputError([f"--device: must be cpu or cuda[:N] (got {device!r})"])
 
 
+def check_placement(
+    executor: str, device: str, batch: bool, gpus_per_task: float | None, max_vehicles: int | None
+) -> None:
+    """--batch, --gpus-per-task and --max-vehicles against --executor and --device (SuiteInputError)."""
+    import math
+
+    if batch and executor != "ray":
+        raise SuiteInputError(["--batch: only with --executor ray (--executor batch flies batches on this machine)"])
+    if max_vehicles is not None:
+        if executor != "batch" and not (executor == "ray" and batch):
+            raise SuiteInputError(["--max-vehicles: only with --executor batch or --executor ray --batch"])
+        if max_vehicles < 1:
+            raise SuiteInputError([f"--max-vehicles: must be >= 1 (got {max_vehicles})"])
+    if gpus_per_task is None:
+        return
+    g = gpus_per_task
+    if executor != "ray":
+        raise SuiteInputError([f"--gpus-per-task: only with --executor ray (the {executor} executor uses --device)"])
+    if not math.isfinite(g) or g < 0:
+        raise SuiteInputError([f"--gpus-per-task: must be >= 0 (got {g:g})"])
+    if g > 1 and g != int(g):
+        raise SuiteInputError([f"--gpus-per-task: a fraction only below 1, as Ray asks (got {g:g})"])
+    if g > 0 and device == "cpu":
+        raise SuiteInputError([f"--gpus-per-task {g:g}: the flights run on --device cpu and would not use a GPU "
+                               "(give --device cuda:0)"])  # fmt: skip
+    tail = device.partition(":")[2]
+    index = int(tail) if tail.isdigit() else 0
+    if g > 0 and index >= math.ceil(g):
+        seen = "cuda:0" if math.ceil(g) == 1 else f"cuda:0 to cuda:{math.ceil(g) - 1}"
+        raise SuiteInputError([f"--device {device}: a Ray task sees only the GPUs it is given, as {seen} (Ray sets "
+                               "CUDA_VISIBLE_DEVICES; give --device cuda:0)"])  # fmt: skip
+
+
 def prepare(
     paths: list[Path],
     controllers: str | None,
@@ -114,8 +150,13 @@ def prepare(
     out_dir: Path | None,
     resume: bool,
     device: str,
+    batch: bool = False,
+    gpus_per_task: float | None = None,
+    max_vehicles: int | None = None,
 ) -> Prepared:
-    """Raises SuiteInputError naming the argument; nothing is run or written."""
+    """Raises SuiteInputError naming the argument; nothing is run or written. `batch` (with the
+    ray executor): a Ray task per batch; `gpus_per_task`: the GPUs Ray gives every task;
+    `max_vehicles`: the most vehicles a batch (default 1024)."""
     from controller.registry import CONTROLLERS
     from harness.plants import PLANTS
 
@@ -125,6 +166,7 @@ def prepare(
         raise SuiteInputError([f"--executor: must be local, ray or batch (got {executor!r})"])
     if ray_address is not None and executor != "ray":
         raise SuiteInputError(["--ray-address: only with --executor ray"])
+    check_placement(executor, device, batch, gpus_per_task, max_vehicles)
     if duration_s is not None and not duration_s > 0:
         raise SuiteInputError([f"--duration: must be > 0 (got {duration_s})"])
     ctrl_names = parse_names("--controllers", controllers, CONTROLLERS.names())
@@ -140,10 +182,11 @@ def prepare(
         check_resume(out, arguments, specs)
     warm = controller_types(specs)
     ex: Executor
+    vehicles = max_vehicles or MAX_VEHICLES
     if executor == "ray":
-        ex = RayExecutor(ray_address, jobs, warm, device)
+        ex = RayExecutor(ray_address, jobs, warm, device, gpus_per_task or 0.0, batch, vehicles)
     elif executor == "batch":
-        ex = BatchExecutor(jobs, warm, device)
+        ex = BatchExecutor(jobs, warm, device, vehicles)
     else:
         ex = LocalExecutor(jobs, warm, device)
     return Prepared(specs, out, ex, arguments)

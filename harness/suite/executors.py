@@ -1,6 +1,7 @@
-"""Where the runs fly: `LocalExecutor` (a pool of J warm worker processes on this machine) or
-`RayExecutor` (one Ray task per run, on a local Ray instance or a cluster). Both yield
-(job, record, files) as runs finish, in completion order; the driver writes them.
+"""Where the runs fly: `LocalExecutor` (a pool of J warm worker processes on this machine),
+`BatchExecutor` (lockstep batches of vehicles on one device) or `RayExecutor` (one Ray task per
+run, or per batch with `batch=True`, on a local Ray instance or a cluster, GPUs per task if asked).
+Each yields (job, record, files) as runs finish, in completion order; the driver writes them.
 
 No queue of our own: the pool's and Ray's schedulers hand out the runs.
 """
@@ -103,18 +104,44 @@ def check_address(address: str, timeout_s: float = 3.0) -> None:
         raise SuiteInputError([f"--ray-address {address}: unreachable ({e.strerror or e})"]) from None
 
 
+def check_gpus(gpus_per_task: float, totals: dict[str, float], nodes: list[dict[str, Any]]) -> str:
+    """Why a Ray cluster cannot run tasks of `gpus_per_task` GPUs ("" when it can): none of its
+    nodes has that many. `totals`: ray.cluster_resources(); `nodes`: ray.nodes()."""
+    if gpus_per_task <= 0:
+        return ""
+    what = f"--gpus-per-task {gpus_per_task:g}"
+    cpus, gpus = totals.get("CPU", 0.0), totals.get("GPU", 0.0)
+    alive = [n for n in nodes if n.get("Alive", True)]
+    nodes_s = f"{len(alive)} node{'s' if len(alive) != 1 else ''}"
+    if gpus <= 0:
+        return f"{what}: the Ray cluster has no GPU (it has {cpus:g} CPUs and 0 GPUs on {nodes_s})"
+    most = max((float((n.get("Resources") or {}).get("GPU", 0.0)) for n in alive), default=0.0)
+    if gpus_per_task > most:
+        return (f"{what}: no node of the Ray cluster has {gpus_per_task:g} GPUs (it has {gpus:g} GPUs on {nodes_s}, "
+                f"at most {most:g} on one)")  # fmt: skip
+    return ""
+
+
 class RayExecutor:
-    """One Ray task per run (num_cpus=1), results taken as they finish (`ray.wait`).
+    """One Ray task per run (num_cpus=1, num_gpus=`gpus_per_task`), results taken as they finish
+    (`ray.wait`). With `batch`, the runs are planned as BatchExecutor.plan plans them: each batch
+    is one Ray task that flies it (harness.batch) on `device` and returns every vehicle's record
+    and files; the runs that cannot batch are ordinary tasks.
 
     address None: a Ray instance already initialized in this process, else a local one with
     `jobs` CPUs; "auto": the cluster this machine belongs to (`ray start` ran here);
     HOST:PORT: the head node's GCS address; ray://HOST:PORT: the Ray client server. Every node
     needs sampi installed with the same code (the scenario travels with the task; the run
-    folder's files come back with the result)."""
+    folder's files come back with the result). A task given GPUs sees them as cuda:0.. (Ray sets
+    CUDA_VISIBLE_DEVICES), hence `device` cuda:0. A cluster where no node has `gpus_per_task`
+    GPUs is refused (SuiteInputError) before anything runs."""
 
     name = "ray"
 
-    def __init__(self, address: str | None, jobs: int, warm: tuple[str, ...] = (), device: str = "cpu") -> None:
+    def __init__(
+        self, address: str | None, jobs: int, warm: tuple[str, ...] = (), device: str = "cpu",
+        gpus_per_task: float = 0.0, batch: bool = False, max_vehicles: int = 1024,
+    ) -> None:  # fmt: skip
         if address is not None:
             check_address(address)
         try:
@@ -124,7 +151,8 @@ class RayExecutor:
                 ["--executor ray: ray is not installed (pip install -e '.[cluster]')"]
             ) from None
         self.ray = ray
-        self.warm, self.device = warm, device
+        self.warm, self.device, self.gpus_per_task, self.batch = warm, device, gpus_per_task, batch
+        self.max_vehicles = max_vehicles
         self.started = False
         if not ray.is_initialized():
             try:
@@ -136,22 +164,50 @@ class RayExecutor:
                 first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
                 raise SuiteInputError([f"--ray-address {address}: cannot connect ({first})"]) from None
             self.started = True
-        self.task = ray.remote(num_cpus=1)(run_job)
+        problem = check_gpus(gpus_per_task, ray.cluster_resources(), ray.nodes()) if gpus_per_task > 0 else ""
+        if problem:
+            self.close()
+            raise SuiteInputError([problem])
+        self.task = ray.remote(num_cpus=1, num_gpus=gpus_per_task)(run_job)
+        self.batch_task = ray.remote(num_cpus=1, num_gpus=gpus_per_task)(fly_group_on_ray)
         self.refs: list[Any] = []
+        self.notes: list[str] = []
+        self.batches: list[dict[str, Any]] = []  # each batch's record, as BatchExecutor's
 
     def run(self, jobs: list[Job]) -> Iterator[Result]:
-        by_ref = {self.task.remote(j, self.warm): j for j in jobs}
+        groups: list[list[Job]] = []
+        singles = list(jobs)
+        if self.batch:
+            import sys
+
+            groups, rest = BatchExecutor(1, self.warm, self.device, self.max_vehicles).plan(jobs)
+            singles = [j for j, _ in rest]
+            gpus = f"{self.gpus_per_task:g} GPU" + ("s" if self.gpus_per_task != 1 else "")
+            head = f"ray: {{runs}} runs in {{batches}} batches on {self.device}, one Ray task each with {gpus}"
+            self.notes = plan_notes(groups, rest, head, "ray: {n} runs fly as single Ray tasks instead: {why}")
+            for line in self.notes:
+                print(line, file=sys.stderr)
+        # ref -> (a batch?, its runs)
+        by_ref: dict[Any, tuple[bool, list[Job]]] = {self.batch_task.remote(g, self.device): (True, g) for g in groups}
+        by_ref.update({self.task.remote(j, self.warm): (False, [j]) for j in singles})
         self.refs = list(by_ref)
         remaining = list(by_ref)
         while remaining:
             done, remaining = self.ray.wait(remaining, num_returns=1)
             for ref in done:
-                job = by_ref[ref]
+                is_batch, group = by_ref[ref]
                 try:
-                    rec, files = self.ray.get(ref)
+                    if is_batch:
+                        info, results = self.ray.get(ref)
+                        if info is not None:
+                            self.batches.append(info)
+                    else:
+                        results = [self.ray.get(ref)]
                 except Exception as e:  # the task or its worker failed
-                    rec, files = error_record(job, f"{type(e).__name__}: {str(e).splitlines()[0]}"), {}
-                yield job, rec, files
+                    why = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
+                    results = [(error_record(j, why), {}) for j in group]
+                for j, (rec, files) in zip(group, results, strict=True):
+                    yield j, rec, files
 
     def stop(self) -> None:
         for ref in self.refs:
@@ -163,6 +219,57 @@ class RayExecutor:
         if self.started:
             self.ray.shutdown()
             self.started = False
+
+
+def fly_group(
+    group: list[Job], device: str, where: dict[str, Any] | None = None
+) -> tuple[dict[str, Any] | None, list[tuple[dict[str, Any], dict[str, bytes]]]]:
+    """Fly one batch (its runs share harness.batch.batch_key) on `device`: (the batch's record,
+    [(record, files)] of each run in `group`'s order, as harness.suite.worker.record_flight makes
+    them); `where` (e.g. the Ray node) joins the batch's record. Never raises: a batch that cannot
+    be built or raises is an error record for each run (the batch's record None)."""
+    import time
+
+    from harness.batch import Batch
+    from harness.core.batch import BatchBuildError
+    from harness.suite.worker import record_flight
+
+    t0 = time.perf_counter()
+    try:
+        batch = Batch([j.loaded for j in group], device)
+        build_s = time.perf_counter() - t0
+        result = batch.fly()
+    except Exception as e:  # BatchBuildError, a missing Warp, a kernel that raised
+        why = f"batch: {e}" if isinstance(e, BatchBuildError) else f"batch: {type(e).__name__}: {e}"
+        return None, [(error_record(j, why), {}) for j in group]
+    info = {**result.info, "build_s": build_s, **(where or {})}
+    out = []
+    for j, log in zip(group, result.logs, strict=True):
+        timing = {"build_s": build_s / len(group), "fly_s": result.info["fly_s"] / len(group)}
+        out.append(record_flight(j, log, timing, extra={"batch": info}))
+    return info, out
+
+
+def fly_group_on_ray(
+    group: list[Job], device: str
+) -> tuple[dict[str, Any] | None, list[tuple[dict[str, Any], dict[str, bytes]]]]:
+    """fly_group as a Ray task; the batch's record says where it flew (the node, the GPU ids Ray
+    gave the task: CUDA_VISIBLE_DEVICES, so that `device` cuda:0 is the first of them)."""
+    import ray
+
+    where = {"ray": {"node_id": ray.get_runtime_context().get_node_id(),
+                     "gpu_ids": [str(g) for g in ray.get_gpu_ids()]}}  # fmt: skip
+    return fly_group(group, device, where)
+
+
+def plan_notes(batches: list[list[Job]], rest: list[tuple[Job, str]], head: str, fallback: str) -> list[str]:
+    """The lines that say how a suite was split: `head` with {runs} and {batches}, then one
+    `fallback` line ({n}, {why}) per reason that runs could not batch."""
+    reasons: dict[str, int] = {}
+    for _, why in rest:
+        reasons[why] = reasons.get(why, 0) + 1
+    lines = [head.format(runs=sum(map(len, batches)), batches=len(batches))]
+    return lines + [fallback.format(n=n, why=why) for why, n in reasons.items()]
 
 
 class BatchExecutor:
@@ -196,35 +303,17 @@ class BatchExecutor:
 
     def run(self, jobs: list[Job]) -> Iterator[Result]:
         import sys
-        import time
-
-        from harness.batch import Batch
-        from harness.core.batch import BatchBuildError
-        from harness.suite.worker import record_flight
 
         batches, rest = self.plan(jobs)
-        reasons: dict[str, int] = {}
-        for _, why in rest:
-            reasons[why] = reasons.get(why, 0) + 1
-        self.notes = [f"batch: {sum(map(len, batches))} runs in {len(batches)} batches on {self.device}"]
-        self.notes += [f"batch: {n} runs fly on the local executor instead: {why}" for why, n in reasons.items()]
+        self.notes = plan_notes(batches, rest, f"batch: {{runs}} runs in {{batches}} batches on {self.device}",
+                                "batch: {n} runs fly on the local executor instead: {why}")  # fmt: skip
         for line in self.notes:
             print(line, file=sys.stderr)
         for group in batches:
-            t0 = time.perf_counter()
-            try:
-                batch = Batch([j.loaded for j in group], self.device)
-            except (BatchBuildError, ImportError, ValueError) as e:
-                for j in group:
-                    yield j, error_record(j, f"batch: {e}"), {}
-                continue
-            build_s = time.perf_counter() - t0
-            result = batch.fly()
-            self.batches.append({**result.info, "build_s": build_s})
-            share = {"batch": {**result.info, "build_s": build_s}}
-            for j, log in zip(group, result.logs, strict=True):
-                timing = {"build_s": build_s / len(group), "fly_s": result.info["fly_s"] / len(group)}
-                rec, files = record_flight(j, log, timing, extra=share)
+            info, results = fly_group(group, self.device)
+            if info is not None:
+                self.batches.append(info)
+            for j, (rec, files) in zip(group, results, strict=True):
                 yield j, rec, files
         if rest:
             self.local = LocalExecutor(self.jobs, self.warm, self.device)
