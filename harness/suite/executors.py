@@ -152,6 +152,7 @@ class RayExecutor:
             ) from None
         self.ray = ray
         self.warm, self.device, self.gpus_per_task, self.batch = warm, device, gpus_per_task, batch
+        self.name = "ray-batch" if batch else "ray"  # suite.json's executor
         self.max_vehicles = max_vehicles
         self.started = False
         if not ray.is_initialized():

@@ -18,7 +18,7 @@ ray = pytest.importorskip("ray")
 
 from cli import app  # noqa: E402
 from harness.suite.executors import BatchExecutor, RayExecutor, check_gpus  # noqa: E402
-from harness.suite.matrix import expand  # noqa: E402
+from harness.suite.matrix import SuiteInputError, expand  # noqa: E402
 from harness.suite.suite import controller_types, run_suite  # noqa: E402
 
 CLEAN = """name: {name}
@@ -92,6 +92,7 @@ def test_ray_batches_write_the_local_batch_executors_folder(root: Path, tmp_path
             assert "batch" not in sb and "batch" not in sa, rid
     for name in ("table.md", "table.csv"):
         assert (tmp_path / "ray" / name).read_text() == (tmp_path / "local" / name).read_text(), name
+    assert json.loads((tmp_path / "ray" / "suite.json").read_text())["executor"] == "ray-batch"
     assert ray.is_initialized()  # the executor leaves a Ray instance it did not start
 
 
@@ -134,6 +135,14 @@ def test_bad_placements_exit_2_with_one_line(
     assert text.strip() == line
     assert not out.exists()  # nothing written, nothing flown
     assert ray.is_initialized()  # a refused suite leaves the instance it found
+
+
+def test_the_executor_refuses_gpus_the_cluster_lacks_before_any_task(local_ray: None) -> None:
+    """(Unrefused, the tasks would wait for a GPU forever.)"""
+    with pytest.raises(SuiteInputError) as e:
+        RayExecutor(None, 2, (), "cuda:0", gpus_per_task=1, batch=True)
+    assert e.value.messages == ["--gpus-per-task 1: the Ray cluster has no GPU (it has 2 CPUs and 0 GPUs on 1 node)"]
+    assert ray.is_initialized()
 
 
 def test_a_cluster_without_a_node_of_that_many_gpus_is_named() -> None:
