@@ -164,8 +164,9 @@ def run_suite(
         if not outcome.stopped:
             executor.close()
     run_wall = time.perf_counter() - t0
-    ids = {s.run_id for s in specs}
-    outcome.records = [r for r in results.read(res_path) if r["run_id"] in ids]
+    order = {s.run_id: i for i, s in enumerate(specs)}  # the tables in the plan's order, not the finishing order
+    mine = [r for r in results.read(res_path) if r["run_id"] in order]
+    outcome.records = sorted(mine, key=lambda r: order[r["run_id"]])
     t1 = time.perf_counter()
     from harness.suite.table import write_tables
 

@@ -40,14 +40,17 @@ def local_ray() -> Iterator[None]:
 
 
 def _scenarios(tmp_path: Path, root: Path) -> list[Path]:
-    """Two px4_pid circles without disturbances (they batch: one group) and hover.yaml, whose
-    noise disturbances have no batched form yet (ordinary tasks)."""
+    """Two px4_pid circles (they batch: one group) and a hover on the `model` plant, which has no
+    batched form (ordinary tasks)."""
     paths = []
     for name, radius in (("circle_r1", 1.0), ("circle_r15", 1.5)):
         p = tmp_path / f"{name}.yaml"
         p.write_text(CLEAN.format(name=name, radius=radius))
         paths.append(p)
-    return [*paths, root / "scenarios" / "hover.yaml"]
+    hover = tmp_path / "hover_model.yaml"
+    hover.write_text("name: hover_model\nduration_s: 1.0\nseed: 1\ntrajectory: {type: hover}\n"
+                     "plant: {type: model}\ncontroller: {type: px4_pid}\n")
+    return [*paths, hover]
 
 
 def _same(rec: dict[str, Any]) -> dict[str, Any]:
@@ -63,11 +66,11 @@ def test_ray_batches_write_the_local_batch_executors_folder(root: Path, tmp_path
     local = run_suite(specs, tmp_path / "local", local_ex, report=False)
     on_ray = run_suite(specs, tmp_path / "ray", ray_ex, report=False)
     assert local.ran == on_ray.ran == 9 and local.errors == on_ray.errors == 0
-    # the plan: the six circles in batches of 4 and 2, the three hovers one task each
+    # the plan: the six circles in batches of 4 and 2, the three hovers on the model plant one task each
     assert sorted(b["vehicles"] for b in ray_ex.batches) == sorted(b["vehicles"] for b in local_ex.batches) == [2, 4]
     assert ray_ex.notes == [
         "ray: 6 runs in 2 batches on cpu, one Ray task each with 0 GPUs",
-        "ray: 3 runs fly as single Ray tasks instead: disturbance actuator_noise has no batched form",
+        "ray: 3 runs fly as single Ray tasks instead: plant model has no batched form",
     ]
     recs_local = {r["run_id"]: r for r in local.records}
     recs_ray = {r["run_id"]: r for r in on_ray.records}
