@@ -12,6 +12,8 @@ Parts (each writes its results into the JSON file, so that parts can be flown on
              actuator_noise and process_noise removed (solver warp for both)
     wrench   clean, plus a constant body force and torque (the noise's path into the plant,
              deterministic: per seed, batch against single)
+    replay   the noisy paper cell, per seed: the batch against single flights whose disturbances
+             draw the batch's own device streams (the same noise in both)
     split    the paper cell with one noise source at a time (dryden alone: noise removed;
              actuator + process noise alone: dryden replaced by its mean wind)
     streams  the noise itself, no flight: each batched noise slot against its single-vehicle
@@ -161,6 +163,72 @@ def part(name: str, specs: list[Any]) -> dict[str, Any]:
         "plant": scn.plant.type, "duration_s": scn.duration_s, "seeds": [s.seed for s in specs],
         "disturbances": [d.model_dump(mode="json") for d in scn.disturbances],
         "sweep": {k: v for k, v in specs[0].sweep.items() if k != "disturbances"},
+        "batch": batch, "local": local, "batch_info": info, "batch_cpu_s": t1 - t0,
+        "local_cpu_s": time.perf_counter() - t1, "load_before": load0, "load_after": load(),
+    }  # fmt: skip
+
+
+class DeviceStreams:
+    """A single flight's disturbances drawn from the batch's own device streams: vehicle `seed`'s
+    batched slots (harness.disturbances.batch_disturbances, a batch of one), stepped at the single
+    flight's times with its float64 state rounded to float32; summed as Combined sums its parts."""
+
+    def __init__(self, cfgs: list[Any], params: Any, seed: int, plant_dt_s: float, duration_s: float) -> None:
+        import warp as wp
+
+        from harness.core.batch import EFFECT_COLS
+        from harness.disturbances import batch_disturbances
+
+        self.wp, self.dt = wp, plant_dt_s
+        self.slots = batch_disturbances([cfgs], [params], [seed], "cpu", duration_s=duration_s)
+        with wp.ScopedDevice("cpu"):
+            self.clock = wp.zeros(1, dtype=wp.int32)
+            self.state = wp.zeros((1, 13), dtype=float)
+            self.alive = wp.array(np.ones(1, dtype=np.int32), dtype=wp.int32)
+            self.out = wp.zeros((1, EFFECT_COLS), dtype=float)
+        for d in self.slots:
+            d.reset()
+
+    def effect(self, t_s: float, state: Any) -> Any:
+        from harness.core import Effect
+
+        self.clock.assign(np.array([round(t_s / self.dt)], dtype=np.int32))
+        self.state.assign(np.asarray(state[:13], dtype=np.float32)[None, :])
+        self.out.zero_()
+        for d in self.slots:
+            d.add(self.clock, self.dt, self.state, self.alive, self.out)
+        e = self.out.numpy()[0].astype(np.float64)
+        return Effect(e[0:3].copy(), e[3:6].copy(), e[6:9].copy())
+
+
+def replay(specs: list[Any]) -> dict[str, Any]:
+    """The noisy paper cell, per seed: the batch against single flights (the local executor's
+    build and fly) whose disturbances are the batch's own device streams (DeviceStreams) in place
+    of numpy's: the same noise in both, so what is left is the implementation."""
+    import dataclasses
+
+    from harness.flight import build
+    from harness.plants import plant_params
+    from harness.runner import fly
+
+    load0, t0 = load(), time.perf_counter()
+    batch, info = fly_batched(specs)
+    t1 = time.perf_counter()
+    local = []
+    for s in specs:
+        scn = s.loaded.scenario
+        flight = build(s.loaded, device="cpu")
+        params = plant_params(s.loaded.plant_vehicle or s.loaded.vehicle, scn.plant.mismatch)
+        streams = DeviceStreams(list(scn.disturbances), params, scn.seed, 1.0 / scn.rates.plant_hz, scn.duration_s)
+        t = time.perf_counter()
+        log = fly(dataclasses.replace(flight, disturbances=streams))  # type: ignore[arg-type]  # duck: effect()
+        local.append(row(s.seed, log, time.perf_counter() - t))
+        print(f"  replay seed {s.seed}: MAE {local[-1]['mae_m']:.5f}", file=sys.stderr)
+    scn = specs[0].loaded.scenario
+    return {
+        "scenario": str(Path(specs[0].scenario_file).resolve().relative_to(ROOT)), "controller": scn.controller.type,
+        "plant": scn.plant.type, "duration_s": scn.duration_s, "seeds": [s.seed for s in specs],
+        "disturbances": [d.model_dump(mode="json") for d in scn.disturbances], "sweep": dict(specs[0].sweep),
         "batch": batch, "local": local, "batch_info": info, "batch_cpu_s": t1 - t0,
         "local_cpu_s": time.perf_counter() - t1, "load_before": load0, "load_after": load(),
     }  # fmt: skip
@@ -327,11 +395,19 @@ def _noisy_md(name: str, res: dict[str, Any]) -> list[str]:
     return lines
 
 
+PER_SEED = {
+    "clean": ("without the noise", "Without the noise"),
+    "wrench": ("without the noise, plus a constant body wrench", "Without the noise, with a constant body wrench"),
+    "replay": ("with the noise, the single flights drawing the batch's device streams",
+               "With the batch's own streams in the single flights"),
+}  # fmt: skip
+
+
 def _clean_md(name: str, res: dict[str, Any]) -> list[str]:
     rows = judge_clean(res)
+    what, verdict_what = PER_SEED[name]
     lines = [
-        f"### {name}: {res['controller']} on {res['plant']}, `{res['scenario']}` without the noise, "
-        f"{res['duration_s']} s",
+        f"### {name}: {res['controller']} on {res['plant']}, `{res['scenario']}` {what}, {res['duration_s']} s",
         "",
         f"Disturbances: {', '.join(d['type'] for d in res['disturbances'])} ({json.dumps(res['disturbances'])}); "
         f"sweep {res['sweep'] or 'none'}. One batch of {res['batch_info']['vehicles']}; load average "
@@ -348,7 +424,7 @@ def _clean_md(name: str, res: dict[str, Any]) -> list[str]:
                      f"{'yes' if r['within'] else 'NO'} |")  # fmt: skip
     ok = all(r["within"] for r in rows)
     verdict = "every seed within" if ok else "NOT all within"
-    lines += ["", f"**Without the noise, batch against single per seed: {verdict} 1 % (or 0.2 mm).**", ""]
+    lines += ["", f"**{verdict_what}, batch against single per seed: {verdict} 1 % (or 0.2 mm).**", ""]
     return lines
 
 
@@ -400,7 +476,7 @@ def render() -> None:
         res = r["result"]
         if name == "streams":
             lines += _streams_md(res)
-        elif name in ("clean", "wrench"):
+        elif name in ("clean", "wrench", "replay"):
             lines += _clean_md(name, res)
         else:
             lines += _noisy_md(name, res)
@@ -440,6 +516,8 @@ def main(argv: list[str] | None = None) -> None:
         elif name == "wrench":
             jobs = [(name, lambda: part("wrench", runs(PAPER, args.clean_seeds, args.paper_duration, keep=(),
                                                         add=[WRENCH])))]  # fmt: skip
+        elif name == "replay":
+            jobs = [(name, lambda: replay(runs(PAPER, args.clean_seeds, args.paper_duration)))]
         elif name == "split":
             jobs = [
                 (f"split_{tag}", lambda keep=keep, tag=tag: part(f"split_{tag}",
@@ -450,7 +528,9 @@ def main(argv: list[str] | None = None) -> None:
         elif name == "streams":
             jobs = [(name, lambda: streams(args.stream_seeds))]
         else:
-            raise SystemExit(f"error: --parts: unknown part {name!r} (px4, paper, clean, wrench, split, streams)")
+            raise SystemExit(
+                f"error: --parts: unknown part {name!r} (px4, paper, clean, wrench, replay, split, streams)"
+            )
         for key, job in jobs:
             result = job()
             data["parts"][key] = {"command": command, "date": date, "result": result}
