@@ -10,8 +10,11 @@ Parts (each writes its results into the JSON file, so that parts can be flown on
              noise), controller.nmpc_guidance.nmpc.solver = warp for both executors
     clean    the paper cell without the noise: dryden replaced by a steady wind of its mean,
              actuator_noise and process_noise removed (solver warp for both)
+    clean_casadi  clean, the single flights on the file's own guidance solver (CasADi)
     wrench   clean, plus a constant body force and torque (the noise's path into the plant,
              deterministic: per seed, batch against single)
+    quicklook  the noisy paper cell, 2 seeds, 3 s, the single flights on CasADi: the batch, the
+             local executor, and the local executor drawing the batch's streams
     replay   the noisy paper cell, per seed: the batch against single flights whose disturbances
              draw the batch's own device streams (the same noise in both)
     split    the paper cell with one noise source at a time (dryden alone: noise removed;
@@ -55,6 +58,7 @@ PX4 = ROOT / "scenarios" / "circle_wind.yaml"
 PAPER = ROOT / "scenarios" / "paper" / "circle_wind.yaml"
 WARP_SOLVER = ("controller.nmpc_guidance.nmpc.solver", ["warp"])
 NOISE = ("actuator_noise", "process_noise", "dryden")
+PARTS = ("px4", "paper", "clean", "clean_casadi", "wrench", "replay", "quicklook", "split", "streams")
 
 
 def machine() -> dict[str, Any]:
@@ -99,15 +103,16 @@ WRENCH = {"type": "body_force", "force_b_n": [0.3, -0.2, -0.5], "torque_b_nm": [
 
 
 def runs(path: Path, seeds: int, duration_s: float | None, keep: tuple[str, ...] | None = None,
-         add: list[dict[str, Any]] | None = None) -> list[Any]:  # fmt: skip
+         add: list[dict[str, Any]] | None = None, warp_solver: bool = True) -> list[Any]:  # fmt: skip
     """The suite's runs of `path` (its seed and the seeds - 1 after it); solver warp where the
     controller has a guidance; keep: which noise disturbances to keep (None: the file's own);
-    add: disturbances appended."""
+    add: disturbances appended; warp_solver False: the file's own solver (the batch always solves
+    with the Warp NMPC)."""
     from harness.scenario_io import load_scenario
     from harness.suite.matrix import expand
 
     sweeps: list[tuple[str, list[Any]]] = []
-    if getattr(load_scenario(path).scenario.controller, "nmpc_guidance", None) is not None:
+    if warp_solver and getattr(load_scenario(path).scenario.controller, "nmpc_guidance", None) is not None:
         sweeps.append(WARP_SOLVER)
     if keep is not None:
         base = [d.model_dump(mode="json") for d in load_scenario(path).scenario.disturbances]
@@ -234,6 +239,33 @@ def replay(specs: list[Any]) -> dict[str, Any]:
     }  # fmt: skip
 
 
+def quicklook(specs: list[Any]) -> dict[str, Any]:
+    """The earlier quick look again (the noisy paper cell, a few seeds, short flights, the single
+    flights on the file's own solver, CasADi's gn): per seed the batch, the local executor's single
+    flight (numpy's streams) and the same single flight drawing the batch's device streams."""
+    out = replay(specs)
+    out["replay"] = out.pop("local")
+    out["local"] = fly_local(specs)
+    return out
+
+
+def _quicklook_md(res: dict[str, Any]) -> list[str]:
+    lines = [
+        f"### quicklook: the earlier quick look again: {res['controller']} on {res['plant']}, `{res['scenario']}` "
+        f"with the noise, {res['duration_s']} s, the single flights on the file's own solver (CasADi gn)",
+        "",
+        f"Load average {res['load_before']} before, {res['load_after']} after.",
+        "",
+        "| seed | batch MAE (mm) | single, numpy's streams (the local executor) | single, the batch's device streams |",
+        "|---|---|---|---|",
+    ]
+    for b, lo, rp in zip(res["batch"], res["local"], res["replay"], strict=True):
+        lines.append(f"| {b['seed']} | {b['mae_m'] * 1e3:.4f} | {lo['mae_m'] * 1e3:.4f} "
+                     f"({(b['mae_m'] / lo['mae_m'] - 1) * 100:+.1f} %) | {rp['mae_m'] * 1e3:.4f} "
+                     f"({(b['mae_m'] / rp['mae_m'] - 1) * 100:+.3f} %) |")  # fmt: skip
+    return [*lines, ""]
+
+
 # ---- the noise itself -----------------------------------------------------------------------
 
 
@@ -304,8 +336,27 @@ def streams(n_seeds: int = 200, steps: int = 4000) -> dict[str, Any]:
         entry["batch_max_abs_corr_between_vehicles"] = float(np.abs(corr).max())
         entry["identical_streams"] = int(sum(np.array_equal(batched[i, a], batched[i, b])
                                              for a in range(n_seeds) for b in range(a + 1, n_seeds)))  # fmt: skip
+        if cfg.type == "dryden":  # type: ignore[attr-defined]
+            dry = make_disturbances(cfgs, params, seeds[0]).parts[i]
+            for name, arr in (("single", single[i]), ("batch", batched[i])):
+                entry[name].update(dryden_innovations(dry, arr[:, :, 6:9].astype(np.float64), dt_s))
         out["slots"].append(entry)
     return out
+
+
+def dryden_innovations(dry: Any, air_w_mps: np.ndarray, dt_s: float) -> dict[str, list[float]]:
+    """Dryden's fresh noise recovered from its air velocity at rest (seeds, steps, 3): xi = axes^T
+    (air - mean), the airspeed |air| (the vehicle at rest), a = exp(-dt V / L), and
+    (xi' - a xi) / (sigma sqrt(1 - a^2)), which is N(0, 1) for the single flight's Dryden: its std
+    per axis (`innovation_std`, 1 expected; about 0.1 % from 1 by chance at 800,000 draws, while the
+    airspeed's own spread keeps the raw increments' std a few % apart between two seed sets), and
+    the first draw's std over the seeds in units of sigma (`stationary_std`, 1 expected)."""
+    sigma, length = dry.scales(1.0)
+    xi = (air_w_mps - dry.mean) @ dry.axes
+    speed = np.linalg.norm(air_w_mps, axis=-1)[:, :-1, None]
+    a = np.exp(-dt_s * speed / length)
+    e = (xi[:, 1:] - a * xi[:, :-1]) / (sigma * np.sqrt(1.0 - a * a))
+    return {"innovation_std": e.std(axis=(0, 1)).tolist(), "stationary_std": (xi[:, 0].std(axis=0) / sigma).tolist()}
 
 
 # ---- statistics and the report --------------------------------------------------------------
@@ -398,6 +449,8 @@ def _noisy_md(name: str, res: dict[str, Any]) -> list[str]:
 PER_SEED = {
     "clean": ("without the noise", "Without the noise"),
     "wrench": ("without the noise, plus a constant body wrench", "Without the noise, with a constant body wrench"),
+    "clean_casadi": ("without the noise, the single flights on the file's own solver (CasADi), the batch on Warp's",
+                     "Without the noise, CasADi single flights against the Warp batch"),
     "replay": ("with the noise, the single flights drawing the batch's device streams",
                "With the batch's own streams in the single flights"),
 }  # fmt: skip
@@ -449,6 +502,16 @@ def _streams_md(res: dict[str, Any]) -> list[str]:
                      f"{f(si['increment_std'])} | {f(ba['increment_std'])} | "
                      f"{f(si['autocorr_lag1'])} | {f(ba['autocorr_lag1'])} | {l100[0]} | {l100[1]} | "
                      f"{s['batch_max_abs_corr_between_vehicles']:.3f} | {s['identical_streams']} |")  # fmt: skip
+    for s in res["slots"]:
+        if "innovation_std" in s["single"]:
+            si, ba = s["single"], s["batch"]
+            lines += [
+                "",
+                f"dryden's fresh noise recovered from its output (standardized innovations (xi' - a xi) / "
+                f"(sigma sqrt(1 - a^2)), u, v, w; 1 expected): std single {f(si['innovation_std'])}, batch "
+                f"{f(ba['innovation_std'])}; the first draw's std over the seeds / sigma: single "
+                f"{f(si['stationary_std'])}, batch {f(ba['stationary_std'])}.",
+            ]
     return [*lines, ""]
 
 
@@ -476,7 +539,9 @@ def render() -> None:
         res = r["result"]
         if name == "streams":
             lines += _streams_md(res)
-        elif name in ("clean", "wrench", "replay"):
+        elif name == "quicklook":
+            lines += _quicklook_md(res)
+        elif name in PER_SEED:
             lines += _clean_md(name, res)
         else:
             lines += _noisy_md(name, res)
@@ -495,16 +560,22 @@ def main(argv: list[str] | None = None) -> None:
     r.add_argument("--paper-duration", type=float, default=None)
     r.add_argument("--clean-seeds", type=int, default=5)
     r.add_argument("--split-seeds", type=int, default=30)
+    r.add_argument("--quick-seeds", type=int, default=2)
+    r.add_argument("--quick-duration", type=float, default=3.0)
     r.add_argument("--stream-seeds", type=int, default=200)
     sub.add_parser("render")
     args = ap.parse_args(argv)
     if args.cmd == "render":
         render()
         return
+    parts = args.parts.split(",")
+    unknown = [p for p in parts if p not in PARTS]
+    if unknown:  # before anything flies
+        ap.error(f"--parts: unknown part {unknown[0]!r} (got {args.parts}; known: {', '.join(PARTS)})")
     data = json.loads(JSON_PATH.read_text()) if JSON_PATH.exists() else {"parts": {}}
     data["machine"] = machine()
     command = "python reports/batch/agreement.py " + " ".join(shlex.quote(a) for a in (argv or sys.argv[1:]))
-    for name in args.parts.split(","):
+    for name in parts:
         date = dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
         jobs: list[tuple[str, Any]]
         if name == "px4":
@@ -513,11 +584,16 @@ def main(argv: list[str] | None = None) -> None:
             jobs = [(name, lambda: part("paper", runs(PAPER, args.paper_seeds, args.paper_duration)))]
         elif name == "clean":
             jobs = [(name, lambda: part("clean", runs(PAPER, args.clean_seeds, args.paper_duration, keep=())))]
+        elif name == "clean_casadi":
+            jobs = [(name, lambda: part("clean_casadi", runs(PAPER, args.clean_seeds, args.paper_duration, keep=(),
+                                                              warp_solver=False)))]  # fmt: skip
         elif name == "wrench":
             jobs = [(name, lambda: part("wrench", runs(PAPER, args.clean_seeds, args.paper_duration, keep=(),
                                                         add=[WRENCH])))]  # fmt: skip
         elif name == "replay":
             jobs = [(name, lambda: replay(runs(PAPER, args.clean_seeds, args.paper_duration)))]
+        elif name == "quicklook":
+            jobs = [(name, lambda: quicklook(runs(PAPER, args.quick_seeds, args.quick_duration, warp_solver=False)))]
         elif name == "split":
             jobs = [
                 (f"split_{tag}", lambda keep=keep, tag=tag: part(f"split_{tag}",
@@ -527,10 +603,8 @@ def main(argv: list[str] | None = None) -> None:
             ]  # fmt: skip
         elif name == "streams":
             jobs = [(name, lambda: streams(args.stream_seeds))]
-        else:
-            raise SystemExit(
-                f"error: --parts: unknown part {name!r} (px4, paper, clean, wrench, replay, split, streams)"
-            )
+        else:  # PARTS and this chain name the same parts
+            raise AssertionError(name)
         for key, job in jobs:
             result = job()
             data["parts"][key] = {"command": command, "date": date, "result": result}
