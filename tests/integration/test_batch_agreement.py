@@ -17,6 +17,9 @@ the test computes the same numbers; and they hold with margin (measured 2026-12-
   width (the criterion fails at 1), Welch p 0.84, SD ratio 1.17;
   a hover in strong actuator and process noise (the error is the noise's: a wrong noise scale moves
   the MAE in proportion): MAE 7.20 mm vs 6.99, 0.25 of the half width, p 0.73, SD ratio 0.94.
+Seen failing (harness/disturbances_batch.py broken by hand, then restored): every vehicle on
+vehicle 0's stream (all four tests), the stream keyed by the vehicle's row as well as its seed
+(the two stream tests), the noise 1.5 times too strong (the hover cell: 10.80 mm against 6.99).
 Statistical note: even for identical distributions, "each mean inside the other's 95 % interval"
 fails for about 1 seed set in 6 (the difference of two means has sqrt(2) times one mean's
 standard error); the margins above are what makes this seed set a stable test.
