@@ -17,8 +17,6 @@ Parts (each writes its results into the JSON file, so that parts can be flown on
              local executor, and the local executor drawing the batch's streams
     replay   the noisy paper cell, per seed: the batch against single flights whose disturbances
              draw the batch's own device streams (the same noise in both)
-    split    the paper cell with one noise source at a time (dryden alone: noise removed;
-             actuator + process noise alone: dryden replaced by its mean wind)
     streams  the noise itself, no flight: each batched noise slot against its single-vehicle
              object over many seeds at a fixed state (std, lag-1 autocorrelation), and the
              correlation between vehicles' streams
@@ -58,7 +56,7 @@ PX4 = ROOT / "scenarios" / "circle_wind.yaml"
 PAPER = ROOT / "scenarios" / "paper" / "circle_wind.yaml"
 WARP_SOLVER = ("controller.nmpc_guidance.nmpc.solver", ["warp"])
 NOISE = ("actuator_noise", "process_noise", "dryden")
-PARTS = ("px4", "paper", "clean", "clean_casadi", "wrench", "replay", "quicklook", "split", "streams")
+PARTS = ("px4", "paper", "clean", "clean_casadi", "wrench", "replay", "quicklook", "streams")
 
 
 def machine() -> dict[str, Any]:
@@ -559,7 +557,6 @@ def main(argv: list[str] | None = None) -> None:
     r.add_argument("--paper-seeds", type=int, default=50)
     r.add_argument("--paper-duration", type=float, default=None)
     r.add_argument("--clean-seeds", type=int, default=5)
-    r.add_argument("--split-seeds", type=int, default=30)
     r.add_argument("--quick-seeds", type=int, default=2)
     r.add_argument("--quick-duration", type=float, default=3.0)
     r.add_argument("--stream-seeds", type=int, default=200)
@@ -594,13 +591,6 @@ def main(argv: list[str] | None = None) -> None:
             jobs = [(name, lambda: replay(runs(PAPER, args.clean_seeds, args.paper_duration)))]
         elif name == "quicklook":
             jobs = [(name, lambda: quicklook(runs(PAPER, args.quick_seeds, args.quick_duration, warp_solver=False)))]
-        elif name == "split":
-            jobs = [
-                (f"split_{tag}", lambda keep=keep, tag=tag: part(f"split_{tag}",
-                                                                 runs(PAPER, args.split_seeds, args.paper_duration,
-                                                                      keep=keep)))
-                for tag, keep in (("dryden", ("dryden",)), ("actuator_process", ("actuator_noise", "process_noise")))
-            ]  # fmt: skip
         elif name == "streams":
             jobs = [(name, lambda: streams(args.stream_seeds))]
         else:  # PARTS and this chain name the same parts
