@@ -853,6 +853,7 @@ def bench_flight(
 def bench_batch(
     scenario: Annotated[Path, typer.Argument(help="scenario YAML file")] = Path("scenarios/circle_wind.yaml"),
     vehicles: Annotated[str, typer.Option(help="comma list of batch sizes B")] = "1,10,100",
+    controller: Annotated[str | None, typer.Option(help="replace the scenario's controller (its defaults)")] = None,
     duration: Annotated[float | None, typer.Option(help="override duration_s (default 20 s)")] = 20.0,
     device: Annotated[str, typer.Option(help="cpu or cuda:0")] = "cpu",
     json_out: Annotated[Path | None, typer.Option("--json", help="also write the results as JSON")] = None,
@@ -874,7 +875,7 @@ def bench_batch(
         _fail_input([f"--vehicles: each at least 1 (got {vehicles!r})"])
     _check_out_file(json_out, "--json")
     try:
-        rows = bench.bench_batch(scenario, sizes, duration, device)
+        rows = bench.bench_batch(scenario, sizes, duration, device, controller=controller)
     except ScenarioError as e:
         _fail_input(e.messages)
     except BatchBuildError as e:
@@ -894,7 +895,8 @@ def bench_batch(
                   f"{r.build_s:.2f} s, capture {r.capture_s:.2f} s, graph {'yes' if r.graph else 'no'}{gpu}",
                   highlight=False)  # fmt: skip
     if json_out is not None:
-        command = f"sampi bench batch {scenario} --vehicles {vehicles} --duration {duration} --device {device}"
+        ctrl = f" --controller {controller}" if controller else ""
+        command = f"sampi bench batch {scenario} --vehicles {vehicles}{ctrl} --duration {duration} --device {device}"
         _write_json(json_out, _bench_record(command, results=[r.__dict__ for r in rows]))
 
 

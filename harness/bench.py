@@ -674,7 +674,8 @@ def array_bytes(obj: Any, seen: set[int] | None = None, depth: int = 0) -> int:
 
 
 def bench_batch(
-    scenario: Path, vehicles: list[int], duration_s: float | None = 20.0, device: str = "cpu", profile_ticks: int = 50
+    scenario: Path, vehicles: list[int], duration_s: float | None = 20.0, device: str = "cpu", profile_ticks: int = 50,
+    controller: str | None = None,
 ) -> list[BatchTiming]:
     """For each B: build a batch of B copies of `scenario` (seeds seed, seed+1, ...), fly it once
     (compiling and capturing), then again (the steady state timed), and time one control tick's
@@ -682,7 +683,7 @@ def bench_batch(
     from harness.batch import Batch
     from harness.scenario_io import apply_overrides, load_scenario
 
-    loaded, _ = apply_overrides(load_scenario(scenario), duration_s=duration_s)
+    loaded, _ = apply_overrides(load_scenario(scenario), controller=controller, duration_s=duration_s)
     out = []
     for n in vehicles:
         group = [apply_overrides(loaded, seed=loaded.scenario.seed + i)[0] for i in range(n)]
