@@ -865,8 +865,7 @@ def bench_batch(
     from harness.core.batch import BatchBuildError
     from harness.scenario_io import ScenarioError
 
-    if not (device == "cpu" or device.startswith("cuda")):
-        _fail_input([f"--device: must be cpu or cuda[:N] (got {device!r})"])
+    _check_bench_device(device)
     try:
         sizes = [int(v) for v in vehicles.split(",")]
     except ValueError:
@@ -879,7 +878,7 @@ def bench_batch(
     except ScenarioError as e:
         _fail_input(e.messages)
     except BatchBuildError as e:
-        _fail_input([f"{scenario}: {e}"])
+        _fail_input([str(e) if str(e).startswith(str(scenario)) else f"{scenario}: {e}"])
     r0 = rows[0]
     parts = list(r0.parts_ms)
     print_table(

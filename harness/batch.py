@@ -39,7 +39,7 @@ from harness.core import NX, ExitStatus, RateGains, RateLoop, hover_state, lowpa
 from harness.core.batch import CMD_COLS, EFFECT_COLS, REF_COLS, BatchBuildError, BatchController, BatchPlant, BatchRig
 from harness.disturbances import DISTURBANCES, batch_disturbances
 from harness.flightlog import FlightLog
-from harness.plants import PLANTS, plant_params
+from harness.plants import PLANTS, model_differences, plant_params
 from harness.rig import RigConfig
 from harness.runner import GROUNDED_S
 from harness.scenario_io import LoadedScenario, load_rig
@@ -55,6 +55,14 @@ REC_COLS = NX + 3 + 3 + CMD_COLS + 4  # state, ref pos, ref vel, cmd, motors
 
 # controller fields that fix an array's shape or a kernel's form: equal across one batch
 SHAPE_FIELDS = ("samples", "rollouts", "horizon_steps", "horizon_s", "output")
+# the guidance NMPC's (controller.nmpc_warp solves one problem shape a batch)
+NMPC_SHAPE_FIELDS = ("horizon_steps", "horizon_s", "gn_iterations")
+
+
+def _whole_periods(step_s: float, control_dt_s: float) -> bool:
+    """A horizon step the reference table's rows (one a control period) can give."""
+    ratio = step_s / control_dt_s
+    return round(ratio) >= 1 and abs(ratio - round(ratio)) <= 1e-6
 
 
 def batch_key(loaded: LoadedScenario) -> tuple[Any, ...]:
@@ -64,7 +72,10 @@ def batch_key(loaded: LoadedScenario) -> tuple[Any, ...]:
     scn = loaded.scenario
     ctrl = scn.controller
     shape = tuple(getattr(ctrl, f, None) for f in SHAPE_FIELDS)
-    return (ctrl.type, scn.plant.type, scn.rates.control_hz, scn.rates.plant_hz, shape, rig_form(loaded))
+    nmpc = getattr(getattr(ctrl, "nmpc_guidance", None), "nmpc", None)
+    guided = getattr(ctrl, "guidance", "off") == "on" and nmpc is not None
+    nmpc_shape = tuple(getattr(nmpc, f, None) for f in NMPC_SHAPE_FIELDS) if guided else None
+    return (ctrl.type, scn.plant.type, scn.rates.control_hz, scn.rates.plant_hz, shape, nmpc_shape, rig_form(loaded))
 
 
 def rig_of(loaded: LoadedScenario) -> RigConfig:
@@ -100,9 +111,23 @@ def batch_problem(loaded: LoadedScenario) -> str:
     wrench = getattr(scn.controller, "output", "ctbr") == "wrench"
     if not rig.ideal and rig.inner_loop is None and rig.has_delay and wrench:
         return "a wrench controller behind a rig's delay without an inner loop flies the hover's rates first (no batch)"
-    guidance = getattr(scn.controller, "nmpc_guidance", None)
-    if getattr(scn.controller, "guidance", "off") == "on" and getattr(guidance, "mode", "") == "realtime":
-        return "realtime guidance paces the flight to the wall clock (guidance mode simtime batches, on the Warp NMPC)"
+    ctrl, dt = scn.controller, 1.0 / scn.rates.control_hz
+    steps = getattr(ctrl, "horizon_steps", None)
+    if steps and not _whole_periods(ctrl.horizon_s / steps, dt):  # type: ignore[attr-defined]
+        return (f"controller.horizon_s / horizon_steps is not a whole number of control periods ({dt:g} s): the "
+                "batch reads its reference a control period a row")  # fmt: skip
+    guidance = getattr(ctrl, "nmpc_guidance", None)
+    if getattr(ctrl, "guidance", "off") == "on" and guidance is not None:
+        if getattr(guidance, "mode", "") == "realtime":
+            return ("realtime guidance paces the flight to the wall clock (guidance mode simtime batches, on the Warp "
+                    "NMPC)")
+        nmpc = guidance.nmpc
+        if not _whole_periods(nmpc.horizon_s / nmpc.horizon_steps, dt):
+            return (f"controller.nmpc_guidance.nmpc's step is not a whole number of control periods ({dt:g} s): the "
+                    "batch reads its reference a control period a row")  # fmt: skip
+        if not rig.ideal and rig.compensates() and rig.nominal_delay_s[1] >= dt:
+            return ("a guided controller behind a compensated command delay of a control period or more requests its "
+                    "plans at shifted times (the single flight's schedule; no batch)")  # fmt: skip
     return ""
 
 
@@ -151,7 +176,8 @@ class Batch:
         keys = {batch_key(ls) for ls in loaded}
         if len(keys) > 1:
             got = sorted(map(str, keys))
-            raise BatchBuildError(f"one batch flies one controller type, plant type and rate (got {got})")
+            raise BatchBuildError(f"one batch flies one batch_key (controller, plant, rates, shapes, rig form; got "
+                                  f"{got})")
         for ls in loaded:
             why = batch_problem(ls)
             if why:
@@ -394,7 +420,8 @@ class Batch:
 
         state, ref_pos, ref_vel, cmd, motors = take(NX), take(3), take(3), take(CMD_COLS), take(4)
         plant_info = self.plant.info()[b]
-        plant_info = {**plant_info, "vehicle": self.params[b].name, "model_vehicle": ls.vehicle.name}
+        plant_info = {**plant_info, "vehicle": self.params[b].name, "model_vehicle": ls.vehicle.name,
+                      "model_differences": model_differences(ls.vehicle, self.params[b])}  # as harness.flight's
         return FlightLog(
             scenario=scn.name, controller=self.controller.name, plant=self.plant.name, seed=scn.seed,
             control_dt_s=self.control_dt_s, t_s=self.control_dt_s * np.arange(n, dtype=np.float64),

@@ -98,9 +98,16 @@ def check_jobs(jobs: int) -> None:
         raise SuiteInputError([f"--jobs: must be >= 1 (got {jobs})"])
 
 
-def check_device(device: str) -> None:
+def check_device(device: str, here: bool = False) -> None:
+    """cpu or cuda[:N]; `here`: and on this machine (the batch executor flies in this process)."""
     if not (device == "cpu" or device.startswith("cuda")):
         raise SuiteInputError([f"--device: must be cpu or cuda[:N] (got {device!r})"])
+    if here:
+        from harness.bench import device_problem
+
+        problem = device_problem(device)
+        if problem:
+            raise SuiteInputError([f"--device {device}: {problem}"])
 
 
 def check_placement(
@@ -161,7 +168,7 @@ def prepare(
     from harness.plants import PLANTS
 
     check_jobs(jobs)
-    check_device(device)
+    check_device(device, here=executor == "batch")
     if executor not in ("local", "ray", "batch"):
         raise SuiteInputError([f"--executor: must be local, ray or batch (got {executor!r})"])
     if ray_address is not None and executor != "ray":
