@@ -168,12 +168,13 @@ def prepare(
     from harness.plants import PLANTS
 
     check_jobs(jobs)
-    check_device(device, here=executor == "batch")
+    check_device(device)
     if executor not in ("local", "ray", "batch"):
         raise SuiteInputError([f"--executor: must be local, ray or batch (got {executor!r})"])
     if ray_address is not None and executor != "ray":
         raise SuiteInputError(["--ray-address: only with --executor ray"])
     check_placement(executor, device, batch, gpus_per_task, max_vehicles)
+    check_device(device, here=executor == "batch")  # the batch flies in this process: its device is here
     if duration_s is not None and not duration_s > 0:
         raise SuiteInputError([f"--duration: must be > 0 (got {duration_s})"])
     ctrl_names = parse_names("--controllers", controllers, CONTROLLERS.names())

@@ -142,3 +142,21 @@ def test_sa_mppi_with_its_guidance_flies_its_single_flight(tmp_path: Path) -> No
         assert _close(_mae(lg), _mae(single)), (ls.path, _mae(lg), _mae(single))
         g = lg.controller_info["guidance"]
         assert g["solves"] == single.controller_info["guidance"]["solves"] and g["failures"] == 0  # type: ignore[index]
+
+
+def test_a_device_this_machine_lacks_is_one_line_before_anything_flies(tmp_path: Path) -> None:
+    import warp as wp
+    from typer.testing import CliRunner
+
+    from cli import app
+
+    if wp.get_cuda_device_count() > 8:
+        pytest.skip("this machine has a cuda:8")
+    scn = _scenario(tmp_path, "dev", duration_s=0.5)
+    out = tmp_path / "s"
+    for args in (["suite", str(scn), "--executor", "batch", "--device", "cuda:8", "--out", str(out)],
+                 ["bench", "batch", str(scn), "--vehicles", "1", "--device", "cuda:8"]):  # fmt: skip
+        result = CliRunner().invoke(app, args)
+        assert result.exit_code == 2, result.output
+        assert "error: --device cuda:8:" in result.output and "Traceback" not in result.output, result.output
+    assert not out.exists()
