@@ -87,7 +87,9 @@ def _metrics(logs: list[Any]) -> dict[str, np.ndarray]:
     return {"mae": np.array([m.mae_m for m in ms]), "rmse": np.array([m.rmse_m for m in ms])}
 
 
-@pytest.mark.parametrize("cell", ["circle_wind", "hover_noise"])
+# circle_wind is left to reports/batch/agreement.md (100 seeds): its error is the wind's, the noise
+# moves its MAE by ~0.5 mm, so in CI's 20 seeds it tells less than the hover cell (CI's time)
+@pytest.mark.parametrize("cell", ["hover_noise"])
 def test_batch_and_local_mae_distributions_agree(root: Path, tmp_path: Path, cell: str) -> None:
     path = root / "scenarios" / "circle_wind.yaml" if cell == "circle_wind" else _hover(tmp_path)
     loaded = [r.loaded for r in expand([path], seeds=SEEDS, duration_s=3.0)]
