@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
+from controller.mppi_kernels import reference_pose
 from controller.px4_pid import PX4PIDConfig
 from harness.core import VehicleParams
 
@@ -30,28 +31,6 @@ def gains_row(cfg: PX4PIDConfig, params: VehicleParams) -> list[float]:
         cfg.vel_i_limit_mps2, cfg.xy_vel_max_mps, cfg.z_vel_max_mps, cfg.tilt_max_rad, *cfg.att_p,
         *cfg.rate_max_radps, params.mass_kg, params.gravity_mps2, 0.95 * params.collective_max_n,
     ]  # fmt: skip
-
-
-@wp.func
-def attitude_from_specific_force(f: wp.vec3, yaw: float):
-    """q_WB (w, x, y, z as wp.quat's (x, y, z, w)) whose body z is along the specific force f and
-    whose heading is yaw (harness.core.attitude_from_acc, its fallbacks included)."""
-    n = wp.length(f)
-    z_b = wp.vec3(0.0, 0.0, 1.0)
-    if n > 1.0e-6:
-        z_b = f / n
-    x_c = wp.vec3(wp.cos(yaw), wp.sin(yaw), 0.0)
-    y_b = wp.cross(z_b, x_c)
-    ny = wp.length(y_b)
-    if ny > 1.0e-6:
-        y_b = y_b / ny
-    else:
-        y_b = wp.vec3(-wp.sin(yaw), wp.cos(yaw), 0.0)
-    x_b = wp.cross(y_b, z_b)
-    q = wp.quat_from_matrix(wp.matrix_from_cols(x_b, y_b, z_b))
-    if q[3] < 0.0:
-        q = -q
-    return q
 
 
 @wp.kernel
@@ -114,7 +93,8 @@ def px4_pid_kernel(
     body_z = wp.quat_rotate(q, wp.vec3(0.0, 0.0, 1.0))
     thrust = wp.clamp(gains[b, 18] * wp.dot(f, body_z), 0.0, gains[b, 20])
 
-    q_des = attitude_from_specific_force(f, yaw)
+    # the flatness attitude of the specific force f (mppi_kernels' reference_pose: the reference's own)
+    _p, _v, q_des = reference_pose(wp.spatial_vector(), f - wp.vec3(0.0, 0.0, g), yaw, g)
     q_err = wp.mul(wp.quat_inverse(q), q_des)
     if q_err[3] < 0.0:
         q_err = -q_err

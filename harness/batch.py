@@ -220,6 +220,10 @@ class Batch:
             self.limits = wp.array(lim, dtype=float)
             self.rec = wp.zeros((chunk, self.B, REC_COLS), dtype=float)
             self.seen_rec = None if self.rig is None else wp.zeros((chunk, self.B, NX), dtype=float)
+        self.x0 = np.zeros((self.B, NX))  # the single flight's start: hovering at the reference, in float64
+        for b, ls in enumerate(loaded):
+            traj = make_trajectory(ls.scenario.trajectory)
+            self.x0[b] = hover_state(traj.pos_vel_acc(0.0)[0], traj.yaw_rad(0.0))
         self.graph: Any = None
         self.capture_s = 0.0
 
@@ -333,10 +337,7 @@ class Batch:
     def _reset(self) -> None:
         """Every vehicle back at its start (host -> device; not captured)."""
         wp = self.wp
-        x0 = np.zeros((self.B, NX))
-        for b, ls in enumerate(self.loaded):  # the single flight's start: hovering at the reference, in float64
-            traj = make_trajectory(ls.scenario.trajectory)
-            x0[b] = hover_state(traj.pos_vel_acc(0.0)[0], traj.yaw_rad(0.0))
+        x0 = self.x0
         self.plant.reset(x0)
         if self.rig is not None:
             self.rig.reset(x0)
@@ -353,8 +354,8 @@ class Batch:
         self._reset()
         cuda = wp.get_device(self.device).is_cuda
         n_max = int(self.n_ticks.max())
-        rows: list[list[np.ndarray]] = [[] for _ in range(self.B)]
-        seen_rows: list[list[np.ndarray]] = [[] for _ in range(self.B)]
+        chunks: list[np.ndarray] = []  # (n, B, REC_COLS) each, float32 as recorded
+        seen_chunks: list[np.ndarray] = []
         wall0 = time.perf_counter()
         chunk_ms: list[float] = []
         k = 0
@@ -377,19 +378,19 @@ class Batch:
                         self._step()
                 rec = self.rec.numpy()  # waits for the chunk
                 chunk_ms.append((time.perf_counter() - t0) * 1e3 / n)
-                seen_rec = None if self.seen_rec is None else self.seen_rec.numpy()
-                for b in range(self.B):
-                    rows[b].append(rec[:n, b].astype(np.float64))
-                    if seen_rec is not None:
-                        seen_rows[b].append(seen_rec[:n, b].astype(np.float64))
+                chunks.append(rec[:n].copy())  # (the buffer is written again by the next chunk)
+                if self.seen_rec is not None:
+                    seen_chunks.append(self.seen_rec.numpy()[:n].copy())
                 k += n
                 if not self.alive.numpy().any():
                     break
             fly_s = time.perf_counter() - fly0
         exit_code, exit_tick = self.exit_code.numpy(), self.exit_tick.numpy()
         step_per_tick = np.repeat(np.array(chunk_ms), self.chunk)[: n_max + 1]
-        logs = [self._log(b, np.concatenate(rows[b]), int(exit_code[b]), int(exit_tick[b]), step_per_tick,
-                          np.concatenate(seen_rows[b]) if seen_rows[b] else None)
+        recs = np.concatenate(chunks)  # (T, B, REC_COLS)
+        seen = np.concatenate(seen_chunks) if seen_chunks else None
+        logs = [self._log(b, recs[:, b].astype(np.float64), int(exit_code[b]), int(exit_tick[b]), step_per_tick,
+                          None if seen is None else seen[:, b].astype(np.float64))
                 for b in range(self.B)]  # fmt: skip
         info = {
             "vehicles": self.B, "device": self.device, "graph": self.graph is not None,
