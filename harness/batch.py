@@ -389,8 +389,9 @@ class Batch:
         step_per_tick = np.repeat(np.array(chunk_ms), self.chunk)[: n_max + 1]
         recs = np.concatenate(chunks)  # (T, B, REC_COLS)
         seen = np.concatenate(seen_chunks) if seen_chunks else None
+        infos = (self.plant.info(), self.controller.info())  # once a flight: each is a list over B
         logs = [self._log(b, recs[:, b].astype(np.float64), int(exit_code[b]), int(exit_tick[b]), step_per_tick,
-                          None if seen is None else seen[:, b].astype(np.float64))
+                          None if seen is None else seen[:, b].astype(np.float64), infos)
                 for b in range(self.B)]  # fmt: skip
         info = {
             "vehicles": self.B, "device": self.device, "graph": self.graph is not None,
@@ -402,8 +403,10 @@ class Batch:
             lg.plant_info["batch"] = {k: info[k] for k in ("vehicles", "device", "graph")}
         return BatchResult(logs, info)
 
-    def _log(self, b: int, rec: np.ndarray, code: int, tick: int, step_ms: np.ndarray,
-             seen: np.ndarray | None = None) -> FlightLog:  # fmt: skip
+    def _log(self, b: int, rec: np.ndarray, code: int, tick: int, step_ms: np.ndarray, seen: np.ndarray | None,
+             infos: tuple[list[dict[str, Any]], list[dict[str, Any]]]) -> FlightLog:  # fmt: skip
+        """Vehicle b's FlightLog; `infos` = (plant.info(), controller.info()), made once a flight (each
+        is a list over the B vehicles: asked per vehicle, the flight's tail grew as B squared)."""
         ls = self.loaded[b]
         scn = ls.scenario
         status = EXIT_CODES[code] if 0 < code < len(EXIT_CODES) else None
@@ -420,15 +423,14 @@ class Batch:
             return out
 
         state, ref_pos, ref_vel, cmd, motors = take(NX), take(3), take(3), take(CMD_COLS), take(4)
-        plant_info = self.plant.info()[b]
-        plant_info = {**plant_info, "vehicle": self.params[b].name, "model_vehicle": ls.vehicle.name,
+        plant_info = {**infos[0][b], "vehicle": self.params[b].name, "model_vehicle": ls.vehicle.name,
                       "model_differences": model_differences(ls.vehicle, self.params[b])}  # as harness.flight's
         return FlightLog(
             scenario=scn.name, controller=self.controller.name, plant=self.plant.name, seed=scn.seed,
             control_dt_s=self.control_dt_s, t_s=self.control_dt_s * np.arange(n, dtype=np.float64),
             state=state, ref_pos_w_m=ref_pos, ref_vel_w_mps=ref_vel, thrust_cmd_n=cmd[:, 0].copy(),
             body_cmd=cmd[:, 1:4].copy(), command_kind=self.controller.cmd_kind, motor_thrusts_n=motors,
-            step_ms=step_ms[:n].copy(), controller_info=self.controller.info()[b], plant_info=plant_info,
+            step_ms=step_ms[:n].copy(), controller_info=infos[1][b], plant_info=plant_info,
             exit_status=status, exit_t_s=n * self.control_dt_s, planned_s=scn.duration_s,
             seen_state=None if seen is None else seen[:n],
             rig_info={"name": "ideal"} if self.rig is None else self.rig.info(b, n), constraints=scn.constraints,

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ import yaml
 
 pytest.importorskip("warp")
 
-from harness.batch import batch_key, fly_batch
+from harness.batch import Batch, batch_key, fly_batch
 from harness.core import ExitStatus
 from harness.metrics import compute_metrics
 from harness.runner import run_scenario
@@ -218,3 +219,27 @@ def test_the_rigs_form_keys_the_batch(tmp_path: Path) -> None:
     assert batch_key(no_inner) != batch_key(paper)
     (lg,) = fly_batch([ideal]).logs
     assert lg.seen_state is None and lg.rig_info == {"name": "ideal"}
+
+
+def test_a_flights_tail_asks_each_parts_info_once_not_once_a_vehicle(tmp_path: Path) -> None:
+    """The plant's and the controller's info() are lists over B: asked once per vehicle the tail
+    was B squared (10,000 rotorpy vehicles spent minutes in it); each vehicle still gets its own."""
+    loaded = [load_scenario(_scenario(tmp_path, f"i{i}", duration_s=0.1, seed=5 + i,
+                                      plant={"type": "px4_like", "mismatch": {"mass": 1.0 + 0.1 * i}}))
+              for i in range(3)]  # fmt: skip
+    batch = Batch(loaded, "cpu")
+    calls = {"plant": 0, "controller": 0}
+    for part in ("plant", "controller"):
+        obj = getattr(batch, part)
+        real = obj.info
+
+        def counted(real: Any = real, part: str = part) -> Any:
+            calls[part] += 1
+            return real()
+
+        obj.info = counted
+    logs = batch.fly().logs
+    assert calls == {"plant": 1, "controller": 1}
+    assert [lg.plant_info["vehicle"] for lg in logs] == [p.name for p in batch.params]
+    masses = [lg.plant_info["model_differences"] for lg in logs]
+    assert masses[0] != masses[1] != masses[2], masses
