@@ -97,11 +97,21 @@ def device_problem(device: str) -> str | None:
 
 
 def _gpu_high_mib(device: str) -> float | None:
+    """The device's memory pool high-water mark, MiB: the process's, never reset (None off CUDA)."""
     if not device.startswith("cuda"):
         return None
     import warp as wp
 
     return float(wp.get_mempool_used_mem_high(device)) / 2**20
+
+
+def _gpu_used_mib(device: str) -> float | None:
+    """The device's memory pool in use now, MiB (None off CUDA)."""
+    if not device.startswith("cuda"):
+        return None
+    import warp as wp
+
+    return float(wp.get_mempool_used_mem_current(device)) / 2**20
 
 
 def bench_controllers(
@@ -650,9 +660,10 @@ class BatchTiming:
     capture_s: float
     graph: bool
     memory_bytes_per_vehicle: float  # the batch's device arrays / B
-    gpu_high_mib: float | None
+    gpu_high_mib: float | None  # the process's pool high-water mark (earlier sizes' batches included)
     parts_ms: dict[str, float] = field(default_factory=dict)  # one control tick's time by part (synchronized)
     completed: int = 0
+    gpu_used_mib: float | None = None  # the pool in use with this batch built and flown, less before it was built
 
 
 def array_bytes(obj: Any, seen: set[int] | None = None, depth: int = 0) -> int:
@@ -687,6 +698,7 @@ def bench_batch(
     out = []
     for n in vehicles:
         group = [apply_overrides(loaded, seed=loaded.scenario.seed + i)[0] for i in range(n)]
+        base = _gpu_used_mib(device)
         t0 = time.perf_counter()
         batch = Batch(group, device)
         build_s = time.perf_counter() - t0
@@ -701,6 +713,7 @@ def bench_batch(
             graph=bool(second.info["graph"]), memory_bytes_per_vehicle=array_bytes(batch) / n,
             gpu_high_mib=_gpu_high_mib(device), parts_ms=parts,
             completed=sum(1 for lg in second.logs if lg.exit_status.completed),
+            gpu_used_mib=None if base is None else (_gpu_used_mib(device) or 0.0) - base,
         ))  # fmt: skip
         del batch
     return out
