@@ -252,7 +252,7 @@ class VehicleBuffers:
         self.par: wp.array = wp.array(par, dtype=wp.float64, device=d)
         self.obs = wp.zeros(mk.OBS_SIZE, dtype=wp.float64, device=d)
         self.out64 = wp.zeros(mk.OUT_SIZE, dtype=wp.float64, device=d)
-        self.seed: wp.array = wp.array([self.seed0], dtype=int, device=d)
+        self.seed: wp.array = wp.array(mk.seed_words(self.seed0), dtype=int, device=d)
         self.nominal: wp.array = wp.array(np.tile(u_ref, (N, 1)), dtype=wp.vec4, device=d)
         self.samples = wp.zeros((K, N), dtype=wp.vec4, device=d)
         self.costs = wp.zeros(K * L, dtype=float, device=d)
@@ -330,7 +330,7 @@ class VehicleBuffers:
         (at the state, when given: MPPIEngine.reset)."""
         self.nominal.assign(np.tile(self._u_ref, (self.N, 1)))
         self.ustar.assign(np.tile(self._u_ref, (self.N, 1)))  # u_{-1} of the rollouts' input delay: hover
-        self.seed.assign(np.array([self.seed0], dtype=np.int32))
+        self.seed.assign(np.array(mk.seed_words(self.seed0), dtype=np.int32))
         obs = np.zeros(mk.OBS_SIZE)
         obs[mk.OBS_THRUST] = self.hover_thrust_n
         if state is not None:

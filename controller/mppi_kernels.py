@@ -17,11 +17,15 @@ for the kernels of a thread a rollout, controller/mppi_lanes.py for LANES rollou
 kernels take two structs that the engine builds once over its buffers: Rollouts (the sampling's
 and the rollouts') and StepEnd (the step's end's).
 
-Random numbers: a per-thread PCG stream from wp.rand_init(seed[0], offset). seed[0] lives on the
-device and advances once per step (at the step's end, finish_lanes), so a captured CUDA graph
-draws new samples every replay. The disturbances w^l (L, N) are drawn once per step
-(draw_disturbance, in prepare_kernel) and shared by every sample k (common random numbers: S^k
-then compares sequences under the same disturbances); sample noise uses offsets past them. The
+Random numbers: a per-thread PCG stream from wp.rand_init(seed[0], offset). seed (3,) lives on the
+device: [the step's key, the step count t, the engine's seed]; at each step's end (finish_lanes,
+advance_seed) t advances and the key becomes rand_init(seed, t), so a captured CUDA graph draws new
+samples every replay, and engines of different seeds never share a step's key but by chance (a key
+of seed + t, the old advance, gave seed s + 1 the samples of seed s one step later: a suite's
+consecutive seeds flew the same sampling noise, shifted by a control period). The disturbances
+w^l (L, N) are drawn once per step (draw_disturbance, in prepare_kernel) and shared by every sample
+k (common random numbers: S^k then compares sequences under the same disturbances); sample noise
+uses offsets past them. The
 nested rollouts' model uncertainty (a thrust gain, a mass factor, a rate-tracking disturbance, an
 input delay; Sampling.unc_*, off by default) is drawn the same way, rollout l's from the offset
 UNC_STREAM + l (draw_uncertainty), common to every sample, and enters the model step through
@@ -485,6 +489,22 @@ def box_muller(u1: float, u2: float):
     r = wp.sqrt(-2.0 * wp.log(wp.max(u1, 1.0e-12)))
     t = 6.283185307179586 * u2
     return wp.vec2(r * wp.cos(t), r * wp.sin(t))
+
+
+def seed_words(seed: int) -> list[int]:
+    """An engine's device seed (3,) at its start: [the first step's key (the seed itself), t = 0, the
+    seed] (as int32: a seed past 2**31 wraps)."""
+    word = (int(seed) + 2**31) % 2**32 - 2**31
+    return [word, 0, word]
+
+
+@wp.func
+def advance_seed(seed: wp.array(dtype=int)):
+    """The step's end: seed (3,) = [key, t, the engine's seed] to the next step's key, rand_init(seed, t + 1)
+    (a hash of the pair, not key + 1: see the module's docstring)."""
+    t = seed[1] + 1
+    seed[1] = t
+    seed[0] = int(wp.rand_init(seed[2], t))
 
 
 @wp.func
@@ -1662,7 +1682,7 @@ def finish_lanes(lane: int, nb: int, io: HostIo, min_cost: float, w_sum: float, 
         if io.signal_done != 0:  # out64 is complete (MPPIEngine's early_output waits for it)
             system_fence()
             io.done[0] = io.inputs[io.ticket_at]
-        ro.seed[0] = ro.seed[0] + 1
+        advance_seed(ro.seed)
 
 
 # --- the step's end for a large K on CUDA: three launches of several blocks, then one ----------

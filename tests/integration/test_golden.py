@@ -3,7 +3,9 @@ layers change (fixtures/golden/, written by `sampi run SCENARIO --duration D` on
 it), to the CSV's printed precision (6 significant digits). The mppi and sa_mppi files were
 regenerated once, deliberately, when Eq. (6) moved to the spread-normalized cost (the fidelity
 issue: with the raw cost lambda = 1e-4 made the weights a hard argmin), and the sa_mppi file once
-more when SA-MPPI's default gamma went from 0.02 to 0 (the Fig. 7 sweep, reports/paper)."""
+more when SA-MPPI's default gamma went from 0.02 to 0 (the Fig. 7 sweep, reports/paper); both once
+more when the MPPI family's step key moved from seed + t to a hash of (seed, t) (consecutive seeds
+had drawn the same samples a control period apart: controller/mppi_kernels.py)."""
 
 from __future__ import annotations
 

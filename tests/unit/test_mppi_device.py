@@ -453,3 +453,26 @@ def test_the_diagnostics_record_the_steps_cost_scale(cost_scale: str) -> None:
         assert diag.last["cost_scale"] == pytest.approx(float(want), rel=1e-5)
         scales.append(diag.last["cost_scale"])
     assert diag.summary()["cost_scale_median"] == pytest.approx(float(np.median(scales)))
+
+
+@pytest.mark.parametrize("device", ["cpu", pytest.param("cuda:0", marks=CUDA)])
+def test_consecutive_seeds_never_draw_one_steps_samples(device: str) -> None:
+    """A step's samples are rand_init(key, offset): the key of seed s at step t is a hash of (s, t),
+    so seed s + 1 never flies seed s's samples one step later (key s + t did: a suite's consecutive
+    seeds shared their sampling noise, shifted by a control period); reset starts the same keys."""
+    params = VehicleParams()
+    cfg = SAMPPIConfig(samples=16, rollouts=2, guidance="off")
+    engines = [build_engine(cfg, params, device, seed=s, control_dt_s=0.01) for s in (7, 8)]
+    x0, ref = hover_state(np.array([0.0, 0.0, 1.0])), _ref(np.array([0.0, 0.0, 1.0]))
+
+    def keys(e: MPPIEngine, steps: int) -> list[int]:
+        e.reset(x0)
+        out = [int(e.seed.numpy()[0])]
+        for _ in range(steps):
+            e.step(x0, ref, np.zeros(6), None)
+            out.append(int(e.seed.numpy()[0]))
+        return out
+
+    a, b = (keys(e, 30) for e in engines)
+    assert len(set(a)) == len(a) and not set(a) & set(b), (a[:4], b[:4])
+    assert keys(engines[0], 30) == a  # the same seed draws the same keys again
