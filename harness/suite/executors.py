@@ -9,6 +9,7 @@ No queue of our own: the pool's and Ray's schedulers hand out the runs.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import logging
 import multiprocessing as mp
 import socket
@@ -223,17 +224,17 @@ class RayExecutor:
 
 
 def fly_group(
-    group: list[Job], device: str, where: dict[str, Any] | None = None
+    group: list[Job], device: str, where: dict[str, Any] | None = None, jobs: int = 1
 ) -> tuple[dict[str, Any] | None, list[tuple[dict[str, Any], dict[str, bytes]]]]:
     """Fly one batch (its runs share harness.batch.batch_key) on `device`: (the batch's record,
     [(record, files)] of each run in `group`'s order, as harness.suite.worker.record_flight makes
-    them); `where` (e.g. the Ray node) joins the batch's record. Never raises: a batch that cannot
-    be built or raises is an error record for each run (the batch's record None)."""
+    them, on `jobs` processes: record_group); `where` (e.g. the Ray node) joins the batch's record.
+    Never raises: a batch that cannot be built or raises is an error record for each run (the
+    batch's record None)."""
     import time
 
     from harness.batch import Batch
     from harness.core.batch import BatchBuildError
-    from harness.suite.worker import record_flight
 
     t0 = time.perf_counter()
     try:
@@ -244,11 +245,48 @@ def fly_group(
         why = f"batch: {e}" if isinstance(e, BatchBuildError) else f"batch: {type(e).__name__}: {e}"
         return None, [(error_record(j, why), {}) for j in group]
     info = {**result.info, "build_s": build_s, **(where or {})}
-    out = []
-    for j, log in zip(group, result.logs, strict=True):
-        timing = {"build_s": build_s / len(group), "fly_s": result.info["fly_s"] / len(group)}
-        out.append(record_flight(j, log, timing, extra={"batch": info}))
-    return info, out
+    timing = {"build_s": build_s / len(group), "fly_s": result.info["fly_s"] / len(group)}
+    return info, record_group(group, result.logs, timing, {"batch": info}, jobs)
+
+
+# What record_group's forked processes read: set just before the pool forks, cleared after.
+_TAIL: tuple[list[Job], list[Any], dict[str, float], dict[str, Any]] | None = None
+RECORD_MIN_PER_PROCESS = 8  # fewer runs a process than this: recorded here, one after another
+
+
+def _record_slice(bounds: tuple[int, int]) -> list[tuple[dict[str, Any], dict[str, bytes]]]:
+    from harness.suite.worker import record_flight
+
+    assert _TAIL is not None, "record_group's slice outside its forked pool"
+    group, logs, timing, extra = _TAIL
+    return [record_flight(group[i], logs[i], timing, extra) for i in range(*bounds)]
+
+
+def record_group(
+    group: list[Job], logs: list[Any], timing: dict[str, float], extra: dict[str, Any], jobs: int
+) -> list[tuple[dict[str, Any], dict[str, bytes]]]:
+    """Each flown log judged and recorded as its run (worker.record_flight), in `group`'s order. On
+    a GPU a batch's flights take less time than judging and writing them one after another (15 ms
+    a run on one core), so with jobs > 1 and enough runs the logs are recorded by `jobs` processes
+    forked from this one (they read the logs from it, no copy sent; Linux only, elsewhere or if
+    the pool breaks: here, one after another; a record a run either way, the same bytes)."""
+    global _TAIL
+    from harness.suite.worker import record_flight
+
+    n = len(group)
+    workers = min(jobs, n // RECORD_MIN_PER_PROCESS)
+    if workers > 1 and "fork" in mp.get_all_start_methods():
+        cuts = [n * i // (4 * workers) for i in range(4 * workers + 1)]
+        _TAIL = (group, logs, timing, extra)
+        try:
+            with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
+                parts = list(pool.map(_record_slice, itertools.pairwise(cuts)))
+            return [r for part in parts for r in part]
+        except (BrokenProcessPool, OSError) as e:
+            logging.getLogger(__name__).warning("record_group: the forked pool failed (%s); recording here", e)
+        finally:
+            _TAIL = None
+    return [record_flight(j, log, timing, extra) for j, log in zip(group, logs, strict=True)]
 
 
 def fly_group_on_ray(
@@ -311,7 +349,7 @@ class BatchExecutor:
         for line in self.notes:
             print(line, file=sys.stderr)
         for group in batches:
-            info, results = fly_group(group, self.device)
+            info, results = fly_group(group, self.device, jobs=self.jobs)
             if info is not None:
                 self.batches.append(info)
             for j, (rec, files) in zip(group, results, strict=True):

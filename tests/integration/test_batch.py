@@ -243,3 +243,35 @@ def test_a_flights_tail_asks_each_parts_info_once_not_once_a_vehicle(tmp_path: P
     assert [lg.plant_info["vehicle"] for lg in logs] == [p.name for p in batch.params]
     masses = [lg.plant_info["model_differences"] for lg in logs]
     assert masses[0] != masses[1] != masses[2], masses
+
+
+def test_a_batchs_runs_are_recorded_by_forked_processes_with_the_same_bytes(tmp_path: Path, monkeypatch: Any) -> None:
+    """record_group with jobs = 2: two processes forked from this one judge and write the runs (on a
+    GPU the records, not the flights, took most of a Monte Carlo's time), each run's record and
+    files as one process makes them, in the batch's order."""
+    import os
+
+    from harness.suite import executors, worker
+    from harness.suite.matrix import expand
+
+    specs = expand([_scenario(tmp_path, "rec", duration_s=0.3)], seeds=16)
+    jobs = [worker.Job(s.run_id, s.loaded, s.meta(), "cpu", {}, s.overrides) for s in specs]
+    logs = fly_batch([j.loaded for j in jobs]).logs
+    real = worker.record_flight
+
+    def with_pid(*a: Any, **k: Any) -> Any:
+        rec, files = real(*a, **k)
+        return {**rec, "pid": os.getpid()}, files
+
+    monkeypatch.setattr(worker, "record_flight", with_pid)
+    timing = {"build_s": 0.0, "fly_s": 0.0}
+    one = executors.record_group(jobs, logs, timing, {}, 1)
+    two = executors.record_group(jobs, logs, timing, {}, 2)
+    assert {r["pid"] for r, _ in one} == {os.getpid()}
+    pids = {r["pid"] for r, _ in two}
+    assert len(pids) == 2 and os.getpid() not in pids, pids
+    assert [r["run_id"] for r, _ in two] == [j.run_id for j in jobs]
+    for (r1, f1), (r2, f2) in zip(one, two, strict=True):
+        assert f1.keys() == f2.keys() and all(f1[n] == f2[n] for n in f1), r1["run_id"]
+        same = ("run_id", "mae_m", "rmse_m", "passed", "exit_status", "seed")
+        assert {k: r1[k] for k in same} == {k: r2[k] for k in same}
