@@ -266,7 +266,7 @@ def record_group(
     group: list[Job], logs: list[Any], timing: dict[str, float], extra: dict[str, Any], jobs: int
 ) -> list[tuple[dict[str, Any], dict[str, bytes]]]:
     """Each flown log judged and recorded as its run (worker.record_flight), in `group`'s order. On
-    a GPU a batch's flights take less time than judging and writing them one after another (15 ms
+    a GPU a batch's flights take less time than judging and writing them one after another (14 ms
     a run on one core), so with jobs > 1 and enough runs the logs are recorded by `jobs` processes
     forked from this one (they read the logs from it, no copy sent; Linux only, elsewhere or if
     the pool breaks: here, one after another; a record a run either way, the same bytes)."""
