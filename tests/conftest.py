@@ -24,6 +24,21 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
             item.add_marker(pytest.mark.integration)
 
 
+@pytest.fixture(params=["cpu", "cuda:0"])
+def device(request: pytest.FixtureRequest) -> str:
+    """The Warp device of a test that takes `device`: "cpu" (what CI runs), then "cuda:0", skipped
+    ("no CUDA device") where Warp finds none; `-k cuda` picks the CUDA cases. A test that
+    parametrizes `device` itself keeps its own values. A cuda:0 case builds nothing on Warp's CPU
+    device (a GPU machine may have no Warp CPU compiler): its references are the single-vehicle
+    code's float64 on the host, or the same device's."""
+    name: str = request.param
+    if name != "cpu":
+        wp = pytest.importorskip("warp")
+        if not wp.is_cuda_available():
+            pytest.skip("no CUDA device")
+    return name
+
+
 @pytest.fixture(scope="session")
 def params() -> VehicleParams:
     return load_vehicle("table1")

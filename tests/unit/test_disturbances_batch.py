@@ -1,12 +1,15 @@
 """The disturbances for B vehicles in lockstep (harness.disturbances_batch, built by
-harness.disturbances.batch_disturbances), on Warp's CPU device.
+harness.disturbances.batch_disturbances), on Warp's CPU device and on CUDA (tests/conftest.py's
+`device`: every test that launches the kernels; the refusals are the builder's, before any device).
 
 The deterministic ones (wind, fan_gust on its schedule, body_force, force_pulses with the local
 executor's own pulse times) against the single flight's Combined effect value for value along a
 path: float32 effects against float64, within 2e-5 (m/s, N, N m; the fan's geometry from float32
 positions moves its jet speed by ~1e-6 relative, the effect's rounding is ~5e-7 at 4 m/s); the time
 comparisons are float64 on both sides, so every schedule edge falls on the same plant step. The
-noise ones statistically (bounds stated at each test), their streams per vehicle and seed."""
+noise ones statistically (bounds stated at each test), their streams per vehicle and seed. The CUDA
+cases hold the same tolerances and bounds (the references are float64 on the host; a stream is
+compared bit for bit only with itself, on the same device)."""
 
 from __future__ import annotations
 
@@ -33,13 +36,13 @@ def cfg(**fields: Any) -> Any:
 
 
 def fly(slots: list[Any], states: np.ndarray, dt_s: float, alive: np.ndarray | None = None,
-        effect0: float = 0.0) -> np.ndarray:  # fmt: skip
+        effect0: float = 0.0, *, device: str) -> np.ndarray:  # fmt: skip
     """Each slot's add at clock k = 0..S-1 on states (S, B, 13): the summed effects (S, B, 9)."""
     n_steps, b = states.shape[:2]
-    clock = wp.zeros(1, dtype=wp.int32, device=DEVICE)
-    state = wp.zeros((b, len(STATE_NAMES)), dtype=wp.float32, device=DEVICE)
-    live = wp.array(np.ones(b, np.int32) if alive is None else alive.astype(np.int32), dtype=wp.int32, device=DEVICE)
-    effect = wp.zeros((b, 9), dtype=wp.float32, device=DEVICE)
+    clock = wp.zeros(1, dtype=wp.int32, device=device)
+    state = wp.zeros((b, len(STATE_NAMES)), dtype=wp.float32, device=device)
+    live = wp.array(np.ones(b, np.int32) if alive is None else alive.astype(np.int32), dtype=wp.int32, device=device)
+    effect = wp.zeros((b, 9), dtype=wp.float32, device=device)
     out = np.zeros((n_steps, b, 9))
     for k in range(n_steps):
         clock.fill_(k)
@@ -94,16 +97,18 @@ DETERMINISTIC = [
 ]
 
 
-def test_the_deterministic_ones_give_the_single_flights_effect_value_for_value(params: VehicleParams) -> None:
+def test_the_deterministic_ones_give_the_single_flights_effect_value_for_value(
+    params: VehicleParams, device: str
+) -> None:
     dt, n_steps = 2e-3, 1500  # 3 s
     heavy = params.model_copy(update={"mass_kg": 1.2, "arm_length_m": 0.12})
     vehicles = [params, heavy, params, heavy]
     seeds = [11, 12, 13, 11]
-    slots = batch_disturbances(DETERMINISTIC, vehicles, seeds, DEVICE, duration_s=n_steps * dt)
+    slots = batch_disturbances(DETERMINISTIC, vehicles, seeds, device, duration_s=n_steps * dt)
     # (wind, 0), (fan_gust, 0), (body_force, 0), (force_pulses, 0), (wind, 1), (body_force, 1)
     assert len(slots) == 6
     x = path(4, n_steps, dt)
-    got = fly(slots, x, dt)
+    got = fly(slots, x, dt, device=device)
     want = np.zeros_like(got)
     for b, (cfgs, p, seed) in enumerate(zip(DETERMINISTIC, vehicles, seeds, strict=True)):
         single = make_disturbances(cfgs, p, seed)
@@ -136,15 +141,16 @@ def test_a_type_without_a_batched_builder_is_refused_naming_it(
         batch_disturbances(DETERMINISTIC, [params] * 4, [1, 2, 3, 4], DEVICE, duration_s=1.0)
 
 
-def test_a_dead_vehicles_row_is_left_alone(params: VehicleParams) -> None:
+def test_a_dead_vehicles_row_is_left_alone(params: VehicleParams, device: str) -> None:
     every = [*DETERMINISTIC[0], cfg(type="actuator_noise"), cfg(type="process_noise"),
              cfg(type="dryden", severity="light")]  # fmt: skip
-    slots = batch_disturbances([every, every], [params] * 2, [1, 2], DEVICE)
-    got = fly(slots, path(2, 700, 2e-3), 2e-3, alive=np.array([1, 0]), effect0=7.0)
+    slots = batch_disturbances([every, every], [params] * 2, [1, 2], device)
+    got = fly(slots, path(2, 700, 2e-3), 2e-3, alive=np.array([1, 0]), effect0=7.0, device=device)
     assert (got[:, 1] == 7.0).all() and (got[:, 0] != 7.0).any()
 
 
-def _noise(params: VehicleParams, n_steps: int, **kw: Any) -> tuple[np.ndarray, list[VehicleParams], list[Any]]:
+def _noise(params: VehicleParams, n_steps: int, device: str,
+           **kw: Any) -> tuple[np.ndarray, list[VehicleParams], list[Any]]:  # fmt: skip
     """Eight vehicles, two airframes, two stds, the last two seeded alike: (S, 8, 6) wrenches."""
     wide = params.model_copy(update={"arm_length_m": 0.15, "torque_constant_m": 0.03})
     vehicles = [params, wide] * 4
@@ -152,17 +158,19 @@ def _noise(params: VehicleParams, n_steps: int, **kw: Any) -> tuple[np.ndarray, 
                             {"force_std_n": 0.02 * (1 + b % 3), "torque_std_nm": 2e-4 * (1 + b % 2)})})]
             for b in range(8)]  # fmt: skip
     cfgs[7] = cfgs[5]
-    slots = batch_disturbances(cfgs, vehicles, [0, 1, 2, 3, 4, 5, 6, 5], DEVICE)
-    return fly(slots, hovering(8, n_steps), 1e-3)[:, :, :6], vehicles, cfgs
+    slots = batch_disturbances(cfgs, vehicles, [0, 1, 2, 3, 4, 5, 6, 5], device)
+    return fly(slots, hovering(8, n_steps), 1e-3, device=device)[:, :, :6], vehicles, cfgs
 
 
 @pytest.mark.parametrize("kind", ["actuator_noise", "process_noise"])
-def test_wrench_noise_has_its_covariance_and_a_stream_per_vehicle_and_seed(params: VehicleParams, kind: str) -> None:
+def test_wrench_noise_has_its_covariance_and_a_stream_per_vehicle_and_seed(
+    params: VehicleParams, kind: str, device: str
+) -> None:
     """Over 3,000 steps of each vehicle: each component's std within 6 % of the single flight's
     (its allocation and stds; the sampling error is ~1.3 %), its mean within 0.08 std, correlations
     (across components, between steps, between vehicles) within 0.08 of the expected (~0.018 by
     chance); the two vehicles of one seed and config draw the same stream."""
-    w, vehicles, cfgs = _noise(params, 3000, type=kind)
+    w, vehicles, cfgs = _noise(params, 3000, device, type=kind)
     for b in range(7):
         c = cfgs[b][0]
         if kind == "actuator_noise":
@@ -189,26 +197,27 @@ def test_wrench_noise_has_its_covariance_and_a_stream_per_vehicle_and_seed(param
     assert np.array_equal(w[:, 7], w[:, 5])  # the same seed and config: the same stream
 
 
-def test_noise_waits_for_its_start(params: VehicleParams) -> None:
-    slots = batch_disturbances([[cfg(type="process_noise", start_s=0.05)]], [params], [3], DEVICE)
-    w = fly(slots, hovering(1, 100), 1e-3)
+def test_noise_waits_for_its_start(params: VehicleParams, device: str) -> None:
+    slots = batch_disturbances([[cfg(type="process_noise", start_s=0.05)]], [params], [3], device)
+    w = fly(slots, hovering(1, 100), 1e-3, device=device)
     assert (w[:50] == 0).all() and (w[50:, 0, :6] != 0).all()
 
 
 def _dryden(params: VehicleParams, heights_m: np.ndarray, n_steps: int, dt_s: float, seeds: list[int],
-            **kw: Any) -> np.ndarray:  # fmt: skip
+            device: str, **kw: Any) -> np.ndarray:  # fmt: skip
     b = len(heights_m)
-    slots = batch_disturbances([[cfg(type="dryden", **kw)]] * b, [params] * b, seeds, DEVICE)
-    return fly(slots, hovering(b, n_steps, heights_m), dt_s)[:, :, 6:9]
+    slots = batch_disturbances([[cfg(type="dryden", **kw)]] * b, [params] * b, seeds, device)
+    return fly(slots, hovering(b, n_steps, heights_m), dt_s, device=device)[:, :, 6:9]
 
 
-def test_dryden_has_mil_f_8785c_amplitudes_at_every_height(params: VehicleParams) -> None:
+def test_dryden_has_mil_f_8785c_amplitudes_at_every_height(params: VehicleParams, device: str) -> None:
     """600 vehicles at each of 1 m (clipped to 10 ft), 60 m and 1000 m (clipped to 1000 ft): at the
     first step (the stationary draw) the std of u, v, w over the vehicles within 10 % of
     Dryden.scales' sigma (sampling error ~3 %), the mean within 0.15 sigma of the wind (~0.04)."""
     heights = np.repeat([1.0, 60.0, 1000.0], 600)
     mean = np.array([4.0, 3.0, 0.0])
-    air = _dryden(params, heights, 1, 1e-2, list(range(1800)), mean_wind_w_mps=mean.tolist(), severity="moderate")
+    air = _dryden(params, heights, 1, 1e-2, list(range(1800)), device, mean_wind_w_mps=mean.tolist(),
+                  severity="moderate")  # fmt: skip
     single = Dryden(cfg(type="dryden", mean_wind_w_mps=mean.tolist(), severity="moderate"), params,
                     np.random.default_rng(0))  # fmt: skip
     for i, h in enumerate((1.0, 60.0, 1000.0)):
@@ -218,13 +227,13 @@ def test_dryden_has_mil_f_8785c_amplitudes_at_every_height(params: VehicleParams
         assert np.all(np.abs(turb.mean(axis=0)) < 0.15 * sigma)
 
 
-def test_dryden_decorrelates_over_its_correlation_times(params: VehicleParams) -> None:
+def test_dryden_decorrelates_over_its_correlation_times(params: VehicleParams, device: str) -> None:
     """600 vehicles hovering at 1 m (10 ft) in a 5 m/s wind, light turbulence (W20 1 m/s: the
     airspeed stays within ~5 % of 5 m/s): the correlation over the vehicles between the first step
     and a lag is exp(-lag V / L) within 0.08 (~0.03 by chance), L = L_u, L_u / 2, L_w (0.2 s for w,
     2 s for u and v: rho 0.65, 0.42, 0.52), and the std is kept (within 10 %)."""
     dt = 1e-2
-    air = _dryden(params, np.ones(600), 201, dt, list(range(600)), mean_wind_w_mps=[5.0, 0.0, 0.0],
+    air = _dryden(params, np.ones(600), 201, dt, list(range(600)), device, mean_wind_w_mps=[5.0, 0.0, 0.0],
                   wind_speed_20ft_mps=1.0)  # fmt: skip
     single = Dryden(cfg(type="dryden", mean_wind_w_mps=[5.0, 0.0, 0.0], wind_speed_20ft_mps=1.0), params,
                     np.random.default_rng(0))  # fmt: skip
@@ -236,7 +245,7 @@ def test_dryden_decorrelates_over_its_correlation_times(params: VehicleParams) -
         assert turb[lag, :, i].std() == pytest.approx(sigma[i], rel=0.1), i
 
 
-def test_dryden_flies_the_local_executors_statistics(params: VehicleParams) -> None:
+def test_dryden_flies_the_local_executors_statistics(params: VehicleParams, device: str) -> None:
     """Moderate turbulence in a 5 m/s wind at 1 m: sigma_u (3 m/s) is not small beside the wind,
     and the airspeed it leaves sets the decay (Dryden.effect), so u's mean drifts below zero (more
     time is spent where the airspeed is low). 600 vehicles of the batch against 600 single flights
@@ -245,7 +254,7 @@ def test_dryden_flies_the_local_executors_statistics(params: VehicleParams) -> N
     there (the batch's u mean > 4 standard errors below zero at 6 s)."""
     dt, n_steps, b = 0.1, 61, 600
     kw: dict[str, Any] = {"mean_wind_w_mps": [4.0, 3.0, 0.0], "severity": "moderate"}
-    air = _dryden(params, np.ones(b), n_steps, dt, list(range(b)), **kw)
+    air = _dryden(params, np.ones(b), n_steps, dt, list(range(b)), device, **kw)
     x = hover_state(np.zeros(3))
     x[2] = 1.0
     ref = np.zeros_like(air)
@@ -262,14 +271,14 @@ def test_dryden_flies_the_local_executors_statistics(params: VehicleParams) -> N
     assert tb[60, :, 0].mean() < -4 * tb[60, :, 0].std() / np.sqrt(b)
 
 
-def test_dryden_streams_are_per_seed_and_replay_after_reset(params: VehicleParams) -> None:
+def test_dryden_streams_are_per_seed_and_replay_after_reset(params: VehicleParams, device: str) -> None:
     heights = np.ones(3)
-    a = _dryden(params, heights, 50, 1e-2, [5, 5, 6], severity="light")
+    a = _dryden(params, heights, 50, 1e-2, [5, 5, 6], device, severity="light")
     assert np.array_equal(a[:, 0], a[:, 1]) and not np.allclose(a[:, 0], a[:, 2])
-    slots = batch_disturbances([[cfg(type="dryden", severity="light")]] * 3, [params] * 3, [5, 5, 6], DEVICE)
-    first = fly(slots, hovering(3, 50), 1e-2)
+    slots = batch_disturbances([[cfg(type="dryden", severity="light")]] * 3, [params] * 3, [5, 5, 6], device)
+    first = fly(slots, hovering(3, 50), 1e-2, device=device)
     slots[0].reset()
-    assert np.array_equal(fly(slots, hovering(3, 50), 1e-2), first)
+    assert np.array_equal(fly(slots, hovering(3, 50), 1e-2, device=device), first)
     assert np.array_equal(first[:, :, 6:9], a)
 
 

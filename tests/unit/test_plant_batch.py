@@ -1,7 +1,8 @@
 """The batched plants (harness.plants.px4_like_batch, rotorpy_batch: float32 Warp kernels on
-Warp's CPU device) against the single-vehicle plants (float64: PX4LikePlant, RotorPyPlant) step
-for step: B = 3 vehicles with different vehicles, mismatches, rate gains, commands and
-disturbance effects; a dead vehicle's rows stay as they were; the memory a vehicle takes.
+Warp's CPU device, and on CUDA: tests/conftest.py's `device`) against the single-vehicle plants
+(float64: PX4LikePlant, RotorPyPlant) step for step: B = 3 vehicles with different vehicles,
+mismatches, rate gains, commands and disturbance effects; a dead vehicle's rows stay as they were;
+the memory a vehicle takes.
 
 Where float32 rounding shows (measured on these runs, 300 steps of 1 ms). px4_like: the largest
 difference is in the position, up to 4e-6 m: the batch stores the state in float32, so every step
@@ -12,7 +13,8 @@ vehicle under a wrench (vehicle 1: the mixer at both bounds of the motor range),
 rotor thrusts drift apart up to 7e-5 (rad/s, N; velocities 1.1e-5 m/s) from step 62 on, while one
 motor's setpoint sits at 0 N: consistent with float32's mixer leaving a few 1e-7 N there, which
 the rotor speed command sqrt(T / k_eta) (its slope unbounded at 0) turns into a fraction of a
-rad/s. The tolerances below are four to five times what was measured."""
+rad/s. The tolerances below are four to five times what was measured (on the CPU device; the CUDA
+cases hold the same tolerances against the same float64 plants)."""
 
 from __future__ import annotations
 
@@ -95,9 +97,10 @@ def fly(
     batch.reset(x0)  # type: ignore[attr-defined]
     for b, r in enumerate(refs):
         r.reset(x0[b])  # type: ignore[attr-defined]
-    cmd = wp.zeros((B, 4), dtype=wp.float32, device="cpu")
-    eff = wp.zeros((B, 9), dtype=wp.float32, device="cpu")
-    alive = wp.ones(B, dtype=wp.int32, device="cpu")
+    device = batch.device  # type: ignore[attr-defined]
+    cmd = wp.zeros((B, 4), dtype=wp.float32, device=device)
+    eff = wp.zeros((B, 9), dtype=wp.float32, device=device)
+    alive = wp.ones(B, dtype=wp.int32, device=device)
     got, want, fronts = [], [], []
     for i in range(STEPS):
         c = np.stack([_command(b, i, vehicles[b], kind) for b in range(B)])
@@ -130,18 +133,18 @@ def _errors(got: np.ndarray, want: np.ndarray, rows: list[int]) -> dict[str, flo
     return {name: float(d[..., s].max()) for name, s in BLOCKS.items()}
 
 
-def _px4(params: VehicleParams) -> tuple[PX4LikeBatch, list[PX4LikePlant], list[VehicleParams]]:
+def _px4(params: VehicleParams, device: str) -> tuple[PX4LikeBatch, list[PX4LikePlant], list[VehicleParams]]:
     vehicles = _vehicles(params)
     configs = [PX4LikeConfig(rate_gains=g) for g in GAINS]
     refs = [PX4LikePlant(p, c) for p, c in zip(vehicles, configs, strict=True)]
-    return PX4LikeBatch(configs, vehicles, "cpu"), refs, vehicles
+    return PX4LikeBatch(configs, vehicles, device), refs, vehicles
 
 
 @pytest.mark.parametrize("plant", ["px4_like", "rotorpy"])
-def test_a_dead_vehicle_is_left_alone(params: VehicleParams, plant: str) -> None:
+def test_a_dead_vehicle_is_left_alone(params: VehicleParams, plant: str, device: str) -> None:
     """Vehicle 1 dies at step 100: its state, motors and rate loop stay as they were, bit for
     bit; the living vehicles still fly as the single plant."""
-    batch, refs, vehicles = BUILD[plant](params)
+    batch, refs, vehicles = BUILD[plant](params, device)
     tol = TOLS[plant]
 
     def alive_at(i: int) -> np.ndarray:
@@ -157,18 +160,18 @@ def test_a_dead_vehicle_is_left_alone(params: VehicleParams, plant: str) -> None
 
 
 @pytest.mark.parametrize("plant", ["px4_like", "rotorpy"])
-def test_memory_per_vehicle(params: VehicleParams, plant: str) -> None:
+def test_memory_per_vehicle(params: VehicleParams, plant: str, device: str) -> None:
     """info()'s bytes per vehicle are the plant's arrays: state (13) and motors (4) float32, the
     motor commands or rotor speeds (vec4), the vehicle (Px4Body or RotorPyBody) and the front end
     (FrontEnd, its integral and previous rate, vec3 each, and one int32)."""
-    batch, _, _ = BUILD[plant](params)
+    batch, _, _ = BUILD[plant](params, device)
     body = k.Px4Body if plant == "px4_like" else k.RotorPyBody
     want = 4 * (13 + 4 + 4) + ctypes.sizeof(body.ctype) + ctypes.sizeof(k.FrontEnd.ctype) + 4 * (3 + 3 + 1)
     assert [i["bytes_per_vehicle"] for i in batch.info()] == [want] * B  # type: ignore[attr-defined]
-    print(plant, "bytes per vehicle", want)
+    print(plant, device, "bytes per vehicle", want)
 
 
-def _rotorpy(params: VehicleParams) -> tuple[object, list[object], list[VehicleParams]]:
+def _rotorpy(params: VehicleParams, device: str) -> tuple[object, list[object], list[VehicleParams]]:
     pytest.importorskip("rotorpy")
     from harness.plants.rotorpy_batch import RotorPyBatch
     from harness.plants.rotorpy_plant import RotorPyConfig, RotorPyPlant
@@ -180,7 +183,7 @@ def _rotorpy(params: VehicleParams) -> tuple[object, list[object], list[VehicleP
         RotorPyConfig(rate_gains=GAINS[2], aero="rotor_drag", mismatch=Mismatch(drag=2.0, thrust=0.9)),
     ]
     refs: list[object] = [RotorPyPlant(p, c) for p, c in zip(vehicles, configs, strict=True)]
-    return RotorPyBatch(configs, vehicles, "cpu"), refs, vehicles
+    return RotorPyBatch(configs, vehicles, device), refs, vehicles
 
 
 BUILD = {"px4_like": _px4, "rotorpy": _rotorpy}
@@ -189,16 +192,16 @@ TOLS = {"px4_like": TOL, "rotorpy": TOL_ROTORPY}
 
 @pytest.mark.parametrize("kind", ["ctbr", "wrench"])
 @pytest.mark.parametrize("plant", ["px4_like", "rotorpy"])
-def test_the_batch_is_the_plant_step_for_step(params: VehicleParams, plant: str, kind: str) -> None:
+def test_the_batch_is_the_plant_step_for_step(params: VehicleParams, plant: str, kind: str, device: str) -> None:
     """Every vehicle's state and motor thrusts, every step, within TOLS[plant] of the single plant's."""
-    batch, refs, vehicles = BUILD[plant](params)
+    batch, refs, vehicles = BUILD[plant](params, device)
     tol = TOLS[plant]
     got, want, _ = fly(batch, refs, kind, vehicles)
     assert np.isfinite(got).all()
     moved = np.abs(want[-1, :, :13] - want[0, :, :13]).max(axis=1)
     assert (moved > 0.05).all()  # every vehicle went somewhere
     err = _errors(got, want, list(range(B)))
-    print(plant, kind, err)
+    print(plant, kind, device, err)
     assert all(err[n] < tol[n] for n in tol), err
 
 

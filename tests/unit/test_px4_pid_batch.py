@@ -1,6 +1,7 @@
 """The batched px4_pid (controller.px4_pid_batch) against controller.px4_pid tick for tick: B
 vehicles with different gains, vehicles and states give each the single controller's commands
-(float32 against float64: within 1e-4 relative), and a dead vehicle's rows are left alone."""
+(float32 against float64: within 1e-4 relative), and a dead vehicle's rows are left alone; on
+Warp's CPU device and on CUDA (tests/conftest.py's `device`), against the same float64 reference."""
 
 from __future__ import annotations
 
@@ -32,7 +33,7 @@ def _states(rng: np.random.Generator, b: int) -> np.ndarray:
     return x
 
 
-def test_batch_gives_each_vehicle_the_single_controllers_commands() -> None:
+def test_batch_gives_each_vehicle_the_single_controllers_commands(device: str) -> None:
     wp.init()
     dt = 0.01
     params, cfgs = _vehicles(), _cfgs()
@@ -46,19 +47,19 @@ def test_batch_gives_each_vehicle_the_single_controllers_commands() -> None:
         ref[b, :, 6:9] = rng.normal(0, 3, (T + 1, 3))
         ref[b, :, 9] = rng.uniform(-3, 3, T + 1)
     ref[0, :, 6:9] += [8.0, 0.0, 0.0]  # past the tilt limit: the limit acts
-    batch = PX4PIDBatch(cfgs, params, dt, "cpu")
+    batch = PX4PIDBatch(cfgs, params, dt, device)
     states = np.array([_states(rng, b) for b in range(B)])
     batch.reset(states)
     for s in singles:
         s.reset(0.0, states[0])
-    tick = wp.zeros(1, dtype=wp.int32)
-    alive = wp.array(np.ones(B, dtype=np.int32), dtype=wp.int32)
-    ref_d = wp.array(ref, dtype=float)
-    cmd = wp.zeros((B, 4), dtype=float)
+    tick = wp.zeros(1, dtype=wp.int32, device=device)
+    alive = wp.array(np.ones(B, dtype=np.int32), dtype=wp.int32, device=device)
+    ref_d = wp.array(ref, dtype=float, device=device)
+    cmd = wp.zeros((B, 4), dtype=float, device=device)
     for k in range(T):
         states = np.array([_states(rng, b) for b in range(B)])
         tick.assign(np.array([k], dtype=np.int32))
-        batch.update(tick, wp.array(states.astype(np.float32), dtype=float), ref_d, alive, cmd)
+        batch.update(tick, wp.array(states.astype(np.float32), dtype=float, device=device), ref_d, alive, cmd)
         got = cmd.numpy()
         for b in range(B):
             r = ref[b, k].astype(np.float64)
@@ -68,18 +69,19 @@ def test_batch_gives_each_vehicle_the_single_controllers_commands() -> None:
             np.testing.assert_allclose(got[b, 1:], want.rate_b_radps, rtol=1e-4, atol=2e-4)
 
 
-def test_a_dead_vehicle_is_left_alone() -> None:
+def test_a_dead_vehicle_is_left_alone(device: str) -> None:
     wp.init()
     params, cfgs = _vehicles(), _cfgs()
     B = len(cfgs)
-    batch = PX4PIDBatch(cfgs, params, 0.01, "cpu")
+    batch = PX4PIDBatch(cfgs, params, 0.01, device)
     x = np.array([hover_state(np.array([0, 0, 1.0]), 0.0)] * B, dtype=np.float32)
     batch.reset(x)
     ref = np.zeros((B, 2, 10), dtype=np.float32)
     ref[:, :, 2] = 2.0
-    cmd = wp.array(np.full((B, 4), 7.0, dtype=np.float32), dtype=float)
-    alive = wp.array(np.array([1, 0, 1], dtype=np.int32), dtype=wp.int32)
-    batch.update(wp.zeros(1, dtype=wp.int32), wp.array(x, dtype=float), wp.array(ref, dtype=float), alive, cmd)
+    cmd = wp.array(np.full((B, 4), 7.0, dtype=np.float32), dtype=float, device=device)
+    alive = wp.array(np.array([1, 0, 1], dtype=np.int32), dtype=wp.int32, device=device)
+    tick = wp.zeros(1, dtype=wp.int32, device=device)
+    batch.update(tick, wp.array(x, dtype=float, device=device), wp.array(ref, dtype=float, device=device), alive, cmd)
     got = cmd.numpy()
     assert np.all(got[1] == 7.0)
     assert not np.allclose(got[0], 7.0) and not np.allclose(got[2], 7.0)

@@ -1,4 +1,5 @@
-"""The batched rig (harness.rig.batch) against SimRig, part for part, on Warp's CPU device: B
+"""The batched rig (harness.rig.batch) against SimRig, part for part, on Warp's CPU device and on
+CUDA (tests/conftest.py's `device`; the same tolerances against the same float64 SimRig): B
 vehicles of different rigs and seeds are driven with the same truth and commands as each one's
 SimRig (harness.runner.fly's order: seen at the tick, issue, then per plant step the effect, the
 command the plant flies, after_step), and each value the batch gives is compared with the single
@@ -53,26 +54,26 @@ class FakePlant:
         self.motor_thrusts_n = np.zeros(4)
 
 
-def fly_both(cfgs: list[RigConfig], seeds: list[int]) -> dict[str, float]:
+def fly_both(cfgs: list[RigConfig], seeds: list[int], device: str) -> dict[str, float]:
     """Drive SimRigBatch and each SimRig through N_TICKS ticks; the largest differences seen."""
     params = load_vehicle("table1")
     B = len(cfgs)
     gains = [RateGains()] * B
-    batch = SimRigBatch(cfgs, [params] * B, gains, PLANT_DT, CONTROL_DT, seeds, [N_TICKS] * B, "ctbr", "cpu")
+    batch = SimRigBatch(cfgs, [params] * B, gains, PLANT_DT, CONTROL_DT, seeds, [N_TICKS] * B, "ctbr", device)
     singles = [SimRig(c, params, RateGains(), PLANT_DT, CONTROL_DT, s) for c, s in zip(cfgs, seeds, strict=True)]
     x0 = np.array([truth(0, b) for b in range(B)])
     batch.reset(x0)
     plants = [FakePlant() for _ in range(B)]
     for b, r in enumerate(singles):
         r.reset(x0[b])
-    tick = wp.zeros(1, dtype=wp.int32)
-    clock = wp.zeros(1, dtype=wp.int32)
-    alive = wp.array(np.ones(B, dtype=np.int32), dtype=wp.int32)
-    state = wp.zeros((B, 13), dtype=float)
-    cmd = wp.zeros((B, 4), dtype=float)
-    mot = wp.zeros((B, 4), dtype=float)
-    effect = wp.zeros((B, 9), dtype=float)
-    rec = wp.zeros((4, B, 13), dtype=float)
+    tick = wp.zeros(1, dtype=wp.int32, device=device)
+    clock = wp.zeros(1, dtype=wp.int32, device=device)
+    alive = wp.array(np.ones(B, dtype=np.int32), dtype=wp.int32, device=device)
+    state = wp.zeros((B, 13), dtype=float, device=device)
+    cmd = wp.zeros((B, 4), dtype=float, device=device)
+    mot = wp.zeros((B, 4), dtype=float, device=device)
+    effect = wp.zeros((B, 9), dtype=float, device=device)
+    rec = wp.zeros((4, B, 13), dtype=float, device=device)
     worst = {"seen": 0.0, "cmd": 0.0, "effect": 0.0}
     for k in range(N_TICKS):
         t = k * CONTROL_DT
@@ -125,7 +126,7 @@ def _rig(**parts: object) -> RigConfig:
     return RigConfig.model_validate({"name": "t", **parts})
 
 
-def test_the_shipped_rigs_with_an_inner_loop_give_the_single_rigs_values() -> None:
+def test_the_shipped_rigs_with_an_inner_loop_give_the_single_rigs_values(device: str) -> None:
     """paper and px4_sitl (rate, grid, latency, jitter, noise, bias, low-pass, inner loop), and one
     with gyro noise, a battery's sag and motors' spread (the actuation's wrench), a latency of
     60 ms (the rings' size from the worst vehicle's)."""
@@ -133,13 +134,13 @@ def test_the_shipped_rigs_with_an_inner_loop_give_the_single_rigs_values() -> No
                   command={"latency_s": 0.021, "jitter_s": 0.01}, battery={"sag_frac": 0.2, "over_s": 0.3},
                   motors={"thrust_spread": 0.05},
                   inner_loop={"rate_hz": 300, "gyro_noise_radps": 0.02})  # fmt: skip
-    worst = fly_both([load_rig("paper"), load_rig("px4_sitl"), custom], [5, 6, 7])
+    worst = fly_both([load_rig("paper"), load_rig("px4_sitl"), custom], [5, 6, 7], device)
     assert worst["seen"] < 1e-6, worst  # seen: 1.1e-7
     assert worst["cmd"] < 1e-6, worst  # seen: 1.3e-8
     assert worst["effect"] < 2e-6, worst  # seen: 6.6e-7
 
 
-def test_rigs_without_an_inner_loop_give_the_single_rigs_values() -> None:
+def test_rigs_without_an_inner_loop_give_the_single_rigs_values(device: str) -> None:
     """Dropout, finite-difference velocities on a grid, a constant bias, a drifting one, jitter
     on both paths, and the rate low-pass; the plant flies the delayed (filtered) rates."""
     a = _rig(state={"rate_hz": 150, "latency_s": 0.004, "jitter_s": 0.003, "dropout": 0.2,
@@ -148,24 +149,24 @@ def test_rigs_without_an_inner_loop_give_the_single_rigs_values() -> None:
              command={"compute_s": 0.003, "jitter_s": 0.004, "rate_lowpass_hz": 20})  # fmt: skip
     b = _rig(state={"latency_s": 0.002, "noise": {"vel_mps": 0.05}, "bias": {"pos_m": 0.1, "tau_s": 0.2}},
              command={"latency_s": 0.013})  # fmt: skip
-    worst = fly_both([a, b, a], [1, 2, 3])
+    worst = fly_both([a, b, a], [1, 2, 3], device)
     assert worst["seen"] < 5e-5, worst  # seen: 1.7e-5, the finite differences' velocity (float32 / 4 ms)
     assert worst["cmd"] < 1e-6, worst  # seen: 2e-8
 
 
-def test_each_vehicle_draws_its_own_seeds_stream() -> None:
+def test_each_vehicle_draws_its_own_seeds_stream(device: str) -> None:
     """The same rig under two seeds is seen apart (the draws are per vehicle and seed, never the
     batch's); under one seed, alike."""
     params = load_vehicle("table1")
     cfg = load_rig("paper")
     batch = SimRigBatch([cfg] * 3, [params] * 3, [RateGains()] * 3, PLANT_DT, CONTROL_DT, [4, 9, 4], [20] * 3, "ctbr",
-                        "cpu")  # fmt: skip
+                        device)  # fmt: skip
     off = batch.off.numpy()
     assert np.array_equal(off[0], off[2])
     assert not np.allclose(off[0, 5:], off[1, 5:])
 
 
-def test_the_delay_compensation_gives_the_single_wrappers_commands() -> None:
+def test_the_delay_compensation_gives_the_single_wrappers_commands(device: str) -> None:
     """DelayCompensatedBatch around px4_pid's batch against DelayCompensated around px4_pid, fed
     the same states and reference: the commands agree to 2e-5 (the float32 RK4 prediction)."""
     from controller.delay import DelayCompensated
@@ -180,8 +181,8 @@ def test_the_delay_compensation_gives_the_single_wrappers_commands() -> None:
     delays = [(0.008, 0.0055), (0.008, 0.002), (0.013, 0.012)]
     alphas = [1.0 - np.exp(-2 * np.pi * 30 * CONTROL_DT), 1.0, 0.5]
     B = len(delays)
-    ctxs = [BuildContext(params=params, control_dt_s=CONTROL_DT, device="cpu", seed=b) for b in range(B)]
-    inner = CONTROLLERS["px4_pid"].batch([cfg] * B, ctxs, "cpu")  # type: ignore[misc]
+    ctxs = [BuildContext(params=params, control_dt_s=CONTROL_DT, device=device, seed=b) for b in range(B)]
+    inner = CONTROLLERS["px4_pid"].batch([cfg] * B, ctxs, device)  # type: ignore[misc]
     n = 40
     from harness.trajectories import CircleConfig, make_trajectory
 
@@ -192,18 +193,18 @@ def test_the_delay_compensation_gives_the_single_wrappers_commands() -> None:
         table[:, r] = np.r_[p, v, a, traj.yaw_rad(r * CONTROL_DT)]
     gain = RateLoop().rate_gain
     batch = DelayCompensatedBatch(inner, [params] * B, [d[0] for d in delays], [d[1] for d in delays], [gain] * B,
-                                  alphas, CONTROL_DT, n + 3, "cpu")  # fmt: skip
+                                  alphas, CONTROL_DT, n + 3, device)  # fmt: skip
     singles = [DelayCompensated(build_controller(cfg, ctxs[b]), params, d[0], d[1], gain, alphas[b])
                for b, d in enumerate(delays)]  # fmt: skip
     x0 = np.array([hover_state(traj.pos_vel_acc(0.0)[0], 0.0)] * B)
     batch.reset(x0)
     for s, x in zip(singles, x0, strict=True):
         s.reset(0.0, x)
-    tick = wp.zeros(1, dtype=wp.int32)
-    alive = wp.array(np.ones(B, dtype=np.int32), dtype=wp.int32)
-    state = wp.zeros((B, 13), dtype=float)
-    ref = wp.array(table, dtype=float)
-    cmd = wp.zeros((B, 4), dtype=float)
+    tick = wp.zeros(1, dtype=wp.int32, device=device)
+    alive = wp.array(np.ones(B, dtype=np.int32), dtype=wp.int32, device=device)
+    state = wp.zeros((B, 13), dtype=float, device=device)
+    ref = wp.array(table, dtype=float, device=device)
+    cmd = wp.zeros((B, 4), dtype=float, device=device)
     worst = 0.0
     for k in range(n):
         xs = np.array([truth(10 * k, b) for b in range(B)])
