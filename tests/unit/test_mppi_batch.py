@@ -1,12 +1,14 @@
 """The MPPI family's batch (controller.mppi_batch, issue 27): B vehicles in one launch run the
 single controller's kernels over their own buffers, so that vehicle b of a batch gives, tick by
 tick, the command MPPIController gives for its state, seed, parameters and reference on the same
-device (the CPU here): equal to the last bit once the single controller's float64 command is
-rounded to the batch's float32 cmd (the inputs are float32 values in both: the batch's state and
-ref arrays are float32, and the single controller is given the same values in float64). A dead
-vehicle's rows (its cmd row, its nominal, seed and observer) are left as they were. With sa_mppi's
-guidance on, the batch's (controller.nmpc_warp.BatchGuidance) against single controllers whose
-guidance solves with `nmpc: {solver: warp}`: the same plan timing, commands within CMD_TOL."""
+device (Warp's CPU device, and CUDA: tests/conftest.py's `device`): equal to the last bit once the
+single controller's float64 command is rounded to the batch's float32 cmd (the inputs are float32
+values in both: the batch's state and ref arrays are float32, and the single controller is given
+the same values in float64). A dead vehicle's rows (its cmd row, its nominal, seed and observer)
+are left as they were. With sa_mppi's guidance on, the batch's (controller.nmpc_warp.BatchGuidance)
+against single controllers whose guidance solves with `nmpc: {solver: warp}` (on CUDA their
+WarpNMPC is built on the batch's device, see _fly_guided): the same plan timing, commands within
+CMD_TOL."""
 
 from __future__ import annotations
 
@@ -81,17 +83,17 @@ def _window(table: np.ndarray, tick: int, n: int, stride: int) -> RefWindow:
     return RefWindow(t_s=rows * DT, pos_w_m=r[:, 0:3], vel_w_mps=r[:, 3:6], acc_w_mps2=r[:, 6:9], yaw_rad=r[:, 9])
 
 
-def _start(batch, singles, x0: np.ndarray, table: np.ndarray):  # type: ignore[no-untyped-def]
-    """The batch and the single controllers reset at x0 (B, 13); the batch's arrays on the CPU:
+def _start(batch, singles, x0: np.ndarray, table: np.ndarray, device: str):  # type: ignore[no-untyped-def]
+    """The batch and the single controllers reset at x0 (B, 13); the batch's arrays on the device:
     ref (the table), state, cmd, alive (and its host copy, all 1) and tick."""
     batch.reset(x0.astype(np.float64))
     for s, x in zip(singles, x0, strict=True):
         s.reset(0.0, x.astype(np.float64))
     b_count = len(x0)
     alive_np = np.ones(b_count, dtype=np.int32)
-    return (wp.array(table, dtype=float, device="cpu"), wp.zeros((b_count, 13), dtype=float, device="cpu"),
-            wp.zeros((b_count, 4), dtype=float, device="cpu"), alive_np,
-            wp.array(alive_np, dtype=wp.int32, device="cpu"), wp.zeros(1, dtype=wp.int32, device="cpu"))  # fmt: skip
+    return (wp.array(table, dtype=float, device=device), wp.zeros((b_count, 13), dtype=float, device=device),
+            wp.zeros((b_count, 4), dtype=float, device=device), alive_np,
+            wp.array(alive_np, dtype=wp.int32, device=device), wp.zeros(1, dtype=wp.int32, device=device))  # fmt: skip
 
 
 def _update(batch, t: int, x: np.ndarray, ref, state, alive, cmd, tick) -> np.ndarray:  # type: ignore[no-untyped-def]
@@ -109,7 +111,7 @@ def _single_cmd(ctrl, state: np.ndarray, ref: RefWindow) -> np.ndarray:  # type:
 
 
 @pytest.mark.parametrize(("kind", "output"), [("mppi", "ctbr"), ("l1_mppi", "ctbr"), ("sa_mppi", "wrench")])
-def test_each_vehicle_of_a_batch_is_its_single_controller(kind: str, output: str) -> None:
+def test_each_vehicle_of_a_batch_is_its_single_controller(kind: str, output: str, device: str) -> None:
     """B = 3 vehicles (other states, seeds, masses, a floor constraint on one) over TICKS control
     ticks: every cmd row equals the single MPPIController's command for that vehicle, rounded to
     float32; from tick 3 vehicle 1 is dead: its cmd row keeps what was there, its nominal, seed
@@ -117,17 +119,17 @@ def test_each_vehicle_of_a_batch_is_its_single_controller(kind: str, output: str
     from controller.mppi import MPPIController
     from controller.registry import CONTROLLERS
 
-    ctxs = _contexts()
+    ctxs = _contexts(device)
     cfgs = [_config(kind, output=output) for _ in ctxs]
-    batch = CONTROLLERS[kind].batch(cfgs, ctxs, "cpu")  # type: ignore[misc]
-    singles = [MPPIController(c, x.params, DT, "cpu", x.seed, x.constraints) for c, x in zip(cfgs, ctxs, strict=True)]
+    batch = CONTROLLERS[kind].batch(cfgs, ctxs, device)  # type: ignore[misc]
+    singles = [MPPIController(c, x.params, DT, device, x.seed, x.constraints) for c, x in zip(cfgs, ctxs, strict=True)]
     assert (batch.name, batch.cmd_kind, batch.ref_steps, batch.ref_dt_s) == (kind, output, 4, pytest.approx(0.1))
     b_count, n, stride = len(ctxs), cfgs[0].horizon_steps, batch.stride
     assert stride == 5
     table = _table(b_count, TICKS + n * stride + 1)
     rng = np.random.default_rng(7)
     x0 = _states(rng, b_count)
-    ref, state, cmd, alive_np, alive, tick = _start(batch, singles, x0, table)
+    ref, state, cmd, alive_np, alive, tick = _start(batch, singles, x0, table, device)
     dead = 1
     frozen: dict[str, np.ndarray] = {}
     for t in range(TICKS):
@@ -232,25 +234,40 @@ def _poison(solver, row: int, on: bool) -> None:  # type: ignore[no-untyped-def]
     solver._w.dyn.assign(d)
 
 
-def _fly_guided(poison: tuple[int, int] | None = None, dead_at: int | None = None):  # type: ignore[no-untyped-def]
+def _fly_guided(  # type: ignore[no-untyped-def]
+    device: str, monkeypatch: pytest.MonkeyPatch, poison: tuple[int, int] | None = None, dead_at: int | None = None
+):
     """The batch of three guided sa_mppi and the three single controllers (their guidance
     `nmpc: {solver: warp}`, in-process simtime) over GUIDED_TICKS ticks of given states: per
     vehicle and tick the commands (batch, single) and the acting plan's request tick (batch,
     single). poison (first, last tick): vehicle 1's NMPC fails in both from the first to before
-    the last. dead_at: vehicle 2 dead from that tick (its rows of every buffer checked frozen)."""
+    the last. dead_at: vehicle 2 dead from that tick (its rows of every buffer checked frozen).
+    On CUDA the single controllers' WarpNMPC is built on the batch's device (make_nmpc builds it
+    on Warp's CPU device, which a CUDA case must not use): the same solver code, the same device."""
+    from controller import guidance
     from controller.mppi import MPPIController
+    from controller.nmpc import NMPCSpec, WarpNMPC
     from controller.registry import CONTROLLERS
 
-    ctxs = _contexts()
+    if device != "cpu":
+
+        def make_nmpc(spec: NMPCSpec, params: VehicleParams) -> WarpNMPC:
+            assert spec.solver == "warp", spec.solver
+            return WarpNMPC(spec, params, device)
+
+        monkeypatch.setattr(guidance, "make_nmpc", make_nmpc)
+    ctxs = _contexts(device)
     cfgs = _guided_configs()
-    batch = CONTROLLERS["sa_mppi"].batch(cfgs, ctxs, "cpu")  # type: ignore[misc]
-    singles = [MPPIController(c, x.params, DT, "cpu", x.seed, x.constraints) for c, x in zip(cfgs, ctxs, strict=True)]
+    batch = CONTROLLERS["sa_mppi"].batch(cfgs, ctxs, device)  # type: ignore[misc]
+    singles = [MPPIController(c, x.params, DT, device, x.seed, x.constraints) for c, x in zip(cfgs, ctxs, strict=True)]
+    if device != "cpu":
+        assert all(str(s.guidance.nmpc.batch.device) == device for s in singles)
     assert batch.ref_steps == singles[0].ref_steps == 20 and batch.guidance.stride == 5
     b_count, stride, steps = len(ctxs), batch.stride, batch.ref_steps
     table = _table(b_count, GUIDED_TICKS + steps * stride + 1)
     rng = np.random.default_rng(5)
     x0 = _states_on(rng, table, 0)
-    ref, state, cmd, alive_np, alive, tick = _start(batch, singles, x0, table)
+    ref, state, cmd, alive_np, alive, tick = _start(batch, singles, x0, table, device)
     cmds = np.full((2, b_count, GUIDED_TICKS, 4), np.nan)
     acting = np.full((2, b_count, GUIDED_TICKS), -2)
     g, solver = batch.guidance.timing, batch.guidance.solver
@@ -305,7 +322,9 @@ def _assert_agree(batch, singles, cmds: np.ndarray, acting: np.ndarray, alive: n
             assert np.abs(plan - s.guidance._plan.u).max() < PLAN_TOL
 
 
-def test_a_guided_batch_is_its_single_controllers_with_the_warp_guidance() -> None:
+def test_a_guided_batch_is_its_single_controllers_with_the_warp_guidance(
+    device: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """B = 3 sa_mppi with their guidance on (each its own rate and latency, TIMINGS) against three
     MPPIController whose guidance is simtime with `nmpc: {solver: warp}` (controller.nmpc.WarpNMPC,
     in process), on the same states, seeds and references, stepped in simulated time: each tick's
@@ -324,7 +343,7 @@ def test_a_guided_batch_is_its_single_controllers_with_the_warp_guidance() -> No
     and 8.7e-7 N m over the 12 ticks, plans within 2.9e-4 (N, rad/s); from the jumping states of
     _states (a 0.2 m/s, 0.1 rad/s draw each tick, which the observer reads as disturbances) the
     difference grew to 1.4e-2 N by tick 11: states near the reference are what a flight gives."""
-    batch, singles, cmds, acting, alive = _fly_guided()
+    batch, singles, cmds, acting, alive = _fly_guided(device, monkeypatch)
     _assert_agree(batch, singles, cmds, acting, alive)
     # the timing itself: request ticks and the ticks their plans first act, as TIMINGS has them
     assert acting[0, 0].tolist() == list(range(GUIDED_TICKS))  # every tick, at once
@@ -335,14 +354,14 @@ def test_a_guided_batch_is_its_single_controllers_with_the_warp_guidance() -> No
     assert len({tuple(r) for r in cmds[0, :, -1]}) == 3
 
 
-def test_a_failed_solve_and_a_dead_vehicle_in_a_guided_batch() -> None:
+def test_a_failed_solve_and_a_dead_vehicle_in_a_guided_batch(device: str, monkeypatch: pytest.MonkeyPatch) -> None:
     """Vehicle 1's NMPC fails from tick 3 to tick 8 (its model's mass NaN, in the batch's solver
     and in its single controller's WarpNMPC alike): as in SimtimeGuidance, a failed solve leaves
     no plan and the plan in use stays until it is older than max_age_s (then the samples are
     unguided), the next solve after the failures starts cold; the batch's acting plans, counts
     and commands are the single one's. Vehicle 2 is dead from tick 5: every row of it (its
     guidance's timing, plan, solver buffers, U_aux, nominal, seed, observer, cmd) stays as it was."""
-    batch, singles, cmds, acting, alive = _fly_guided(poison=(3, 8), dead_at=5)
+    batch, singles, cmds, acting, alive = _fly_guided(device, monkeypatch, poison=(3, 8), dead_at=5)
     _assert_agree(batch, singles, cmds, acting, alive)
     info = batch.info()[1]["guidance"]
     # requests at 0, 2, ..., 10: those at 4 and 6 fail; the plan of 2 acts at 3 and 4, is older

@@ -6,7 +6,12 @@ cases below): without the barrier, the plans' inputs within 1e-4 (N and rad/s; 1
 seen), the predicted states within 1e-4 (m, m/s, quaternion, rad/s; 3.7e-7 to 3.1e-5 seen), and
 CasADi's cost of the Warp plan within 1e-5 relative of CasADi's cost of its own (1.8e-6 at most
 seen); with the barrier (its gain weight / margin_m^2 = 25,000 amplifies the rounding), 5e-3, 1e-3
-and 1e-3 relative (3.3e-4 and 7.6e-4, 2.5e-5 and 5.1e-5, 2.7e-6 and 8.3e-5 seen)."""
+and 1e-3 relative (3.3e-4 and 7.6e-4, 2.5e-5 and 5.1e-5, 2.7e-6 and 8.3e-5 seen).
+
+The solver's tests run on Warp's CPU device and on CUDA (tests/conftest.py's `device`), with the
+same tolerances against the same float64 CasADi solves. Only the tests that solve with CasADi
+need it (importorskip at each): the batch's own tests (a batch against its vehicles' single solves,
+masking, the reference table) run without it."""
 
 from __future__ import annotations
 
@@ -15,7 +20,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("casadi")
 pytest.importorskip("warp")
 
 from controller.nmpc import GaussNewtonNMPC, NMPCSpec, WarpNMPC, reference_states
@@ -51,12 +55,18 @@ def _casadi_cost(g: GaussNewtonNMPC, x: np.ndarray, u: np.ndarray, ref: np.ndarr
 
 @pytest.mark.parametrize("iterations", [1, 3])
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
-def test_its_plans_are_the_casadi_gauss_newton_solvers(params: VehicleParams, case: tuple, iterations: int) -> None:  # type: ignore[type-arg]
+def test_its_plans_are_the_casadi_gauss_newton_solvers(
+    params: VehicleParams,
+    case: tuple,  # type: ignore[type-arg]
+    iterations: int,
+    device: str,
+) -> None:
+    pytest.importorskip("casadi")
     spec = NMPCSpec(gn_iterations=iterations)
     x, ref = _problem(params, case)
     g = GaussNewtonNMPC(spec, params)
     want = g.solve(x, ref, SIGMA, warm=False)
-    got = WarpNMPC(spec, params).solve(x, ref, SIGMA, warm=False)
+    got = WarpNMPC(spec, params, device).solve(x, ref, SIGMA, warm=False)
     assert got.ok and want.ok
     assert got.u.shape == (20, 4) and got.x.shape == (21, 13)
     assert np.abs(got.u - want.u).max() < 1e-4
@@ -77,14 +87,20 @@ BARRIER_CASES = [
 
 
 @pytest.mark.parametrize(("constraints", "case"), [c[1:] for c in BARRIER_CASES], ids=[c[0] for c in BARRIER_CASES])
-def test_the_barrier_is_casadis(params: VehicleParams, constraints: Constraints, case: tuple) -> None:  # type: ignore[type-arg]
+def test_the_barrier_is_casadis(
+    params: VehicleParams,
+    constraints: Constraints,
+    case: tuple,  # type: ignore[type-arg]
+    device: str,
+) -> None:
     """The barrier's rows linearized through the positions, as GaussNewtonNMPC._barrier_step (the
     barrier changes the plan: it is not the one without)."""
+    pytest.importorskip("casadi")
     spec = NMPCSpec(constraints=constraints)
     x, ref = _problem(params, case)
     g = GaussNewtonNMPC(spec, params)
     want = g.solve(x, ref, SIGMA, warm=False)
-    got = WarpNMPC(spec, params).solve(x, ref, SIGMA, warm=False)
+    got = WarpNMPC(spec, params, device).solve(x, ref, SIGMA, warm=False)
     free = GaussNewtonNMPC(NMPCSpec(), params).solve(x, ref, SIGMA, warm=False)
     assert np.abs(free.u - want.u).max() > 0.1
     assert np.abs(got.u - want.u).max() < 5e-3
@@ -93,10 +109,11 @@ def test_the_barrier_is_casadis(params: VehicleParams, constraints: Constraints,
     assert abs(c_got - c_want) <= 1e-3 * c_want
 
 
-def test_the_warm_start_is_shifted_as_casadis(params: VehicleParams) -> None:
+def test_the_warm_start_is_shifted_as_casadis(params: VehicleParams, device: str) -> None:
     """Three solves along a circle, elapsed 0.02 s, then None (a horizon step), then 0.15 s."""
+    pytest.importorskip("casadi")
     spec = NMPCSpec()
-    g, w = GaussNewtonNMPC(spec, params), WarpNMPC(spec, params)
+    g, w = GaussNewtonNMPC(spec, params), WarpNMPC(spec, params, device)
     x = hover_state(np.array([1.6, 0.1, 1.1]))
     for t_s, elapsed in ((0.0, None), (0.02, 0.02), (0.12, None), (0.27, 0.15)):
         ref = reference_states(ref_window(make_trajectory(CIRCLE), t_s, 20, 0.1), params.gravity_mps2)
@@ -116,17 +133,17 @@ def _vehicles(params: VehicleParams) -> tuple[list[NMPCSpec], list[VehicleParams
     return specs, vehicles, np.array(xs), np.array(refs)
 
 
-def test_a_batch_of_four_gives_each_vehicle_its_own_single_solve(params: VehicleParams) -> None:
+def test_a_batch_of_four_gives_each_vehicle_its_own_single_solve(params: VehicleParams, device: str) -> None:
     specs, vehicles, x0, ref = _vehicles(params)
     sigma = np.tile(SIGMA, (4, 1)) * np.array([[1.0], [0.0], [-1.0], [2.0]])
-    batch = BatchGaussNewton(specs, vehicles)
+    batch = BatchGaussNewton(specs, vehicles, device)
     for elapsed in (None, 0.03):  # a cold solve, then a warm one
         batch.set_problem(x0, ref, sigma, elapsed_s=None if elapsed is None else np.full(4, elapsed))
         batch.solve()
         u, xs, cost, ok = batch.results()
         assert ok.all()
         for b in range(4):
-            single = BatchGaussNewton([specs[b]], [vehicles[b]])
+            single = BatchGaussNewton([specs[b]], [vehicles[b]], device)
             single.set_problem(x0[b : b + 1], ref[b : b + 1], sigma[b : b + 1], warm=np.zeros(1))
             single.solve()
             if elapsed is not None:  # from the same warm start: the first solve's plan, shifted
@@ -137,9 +154,9 @@ def test_a_batch_of_four_gives_each_vehicle_its_own_single_solve(params: Vehicle
     assert len({float(c) for c in cost}) == 4  # four different problems
 
 
-def test_an_inactive_vehicle_is_left_alone_and_a_non_finite_one_fails_alone(params: VehicleParams) -> None:
+def test_an_inactive_vehicle_is_left_alone_and_a_non_finite_one_fails_alone(params: VehicleParams, device: str) -> None:
     specs, vehicles, x0, ref = _vehicles(params)
-    batch = BatchGaussNewton(specs, vehicles)
+    batch = BatchGaussNewton(specs, vehicles, device)
     batch.set_problem(x0, ref, np.zeros((4, 6)))
     batch.solve()
     u_before = batch.results()[0]
@@ -162,7 +179,7 @@ def test_what_fixes_the_launches_must_be_equal(params: VehicleParams) -> None:
         BatchGaussNewton([NMPCSpec(), NMPCSpec(gn_iterations=2)], [params, params])
 
 
-def test_the_reference_from_the_batchs_table_is_window_states(params: VehicleParams) -> None:
+def test_the_reference_from_the_batchs_table_is_window_states(params: VehicleParams, device: str) -> None:
     """The batch's reference table (a row every control period, 0.01 s) at tick 37, every tenth row."""
     import warp as wp
 
@@ -171,8 +188,9 @@ def test_the_reference_from_the_batchs_table_is_window_states(params: VehiclePar
     for b, yaw_off in enumerate((0.0, 0.3)):
         win = ref_window(traj, 0.0, 399, 0.01)
         table[b] = np.column_stack([win.pos_w_m, win.vel_w_mps, win.acc_w_mps2, win.yaw_rad + yaw_off])
-    batch = BatchGaussNewton([NMPCSpec(), NMPCSpec()], [params, params])
-    batch.reference_from_table(wp.array(table, dtype=wp.float32), wp.array([37], dtype=wp.int32), 10)
+    batch = BatchGaussNewton([NMPCSpec(), NMPCSpec()], [params, params], device)
+    table_d, tick = wp.array(table, dtype=wp.float32, device=device), wp.array([37], dtype=wp.int32, device=device)
+    batch.reference_from_table(table_d, tick, 10)
     got = batch.ref.numpy()
     win = ref_window(traj, 0.37, 20, 0.1)
     for b, yaw_off in enumerate((0.0, 0.3)):
@@ -184,6 +202,7 @@ def test_the_reference_from_the_batchs_table_is_window_states(params: VehiclePar
 
 def test_a_flight_with_the_warp_guidance_completes(root: Path, tmp_path: Path) -> None:
     """sa_mppi with `nmpc: {solver: warp}` on a short circle: every solve is Warp's, in the worker."""
+    pytest.importorskip("casadi")  # the CLI builds sa_mppi only where CasADi is installed (its extra)
     import json
 
     from typer.testing import CliRunner
