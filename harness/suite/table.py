@@ -84,7 +84,7 @@ class Cell:
     best: bool = False
     scenario: str = ""
     trajectory: str = ""  # the column's trajectory type: its label in the paper's words (Circle, Star)
-    maes: tuple[float, ...] = ()  # the MAE of each flight that completed (what `mae` summarizes)
+    maes: tuple[float, ...] = ()  # the MAE of each flight that completed (what `mae` summarizes), in seed order
 
     @property
     def flown(self) -> int:
@@ -103,7 +103,30 @@ class Cell:
         return percentiles(self.maes, QUANTILES)
 
 
+    @property
+    def seed_corr(self) -> float:
+        """The correlation of the MAEs of neighbouring seeds (lag 1 in seed order, over the flights
+        that completed; nan below SEED_CORR_MIN of them): about 0 +- 1/sqrt(n) for independent
+        runs. Well above that the seeds share randomness, and every interval assumes they do not."""
+        n = len(self.maes)
+        if n < SEED_CORR_MIN:
+            return math.nan
+        mean = sum(self.maes) / n
+        x = [v - mean for v in self.maes]
+        var = sum(v * v for v in x)
+        return sum(a * b for a, b in itertools.pairwise(x)) / var if var > 0 else math.nan
+
+    @property
+    def seeds_dependent(self) -> bool:
+        """seed_corr above SEED_CORR_SIGMAS / sqrt(n): independent runs pass 4 sigma about 3 times in
+        100,000 cells."""
+        c = self.seed_corr
+        return math.isfinite(c) and c > SEED_CORR_SIGMAS / math.sqrt(len(self.maes))
+
+
 QUANTILES = (5, 50, 95)  # the MAE quantiles of a cell, in percent
+SEED_CORR_MIN = 20  # completed flights a cell needs before its seeds' correlation is judged
+SEED_CORR_SIGMAS = 4.0
 
 
 def sweep_label(sweep: dict[str, Any]) -> str:
@@ -129,7 +152,7 @@ def cells(records: list[dict[str, Any]]) -> list[Cell]:
     out = []
     for (cond, col, ctrl), rs in groups.items():
         ok = [r for r in rs if r.get("status") == "ok" and r.get("completed") and not r.get("crashed")]
-        ok = [r for r in ok if r.get("exit_status") == "completed"]
+        ok = sorted((r for r in ok if r.get("exit_status") == "completed"), key=lambda r: r.get("seed") or 0)
         crashes = sum(bool(r.get("crashed")) for r in rs)
         errors = sum(r.get("status") == "error" for r in rs)
         maes = [float(r["mae_m"]) for r in ok if r.get("mae_m") is not None]
@@ -274,12 +297,20 @@ def markdown(records: list[dict[str, Any]]) -> str:
                   "|---" * MONTE_CARLO_HEADER.count(" | ") + "|---|"]  # fmt: skip
         for col, label in zip(cols, column_labels(cols, grid), strict=True):
             lines += [monte_carlo_row(label, grid[(ctrl, col)]) for ctrl in rows if (ctrl, col) in grid]
+        labels = dict(zip(cols, column_labels(cols, grid), strict=True))
+        dependent = [f"{labels[col]} {ctrl}: {grid[(ctrl, col)].seed_corr:+.2f} over {len(grid[(ctrl, col)].maes)}"
+                     for col in cols for ctrl in rows if (ctrl, col) in grid and grid[(ctrl, col)].seeds_dependent]
+        if dependent:
+            lines += ["", "**Seeds not independent**: the MAEs of neighbouring seeds correlate (" + ", ".join(dependent)
+                      + "; independent runs: 0 ± 1/sqrt(n)). These cells' intervals and crash bound assume "
+                      "independent runs: they are narrower than the data support."]  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
 CSV_HEADER = ("condition", "column", "controller", "runs", "ok_runs", "crashes", "errors", "other_stops", "mae_mean_m",
               "mae_std_m", "mae_ci95_low_m", "mae_ci95_high_m", "rmse_mean_m", "best", "flown", "crash_rate",
-              "crash_rate_ci95_low", "crash_rate_ci95_high", "mae_p5_m", "mae_p50_m", "mae_p95_m")  # fmt: skip
+              "crash_rate_ci95_low", "crash_rate_ci95_high", "mae_p5_m", "mae_p50_m", "mae_p95_m",
+              "mae_seed_corr")  # fmt: skip
 
 
 def write_tables(out_dir: Path, records: list[dict[str, Any]]) -> None:
@@ -292,7 +323,8 @@ def write_tables(out_dir: Path, records: list[dict[str, Any]]) -> None:
             rate = c.crashes / c.flown if c.flown else math.nan
             w.writerow([c.condition, c.column, c.controller, c.runs, c.mae.n, c.crashes, c.errors, c.incomplete,
                         *map(_g, (c.mae.mean, c.mae.std, c.mae.ci_low, c.mae.ci_high, c.rmse_mean)), int(c.best),
-                        c.flown, *map(_g, (rate, *c.crash_ci, q["p5"], q["median"], q["p95"]))])  # fmt: skip
+                        c.flown, *map(_g, (rate, *c.crash_ci, q["p5"], q["median"], q["p95"])),
+                        _g(c.seed_corr)])  # fmt: skip
 
 
 def _g(x: float | None) -> str:

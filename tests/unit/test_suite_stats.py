@@ -231,3 +231,24 @@ def test_the_report_draws_the_mae_distribution_per_controller(tmp_path: Path) ->
     f = Keep(tmp_path, none)
     f.mae_distribution()
     assert f.skipped == ["MAE distribution: no run flew the whole scenario"]
+
+
+def test_seeds_that_share_randomness_are_said_to() -> None:
+    """A cell's MAEs in seed order: a slow drift over the seeds (neighbours alike, as when seed
+    s + 1 drew seed s's sampling noise a step later) is flagged under its condition's table; the
+    same values shuffled, or fewer than 20 flights, are not."""
+    from harness.suite.table import markdown
+
+    rng = np.random.default_rng(3)
+    drift = 0.05 + 0.002 * np.sin(np.arange(200) / 15.0) + rng.normal(0, 2e-4, 200)
+    shuffled = rng.permutation(drift)
+    recs = [_rec("circle_nominal", "a", s, float(v), cond="nominal") for s, v in enumerate(drift)]
+    recs += [_rec("circle_nominal", "b", s, float(v), cond="nominal") for s, v in enumerate(shuffled)]
+    recs += [_rec("circle_nominal", "c", s, float(v), cond="nominal") for s, v in enumerate(drift[:19])]
+    recs.reverse()  # the records' order is not the seeds'
+    cs = {c.controller: c for c in cells(recs)}
+    assert cs["a"].seed_corr > 0.9 and cs["a"].seeds_dependent
+    assert abs(cs["b"].seed_corr) < 4 / np.sqrt(200) and not cs["b"].seeds_dependent
+    assert math.isnan(cs["c"].seed_corr) and not cs["c"].seeds_dependent
+    line = next(x for x in markdown(recs).splitlines() if x.startswith("**Seeds not independent**"))
+    assert "circle_nominal a: +0.9" in line and "over 200" in line and " b:" not in line and " c:" not in line
