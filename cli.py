@@ -890,7 +890,7 @@ def bench_batch(
     )  # fmt: skip
     for r in rows:
         gpu = "" if r.gpu_used_mib is None else (f", device memory {r.gpu_used_mib:.1f} MiB in use (the process's "
-                                                  f"high mark {r.gpu_high_mib:.0f} MiB)")
+                                                  f"high mark {r.gpu_high_mib or 0.0:.0f} MiB)")
         out.print(f"B = {r.vehicles}: {r.flight_s:.0f} flight-s in {r.fly_s:.2f} s ({r.completed} completed); build "
                   f"{r.build_s:.2f} s, capture {r.capture_s:.2f} s, graph {'yes' if r.graph else 'no'}{gpu}",
                   highlight=False)  # fmt: skip

@@ -154,7 +154,7 @@ class HostIo:
 @wp.struct
 class Rollouts:
     """The sampling's and the rollouts' buffers and parameters, one for an engine (built once):
-    the nominal and U_aux (N,) vec4, use_aux (1,) and the seed (1,); x0 (nx,), the reference
+    the nominal and U_aux (N,) vec4, use_aux (1,) and the seed (3,: advance_seed); x0 (nx,), the reference
     rows ref (N+1, nx), sigma_hat (6,) and the disturbances w^l, w_f and w_t (L, N) vec3 (what
     prepare_kernel fills), and the rollouts' model uncertainty (smp.unc_on) w_k, w_r (L, N) vec3
     (uncertainty_of), the last step's U* (N,) vec4 (the step's end's, read before it writes the

@@ -97,20 +97,31 @@ def device_problem(device: str) -> str | None:
 
 
 def _gpu_high_mib(device: str) -> float | None:
-    """The device's memory pool high-water mark, MiB: the process's, never reset (None off CUDA)."""
+    """The device's memory pool high-water mark, MiB: the process's, never reset (None off CUDA or
+    without a memory pool)."""
     if not device.startswith("cuda"):
         return None
     import warp as wp
+
+    if not (wp.is_mempool_supported(device) and wp.is_mempool_enabled(device)):
+        return None
 
     return float(wp.get_mempool_used_mem_high(device)) / 2**20
 
 
 def _gpu_used_mib(device: str) -> float | None:
-    """The device's memory pool in use now, MiB (None off CUDA)."""
+    """The device's memory pool in use now, MiB, after the frees still queued (None off CUDA or
+    without a memory pool: then nothing in it counts)."""
     if not device.startswith("cuda"):
         return None
+    import gc
+
     import warp as wp
 
+    if not (wp.is_mempool_supported(device) and wp.is_mempool_enabled(device)):
+        return None
+    gc.collect()
+    wp.synchronize_device(device)
     return float(wp.get_mempool_used_mem_current(device)) / 2**20
 
 

@@ -13,6 +13,7 @@ import itertools
 import logging
 import multiprocessing as mp
 import socket
+import sys
 from collections.abc import Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -254,6 +255,16 @@ _TAIL: tuple[list[Job], list[Any], dict[str, float], dict[str, Any]] | None = No
 RECORD_MIN_PER_PROCESS = 8  # fewer runs a process than this: recorded here, one after another
 
 
+def _record_init() -> None:
+    """A forked recorder's initializer: Ctrl-C reaches the whole process group and SIGTERM's
+    handler is the suite's (it raises): the suite ends the pool itself, so they ignore the one and
+    take the other's default (no traceback from a recorder)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def _record_slice(bounds: tuple[int, int]) -> list[tuple[dict[str, Any], dict[str, bytes]]]:
     from harness.suite.worker import record_flight
 
@@ -275,11 +286,11 @@ def record_group(
 
     n = len(group)
     workers = min(jobs, n // RECORD_MIN_PER_PROCESS)
-    if workers > 1 and "fork" in mp.get_all_start_methods():
+    if workers > 1 and sys.platform.startswith("linux"):  # fork: not on macOS (its libraries are not fork-safe)
         cuts = [n * i // (4 * workers) for i in range(4 * workers + 1)]
         _TAIL = (group, logs, timing, extra)
         try:
-            with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
+            with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"), initializer=_record_init) as pool:
                 parts = list(pool.map(_record_slice, itertools.pairwise(cuts)))
             return [r for part in parts for r in part]
         except (BrokenProcessPool, OSError) as e:

@@ -105,14 +105,20 @@ class Cell:
 
     @property
     def seed_corr(self) -> float:
-        """The correlation of the MAEs of neighbouring seeds (lag 1 in seed order, over the flights
-        that completed; nan below SEED_CORR_MIN of them): about 0 +- 1/sqrt(n) for independent
-        runs. Well above that the seeds share randomness, and every interval assumes they do not."""
+        """The correlation of the MAEs' ranks of neighbouring seeds (lag 1 in seed order, over the
+        flights that completed; nan below SEED_CORR_MIN of them): about 0 +- 1/sqrt(n) for
+        independent runs. Well above that the seeds share randomness, and every interval assumes
+        they do not. Ranks, not the MAEs: two neighbouring outliers of a heavy tail alone would
+        give the MAEs a correlation of 0.5. (Randomness shared by every seed alike shows in no
+        lag: no flag is not a proof of independence.)"""
         n = len(self.maes)
         if n < SEED_CORR_MIN:
             return math.nan
-        mean = sum(self.maes) / n
-        x = [v - mean for v in self.maes]
+        rank = [0.0] * n
+        for r, i in enumerate(sorted(range(n), key=self.maes.__getitem__)):
+            rank[i] = float(r)
+        mean = (n - 1) / 2.0
+        x = [v - mean for v in rank]
         var = sum(v * v for v in x)
         return sum(a * b for a, b in itertools.pairwise(x)) / var if var > 0 else math.nan
 
