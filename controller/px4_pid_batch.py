@@ -17,6 +17,8 @@ from controller.mppi_kernels import reference_pose
 from controller.px4_pid import PX4PIDConfig
 from harness.core import VehicleParams
 
+wp.set_module_options({"enable_backward": False})  # forward only: nothing differentiates the PID
+
 GAIN_NAMES = (
     "xy_p", "z_p", "xy_vel_p", "xy_vel_i", "xy_vel_d", "z_vel_p", "z_vel_i", "z_vel_d", "vel_i_limit_mps2",
     "xy_vel_max_mps", "z_vel_max_mps", "tilt_max_rad", "att_p_x", "att_p_y", "att_p_z", "rate_max_x", "rate_max_y",

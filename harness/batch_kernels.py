@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})  # forward only: nothing differentiates the loop
+
 # exit codes (harness.batch.EXIT_CODES)
 COMPLETED = wp.constant(1)
 DIVERGED = wp.constant(2)

@@ -28,6 +28,8 @@ from harness.core.batch import CMD_COLS, REF_COLS, STATE_COLS, BatchController
 from harness.plants import batch_wp as pk
 from harness.rig import batch_wp as rk
 
+wp.set_module_options({"enable_backward": False})  # forward only: nothing differentiates the model
+
 PREDICT_STEP = wp.constant(wp.float64(PREDICT_STEP_S))
 
 
