@@ -669,15 +669,15 @@ def test_the_realtime_process_takes_a_window_that_is_not_the_nmpcs_grid(params: 
 def test_ctrl_c_in_a_guided_flight_keeps_the_worker_and_what_was_flown(root: Path, tmp_path: Path) -> None:
     """A terminal's Ctrl-C reaches the whole process group: the worker ignores it (the flight
     ends it), so the interrupted flight's summary counts every solve and no lost worker."""
+    from harness.flight import build
+    from harness.scenario_io import load_scenario
+
     out = tmp_path / "run"
-    # a short flight first compiles the engine's kernels into Warp's cache: on a clean machine (CI's
-    # first use of the cache) the build below would otherwise take longer than the test's wait, and
+    # the flight's build, here first, compiles the engine's kernels into Warp's cache and the worker's
+    # functions into sampi's (both on disk, the flight's process finds them): on a clean machine (CI's
+    # first use of the caches) the build below would otherwise take longer than the test's wait, and
     # the Ctrl-C would land in it, before the flight (seen in a clean-clone CI run)
-    warm = subprocess.run(
-        [sys.executable, "-m", "cli", "run", str(root / "scenarios" / "star_composite_sa_mppi.yaml"), "--duration",
-         "0.1", "--out", str(tmp_path / "warm"), "-q"], cwd=root, capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
-    assert warm.returncode in (0, 1), warm.stdout + warm.stderr
+    build(load_scenario(root / "scenarios" / "star_composite_sa_mppi.yaml")).controller.close()
     proc = subprocess.Popen(
         [sys.executable, "-m", "cli", "run", str(root / "scenarios" / "star_composite_sa_mppi.yaml"), "--duration",
          "60", "--out", str(out), "-q"],
