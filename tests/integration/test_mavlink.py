@@ -11,7 +11,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -45,9 +45,13 @@ def port() -> int:
     return free_port()
 
 
+Start = Callable[..., SimVehicle]
+
+
 @pytest.fixture
-def sim(port: int) -> Iterator[SimVehicle]:
-    v = SimVehicle(default_loaded(), SimOptions(connect=f"udpin://127.0.0.1:{port}")).start()
+def sim(port: int, serve_when_heard: Start) -> Iterator[SimVehicle]:
+    """A sim-vehicle serving from the moment its client listens on `port`."""
+    v = serve_when_heard(SimVehicle(default_loaded(), SimOptions(connect=f"udpin://127.0.0.1:{port}")), port)
     yield v
     v.stop()
 
@@ -275,16 +279,23 @@ def test_a_second_client_cannot_take_over_an_armed_session(sim: SimVehicle, port
         b.close()
 
 
-def _lockstep(loaded: Any, port: int, **kw: Any) -> SimVehicle:
-    return SimVehicle(loaded, SimOptions(connect=f"udpin://127.0.0.1:{port}", lockstep=True, **kw)).start()
+@pytest.fixture
+def lockstep(serve_when_heard: Start) -> Start:
+    """lockstep(loaded, port, **options): a lockstep sim-vehicle serving from the moment its client listens."""
+
+    def start(loaded: Any, port: int, **kw: Any) -> SimVehicle:
+        opt = SimOptions(connect=f"udpin://127.0.0.1:{port}", lockstep=True, **kw)
+        return serve_when_heard(SimVehicle(loaded, opt), port)
+
+    return start
 
 
-def test_same_scenario_in_process_and_over_mavlink_give_comparable_mae(port: int) -> None:
+def test_same_scenario_in_process_and_over_mavlink_give_comparable_mae(port: int, lockstep: Start) -> None:
     """circle_nominal, 6 s: the MAVLink path (lockstep sim-vehicle, frames, normalized thrust,
     the approach from the ground) flies within 25 % of the in-process MAE (measured 1.01,
     README 'sim-vehicle')."""
     loaded, _ = apply_overrides(load_scenario(ROOT / "scenarios" / "circle_nominal.yaml"), duration_s=6.0)
-    v = _lockstep(loaded, port)
+    v = lockstep(loaded, port)
     try:
         run = fly_mavlink(loaded, BackendOptions(connect=f"udpin://127.0.0.1:{port}"))
     finally:
@@ -335,7 +346,7 @@ class _Staller:
         pass
 
 
-def test_a_controller_stall_triggers_our_watchdog(port: int, tmp_path: Path) -> None:
+def test_a_controller_stall_triggers_our_watchdog(port: int, tmp_path: Path, lockstep: Start) -> None:
     from controller.px4_pid import PX4PID, PX4PIDConfig
 
     loaded, _ = apply_overrides(load_scenario(ROOT / "scenarios" / "hover.yaml"), duration_s=3.0)
@@ -343,7 +354,7 @@ def test_a_controller_stall_triggers_our_watchdog(port: int, tmp_path: Path) -> 
     # the vehicle's clock runs on after 0.6 s without a setpoint (the default waits 1 s): shorter
     # than this 1.5 s stall, longer than the pauses of a loaded CI machine before the first tick
     # (0.25 s read as a stall at t = 0 in a fresh-clone run beside other tests)
-    v = _lockstep(loaded, port, idle_s=0.6)
+    v = lockstep(loaded, port, idle_s=0.6)
     try:
         run = fly_mavlink(loaded, BackendOptions(connect=f"udpin://127.0.0.1:{port}"), controller=ctrl)
     finally:
@@ -356,7 +367,7 @@ def test_a_controller_stall_triggers_our_watchdog(port: int, tmp_path: Path) -> 
     assert any(e["what"] == "mode OFFBOARD -> HOLD" for e in v.summary()["events"])
 
 
-def test_bad_input_is_a_clear_error_never_a_hang(port: int) -> None:
+def test_bad_input_is_a_clear_error_never_a_hang(port: int, serve_when_heard: Start) -> None:
     loaded = default_loaded()
     t0 = time.monotonic()
     with pytest.raises(BackendError, match="no heartbeat"):
@@ -366,7 +377,7 @@ def test_bad_input_is_a_clear_error_never_a_hang(port: int) -> None:
         fly_mavlink(loaded, BackendOptions(connect="127.0.0.1:14540"))
     for fault, match in (("not_px4", "not PX4"), ("estimator_unhealthy", "refused to arm")):
         p = free_port()
-        v = SimVehicle(loaded, SimOptions(connect=f"udpin://127.0.0.1:{p}", fault=fault)).start()
+        v = serve_when_heard(SimVehicle(loaded, SimOptions(connect=f"udpin://127.0.0.1:{p}", fault=fault)), p)
         try:
             with pytest.raises(BackendError, match=match):
                 fly_mavlink(loaded, BackendOptions(connect=f"udpin://127.0.0.1:{p}"))
@@ -422,10 +433,10 @@ def test_the_cli_flies_a_subprocess_sim_vehicle_and_refuses_a_malformed_url(tmp_
     assert not (tmp_path / "bad").exists()
 
 
-def test_mocap_is_forwarded_as_local_frd_odometry_at_30_to_50_hz(port: int) -> None:
+def test_mocap_is_forwarded_as_local_frd_odometry_at_30_to_50_hz(port: int, lockstep: Start) -> None:
     loaded, _ = apply_overrides(load_scenario(ROOT / "scenarios" / "hover.yaml"), duration_s=2.0)
     mp = free_port()
-    v = _lockstep(loaded, port, mocap_out=f"udpout://127.0.0.1:{mp}", mocap_latency_s=0.005, mocap_dropout=0.1)
+    v = lockstep(loaded, port, mocap_out=f"udpout://127.0.0.1:{mp}", mocap_latency_s=0.005, mocap_dropout=0.1)
     try:
         run = fly_mavlink(loaded, BackendOptions(connect=f"udpin://127.0.0.1:{port}", mocap=f"udpin://127.0.0.1:{mp}"))
     finally:
@@ -457,13 +468,15 @@ def test_px4_modes_and_thrust_setpoints_round_trip() -> None:
     )
 
 
-def test_a_composite_scenario_lifts_off_against_its_downward_force_and_flies(port: int, tmp_path: Path) -> None:
+def test_a_composite_scenario_lifts_off_against_its_downward_force_and_flies(
+    port: int, tmp_path: Path, lockstep: Start
+) -> None:
     """star_composite (3 m/s wind, 2 N down along body z) over MAVLink, 3 s: the sim-vehicle's
     ground holds it until its motors out-pull the weight and the force, then it flies the star
     (before: the liftoff reset the motors to hover thrust, the force put it back on the ground the
     next millisecond, and a flight at z = 0 throughout was 'completed')."""
     loaded, _ = apply_overrides(load_scenario(ROOT / "scenarios" / "star_composite.yaml"), duration_s=3.0)
-    v = _lockstep(loaded, port)
+    v = lockstep(loaded, port)
     try:
         run = fly_mavlink(loaded, BackendOptions(connect=f"udpin://127.0.0.1:{port}"))
     finally:
@@ -477,7 +490,7 @@ def test_a_composite_scenario_lifts_off_against_its_downward_force_and_flies(por
     assert compute_metrics(run.log).mae_m < 0.6
 
 
-def test_a_vehicle_that_cannot_lift_off_never_starts_the_scenario(port: int, tmp_path: Path) -> None:
+def test_a_vehicle_that_cannot_lift_off_never_starts_the_scenario(port: int, tmp_path: Path, lockstep: Start) -> None:
     """30 N down on a 0.77 kg vehicle with 32 N of motors: it never leaves the ground; the run is
     NO_START with its start error, exit 1, in the terminal lines and report.md (before: 'completed
     the scenario', 'no crash')."""
@@ -487,7 +500,7 @@ def test_a_vehicle_that_cannot_lift_off_never_starts_the_scenario(port: int, tmp
     heavy = {"type": "body_force", "force_b_n": [0.0, 0.0, -30.0]}
     scn = loaded.scenario.model_validate({**loaded.scenario.model_dump(), "disturbances": [heavy]})
     loaded = loaded.model_copy(update={"scenario": scn})
-    v = _lockstep(loaded, port)
+    v = lockstep(loaded, port)
     try:
         code, lines = run_command(loaded, overrides, "heavy.yaml", tmp_path, "cpu", f"udpin://127.0.0.1:{port}",
                                   None, ["sampi"])  # fmt: skip
@@ -502,11 +515,13 @@ def test_a_vehicle_that_cannot_lift_off_never_starts_the_scenario(port: int, tmp
     assert summary["mavlink"]["start_error_m"] > 0.9
 
 
-def test_a_sim_vehicle_flying_other_disturbances_is_refused_and_another_trajectory_noted(port: int) -> None:
+def test_a_sim_vehicle_flying_other_disturbances_is_refused_and_another_trajectory_noted(
+    port: int, lockstep: Start
+) -> None:
     """Before: star_composite flown against a circle_wind sim-vehicle passed, unnamed."""
     served, _ = apply_overrides(load_scenario(ROOT / "scenarios" / "circle_wind.yaml"), duration_s=1.0)
     asked, _ = apply_overrides(load_scenario(ROOT / "scenarios" / "star_composite.yaml"), duration_s=1.0)
-    v = _lockstep(served, port)
+    v = lockstep(served, port)
     try:
         with pytest.raises(BackendError, match="flies scenario 'circle_wind' with other disturbances than"):
             fly_mavlink(asked, BackendOptions(connect=f"udpin://127.0.0.1:{port}"))
@@ -517,7 +532,7 @@ def test_a_sim_vehicle_flying_other_disturbances_is_refused_and_another_trajecto
     nominal, _ = apply_overrides(load_scenario(ROOT / "scenarios" / "circle_nominal.yaml"), duration_s=0.5)
     star, _ = apply_overrides(load_scenario(ROOT / "scenarios" / "star_nominal.yaml"), duration_s=0.5)
     said: list[str] = []
-    v = _lockstep(nominal, p)
+    v = lockstep(nominal, p)
     try:
         run = fly_mavlink(star, BackendOptions(connect=f"udpin://127.0.0.1:{p}", echo=said.append))
     finally:

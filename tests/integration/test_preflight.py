@@ -16,7 +16,7 @@ import subprocess
 import sys
 import time
 import xml.etree.ElementTree as ET
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -49,14 +49,25 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def start_sim(fault: str | None = None, lockstep: bool = False, **kw: Any) -> tuple[SimVehicle, str]:
-    port = free_port()
-    url = f"udpin://127.0.0.1:{port}"
-    return SimVehicle(load_scenario(HOVER), SimOptions(connect=url, fault=fault, lockstep=lockstep, **kw)).start(), url
+Start = Callable[..., tuple[SimVehicle, str]]
+
+
+@pytest.fixture(scope="session")
+def start_sim(serve_when_heard: Callable[..., SimVehicle]) -> Start:
+    """start_sim(fault, lockstep, **options): (a sim-vehicle serving from the moment its client
+    listens, its URL)."""
+
+    def start(fault: str | None = None, lockstep: bool = False, **kw: Any) -> tuple[SimVehicle, str]:
+        port = free_port()
+        url = f"udpin://127.0.0.1:{port}"
+        opt = SimOptions(connect=url, fault=fault, lockstep=lockstep, **kw)
+        return serve_when_heard(SimVehicle(load_scenario(HOVER), opt), port), url
+
+    return start
 
 
 @pytest.fixture(scope="module")
-def healthy() -> Iterator[tuple[SimVehicle, str]]:
+def healthy(start_sim: Start) -> Iterator[tuple[SimVehicle, str]]:
     sim, url = start_sim()
     yield sim, url
     sim.stop()
@@ -110,7 +121,7 @@ def test_a_healthy_sim_vehicle_passes_every_check(healthy: tuple[SimVehicle, str
 
 
 @pytest.mark.parametrize("fault", sorted(FAULT_CHECK))
-def test_each_fault_fails_exactly_its_check(fault: str, tmp_path: Path) -> None:
+def test_each_fault_fails_exactly_its_check(start_sim: Start, fault: str, tmp_path: Path) -> None:
     sim, url = start_sim(fault)
     try:
         _, rec = preflight(url, tmp_path)
@@ -122,7 +133,7 @@ def test_each_fault_fails_exactly_its_check(fault: str, tmp_path: Path) -> None:
     assert not sim.armed or fault == "armed"  # the preflight never arms
 
 
-def test_mocap_input_is_checked_and_vision_fusion_then_required(tmp_path: Path) -> None:
+def test_mocap_input_is_checked_and_vision_fusion_then_required(start_sim: Start, tmp_path: Path) -> None:
     mp = free_port()
     sim, url = start_sim(mocap_out=f"udpout://127.0.0.1:{mp}", mocap_rate_hz=100.0)  # offered 100 Hz, 150 required
     try:
@@ -150,7 +161,7 @@ def test_sa_mppi_is_timed_on_the_cpu_with_its_guidance_process(healthy: tuple[Si
     assert failed(rec) - {"guidance"} == set()  # the guidance's rate is a timing too: measured, not asserted
 
 
-def test_the_run_refuses_to_arm_on_a_failure_and_forced_flies_and_records_it(tmp_path: Path) -> None:
+def test_the_run_refuses_to_arm_on_a_failure_and_forced_flies_and_records_it(start_sim: Start, tmp_path: Path) -> None:
     loaded, ov = apply_overrides(load_scenario(HOVER), duration_s=1.0)
     sim, url = start_sim("bad_param", lockstep=True)
     lines: list[str] = []

@@ -7,6 +7,7 @@ from __future__ import annotations
 import gc
 import socket
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -40,8 +41,17 @@ def scenario(name: str, duration_s: float) -> Any:
     return apply_overrides(load_scenario(ROOT / "scenarios" / f"{name}.yaml"), duration_s=duration_s)[0]
 
 
-def sim(loaded: Any, port: int, **kw: Any) -> SimVehicle:
-    return SimVehicle(loaded, SimOptions(connect=f"udpin://127.0.0.1:{port}", **kw)).start()
+Sim = Callable[..., SimVehicle]
+
+
+@pytest.fixture
+def sim(serve_when_heard: Sim) -> Sim:
+    """sim(loaded, port, **options): a sim-vehicle serving from the moment its client listens."""
+
+    def start(loaded: Any, port: int, **kw: Any) -> SimVehicle:
+        return serve_when_heard(SimVehicle(loaded, SimOptions(connect=f"udpin://127.0.0.1:{port}", **kw)), port)
+
+    return start
 
 
 class _SlowFirst:
@@ -72,7 +82,7 @@ class _SlowFirst:
         pass
 
 
-def test_a_slow_first_update_and_the_collection_come_before_arming_not_as_a_stall() -> None:
+def test_a_slow_first_update_and_the_collection_come_before_arming_not_as_a_stall(sim: Sim) -> None:
     """Finding 1: against a vehicle whose clock runs on (realtime, as PX4), the first update after
     OFFBOARD (0.3 s here) and the runner's collection read as a controller stall at t = 0. Now they
     run before arming and a keep-alive holds the stream through the setup; the stall limit is 50 ms."""
@@ -91,7 +101,7 @@ def test_a_slow_first_update_and_the_collection_come_before_arming_not_as_a_stal
     assert run.backend["abort"] is None and run.backend["stale_refused"] == 0
 
 
-def test_the_stall_limit_stays_below_px4s_offboard_loss_and_at_most_100_ms() -> None:
+def test_the_stall_limit_stays_below_px4s_offboard_loss_and_at_most_100_ms(sim: Sim) -> None:
     loaded = scenario("hover", 0.5)
     port = free_port()
     v = sim(loaded, port, lockstep=True)
@@ -103,7 +113,7 @@ def test_the_stall_limit_stays_below_px4s_offboard_loss_and_at_most_100_ms() -> 
         v.stop()
 
 
-def test_odometry_carries_the_local_ned_velocity_as_px4_sends_it(port: int = 0) -> None:
+def test_odometry_carries_the_local_ned_velocity_as_px4_sends_it(sim: Sim, port: int = 0) -> None:
     """Finding 10: PX4 sends ODOMETRY's velocity in LOCAL_NED (child_frame_id 1); sim-vehicle sent
     it in BODY_FRD, so the tests covered only the other branch of the backend."""
     loaded = scenario("hover", 1.0)
@@ -130,7 +140,7 @@ def test_odometry_carries_the_local_ned_velocity_as_px4_sends_it(port: int = 0) 
         v.stop()
 
 
-def test_with_vision_yaw_the_velocity_is_read_in_the_mocaps_frame_and_arming_waits_for_the_estimate() -> None:
+def test_with_vision_yaw_the_velocity_is_read_in_the_mocaps_frame_and_arming_waits_for_the_estimate(sim: Sim) -> None:
     """Findings 3-5: mocap goes to PX4 as VISION; with EKF2_EV_CTRL's yaw bit PX4's local frame is
     the mocap's, so its velocity is in the mocap's FRD, not NED (read as NED, a flight east reads as
     one north); PX4 refuses to arm until the vision heading has settled, so the backend waits for
@@ -154,7 +164,7 @@ def test_with_vision_yaw_the_velocity_is_read_in_the_mocaps_frame_and_arming_wai
     assert v.stats["vision_fused"] > 50 and not v.stats["external_odometry_not_fused"]
 
 
-def test_an_arm_refusal_gives_px4s_reason() -> None:
+def test_an_arm_refusal_gives_px4s_reason(sim: Sim) -> None:
     """Finding 5: the refusal said only command_denied, never PX4's STATUSTEXT."""
     loaded = scenario("hover", 1.0)
     port = free_port()
@@ -166,7 +176,7 @@ def test_an_arm_refusal_gives_px4s_reason() -> None:
         v.stop()
 
 
-def test_a_gps_estimate_is_judged_on_the_truth_and_its_error_is_recorded() -> None:
+def test_a_gps_estimate_is_judged_on_the_truth_and_its_error_is_recorded(sim: Sim) -> None:
     """Finding 6: the MAE and crash checks read PX4's estimate (0.27-1.0 m off SIH's truth). Where the
     vehicle sends its truth (HIL_STATE_QUATERNION), the flight is judged on it and says so."""
     loaded = scenario("hover", 3.0)
@@ -191,7 +201,7 @@ def test_a_gps_estimate_is_judged_on_the_truth_and_its_error_is_recorded() -> No
     assert run.backend["came"]["HIL_STATE_QUATERNION"] > 50
 
 
-def test_motors_are_asked_for_and_read_from_raw_pwm() -> None:
+def test_motors_are_asked_for_and_read_from_raw_pwm(sim: Sim) -> None:
     """Finding 7: ACTUATOR_OUTPUT_STATUS was never asked for (PX4 does not send it unasked) and its
     raw PWM was read as normalized."""
     loaded = scenario("hover", 1.0)
@@ -206,7 +216,7 @@ def test_motors_are_asked_for_and_read_from_raw_pwm() -> None:
     assert np.nanmedian(total) == pytest.approx(loaded.vehicle.hover_thrust_n, rel=0.1)
 
 
-def test_a_failsafes_mode_change_is_known_within_0_2_s_and_nothing_is_sent_after_it() -> None:
+def test_a_failsafes_mode_change_is_known_within_0_2_s_and_nothing_is_sent_after_it(sim: Sim) -> None:
     """Finding 8: mode changes were seen only in the 1 Hz HEARTBEAT (a failsafe's is not announced
     otherwise), and commands went on after PX4 had left OFFBOARD. CURRENT_MODE at 20 Hz tells it."""
     loaded = scenario("hover", 4.0)
