@@ -121,7 +121,10 @@ def test_a_signal_mid_flight_writes_what_was_flown(
         [sys.executable, "-m", "cli", "run", str(FIX / "long_hover.yaml"), "--out", str(out), "-q"],
         cwd=root, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
-    time.sleep(4.0)  # imports, then about a second of flight
+    deadline = time.monotonic() + 60.0  # the imports and the build: --out is made just before the flight
+    while time.monotonic() < deadline and not out.is_dir() and proc.poll() is None:
+        time.sleep(0.05)
+    time.sleep(1.0)  # about a second of flight
     proc.send_signal(sig)
     text, _ = proc.communicate(timeout=60)
     assert proc.returncode == code, text
@@ -240,6 +243,11 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def _accepts(port: int) -> bool:
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
 def test_view_streams_to_a_running_rerun_proxy(root: Path, tmp_path: Path) -> None:
     from rerun.chunk import RrdReader
 
@@ -254,18 +262,29 @@ def test_view_streams_to_a_running_rerun_proxy(root: Path, tmp_path: Path) -> No
         [str(rerun_bin), "--save", str(saved), "--port", str(port), "--bind", "127.0.0.1"],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
     )  # fmt: skip
+    want = {"/world/vehicle", "/plots/error_m", "/verdict"}
+
+    def saved_paths() -> set[str]:
+        with contextlib.suppress(Exception):  # not there yet, or a chunk half written
+            return {str(c.entity_path) for c in RrdReader(saved).stream().to_chunks()}
+        return set()
+
     try:
-        time.sleep(2.0)
+        deadline = time.monotonic() + 10.0  # the proxy listening (0.25 s here)
+        while time.monotonic() < deadline and not _accepts(port):
+            time.sleep(0.05)
         url = f"rerun+http://127.0.0.1:{port}/proxy"
         code, text = _run("run", _hover(root), "--duration", "1", "--out", str(tmp_path / "o"), "-q", "--view", url)
         assert code == 0, text
-        time.sleep(1.0)
+        deadline = time.monotonic() + 10.0  # what was streamed, saved
+        while time.monotonic() < deadline and not want <= saved_paths():
+            time.sleep(0.1)
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(srv.pid, signal.SIGTERM)
         srv.wait(timeout=10)
     paths = {str(c.entity_path) for c in RrdReader(saved).stream().to_chunks()}
-    assert {"/world/vehicle", "/plots/error_m", "/verdict"} <= paths
+    assert want <= paths
     assert (tmp_path / "o" / "run.rrd").is_file()
     assert "/verdict" in {str(c.entity_path) for c in RrdReader(tmp_path / "o" / "run.rrd").stream().to_chunks()}
 
