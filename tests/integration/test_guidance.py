@@ -669,30 +669,20 @@ def test_the_realtime_process_takes_a_window_that_is_not_the_nmpcs_grid(params: 
 def test_ctrl_c_in_a_guided_flight_keeps_the_worker_and_what_was_flown(root: Path, tmp_path: Path) -> None:
     """A terminal's Ctrl-C reaches the whole process group: the worker ignores it (the flight
     ends it), so the interrupted flight's summary counts every solve and no lost worker."""
-    from harness.flight import build
-    from harness.scenario_io import load_scenario
-
     out = tmp_path / "run"
-    # the flight's build, here first, compiles the engine's kernels into Warp's cache and the worker's
-    # functions into sampi's (both on disk, the flight's process finds them): on a clean machine (CI's
-    # first use of the caches) the build below would otherwise take longer than the test's wait, and
-    # the Ctrl-C would land in it, before the flight (seen in a clean-clone CI run)
-    build(load_scenario(root / "scenarios" / "star_composite_sa_mppi.yaml")).controller.close()
     proc = subprocess.Popen(
         [sys.executable, "-m", "cli", "run", str(root / "scenarios" / "star_composite_sa_mppi.yaml"), "--duration",
          "60", "--out", str(out), "-q"],
         cwd=root, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
     )  # fmt: skip
     try:
-        deadline = time.monotonic() + 60.0
-        while time.monotonic() < deadline and not any(
-            "--lockstep" in _cmdline(p) and _ppid(p) == proc.pid for p in _pids()
-        ):
-            time.sleep(0.2)
-        # the engine's build, then some flight: it writes nothing while it flies, so the test cannot
-        # see it start (3 s here failed once on a loaded machine, its output not kept: more time
-        # for the build is the likely mend, not a known one)
-        time.sleep(6.0)
+        # the build (the worker started; on a clean machine, CI's first use of the caches, the engine's
+        # kernels and the worker's functions compiled) ends with --out made, just before the flight:
+        # the Ctrl-C lands in the flight, after 2 s of it, however long the build took
+        deadline = time.monotonic() + 240.0
+        while time.monotonic() < deadline and not out.is_dir() and proc.poll() is None:
+            time.sleep(0.05)
+        time.sleep(2.0)
         os.killpg(proc.pid, signal.SIGINT)
         text, _ = proc.communicate(timeout=60)
     finally:
@@ -705,19 +695,3 @@ def test_ctrl_c_in_a_guided_flight_keeps_the_worker_and_what_was_flown(root: Pat
     assert g["functions"].startswith("in the worker: ") and g["failures"] == 0
     assert not [e for e in g["events"] if e["event"] == "worker_lost"]
     assert abs(g["solves"] - 50 * s["flown_s"]) <= 2  # every posted solve answered and counted
-
-
-def _pids() -> list[int]:
-    return [int(d) for d in os.listdir("/proc") if d.isdigit()]
-
-
-def _cmdline(pid: int) -> str:
-    with contextlib.suppress(OSError):
-        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-    return ""
-
-
-def _ppid(pid: int) -> int:
-    with contextlib.suppress(OSError, ValueError, IndexError):
-        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
-    return -1
