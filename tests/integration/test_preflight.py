@@ -163,11 +163,13 @@ def test_sa_mppi_is_timed_on_the_cpu_with_its_guidance_process(healthy: tuple[Si
 
 def test_the_run_refuses_to_arm_on_a_failure_and_forced_flies_and_records_it(start_sim: Start, tmp_path: Path) -> None:
     loaded, ov = apply_overrides(load_scenario(HOVER), duration_s=1.0)
+    limits = tmp_path / "limits.yaml"  # the window of the rest here (the defaults': test_mavlink's CLI flight)
+    limits.write_text(f"window_s: {WINDOW_S}\n")
     sim, url = start_sim("bad_param", lockstep=True)
     lines: list[str] = []
     try:
         out = tmp_path / "refused"
-        gate = RunGate(loaded, str(HOVER), "cpu", out, echo=lines.append)
+        gate = RunGate(loaded, str(HOVER), "cpu", out, limits_file=limits, echo=lines.append)
         code, msgs = run_command(loaded, ov, str(HOVER), out, "cpu", url, None, ["test"], gate)
         assert code == 1 and "preflight failed: COM_OF_LOSS_T" in msgs[0], msgs
         assert sorted(p.name for p in out.iterdir()) == ["preflight.json", "preflight.md"]
@@ -175,7 +177,7 @@ def test_the_run_refuses_to_arm_on_a_failure_and_forced_flies_and_records_it(sta
         assert any(line.startswith("preflight FAIL: COM_OF_LOSS_T") for line in lines)
 
         out = tmp_path / "forced"
-        gate = RunGate(loaded, str(HOVER), "cpu", out, force=True, echo=lines.append)
+        gate = RunGate(loaded, str(HOVER), "cpu", out, force=True, limits_file=limits, echo=lines.append)
         code, msgs = run_command(loaded, ov, str(HOVER), out, "cpu", url, None, ["test"], gate)
     finally:
         sim.stop()
