@@ -441,17 +441,28 @@ def test_the_simtime_worker_flies_the_in_process_flight_bit_for_bit(root: Path, 
         del d["name"], d["description"]
     assert a == b
     env = {k: v for k, v in os.environ.items() if k not in BLAS_THREAD_VARS}
-    out = {}
-    for worker, scn in (("true", scenario), ("false", fixture)):
-        run = subprocess.run(
+    # both flights at once (simulated time: what they fly does not depend on the machine's load)
+    runs = {
+        worker: subprocess.Popen(
             [sys.executable, "-m", "cli", "run", str(scn), "--duration", "2", "--out", str(tmp_path / worker), "-q"],
-            cwd=root, env=env, capture_output=True, text=True, timeout=300, check=False,
-        )  # fmt: skip
-        assert run.returncode in (0, 1), run.stdout + run.stderr
-        out[worker] = (tmp_path / worker / "trajectory.csv").read_bytes()
-        info = json.loads((tmp_path / worker / "summary.json").read_text())["controller_info"]["guidance"]
-        assert info["solves"] == 100 and info["failures"] == 0
-        assert info["functions"].startswith("in the worker") == (worker == "true")
+            cwd=root, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )
+        for worker, scn in (("true", scenario), ("false", fixture))
+    }
+    out = {}
+    try:
+        for worker, proc in runs.items():
+            text, _ = proc.communicate(timeout=300)
+            assert proc.returncode in (0, 1), text
+            out[worker] = (tmp_path / worker / "trajectory.csv").read_bytes()
+            info = json.loads((tmp_path / worker / "summary.json").read_text())["controller_info"]["guidance"]
+            assert info["solves"] == 100 and info["failures"] == 0
+            assert info["functions"].startswith("in the worker") == (worker == "true")
+    finally:
+        for proc in runs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
     assert out["true"] == out["false"]
 
 
