@@ -441,17 +441,28 @@ def test_the_simtime_worker_flies_the_in_process_flight_bit_for_bit(root: Path, 
         del d["name"], d["description"]
     assert a == b
     env = {k: v for k, v in os.environ.items() if k not in BLAS_THREAD_VARS}
-    out = {}
-    for worker, scn in (("true", scenario), ("false", fixture)):
-        run = subprocess.run(
+    # both flights at once (simulated time: what they fly does not depend on the machine's load)
+    runs = {
+        worker: subprocess.Popen(
             [sys.executable, "-m", "cli", "run", str(scn), "--duration", "2", "--out", str(tmp_path / worker), "-q"],
-            cwd=root, env=env, capture_output=True, text=True, timeout=300, check=False,
-        )  # fmt: skip
-        assert run.returncode in (0, 1), run.stdout + run.stderr
-        out[worker] = (tmp_path / worker / "trajectory.csv").read_bytes()
-        info = json.loads((tmp_path / worker / "summary.json").read_text())["controller_info"]["guidance"]
-        assert info["solves"] == 100 and info["failures"] == 0
-        assert info["functions"].startswith("in the worker") == (worker == "true")
+            cwd=root, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )
+        for worker, scn in (("true", scenario), ("false", fixture))
+    }
+    out = {}
+    try:
+        for worker, proc in runs.items():
+            text, _ = proc.communicate(timeout=300)
+            assert proc.returncode in (0, 1), text
+            out[worker] = (tmp_path / worker / "trajectory.csv").read_bytes()
+            info = json.loads((tmp_path / worker / "summary.json").read_text())["controller_info"]["guidance"]
+            assert info["solves"] == 100 and info["failures"] == 0
+            assert info["functions"].startswith("in the worker") == (worker == "true")
+    finally:
+        for proc in runs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
     assert out["true"] == out["false"]
 
 
@@ -670,29 +681,19 @@ def test_ctrl_c_in_a_guided_flight_keeps_the_worker_and_what_was_flown(root: Pat
     """A terminal's Ctrl-C reaches the whole process group: the worker ignores it (the flight
     ends it), so the interrupted flight's summary counts every solve and no lost worker."""
     out = tmp_path / "run"
-    # a short flight first compiles the engine's kernels into Warp's cache: on a clean machine (CI's
-    # first use of the cache) the build below would otherwise take longer than the test's wait, and
-    # the Ctrl-C would land in it, before the flight (seen in a clean-clone CI run)
-    warm = subprocess.run(
-        [sys.executable, "-m", "cli", "run", str(root / "scenarios" / "star_composite_sa_mppi.yaml"), "--duration",
-         "0.1", "--out", str(tmp_path / "warm"), "-q"], cwd=root, capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
-    assert warm.returncode in (0, 1), warm.stdout + warm.stderr
     proc = subprocess.Popen(
         [sys.executable, "-m", "cli", "run", str(root / "scenarios" / "star_composite_sa_mppi.yaml"), "--duration",
          "60", "--out", str(out), "-q"],
         cwd=root, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
     )  # fmt: skip
     try:
-        deadline = time.monotonic() + 60.0
-        while time.monotonic() < deadline and not any(
-            "--lockstep" in _cmdline(p) and _ppid(p) == proc.pid for p in _pids()
-        ):
-            time.sleep(0.2)
-        # the engine's build, then some flight: it writes nothing while it flies, so the test cannot
-        # see it start (3 s here failed once on a loaded machine, its output not kept: more time
-        # for the build is the likely mend, not a known one)
-        time.sleep(6.0)
+        # the build (the worker started; on a clean machine, CI's first use of the caches, the engine's
+        # kernels and the worker's functions compiled) ends with --out made, just before the flight:
+        # the Ctrl-C lands in the flight, after 2 s of it, however long the build took
+        deadline = time.monotonic() + 240.0
+        while time.monotonic() < deadline and not out.is_dir() and proc.poll() is None:
+            time.sleep(0.05)
+        time.sleep(2.0)
         os.killpg(proc.pid, signal.SIGINT)
         text, _ = proc.communicate(timeout=60)
     finally:
@@ -705,19 +706,3 @@ def test_ctrl_c_in_a_guided_flight_keeps_the_worker_and_what_was_flown(root: Pat
     assert g["functions"].startswith("in the worker: ") and g["failures"] == 0
     assert not [e for e in g["events"] if e["event"] == "worker_lost"]
     assert abs(g["solves"] - 50 * s["flown_s"]) <= 2  # every posted solve answered and counted
-
-
-def _pids() -> list[int]:
-    return [int(d) for d in os.listdir("/proc") if d.isdigit()]
-
-
-def _cmdline(pid: int) -> str:
-    with contextlib.suppress(OSError):
-        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-    return ""
-
-
-def _ppid(pid: int) -> int:
-    with contextlib.suppress(OSError, ValueError, IndexError):
-        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
-    return -1
