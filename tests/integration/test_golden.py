@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -23,17 +24,41 @@ CASES = [
 ]
 
 
+Runs = dict[str, tuple["subprocess.Popen[bytes]", Path]]
+
+
+@pytest.fixture(scope="module")
+def flown(root: Path, tmp_path_factory: pytest.TempPathFactory, request: pytest.FixtureRequest) -> Iterator[Runs]:
+    """The selected cases' `sampi run`s, started at once (simulated time: a flight does not depend
+    on the machine's load), each in its own folder, its output in output.txt beside it: golden ->
+    (its process, its folder)."""
+    selected = {item.callspec.params["golden"] for item in request.session.items
+                if item.module is request.module and hasattr(item, "callspec")}  # fmt: skip
+    runs: Runs = {}
+    for golden, scenario, duration, controller in CASES:
+        if golden not in selected:
+            continue
+        out = tmp_path_factory.mktemp(golden) / "run"
+        cmd = [sys.executable, "-m", "cli", "run", str(root / "scenarios" / f"{scenario}.yaml"), "--duration",
+               str(duration), "--out", str(out), "-q"]  # fmt: skip
+        if controller:
+            cmd += ["--controller", controller]
+        with (out.parent / "output.txt").open("w") as f:
+            runs[golden] = (subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=root), out)
+    yield runs
+    for proc, _ in runs.values():
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
 @pytest.mark.parametrize(("golden", "scenario", "duration", "controller"), CASES)
 def test_the_flight_is_the_recorded_one(
-    root: Path, tmp_path: Path, golden: str, scenario: str, duration: int, controller: str | None
+    root: Path, flown: Runs, golden: str, scenario: str, duration: int, controller: str | None
 ) -> None:
-    out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "cli", "run", str(root / "scenarios" / f"{scenario}.yaml"), "--duration",
-           str(duration), "--out", str(out), "-q"]  # fmt: skip
-    if controller:
-        cmd += ["--controller", controller]
-    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=root, timeout=300)
-    assert proc.returncode in (0, 1), proc.stdout + proc.stderr  # the gates are for the whole flight
+    proc, out = flown[golden]
+    proc.wait(timeout=300)
+    assert proc.returncode in (0, 1), (out.parent / "output.txt").read_text()  # the gates are for the whole flight
     want = np.genfromtxt(root / "fixtures" / "golden" / f"{golden}.csv", delimiter=",", names=True)
     got = np.genfromtxt(out / "trajectory.csv", delimiter=",", names=True)
     assert want.dtype.names and got.dtype.names and set(want.dtype.names) <= set(got.dtype.names)  # columns by name
