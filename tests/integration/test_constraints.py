@@ -77,23 +77,35 @@ def test_a_flight_records_its_violations_and_the_gate_judges_them(root: Path, tm
     assert s["verdict"] == "FAIL" and not s["crashed"]
 
 
-def _sa_mppi_over_a_floor(root: Path, tmp_path: Path, weight: float) -> tuple[dict[str, object], np.ndarray]:
-    f = tmp_path / f"w{weight:g}.yaml"
-    f.write_text(HOVER_LOW + f"controller: {{type: sa_mppi, barrier_weight: {weight}}}\n"
-                 "constraints: {floor_m: 0.27}\ngates: {violation_s_max: 0.0}\n")  # fmt: skip
-    out = tmp_path / f"o{weight:g}"
-    code, text = _cli(root, "run", str(f), "--out", str(out), "-q")
-    assert code == 0, text
-    traj = np.genfromtxt(out / "trajectory.csv", delimiter=",", names=True)
-    return json.loads((out / "summary.json").read_text()), traj["z_m"]
+Flight = tuple[dict[str, object], np.ndarray]
+
+
+def _sa_mppi_over_a_floor(root: Path, tmp_path: Path, weights: tuple[float, ...]) -> list[Flight]:
+    """One flight a barrier weight, all at once (simulated time: what they fly does not depend on
+    the machine's load): (summary, z) each."""
+    procs = []
+    for weight in weights:
+        f = tmp_path / f"w{weight:g}.yaml"
+        f.write_text(HOVER_LOW + f"controller: {{type: sa_mppi, barrier_weight: {weight}}}\n"
+                     "constraints: {floor_m: 0.27}\ngates: {violation_s_max: 0.0}\n")  # fmt: skip
+        out = tmp_path / f"o{weight:g}"
+        proc = subprocess.Popen([sys.executable, "-m", "cli", "run", str(f), "--out", str(out), "-q"],
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=root)  # fmt: skip
+        procs.append((proc, out))
+    texts = [proc.communicate(timeout=300)[0] for proc, _ in procs]  # all ended before any is judged
+    flights: list[Flight] = []
+    for (proc, out), text in zip(procs, texts, strict=True):
+        assert proc.returncode == 0, text
+        traj = np.genfromtxt(out / "trajectory.csv", delimiter=",", names=True)
+        flights.append((json.loads((out / "summary.json").read_text()), traj["z_m"]))
+    return flights
 
 
 def test_sa_mppi_sees_the_floor(root: Path, tmp_path: Path) -> None:
     """The hover of the issue's example (0.3 m, a floor at 0.27 m, 2 s): recorded and judged;
     with the barrier the nested rollouts' spread (Sigma_w) reaches below its line, and the hover
     rises; with the weight at 0 it holds the reference."""
-    fenced, z = _sa_mppi_over_a_floor(root, tmp_path, 10.0)
-    blind, z_blind = _sa_mppi_over_a_floor(root, tmp_path, 0.0)
+    (fenced, z), (blind, z_blind) = _sa_mppi_over_a_floor(root, tmp_path, (10.0, 0.0))
     for s in (fenced, blind):
         assert s["violations"] == {"floor": {"time_s": 0.0, "depth_max_m": 0.0, "depth_integral_m_s": 0.0}}
         assert [g["passed"] for g in s["gates"] if g["name"] == "violation_s"] == [True]  # type: ignore[attr-defined]
