@@ -86,7 +86,7 @@ def test_a_slow_first_update_and_the_collection_come_before_arming_not_as_a_stal
     """Finding 1: against a vehicle whose clock runs on (realtime, as PX4), the first update after
     OFFBOARD (0.3 s here) and the runner's collection read as a controller stall at t = 0. Now they
     run before arming and a keep-alive holds the stream through the setup; the stall limit is 50 ms."""
-    loaded = scenario("hover", 2.0)
+    loaded = scenario("hover", 1.0)  # the stall came at t = 0: a second of flight shows it
     port = free_port()
     v = sim(loaded, port)
     gc.freeze()  # the junk below is for the flight's own collection, not this test's
