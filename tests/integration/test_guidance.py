@@ -694,7 +694,8 @@ def test_ctrl_c_in_a_guided_flight_keeps_the_worker_and_what_was_flown(root: Pat
         while time.monotonic() < deadline and not out.is_dir() and proc.poll() is None:
             time.sleep(0.05)
         time.sleep(2.0)
-        os.killpg(proc.pid, signal.SIGINT)
+        with contextlib.suppress(ProcessLookupError):  # ended before (its output says why, below)
+            os.killpg(proc.pid, signal.SIGINT)
         text, _ = proc.communicate(timeout=60)
     finally:
         with contextlib.suppress(ProcessLookupError):
