@@ -163,7 +163,7 @@ def test_sa_mppi_is_timed_on_the_cpu_with_its_guidance_process(healthy: tuple[Si
 
 def test_the_run_refuses_to_arm_on_a_failure_and_forced_flies_and_records_it(start_sim: Start, tmp_path: Path) -> None:
     loaded, ov = apply_overrides(load_scenario(HOVER), duration_s=1.0)
-    limits = tmp_path / "limits.yaml"  # the window of the rest here (the defaults': test_mavlink's CLI flight)
+    limits = tmp_path / "limits.yaml"  # the module's 1 s window (test_mavlink's CLI flight keeps the default 2 s)
     limits.write_text(f"window_s: {WINDOW_S}\n")
     sim, url = start_sim("bad_param", lockstep=True)
     lines: list[str] = []
