@@ -46,6 +46,19 @@ def _close(a: float, b: float) -> bool:
     return abs(a - b) <= max(0.01 * abs(b), 2e-4)
 
 
+def _batch_flies_the_singles(loaded: list[Any]) -> list[tuple[Any, Any, Any]]:
+    """Fly `loaded` as one batch and each alone: every vehicle ends as its single flight, as long,
+    its MAE within _close. [(loaded, batched log, single log)] for a test's further checks."""
+    out = []
+    for ls, lg in zip(loaded, fly_batch(loaded).logs, strict=True):
+        single = run_scenario(ls)
+        assert lg.exit_status is single.exit_status, ls.path
+        assert len(lg.t_s) == len(single.t_s), ls.path
+        assert _close(_mae(lg), _mae(single)), (ls.path, _mae(lg), _mae(single))
+        out.append((ls, lg, single))
+    return out
+
+
 def test_a_batch_of_one_flies_the_single_flight(tmp_path: Path) -> None:
     loaded = load_scenario(_scenario(tmp_path, "one"))
     single = run_scenario(loaded)
@@ -66,13 +79,7 @@ def test_each_vehicle_of_a_batch_flies_its_own_single_flight(tmp_path: Path) -> 
         _scenario(tmp_path, "d", trajectory={"type": "hover", "center_m": [0.5, 0.0], "altitude_m": 1.5,
                                              "yaw_rad": 0.7}, duration_s=2.0),
     ]  # fmt: skip
-    loaded = [load_scenario(p) for p in paths]
-    logs = fly_batch(loaded).logs
-    for ls, lg in zip(loaded, logs, strict=True):
-        single = run_scenario(ls)
-        assert lg.exit_status is single.exit_status, ls.path
-        assert len(lg.t_s) == len(single.t_s), ls.path
-        assert _close(_mae(lg), _mae(single)), (ls.path, _mae(lg), _mae(single))
+    _batch_flies_the_singles([load_scenario(p) for p in paths])
 
 
 def test_a_crashing_vehicle_leaves_the_batch_and_the_rest_fly_on(tmp_path: Path) -> None:
@@ -122,12 +129,8 @@ def test_mppi_family_vehicles_fly_their_single_flights(tmp_path: Path, ctrl: str
         _scenario(tmp_path, "m1", controller=controller, duration_s=1.5, seed=8,
                   plant={"type": "px4_like", "mismatch": {"mass": 1.15}}),
     ]  # fmt: skip
-    loaded = [load_scenario(p) for p in paths]
-    logs = fly_batch(loaded).logs
-    for ls, lg in zip(loaded, logs, strict=True):
-        single = run_scenario(ls)
-        assert lg.exit_status is single.exit_status is ExitStatus.COMPLETED, ls.path
-        assert _close(_mae(lg), _mae(single)), (ls.path, _mae(lg), _mae(single))
+    for ls, lg, _ in _batch_flies_the_singles([load_scenario(p) for p in paths]):
+        assert lg.exit_status is ExitStatus.COMPLETED, ls.path
 
 
 def test_sa_mppi_with_its_guidance_flies_its_single_flight(tmp_path: Path) -> None:
@@ -135,12 +138,8 @@ def test_sa_mppi_with_its_guidance_flies_its_single_flight(tmp_path: Path) -> No
     request) against single flights whose guidance is the same solver."""
     controller = {"type": "sa_mppi", "samples": 100, "nmpc_guidance": {"nmpc": {"solver": "warp"}}}
     paths = [_scenario(tmp_path, f"sa{i}", controller=controller, duration_s=1.5, seed=5 + i) for i in range(2)]
-    loaded = [load_scenario(p) for p in paths]
-    logs = fly_batch(loaded).logs
-    for ls, lg in zip(loaded, logs, strict=True):
-        single = run_scenario(ls)
-        assert lg.exit_status is single.exit_status is ExitStatus.COMPLETED, ls.path
-        assert _close(_mae(lg), _mae(single)), (ls.path, _mae(lg), _mae(single))
+    for ls, lg, single in _batch_flies_the_singles([load_scenario(p) for p in paths]):
+        assert lg.exit_status is ExitStatus.COMPLETED, ls.path
         g = lg.controller_info["guidance"]
         assert g["solves"] == single.controller_info["guidance"]["solves"] and g["failures"] == 0  # type: ignore[index]
 
@@ -196,15 +195,10 @@ def test_each_vehicle_of_a_rig_batch_flies_its_own_single_flight(tmp_path: Path)
         _calm(tmp_path, "b", rig="paper", seed=9),
         _calm(tmp_path, "c", rig="paper", plant={"type": "px4_like", "mismatch": {"mass": 1.2}}, duration_s=2.0),
     ]  # fmt: skip
-    loaded = [load_scenario(p) for p in paths]
-    logs = fly_batch(loaded).logs
-    for ls, lg in zip(loaded, logs, strict=True):
-        single = run_scenario(ls)
-        assert lg.exit_status is single.exit_status, ls.path
-        assert len(lg.t_s) == len(single.t_s), ls.path
-        assert _close(_mae(lg), _mae(single)), (ls.path, _mae(lg), _mae(single))
+    flown = _batch_flies_the_singles([load_scenario(p) for p in paths])
+    for ls, lg, single in flown:
         assert lg.rig_info == single.rig_info, ls.path
-    assert not np.array_equal(logs[0].seen_state, logs[1].seen_state)  # the seeds' own noise
+    assert not np.array_equal(flown[0][1].seen_state, flown[1][1].seen_state)  # the seeds' own noise
 
 
 def test_the_rigs_form_keys_the_batch(tmp_path: Path) -> None:
