@@ -1,7 +1,8 @@
 """The paper cells' Monte Carlo at 1,000 seeds (runs.csv.gz, one row a run, from the three suites'
-results.jsonl) as one table: per cell and controller the crash count with its Wilson 95 % interval,
-the MAE's mean ± std, p5 / p50 / p95 over the completed flights, and the correlation of the MAEs of
-consecutive seeds (s, s + 1): near 0 for independent runs.
+results.jsonl) as one table, with the suite's own cell statistics (harness.suite.table.cells): per
+cell and controller the crash count with its Wilson 95 % interval, the MAE's mean ± std and p5 /
+p50 / p95 over the completed flights, and the correlation of neighbouring seeds' MAE ranks
+(Cell.seed_corr; about 0 ± 1/sqrt(n) for independent runs).
 
     python reports/batch/montecarlo_gpu/summarize.py
 """
@@ -12,32 +13,32 @@ import csv
 import gzip
 from pathlib import Path
 
-import numpy as np
-
-from harness.core.stats import wilson_interval
+from harness.suite.table import cells, percent_interval
 
 HERE = Path(__file__).parent
-CONTROLLERS = ("mppi", "l1_mppi", "sa_mppi")
 CELLS = [f"{t}_{c}" for c in ("nominal", "wind", "composite") for t in ("circle", "lemniscate", "star")]
 
 
-def main() -> None:
+def records() -> list[dict[str, object]]:
+    """runs.csv.gz's rows as the suite's records (the fields cells() reads)."""
     with gzip.open(HERE / "runs.csv.gz", "rt") as f:
-        rows = list(csv.DictReader(f))
+        return [{"scenario": r["scenario"], "condition": r["condition"], "controller": r["controller"],
+                 "plant": r["plant"], "seed": int(r["seed"]), "status": "ok", "completed": r["completed"] == "True",
+                 "crashed": r["crashed"] == "True", "exit_status": r["exit_status"], "mae_m": float(r["mae_m"]),
+                 "rmse_m": float(r["rmse_m"])} for r in csv.DictReader(f)]  # fmt: skip
+
+
+def main() -> None:
+    by = {(c.scenario, c.controller): c for c in cells(records())}
     print("| cell | controller | crashed | 95 % CI | MAE mean ± std (m) | p5 / p50 / p95 (m) | corr(s, s + 1) |")
     print("|---|---|---|---|---|---|---|")
     for cell in CELLS:
-        for ctrl in CONTROLLERS:
-            runs = sorted((r for r in rows if r["scenario"] == cell and r["controller"] == ctrl),
-                          key=lambda r: int(r["seed"]))  # fmt: skip
-            crashed = sum(r["crashed"] == "True" for r in runs)
-            lo, hi = wilson_interval(crashed, len(runs))
-            mae = np.array([float(r["mae_m"]) for r in runs if r["completed"] == "True"])
-            p5, p50, p95 = np.percentile(mae, [5, 50, 95])
-            x = mae - mae.mean()  # (all completed here: every seed in order)
-            lag1 = float(np.dot(x[:-1], x[1:]) / np.dot(x, x))
-            print(f"| {cell.replace('_', ', ')} | {ctrl} | {crashed} / {len(runs)} | {100 * lo:.3g}-{100 * hi:.3g} % "
-                  f"| {mae.mean():.4f} ± {mae.std(ddof=1):.4f} | {p5:.4f} / {p50:.4f} / {p95:.4f} | {lag1:+.2f} |")
+        for ctrl in ("mppi", "l1_mppi", "sa_mppi"):
+            c = by[(cell, ctrl)]
+            q = c.mae_quantiles
+            print(f"| {cell.replace('_', ', ')} | {ctrl} | {c.crashes} / {c.flown} | {percent_interval(*c.crash_ci)} "
+                  f"| {c.mae.mean:.4f} ± {c.mae.std:.4f} | {q['p5']:.4f} / {q['median']:.4f} / {q['p95']:.4f} "
+                  f"| {c.seed_corr:+.2f} |")
 
 
 if __name__ == "__main__":
