@@ -99,19 +99,16 @@ def device_problem(device: str) -> str | None:
 def _gpu_high_mib(device: str) -> float | None:
     """The device's memory pool high-water mark, MiB: the process's, never reset (None off CUDA or
     without a memory pool)."""
-    if not device.startswith("cuda"):
-        return None
-    import warp as wp
-
-    if not (wp.is_mempool_supported(device) and wp.is_mempool_enabled(device)):
-        return None
-
-    return float(wp.get_mempool_used_mem_high(device)) / 2**20
+    return _mempool_mib(device, "high")
 
 
 def _gpu_used_mib(device: str) -> float | None:
     """The device's memory pool in use now, MiB, after the frees still queued (None off CUDA or
     without a memory pool: then nothing in it counts)."""
+    return _mempool_mib(device, "current")
+
+
+def _mempool_mib(device: str, which: str) -> float | None:
     if not device.startswith("cuda"):
         return None
     import gc
@@ -120,6 +117,8 @@ def _gpu_used_mib(device: str) -> float | None:
 
     if not (wp.is_mempool_supported(device) and wp.is_mempool_enabled(device)):
         return None
+    if which == "high":
+        return float(wp.get_mempool_used_mem_high(device)) / 2**20
     gc.collect()
     wp.synchronize_device(device)
     return float(wp.get_mempool_used_mem_current(device)) / 2**20

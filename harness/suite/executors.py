@@ -230,8 +230,9 @@ def fly_group(
     """Fly one batch (its runs share harness.batch.batch_key) on `device`: (the batch's record,
     [(record, files)] of each run in `group`'s order, as harness.suite.worker.record_flight makes
     them, on `jobs` processes: record_group); `where` (e.g. the Ray node) joins the batch's record.
-    Never raises: a batch that cannot be built or raises is an error record for each run (the
-    batch's record None)."""
+    A batch that cannot be built or raises while it flies is an error record for each run (the
+    batch's record None); a run's judging or writing that raises (a bug) raises here, as in the
+    local executor's tail."""
     import time
 
     from harness.batch import Batch

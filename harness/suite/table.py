@@ -301,9 +301,9 @@ def markdown(records: list[dict[str, Any]]) -> str:
     for cond, (cols, rows, grid) in laid.items():
         lines += ["", f"## {cond or 'all'}: crash rate and MAE quantiles", "", MONTE_CARLO_HEADER,
                   "|---" * MONTE_CARLO_HEADER.count(" | ") + "|---|"]  # fmt: skip
-        for col, label in zip(cols, column_labels(cols, grid), strict=True):
-            lines += [monte_carlo_row(label, grid[(ctrl, col)]) for ctrl in rows if (ctrl, col) in grid]
         labels = dict(zip(cols, column_labels(cols, grid), strict=True))
+        for col in cols:
+            lines += [monte_carlo_row(labels[col], grid[(ctrl, col)]) for ctrl in rows if (ctrl, col) in grid]
         dependent = [f"{labels[col]} {ctrl}: {grid[(ctrl, col)].seed_corr:+.2f} over {len(grid[(ctrl, col)].maes)}"
                      for col in cols for ctrl in rows if (ctrl, col) in grid and grid[(ctrl, col)].seeds_dependent]
         if dependent:
