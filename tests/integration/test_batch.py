@@ -60,12 +60,9 @@ def _batch_flies_the_singles(loaded: list[Any]) -> list[tuple[Any, Any, Any]]:
 
 
 def test_a_batch_of_one_flies_the_single_flight(tmp_path: Path) -> None:
-    loaded = load_scenario(_scenario(tmp_path, "one"))
-    single = run_scenario(loaded)
-    (batched,) = fly_batch([loaded]).logs
-    assert batched.exit_status is single.exit_status is ExitStatus.COMPLETED
+    ((_, batched, single),) = _batch_flies_the_singles([load_scenario(_scenario(tmp_path, "one"))])
+    assert batched.exit_status is ExitStatus.COMPLETED
     assert batched.state.shape == single.state.shape
-    assert _close(_mae(batched), _mae(single)), (_mae(batched), _mae(single))
     # float32 against float64: the paths agree to well under a millimetre
     assert np.abs(batched.state[:, 0:3] - single.state[:, 0:3]).max() < 1e-3
 
@@ -174,12 +171,9 @@ def _calm(tmp: Path, name: str, **over: object) -> Path:
 
 @pytest.mark.parametrize("rig", ["paper", "px4_sitl"])
 def test_a_batch_of_one_behind_a_shipped_rig_flies_the_single_flight(tmp_path: Path, rig: str) -> None:
-    loaded = load_scenario(_calm(tmp_path, f"one_{rig}", rig=rig))
-    single = run_scenario(loaded)
-    (batched,) = fly_batch([loaded]).logs
-    assert batched.exit_status is single.exit_status is ExitStatus.COMPLETED
+    ((_, batched, single),) = _batch_flies_the_singles([load_scenario(_calm(tmp_path, f"one_{rig}", rig=rig))])
+    assert batched.exit_status is ExitStatus.COMPLETED
     assert batched.state.shape == single.state.shape
-    assert _close(_mae(batched), _mae(single)), (_mae(batched), _mae(single))
     # float32 against float64 (seen: 1-2 micrometres apart, the MAE 3e-7 m)
     assert np.abs(batched.state[:, 0:3] - single.state[:, 0:3]).max() < 1e-4
     assert single.seen_state is not None and batched.seen_state is not None
